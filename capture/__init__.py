@@ -1,0 +1,1 @@
+"""Motion capture: readers, cleaning, calibration (numpy/scipy only; nothing here imports Warp)."""

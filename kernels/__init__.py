@@ -1,0 +1,1 @@
+"""Warp kernels and device functions of warpgait (no host orchestration here)."""

@@ -1,0 +1,345 @@
+"""Host side of the articulated-body engine: device arrays for a batch of worlds, stepping and recording.
+
+A batch is a list of models that share one skeleton (bodies, joints, joint frames, contact points) and
+differ in their inertial parameters (mass, COM, inertia) — a CMA-ES population is one batch. Every world
+has its own state, PD control and external forces. One :meth:`Engine.step` call advances all worlds by
+many steps inside a single kernel launch (one thread per world), on CPU or CUDA.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import warp as wp
+
+from .errors import OptionError
+from .kernels import step as step_kernels
+from .kernels import types as T
+from .model import JOINT_TYPES, Model, quat_to_matrix
+from .recording import Recording
+
+_JOINT_CODE = {name: i for i, name in enumerate(JOINT_TYPES)}  # matches kernels.types JOINT_*
+
+
+@dataclass
+class SimOptions:
+    """Simulation options (SI units).
+
+    Ground contact is a compliant half-space y ≤ 0 acting on the model's contact points: a normal
+    spring-damper ``f_n = max(0, k·depth − d·v_n)`` and a stick-slip tangential spring-damper anchored
+    where the point touched down, limited to the Coulomb cone ``|f_t| ≤ μ·f_n`` (when it slides the
+    anchor follows). Joint limits are one-sided spring-dampers.
+    """
+
+    dt: float = 1.0 / 2400.0  #: step [s]
+    gravity: tuple = (0.0, -9.81, 0.0)  #: [m/s²], world (Y up)
+    ground: bool = True  #: ground half-space on/off
+    contact_stiffness: float = 1.0e5  #: normal stiffness per contact point [N/m]
+    contact_damping: float = 1.0e3  #: normal damping per contact point [N·s/m]
+    friction: float = 0.8  #: Coulomb coefficient μ
+    tangent_stiffness: float = 5.0e4  #: stick spring [N/m]
+    tangent_damping: float = 3.0e2  #: stick damper [N·s/m]
+    limit_stiffness: float = 500.0  #: joint-limit spring [N·m/rad]
+    limit_damping: float = 20.0  #: joint-limit damper [N·m·s/rad]
+
+    def validate(self) -> "SimOptions":
+        if not (self.dt > 0 and math.isfinite(self.dt)):
+            raise OptionError(f"dt: must be > 0 s, got {self.dt}")
+        if len(self.gravity) != 3 or not all(math.isfinite(g) for g in self.gravity):
+            raise OptionError(f"gravity: expected 3 finite numbers, got {self.gravity}")
+        for name in ("contact_stiffness", "contact_damping", "friction", "tangent_stiffness", "tangent_damping",
+                     "limit_stiffness", "limit_damping"):
+            v = getattr(self, name)
+            if not (v >= 0 and math.isfinite(v)):
+                raise OptionError(f"{name}: must be >= 0, got {v}")
+        if self.tangent_stiffness <= 0:
+            raise OptionError("tangent_stiffness: must be > 0")
+        return self
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["gravity"] = list(self.gravity)
+        return d
+
+
+def _skeleton_signature(model: Model) -> tuple:
+    """Everything but the inertial parameters, rounded for comparison."""
+    sig = []
+    for b in model.bodies:
+        j = b.joint
+        sig.append((b.name, b.parent, j.type, tuple(np.round(j.pos_parent, 12)), tuple(np.round(j.quat_parent, 12)),
+                    tuple(np.round(j.pos_child, 12)), tuple(tuple(np.round(a, 12)) for a in j.axes),
+                    tuple(j.lower), tuple(j.upper), j.cone, j.damping,
+                    tuple(map(tuple, np.round(np.asarray(b.contact_points).reshape(-1, 3), 12)))))
+    return tuple(sig)
+
+
+@dataclass
+class Batch:
+    """Numpy images of the device arrays of a batch (host copies, for checks and interop)."""
+
+    models: list
+    skeleton: Model = field(init=False)
+
+    def __post_init__(self):
+        if not self.models:
+            raise OptionError("a batch needs at least one model")
+        self.models = [m.in_dfs_order() for m in self.models]
+        self.skeleton = self.models[0]
+        sig = _skeleton_signature(self.skeleton)
+        for k, m in enumerate(self.models[1:], 1):
+            if _skeleton_signature(m) != sig:
+                raise OptionError(f"world {k}: model {m.name!r} does not share the skeleton of world 0 "
+                                  "(a batch may differ only in mass, COM and inertia)")
+
+
+class Engine:
+    """A batch of worlds on one Warp device.
+
+    Args:
+        models: one model, or one per world (same skeleton, own inertial parameters).
+        options: :class:`SimOptions`.
+        device: Warp device (``"cpu"``, ``"cuda:0"``, ``None`` = Warp's default).
+        worlds: number of worlds when a single model is given (copies of it).
+
+    State, control and results use MuJoCo's layout for the exported MJCF (see :mod:`warpgait.export.mjcf`):
+    ``qpos`` (W, nq), ``qvel`` (W, nv).
+    """
+
+    def __init__(self, models, options: SimOptions | None = None, device=None, worlds: int | None = None):
+        if isinstance(models, Model):
+            models = [models] * (worlds or 1)
+        elif worlds is not None and worlds != len(models):
+            raise OptionError(f"worlds={worlds} but {len(models)} models were given")
+        self.batch = Batch(list(models))
+        self.model = self.batch.skeleton
+        self.options = (options or SimOptions()).validate()
+        wp.init()
+        self.device = wp.get_device(device)
+        self.num_worlds = len(self.batch.models)
+        self.nq, self.nv = self.model.nq, self.model.nv
+        self.num_bodies = len(self.model.bodies)
+        self.num_contacts = sum(len(b.contact_points) for b in self.model.bodies)
+        self._build_model_arrays()
+        self._build_state_arrays()
+        self.reset()
+
+    # ---- construction ---------------------------------------------------------------------------
+    def _arr(self, data, dtype):
+        return wp.array(np.asarray(data), dtype=dtype, device=self.device)
+
+    def _build_model_arrays(self):
+        mdl, W, B = self.model, self.num_worlds, self.num_bodies
+        ma = T.ModelArrays()
+        ma.body_parent = self._arr(mdl.parent_indices, wp.int32)
+        ma.joint_type = self._arr([_JOINT_CODE[b.joint.type] for b in mdl.bodies], wp.int32)
+        ma.q_start = self._arr(mdl.q_starts(), wp.int32)
+        ma.v_start = self._arr(mdl.v_starts(), wp.int32)
+        ma.joint_pos_parent = self._arr([b.joint.pos_parent for b in mdl.bodies], T.vec3)
+        ma.joint_rot_parent = self._arr([quat_to_matrix(b.joint.quat_parent) for b in mdl.bodies], T.mat33)
+        ma.joint_pos_child = self._arr([b.joint.pos_child for b in mdl.bodies], T.vec3)
+        ma.joint_axis0 = self._arr([b.joint.axes[0] if b.joint.axes else [1, 0, 0] for b in mdl.bodies], T.vec3)
+        ma.joint_axis1 = self._arr([b.joint.axes[1] if len(b.joint.axes) > 1 else [0, 1, 0] for b in mdl.bodies], T.vec3)
+        ma.joint_cone = self._arr([-1.0 if math.isinf(b.joint.cone) else b.joint.cone for b in mdl.bodies], T.real)
+        lo, hi, damp = [], [], []
+        for b in mdl.bodies:
+            j = b.joint
+            if j.type in ("hinge", "universal"):
+                lo += [max(v, -1e30) for v in j.lower]
+                hi += [min(v, 1e30) for v in j.upper]
+            else:
+                lo += [-1e30] * j.nv
+                hi += [1e30] * j.nv
+            damp += [j.damping] * j.nv
+        ma.dof_lower = self._arr(lo, T.real)
+        ma.dof_upper = self._arr(hi, T.real)
+        ma.dof_damping = self._arr(damp, T.real)
+        cb, cp = [], []
+        for i, b in enumerate(mdl.bodies):
+            for p in np.asarray(b.contact_points).reshape(-1, 3):
+                cb.append(i)
+                cp.append(p)
+        ma.contact_body = self._arr(np.array(cb, dtype=np.int32).reshape(-1), wp.int32)
+        ma.contact_pos = self._arr(np.array(cp, dtype=float).reshape(-1, 3), T.vec3)
+        self.model_arrays = ma
+        self.set_inertial(
+            np.array([[b.mass for b in m.bodies] for m in self.batch.models]),
+            np.array([[b.com for b in m.bodies] for m in self.batch.models]),
+            np.array([[b.inertia_matrix() for b in m.bodies] for m in self.batch.models]))
+
+        o = self.options
+        opt = T.Options()
+        opt.dt = o.dt
+        opt.gravity = T.vec3(*o.gravity)
+        opt.ground = 1 if o.ground else 0
+        opt.contact_stiffness = o.contact_stiffness
+        opt.contact_damping = o.contact_damping
+        opt.friction = o.friction
+        opt.tangent_stiffness = o.tangent_stiffness
+        opt.tangent_damping = o.tangent_damping
+        opt.limit_stiffness = o.limit_stiffness
+        opt.limit_damping = o.limit_damping
+        self.options_struct = opt
+
+    def set_inertial(self, mass, com, inertia) -> None:
+        """Replace every world's inertial parameters: mass (W, B) [kg], com (W, B, 3) [m, body frame],
+        inertia (W, B, 3, 3) [kg·m², about the COM, body frame]."""
+        W, B = self.num_worlds, self.num_bodies
+        mass = np.broadcast_to(np.asarray(mass, float), (W, B))
+        if np.any(~(mass > 0)):
+            raise OptionError("set_inertial: every mass must be > 0")
+        self.model_arrays.body_mass = self._arr(mass, T.real)
+        self.model_arrays.body_com = self._arr(np.broadcast_to(np.asarray(com, float), (W, B, 3)), T.vec3)
+        self.model_arrays.body_inertia = self._arr(np.broadcast_to(np.asarray(inertia, float), (W, B, 3, 3)), T.mat33)
+
+    def _build_state_arrays(self):
+        W, B, C, nq, nv = self.num_worlds, self.num_bodies, max(self.num_contacts, 0), self.nq, self.nv
+        dev = self.device
+        st = T.StateArrays()
+        st.time = wp.zeros(W, dtype=T.real, device=dev)
+        st.qpos = wp.zeros((W, nq), dtype=T.real, device=dev)
+        st.qvel = wp.zeros((W, nv), dtype=T.real, device=dev)
+        st.contact_anchor = wp.zeros((W, C), dtype=T.vec3, device=dev)
+        st.contact_active = wp.zeros((W, C), dtype=wp.int32, device=dev)
+        self.state = st
+        ctl = T.ControlArrays()
+        ctl.qpos_target = wp.zeros((W, nq), dtype=T.real, device=dev)
+        ctl.kp = wp.zeros((W, nv), dtype=T.real, device=dev)
+        ctl.kd = wp.zeros((W, nv), dtype=T.real, device=dev)
+        ctl.tau_ff = wp.zeros((W, nv), dtype=T.real, device=dev)
+        ctl.body_force = wp.zeros((W, B), dtype=T.vec3, device=dev)
+        ctl.body_torque = wp.zeros((W, B), dtype=T.vec3, device=dev)
+        self.control = ctl
+        scr = T.Scratch()
+        for name, dtype in (("rot", T.mat33), ("pos", T.vec3), ("S", T.mat63), ("v", T.vec6), ("c", T.vec6),
+                            ("IA", T.mat66), ("pA", T.vec6), ("U", T.mat63), ("Dinv", T.mat33), ("u", T.vec3),
+                            ("a", T.vec6)):
+            setattr(scr, name, wp.zeros((W, B), dtype=dtype, device=dev))
+        scr.tau = wp.zeros((W, nv), dtype=T.real, device=dev)
+        scr.qacc = wp.zeros((W, nv), dtype=T.real, device=dev)
+        scr.contact_force = wp.zeros((W, C), dtype=T.vec3, device=dev)
+        scr.contact_depth = wp.zeros((W, C), dtype=T.real, device=dev)
+        self.scratch = scr
+
+    # ---- state and control ----------------------------------------------------------------------
+    def _per_world(self, value, width: int, name: str) -> np.ndarray:
+        a = np.asarray(value, dtype=float)
+        if a.ndim == 1:
+            a = np.broadcast_to(a, (self.num_worlds, width))
+        if a.shape != (self.num_worlds, width):
+            raise OptionError(f"{name}: expected shape ({width},) or ({self.num_worlds}, {width}), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise OptionError(f"{name}: values must be finite")
+        return np.ascontiguousarray(a)
+
+    def reset(self, qpos=None, qvel=None) -> None:
+        """Set the state (default: zero pose, at rest), time 0, contacts released."""
+        qpos = self.model.zero_qpos() if qpos is None else qpos
+        qpos = self._per_world(qpos, self.nq, "qpos").copy()
+        qpos = _normalize_quaternions(self.model, qpos)
+        qvel = np.zeros(self.nv) if qvel is None else qvel
+        self.state.qpos.assign(qpos)
+        self.state.qvel.assign(self._per_world(qvel, self.nv, "qvel"))
+        self.state.time.zero_()
+        self.state.contact_active.zero_()
+        self.state.contact_anchor.zero_()
+
+    def set_pd(self, kp, kd, qpos_target=None) -> None:
+        """Joint-space PD on every non-root DOF: kp [N·m/rad], kd [N·m·s/rad] (scalars, (nv,) or (W, nv));
+        ``qpos_target`` (nq,) or (W, nq), default the current qpos (hold the pose)."""
+        mask = np.ones(self.nv)
+        mask[:6] = 0.0
+        kp = self._per_world(np.broadcast_to(np.asarray(kp, float), (self.nv,)) * mask if np.ndim(kp) == 0 else kp,
+                             self.nv, "kp")
+        kd = self._per_world(np.broadcast_to(np.asarray(kd, float), (self.nv,)) * mask if np.ndim(kd) == 0 else kd,
+                             self.nv, "kd")
+        self.control.kp.assign(kp)
+        self.control.kd.assign(kd)
+        target = self.state.qpos.numpy() if qpos_target is None else self._per_world(qpos_target, self.nq, "qpos_target")
+        self.control.qpos_target.assign(target)
+
+    def set_generalized_force(self, tau) -> None:
+        """Feed-forward generalized forces (nv,) or (W, nv) in MuJoCo's qfrc layout."""
+        self.control.tau_ff.assign(self._per_world(tau, self.nv, "tau"))
+
+    def set_body_wrench(self, force, torque=None) -> None:
+        """External force at each body's COM (W, B, 3) [N] and torque (W, B, 3) [N·m], world frame."""
+        W, B = self.num_worlds, self.num_bodies
+        self.control.body_force.assign(np.broadcast_to(np.asarray(force, float), (W, B, 3)).copy())
+        t = np.zeros((W, B, 3)) if torque is None else np.broadcast_to(np.asarray(torque, float), (W, B, 3)).copy()
+        self.control.body_torque.assign(t)
+
+    @property
+    def qpos(self) -> np.ndarray:
+        return self.state.qpos.numpy()
+
+    @property
+    def qvel(self) -> np.ndarray:
+        return self.state.qvel.numpy()
+
+    @property
+    def time(self) -> np.ndarray:
+        return self.state.time.numpy()
+
+    # ---- dynamics -------------------------------------------------------------------------------
+    def _args(self):
+        return [self.model_arrays, self.options_struct, self.state, self.control, self.scratch]
+
+    def forward(self) -> np.ndarray:
+        """Generalized accelerations (W, nv) at the current state (MuJoCo's qacc layout); no stepping."""
+        wp.launch(step_kernels.forward_kernel, dim=self.num_worlds, inputs=self._args(), device=self.device)
+        return self.scratch.qacc.numpy()
+
+    def step(self, n: int = 1) -> None:
+        """Advance every world by ``n`` steps of ``options.dt`` (one kernel launch)."""
+        if n > 0:
+            wp.launch(step_kernels.step_kernel, dim=self.num_worlds, inputs=self._args() + [int(n)],
+                      device=self.device)
+
+    def simulate(self, seconds: float, record_dt: float = 1.0 / 24.0) -> Recording:
+        """Advance for ``seconds`` and record every ``record_dt`` (a multiple of dt), frames at t = 0, record_dt, …"""
+        dt = self.options.dt
+        ratio = record_dt / dt
+        if record_dt <= 0 or abs(ratio - round(ratio)) > 1e-6 * max(ratio, 1.0) or round(ratio) < 1:
+            raise OptionError(f"--record-dt: {record_dt} s is not a positive multiple of dt = {dt} s")
+        if not (seconds >= 0 and math.isfinite(seconds)):
+            raise OptionError(f"--seconds: must be >= 0, got {seconds}")
+        sub = int(round(ratio))
+        frames = int(math.floor(seconds / record_dt + 1e-9)) + 1
+        rec = self._alloc_record(frames)
+        for f in range(frames):
+            if f:
+                self.step(sub)
+            wp.launch(step_kernels.record_kernel, dim=self.num_worlds, inputs=self._args() + [rec, f],
+                      device=self.device)
+        return Recording.from_device(rec, self.model, record_dt=record_dt, dt=dt)
+
+    def _alloc_record(self, frames: int):
+        W, F, B, C, dev = self.num_worlds, frames, self.num_bodies, self.num_contacts, self.device
+        rec = step_kernels.RecordArrays()
+        rec.time = wp.zeros((W, F), dtype=T.real, device=dev)
+        rec.qpos = wp.zeros((W, F, self.nq), dtype=T.real, device=dev)
+        rec.qvel = wp.zeros((W, F, self.nv), dtype=T.real, device=dev)
+        rec.tau = wp.zeros((W, F, self.nv), dtype=T.real, device=dev)
+        rec.body_pos = wp.zeros((W, F, B), dtype=T.vec3, device=dev)
+        rec.body_quat = wp.zeros((W, F, B), dtype=T.vec4, device=dev)
+        rec.com_pos = wp.zeros((W, F), dtype=T.vec3, device=dev)
+        rec.com_vel = wp.zeros((W, F), dtype=T.vec3, device=dev)
+        rec.contact_pos = wp.zeros((W, F, C), dtype=T.vec3, device=dev)
+        rec.contact_force = wp.zeros((W, F, C), dtype=T.vec3, device=dev)
+        rec.contact_depth = wp.zeros((W, F, C), dtype=T.real, device=dev)
+        return rec
+
+
+def _normalize_quaternions(model: Model, qpos: np.ndarray) -> np.ndarray:
+    qs = model.q_starts()
+    for i, b in enumerate(model.bodies):
+        k = qs[i] + (3 if b.joint.type == "free" else 0)
+        if b.joint.type in ("free", "ball"):
+            n = np.linalg.norm(qpos[:, k:k + 4], axis=1, keepdims=True)
+            if np.any(n < 1e-9):
+                raise OptionError(f"qpos: quaternion of body {b.name!r} has zero length")
+            qpos[:, k:k + 4] /= n
+    return qpos

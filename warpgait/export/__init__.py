@@ -1,0 +1,1 @@
+"""Exporters: MJCF (MuJoCo) and USD (UsdPhysics + time-sampled motion)."""
