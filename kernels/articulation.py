@@ -15,8 +15,8 @@ import warp as wp
 from .spatial import (ONE, ZERO, ang, axis_angle_mat, cross_force, cross_motion, force_at, lin, mat63_col,
                       mat63_cols, motion_axis, quat_conj, quat_integrate, quat_mul, quat_to_mat, quat_to_rotvec,
                       solve_spd66, spatial_inertia, sv)
-from .types import (JOINT_BALL, JOINT_FREE, JOINT_HINGE, ControlArrays, ModelArrays, Options, Scratch,
-                    StateArrays, mat33, mat63, real, vec3, vec4, vec6)
+from .types import (JOINT_BALL, JOINT_FREE, JOINT_HINGE, ControlArrays, ModelArrays, Options, RK4Arrays,
+                    Scratch, StateArrays, mat33, mat63, real, vec3, vec4, vec6)
 
 
 @wp.func
@@ -117,8 +117,13 @@ def limit_force(excess: real, rate: real, stiffness: real, damping: real) -> rea
 
 
 @wp.func
-def joint_forces(w: int, m: ModelArrays, opt: Options, st: StateArrays, ctl: ControlArrays, scr: Scratch):
-    """scr.tau = feed-forward + joint-space PD + viscous damping + joint-limit penalties (MuJoCo layout)."""
+def joint_forces(w: int, m: ModelArrays, opt: Options, st: StateArrays, ctl: ControlArrays, scr: Scratch,
+                 h: real):
+    """scr.tau = feed-forward + joint-space PD + viscous damping + joint-limit penalties (MuJoCo layout).
+
+    With ``h`` = dt the spring-dampers are integrated implicitly per DOF: τ(q + h·q̇', q̇') linearized gives
+    the extra joint-space inertia ``h·kd + h²·kp`` (scr.arm), added to the ABA's D like rotor armature. This
+    keeps stiff PD gains on light segments stable at any gain; ``h`` = 0 gives the explicit dynamics."""
     nb = m.body_parent.shape[0]
     for i in range(nb):
         jt = m.joint_type[i]
@@ -127,6 +132,7 @@ def joint_forces(w: int, m: ModelArrays, opt: Options, st: StateArrays, ctl: Con
         if jt == JOINT_FREE:
             for k in range(6):
                 scr.tau[w, vs + k] = ctl.tau_ff[w, vs + k]
+                scr.arm[w, vs + k] = ZERO
         elif jt == JOINT_BALL:
             q = read_quat(st.qpos, w, qs)
             err = quat_to_rotvec(quat_mul(quat_conj(q), read_quat(ctl.qpos_target, w, qs)))
@@ -143,7 +149,9 @@ def joint_forces(w: int, m: ModelArrays, opt: Options, st: StateArrays, ctl: Con
                     n = rv / theta
                     tau = tau - limit_force(theta - cone, wp.dot(omega, n), opt.limit_stiffness, opt.limit_damping) * n
             for k in range(3):
-                scr.tau[w, vs + k] = tau[k]
+                d = vs + k
+                scr.tau[w, d] = tau[k]
+                scr.arm[w, d] = h * (ctl.kd[w, d] + m.dof_damping[d]) + h * h * ctl.kp[w, d]
         else:
             nd = joint_ndof(jt)
             for k in range(nd):
@@ -151,13 +159,17 @@ def joint_forces(w: int, m: ModelArrays, opt: Options, st: StateArrays, ctl: Con
                 qk = st.qpos[w, qs + k]
                 qdk = st.qvel[w, d]
                 t = ctl.tau_ff[w, d] + ctl.kp[w, d] * (ctl.qpos_target[w, qs + k] - qk) - (ctl.kd[w, d] + m.dof_damping[d]) * qdk
+                arm = h * (ctl.kd[w, d] + m.dof_damping[d]) + h * h * ctl.kp[w, d]
                 lo = m.dof_lower[d]
                 hi = m.dof_upper[d]
                 if qk < lo:
                     t = t + limit_force(lo - qk, -qdk, opt.limit_stiffness, opt.limit_damping)
+                    arm = arm + h * opt.limit_damping + h * h * opt.limit_stiffness
                 if qk > hi:
                     t = t - limit_force(qk - hi, qdk, opt.limit_stiffness, opt.limit_damping)
+                    arm = arm + h * opt.limit_damping + h * h * opt.limit_stiffness
                 scr.tau[w, d] = t
+                scr.arm[w, d] = arm
 
 
 @wp.func
@@ -226,10 +238,14 @@ def articulated_body_algorithm(w: int, m: ModelArrays, st: StateArrays, scr: Scr
         pA = scr.pA[w, i]
         U = IA * S
         D = wp.transpose(S) * U
-        for k in range(nd, 3):
-            D[k, k] = ONE
+        vs = m.v_start[i]
+        for k in range(3):
+            if k < nd:
+                D[k, k] = D[k, k] + scr.arm[w, vs + k]
+            else:
+                D[k, k] = ONE
         Dinv = wp.inverse(D)
-        u = read_dofs(scr.tau, w, m.v_start[i], nd) - wp.transpose(S) * pA
+        u = read_dofs(scr.tau, w, vs, nd) - wp.transpose(S) * pA
         UDinv = U * Dinv
         Ia = IA - UDinv * wp.transpose(U)
         pa = pA + Ia * scr.c[w, i] + UDinv * u
@@ -262,26 +278,25 @@ def articulated_body_algorithm(w: int, m: ModelArrays, st: StateArrays, scr: Scr
         vs = m.v_start[i]
         for k in range(nd):
             scr.qacc[w, vs + k] = qdd[k]
+            # the implicit part of the spring-dampers acted through the armature term
+            scr.tau[w, vs + k] = scr.tau[w, vs + k] - scr.arm[w, vs + k] * qdd[k]
 
 
 @wp.func
 def evaluate(w: int, m: ModelArrays, opt: Options, st: StateArrays, ctl: ControlArrays, scr: Scratch,
-             update_contacts: int):
-    """Full forward dynamics of one world at its current state."""
+             update_contacts: int, h: real):
+    """Full forward dynamics of one world at its current state (``h``: implicit spring-damper step, 0 = explicit)."""
     kinematics(w, m, st, scr)
-    joint_forces(w, m, opt, st, ctl, scr)
+    joint_forces(w, m, opt, st, ctl, scr, h)
     body_forces(w, m, opt, st, ctl, scr, update_contacts)
     articulated_body_algorithm(w, m, st, scr)
 
 
 @wp.func
-def integrate(w: int, m: ModelArrays, opt: Options, st: StateArrays, scr: Scratch):
-    """Semi-implicit (symplectic) Euler in MuJoCo coordinates: qvel += qacc·dt, then positions with the new
-    qvel; quaternions advance by the exponential map q ⊗ exp(ω·dt) and are renormalized."""
-    dt = opt.dt
-    nv = st.qvel.shape[1]
-    for j in range(nv):
-        st.qvel[w, j] = st.qvel[w, j] + scr.qacc[w, j] * dt
+def integrate_positions(w: int, m: ModelArrays, q_src: wp.array2d(dtype=real), vel: wp.array2d(dtype=real),
+                        h: real, q_dst: wp.array2d(dtype=real)):
+    """q_dst = q_src ⊕ h·vel: translations and angles add, quaternions advance by q ⊗ exp(ω·h) (MuJoCo's
+    mj_integratePos). ``q_dst`` may be ``q_src``."""
     nb = m.body_parent.shape[0]
     for i in range(nb):
         jt = m.joint_type[i]
@@ -289,17 +304,67 @@ def integrate(w: int, m: ModelArrays, opt: Options, st: StateArrays, scr: Scratc
         vs = m.v_start[i]
         if jt == JOINT_FREE:
             for k in range(3):
-                st.qpos[w, qs + k] = st.qpos[w, qs + k] + st.qvel[w, vs + k] * dt
-            q = quat_integrate(read_quat(st.qpos, w, qs + 3), read_dofs(st.qvel, w, vs + 3, 3), dt)
+                q_dst[w, qs + k] = q_src[w, qs + k] + vel[w, vs + k] * h
+            q = quat_integrate(read_quat(q_src, w, qs + 3), read_dofs(vel, w, vs + 3, 3), h)
             for k in range(4):
-                st.qpos[w, qs + 3 + k] = q[k]
+                q_dst[w, qs + 3 + k] = q[k]
         elif jt == JOINT_BALL:
-            q = quat_integrate(read_quat(st.qpos, w, qs), read_dofs(st.qvel, w, vs, 3), dt)
+            q = quat_integrate(read_quat(q_src, w, qs), read_dofs(vel, w, vs, 3), h)
             for k in range(4):
-                st.qpos[w, qs + k] = q[k]
+                q_dst[w, qs + k] = q[k]
         else:
             for k in range(joint_ndof(jt)):
-                st.qpos[w, qs + k] = st.qpos[w, qs + k] + st.qvel[w, vs + k] * dt
+                q_dst[w, qs + k] = q_src[w, qs + k] + vel[w, vs + k] * h
+
+
+@wp.func
+def euler_step(w: int, m: ModelArrays, opt: Options, st: StateArrays, ctl: ControlArrays, scr: Scratch):
+    """Semi-implicit (symplectic) Euler, MuJoCo's ``Euler``: qvel += qacc·dt, then positions with the new
+    qvel. Joint spring-dampers (PD, damping, limits) are implicit per DOF (see :func:`joint_forces`)."""
+    evaluate(w, m, opt, st, ctl, scr, 1, opt.dt)
+    dt = opt.dt
+    nv = st.qvel.shape[1]
+    for j in range(nv):
+        st.qvel[w, j] = st.qvel[w, j] + scr.qacc[w, j] * dt
+    integrate_positions(w, m, st.qpos, st.qvel, dt, st.qpos)
+    st.time[w] = st.time[w] + dt
+
+
+@wp.func
+def rk4_step(w: int, m: ModelArrays, opt: Options, st: StateArrays, ctl: ControlArrays, scr: Scratch,
+             rk: RK4Arrays):
+    """Classical 4th-order Runge-Kutta, as MuJoCo's ``RK4`` (velocities weighted, positions advanced once
+    from the start by the weighted velocity). Explicit throughout; contact anchors advance in stage 1."""
+    dt = opt.dt
+    nq = st.qpos.shape[1]
+    nv = st.qvel.shape[1]
+    for j in range(nq):
+        rk.q0[w, j] = st.qpos[w, j]
+    for j in range(nv):
+        rk.v0[w, j] = st.qvel[w, j]
+        rk.vsum[w, j] = ZERO
+        rk.asum[w, j] = ZERO
+    for stage in range(4):
+        update = 0
+        if stage == 0:
+            update = 1
+        evaluate(w, m, opt, st, ctl, scr, update, ZERO)
+        b = real(1.0) / real(6.0)
+        c_next = real(0.5)
+        if stage == 1 or stage == 2:
+            b = real(1.0) / real(3.0)
+        if stage == 2:
+            c_next = ONE
+        for j in range(nv):
+            rk.vsum[w, j] = rk.vsum[w, j] + b * st.qvel[w, j]
+            rk.asum[w, j] = rk.asum[w, j] + b * scr.qacc[w, j]
+        if stage < 3:
+            integrate_positions(w, m, rk.q0, st.qvel, c_next * dt, st.qpos)
+            for j in range(nv):
+                st.qvel[w, j] = rk.v0[w, j] + c_next * dt * scr.qacc[w, j]
+    for j in range(nv):
+        st.qvel[w, j] = rk.v0[w, j] + dt * rk.asum[w, j]
+    integrate_positions(w, m, rk.q0, rk.vsum, dt, st.qpos)
     st.time[w] = st.time[w] + dt
 
 

@@ -4,8 +4,8 @@ evaluates accelerations without stepping, ``record_kernel`` writes one recorded 
 
 import warp as wp
 
-from .articulation import evaluate, integrate, rot_to_quat
-from .types import ControlArrays, ModelArrays, Options, Scratch, StateArrays, real, vec3, vec4
+from .articulation import euler_step, evaluate, rk4_step, rot_to_quat
+from .types import INTEGRATOR_RK4, ControlArrays, ModelArrays, Options, RK4Arrays, Scratch, StateArrays, real, vec3, vec4
 
 
 @wp.struct
@@ -26,24 +26,27 @@ class RecordArrays:
 
 
 @wp.kernel(enable_backward=False)
-def step_kernel(m: ModelArrays, opt: Options, st: StateArrays, ctl: ControlArrays, scr: Scratch, n_substeps: int):
+def step_kernel(m: ModelArrays, opt: Options, st: StateArrays, ctl: ControlArrays, scr: Scratch, rk: RK4Arrays,
+                n_substeps: int):
     w = wp.tid()
     for _s in range(n_substeps):
-        evaluate(w, m, opt, st, ctl, scr, 1)
-        integrate(w, m, opt, st, scr)
+        if opt.integrator == INTEGRATOR_RK4:
+            rk4_step(w, m, opt, st, ctl, scr, rk)
+        else:
+            euler_step(w, m, opt, st, ctl, scr)
 
 
 @wp.kernel(enable_backward=False)
 def forward_kernel(m: ModelArrays, opt: Options, st: StateArrays, ctl: ControlArrays, scr: Scratch):
     w = wp.tid()
-    evaluate(w, m, opt, st, ctl, scr, 0)
+    evaluate(w, m, opt, st, ctl, scr, 0, real(0.0))
 
 
 @wp.kernel(enable_backward=False)
 def record_kernel(m: ModelArrays, opt: Options, st: StateArrays, ctl: ControlArrays, scr: Scratch,
                   rec: RecordArrays, frame: int):
     w = wp.tid()
-    evaluate(w, m, opt, st, ctl, scr, 0)
+    evaluate(w, m, opt, st, ctl, scr, 0, real(0.0))
     rec.time[w, frame] = st.time[w]
     for j in range(st.qpos.shape[1]):
         rec.qpos[w, frame, j] = st.qpos[w, j]

@@ -22,6 +22,9 @@ JOINT_BALL = wp.constant(1)
 JOINT_HINGE = wp.constant(2)
 JOINT_UNIVERSAL = wp.constant(3)
 
+INTEGRATOR_EULER = wp.constant(0)
+INTEGRATOR_RK4 = wp.constant(1)
+
 
 @wp.struct
 class ModelArrays:
@@ -61,6 +64,7 @@ class Options:
     tangent_damping: real  # [N·s/m]
     limit_stiffness: real  # joint-limit spring [N·m/rad]
     limit_damping: real  # joint-limit damper [N·m·s/rad]
+    integrator: wp.int32  # INTEGRATOR_EULER or INTEGRATOR_RK4
 
 
 @wp.struct
@@ -103,6 +107,17 @@ class Scratch:
     u: wp.array2d(dtype=vec3)  # (W, B)
     a: wp.array2d(dtype=vec6)  # (W, B) spatial acceleration
     tau: wp.array2d(dtype=real)  # (W, nv) total generalized force of the last evaluation
+    arm: wp.array2d(dtype=real)  # (W, nv) implicit spring-damper inertia h·kd + h²·kp [kg·m²]
     qacc: wp.array2d(dtype=real)  # (W, nv) generalized acceleration (MuJoCo layout)
     contact_force: wp.array2d(dtype=vec3)  # (W, C) ground force on each contact point [N], world
     contact_depth: wp.array2d(dtype=real)  # (W, C) penetration [m] (>0 in contact)
+
+
+@wp.struct
+class RK4Arrays:
+    """Per-world work arrays of the RK4 integrator."""
+
+    q0: wp.array2d(dtype=real)  # (W, nq) state at the start of the step
+    v0: wp.array2d(dtype=real)  # (W, nv)
+    vsum: wp.array2d(dtype=real)  # (W, nv) weighted stage velocities
+    asum: wp.array2d(dtype=real)  # (W, nv) weighted stage accelerations

@@ -43,6 +43,10 @@ class SimOptions:
     tangent_damping: float = 3.0e2  #: stick damper [N·s/m]
     limit_stiffness: float = 500.0  #: joint-limit spring [N·m/rad]
     limit_damping: float = 20.0  #: joint-limit damper [N·m·s/rad]
+    #: ``euler``: semi-implicit Euler with implicit joint spring-dampers (MuJoCo's Euler; fast, stable for
+    #: stiff PD gains, the default); ``rk4``: explicit classical Runge-Kutta (MuJoCo's RK4; 4 evaluations
+    #: per step, conserves momentum and energy far better, for passive-dynamics checks)
+    integrator: str = "euler"
 
     def validate(self) -> "SimOptions":
         if not (self.dt > 0 and math.isfinite(self.dt)):
@@ -54,6 +58,8 @@ class SimOptions:
             v = getattr(self, name)
             if not (v >= 0 and math.isfinite(v)):
                 raise OptionError(f"{name}: must be >= 0, got {v}")
+        if self.integrator not in ("euler", "rk4"):
+            raise OptionError(f"integrator: expected 'euler' or 'rk4', got {self.integrator!r}")
         if self.tangent_stiffness <= 0:
             raise OptionError("tangent_stiffness: must be > 0")
         return self
@@ -181,6 +187,7 @@ class Engine:
         opt.tangent_damping = o.tangent_damping
         opt.limit_stiffness = o.limit_stiffness
         opt.limit_damping = o.limit_damping
+        opt.integrator = 1 if o.integrator == "rk4" else 0
         self.options_struct = opt
 
     def set_inertial(self, mass, com, inertia) -> None:
@@ -218,10 +225,17 @@ class Engine:
                             ("a", T.vec6)):
             setattr(scr, name, wp.zeros((W, B), dtype=dtype, device=dev))
         scr.tau = wp.zeros((W, nv), dtype=T.real, device=dev)
+        scr.arm = wp.zeros((W, nv), dtype=T.real, device=dev)
         scr.qacc = wp.zeros((W, nv), dtype=T.real, device=dev)
         scr.contact_force = wp.zeros((W, C), dtype=T.vec3, device=dev)
         scr.contact_depth = wp.zeros((W, C), dtype=T.real, device=dev)
         self.scratch = scr
+        rk = T.RK4Arrays()
+        use_rk4 = self.options.integrator == "rk4"
+        rk.q0 = wp.zeros((W, nq) if use_rk4 else (1, 1), dtype=T.real, device=dev)
+        for name in ("v0", "vsum", "asum"):
+            setattr(rk, name, wp.zeros((W, nv) if use_rk4 else (1, 1), dtype=T.real, device=dev))
+        self.rk4 = rk
 
     # ---- state and control ----------------------------------------------------------------------
     def _per_world(self, value, width: int, name: str) -> np.ndarray:
@@ -295,7 +309,7 @@ class Engine:
     def step(self, n: int = 1) -> None:
         """Advance every world by ``n`` steps of ``options.dt`` (one kernel launch)."""
         if n > 0:
-            wp.launch(step_kernels.step_kernel, dim=self.num_worlds, inputs=self._args() + [int(n)],
+            wp.launch(step_kernels.step_kernel, dim=self.num_worlds, inputs=self._args() + [self.rk4, int(n)],
                       device=self.device)
 
     def simulate(self, seconds: float, record_dt: float = 1.0 / 24.0) -> Recording:
