@@ -1,0 +1,284 @@
+"""The ``warpgait`` command line. Every command writes into a run folder (default a new folder under
+``usd_out/``) with a machine-readable ``summary.json``. Bad input gives one line naming the option or field
+and exit code 2."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .errors import OptionError, WarpgaitError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, no usage dump
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _floats(text: str, n: int, option: str) -> list:
+    parts = text.split(",")
+    try:
+        vals = [float(p) for p in parts]
+    except ValueError:
+        raise OptionError(f"{option}: expected {n} comma-separated numbers, got {text!r}") from None
+    if len(vals) != n or not all(math.isfinite(v) for v in vals):
+        raise OptionError(f"{option}: expected {n} comma-separated finite numbers, got {text!r}")
+    return vals
+
+
+def parse_add_mass(text: str) -> tuple:
+    """``BODY=KG[@X,Y,Z]`` → (body, kg, position or None)."""
+    if "=" not in text:
+        raise OptionError(f"--add-mass: expected BODY=KG[@X,Y,Z], got {text!r}")
+    body, rest = text.split("=", 1)
+    pos = None
+    if "@" in rest:
+        rest, p = rest.split("@", 1)
+        pos = np.array(_floats(p, 3, "--add-mass position"))
+    try:
+        kg = float(rest)
+    except ValueError:
+        raise OptionError(f"--add-mass: mass {rest!r} in {text!r} is not a number") from None
+    if not (kg > 0 and math.isfinite(kg)):
+        raise OptionError(f"--add-mass: mass must be > 0 kg, got {rest!r}")
+    return body.strip(), kg, pos
+
+
+def _add_model_args(p):
+    p.add_argument("--model", default="standard",
+                   help="model JSON file, or 'standard' for the standard human built from --height/--mass/--sex "
+                        "(default: standard)")
+    p.add_argument("--height", type=float, default=1.75, help="standard model height [m] (default 1.75)")
+    p.add_argument("--mass", type=float, default=70.0, help="standard model body mass [kg] (default 70)")
+    p.add_argument("--sex", choices=("male", "female"), default="male",
+                   help="de Leva table of the standard model (default male)")
+    p.add_argument("--add-mass", action="append", default=[], metavar="BODY=KG[@X,Y,Z]",
+                   help="rigidly add a point mass KG to BODY at body-frame position X,Y,Z [m] (default: the "
+                        "body's COM); repeatable")
+
+
+def _load_model(args):
+    from .model import Model
+    from .standard import standard_human
+
+    if args.model == "standard":
+        model = standard_human(args.height, args.mass, args.sex)
+    else:
+        model = Model.load_json(args.model)
+    for spec in args.add_mass:
+        body, kg, pos = parse_add_mass(spec)
+        if body not in model.body_names:
+            raise OptionError(f"--add-mass: unknown body {body!r} (bodies: {', '.join(model.body_names)})")
+        model = model.with_added_mass(body, kg, pos)
+    return model.in_dfs_order()
+
+
+def _package_versions() -> dict:
+    import importlib.metadata as md
+
+    out = {"python": platform.python_version()}
+    for name in ("warpgait", "warp-lang", "numpy", "scipy", "usd-core", "cma", "mujoco"):
+        try:
+            out[name] = md.version(name)
+        except md.PackageNotFoundError:
+            pass
+    return out
+
+
+def _options(args) -> dict:
+    """The parsed options as JSON-friendly values."""
+    return {k: v for k, v in vars(args).items() if not callable(v)}
+
+
+def _write_summary(run_dir: Path, summary: dict) -> Path:
+    from .runfolder import atomic_write_json
+
+    summary.setdefault("versions", _package_versions())
+    return atomic_write_json(run_dir / "summary.json", summary)
+
+
+# ---- export-model ------------------------------------------------------------------------------------
+
+def cmd_export_model(args) -> int:
+    from .export.mjcf import export_mjcf
+    from .export.usd import export_model_usd
+    from .runfolder import new_run_folder
+
+    t0 = time.perf_counter()
+    model = _load_model(args)
+    run = new_run_folder("export-model", args.out)
+    files = {"model_json": run / "model.json", "mjcf": run / "model.xml", "usd": run / "model.usda"}
+    model.save_json(files["model_json"])
+    export_mjcf(model, files["mjcf"])
+    export_model_usd(model, files["usd"])
+    _write_summary(run, {
+        "command": "export-model", "options": _options(args), "model": model.name, "bodies": model.body_names,
+        "total_mass_kg": model.total_mass, "nq": model.nq, "nv": model.nv,
+        "outputs": {k: str(v) for k, v in files.items()}, "wall_time_s": time.perf_counter() - t0})
+    print(f"wrote {run}/ (model.json, model.xml, model.usda, summary.json)")
+    return 0
+
+
+# ---- simulate ----------------------------------------------------------------------------------------
+
+def _initial_state(args, model):
+    from .standard import standing_qpos
+
+    if args.init is None:
+        return standing_qpos(model), np.zeros(model.nv)
+    path = Path(args.init)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if "qpos" not in z.files:
+                raise OptionError(f"--init {path}: no array 'qpos' in the file")
+            qpos = np.asarray(z["qpos"], float)
+            qvel = np.asarray(z["qvel"], float) if "qvel" in z.files else None
+    except (OSError, ValueError) as e:
+        raise OptionError(f"--init {path}: cannot read NPZ ({e})") from None
+
+    def pick(a):  # (n,) as is; (F, n): first frame; (W, F, n) recording: world 0, last frame
+        return a if a.ndim == 1 else a[0] if a.ndim == 2 else a[0, -1]
+
+    qpos = pick(qpos)
+    qvel = np.zeros(model.nv) if qvel is None else pick(qvel)
+    if qpos.shape != (model.nq,):
+        raise OptionError(f"--init {path}: qpos has {qpos.shape[-1]} entries, the model needs nq = {model.nq}")
+    if qvel.shape != (model.nv,):
+        raise OptionError(f"--init {path}: qvel has {qvel.shape[-1]} entries, the model needs nv = {model.nv}")
+    return qpos, qvel
+
+
+def cmd_simulate(args) -> int:
+    from .engine import Engine, SimOptions
+    from .export.mjcf import export_mjcf
+    from .export.usd import export_motion_usd
+    from .runfolder import new_run_folder
+
+    t0 = time.perf_counter()
+    model = _load_model(args)
+    if not (args.seconds >= 0 and math.isfinite(args.seconds)):
+        raise OptionError(f"--seconds: must be >= 0, got {args.seconds}")
+    if not (args.dt > 0):
+        raise OptionError(f"--dt: must be > 0 s, got {args.dt}")
+    gravity = _floats(args.gravity, 3, "--gravity")
+    opts = SimOptions(dt=args.dt, gravity=tuple(gravity), ground=not args.no_ground, friction=args.friction,
+                      integrator=args.integrator)
+    qpos, qvel = _initial_state(args, model)
+    engine = Engine(model, opts, device=args.device)
+    engine.reset(qpos, qvel)
+    pd = None
+    if args.pd_hold is not None:
+        kp, kd = _floats(args.pd_hold, 2, "--pd-hold")
+        if kp < 0 or kd < 0:
+            raise OptionError(f"--pd-hold: gains must be >= 0, got {args.pd_hold!r}")
+        engine.set_pd(kp, kd)
+        pd = {"kp": kp, "kd": kd}
+    run = new_run_folder("simulate", args.out)
+    t_sim = time.perf_counter()
+    rec = engine.simulate(args.seconds, args.record_dt)
+    sim_wall = time.perf_counter() - t_sim
+    files = {"recording": run / "recording.npz", "motion_usd": run / "motion.usda", "model_json": run / "model.json",
+             "mjcf": run / "model.xml"}
+    rec.save_npz(files["recording"])
+    export_motion_usd(model, rec, files["motion_usd"])
+    model.save_json(files["model_json"])
+    export_mjcf(model, files["mjcf"], dt=args.dt, gravity=gravity, friction=args.friction,
+                ground=not args.no_ground)
+    pelvis_y = rec.qpos[0, :, 1]
+    finite = bool(np.all(np.isfinite(rec.qpos)))
+    summary = {
+        "command": "simulate", "options": _options(args), "resolved": {"sim": opts.to_dict(), "pd_hold": pd,
+                                                                    "device": str(engine.device)},
+        "model": model.name, "total_mass_kg": model.total_mass, "frames": rec.num_frames,
+        "simulated_s": float(rec.time[0, -1]), "steps": int(round(rec.time[0, -1] / args.dt)),
+        "finite": finite,
+        "pelvis_height_m": {"start": float(pelvis_y[0]), "end": float(pelvis_y[-1]), "min": float(np.nanmin(pelvis_y))},
+        "max_contact_depth_m": float(np.nanmax(rec.contact_depth)) if rec.contact_depth.size else 0.0,
+        "outputs": {k: str(v) for k, v in files.items()},
+        "sim_wall_time_s": sim_wall, "wall_time_s": time.perf_counter() - t0,
+    }
+    _write_summary(run, summary)
+    print(f"simulated {summary['simulated_s']:.3f} s of {model.name} in {sim_wall:.2f} s wall; "
+          f"pelvis height {pelvis_y[0]:.3f} → {pelvis_y[-1]:.3f} m; wrote {run}/")
+    return 0 if finite else 1
+
+
+# ---- bench -------------------------------------------------------------------------------------------
+
+def cmd_bench(args) -> int:
+    from . import bench
+
+    return bench.main([args.workload, *args.rest])
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="warpgait", description="Physics-based gait characters: batched Featherstone engine in Warp, "
+                                             "SIMBICON control, CMA-ES body-model identification.")
+    p.add_argument("--version", action="version", version="warpgait 0.1.0")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    e = sub.add_parser("export-model", help="write a model as JSON, MJCF and USD (UsdPhysics)",
+                       description="Write a model (the standard human or a model JSON) as model.json, model.xml "
+                                   "(MJCF for MuJoCo) and model.usda (UsdPhysics articulation).")
+    _add_model_args(e)
+    e.add_argument("--out", help="run folder (default: a new folder under usd_out/)")
+    e.set_defaults(func=cmd_export_model)
+
+    s = sub.add_parser("simulate", help="simulate a model and record it (NPZ + USD)",
+                       description="Simulate one model from an initial state and write recording.npz, motion.usda "
+                                   "(time-sampled), model.json, model.xml and summary.json.")
+    _add_model_args(s)
+    s.add_argument("--seconds", type=float, default=5.0, help="simulated duration [s] (default 5)")
+    s.add_argument("--dt", type=float, default=1 / 2400, help="time step [s] (default 1/2400)")
+    s.add_argument("--record-dt", type=float, default=1 / 24,
+                   help="recording interval [s], a multiple of --dt (default 1/24)")
+    s.add_argument("--init", help="NPZ with 'qpos' (and optionally 'qvel') in MuJoCo layout: (nq,), (F, nq) → "
+                                  "first frame, or a warpgait recording (W, F, nq) → world 0's last frame. "
+                                  "Default: the zero pose (T-pose) standing on the ground, at rest")
+    s.add_argument("--gravity", default="0,-9.81,0", help="gravity X,Y,Z [m/s²] (default 0,-9.81,0; Y is up)")
+    s.add_argument("--no-ground", action="store_true", help="no ground contact")
+    s.add_argument("--friction", type=float, default=0.8, help="Coulomb friction coefficient (default 0.8)")
+    s.add_argument("--pd-hold", metavar="KP,KD",
+                   help="hold the initial pose with joint PD gains KP [N·m/rad], KD [N·m·s/rad] on every joint "
+                        "(e.g. 1000,100; below ~350 N·m/rad the ankles cannot hold a 70 kg body upright)")
+    s.add_argument("--integrator", choices=("euler", "rk4"), default="euler",
+                   help="euler: semi-implicit Euler with implicit joint spring-dampers (default); rk4: explicit "
+                        "Runge-Kutta 4 for passive-dynamics checks")
+    s.add_argument("--device", default=None, help="Warp device, e.g. cpu or cuda:0 (default: Warp's default)")
+    s.add_argument("--out", help="run folder (default: a new folder under usd_out/)")
+    s.set_defaults(func=cmd_simulate)
+
+    b = sub.add_parser("bench", help="benchmarks against MuJoCo (see bench/)",
+                       description="Run a benchmark: 'engine' (standing PD hold with ground contact, "
+                                   "world-steps/s of warpgait vs MuJoCo C on the exported MJCF).")
+    b.add_argument("workload", choices=("engine",), help="which benchmark")
+    b.add_argument("rest", nargs=argparse.REMAINDER, help="options of the benchmark (see its --help)")
+    b.set_defaults(func=cmd_bench)
+    return p
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "command", None):
+        parser.print_help()
+        return 0
+    try:
+        return int(args.func(args) or 0)
+    except WarpgaitError as e:
+        print(f"warpgait {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"warpgait {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
