@@ -48,7 +48,8 @@ def random_model(rng, n_bodies: int, contact_points: bool = False, limits: bool 
         bodies.append(Body(f"b{i}", parent, j, float(rng.uniform(0.2, 8)), rng.uniform(-0.2, 0.2, 3),
                            random_inertia(rng), random_unit(rng, 4),
                            contact_points=rng.uniform(-0.1, 0.1, (2, 3)) if contact_points else np.zeros((0, 3))))
-    return Model("random", bodies).validate()
+    # depth-first order, the order of the engine's and MuJoCo's coordinates
+    return Model("random", bodies).validate().in_dfs_order()
 
 
 def random_state(rng, model: Model, vel_scale: float = 1.0):

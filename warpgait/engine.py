@@ -111,7 +111,8 @@ class Engine:
         worlds: number of worlds when a single model is given (copies of it).
 
     State, control and results use MuJoCo's layout for the exported MJCF (see :mod:`warpgait.export.mjcf`):
-    ``qpos`` (W, nq), ``qvel`` (W, nv).
+    ``qpos`` (W, nq), ``qvel`` (W, nv). Bodies are simulated in depth-first order, :attr:`model`; this is the
+    order given whenever parents are listed depth-first (as in the standard model).
     """
 
     def __init__(self, models, options: SimOptions | None = None, device=None, worlds: int | None = None):
@@ -240,7 +241,7 @@ class Engine:
     # ---- state and control ----------------------------------------------------------------------
     def _per_world(self, value, width: int, name: str) -> np.ndarray:
         a = np.asarray(value, dtype=float)
-        if a.ndim == 1:
+        if a.ndim == 1 and a.shape[0] == width:
             a = np.broadcast_to(a, (self.num_worlds, width))
         if a.shape != (self.num_worlds, width):
             raise OptionError(f"{name}: expected shape ({width},) or ({self.num_worlds}, {width}), got {a.shape}")

@@ -1,0 +1,145 @@
+"""Engine behaviour: ground contact and standing, batching, recording, options."""
+
+import numpy as np
+import pytest
+
+from conftest import random_model, random_state
+from warpgait import Engine, OptionError, SimOptions, standard_human, standing_qpos
+from warpgait.recording import Recording
+
+
+def test_standard_model_stands_five_seconds_with_pd_hold():
+    model = standard_human(1.75, 70.0, "male")
+    eng = Engine(model, SimOptions(), device="cpu")
+    eng.reset(standing_qpos(model))
+    eng.set_pd(1000.0, 100.0)
+    rec = eng.simulate(5.0)
+    y = rec.qpos[0, :, 1]
+    assert np.all(np.isfinite(rec.qpos))
+    assert np.abs(y - y[0]).max() < 0.01, f"pelvis height changed by {np.abs(y - y[0]).max() * 100:.2f} cm"
+    # sinks less than 5 mm into the ground; the ground carries the body weight
+    assert rec.contact_depth[0, -1].max() < 0.005
+    assert rec.contact_force[0, -1, :, 1].sum() == pytest.approx(model.total_mass * 9.81, rel=0.01)
+
+
+def test_batched_worlds_equal_single_world_runs_exactly():
+    base = standard_human()
+    rng = np.random.default_rng(0)
+    models = []
+    for _ in range(4):
+        m = base.copy()
+        for b in m.bodies:
+            s = rng.uniform(0.8, 1.2)
+            b.mass *= s
+            b.inertia = b.inertia * s
+        models.append(m)
+    q0 = standing_qpos(base, 0.02)
+    v0 = rng.normal(size=(4, base.nv)) * 0.2
+    batch = Engine(models, SimOptions(), device="cpu")
+    batch.reset(q0, v0)
+    batch.set_pd(800.0, 80.0)
+    rec = batch.simulate(0.5)
+    for w, m in enumerate(models):
+        single = Engine(m, SimOptions(), device="cpu")
+        single.reset(q0, v0[w])
+        single.set_pd(800.0, 80.0)
+        r1 = single.simulate(0.5)
+        np.testing.assert_array_equal(rec.qpos[w], r1.qpos[0])
+        np.testing.assert_array_equal(rec.contact_force[w], r1.contact_force[0])
+    assert not np.array_equal(rec.qpos[0], rec.qpos[1])  # the worlds really differ
+
+
+def test_recording_layout_and_npz_roundtrip(tmp_path):
+    model = standard_human()
+    eng = Engine(model, SimOptions(), device="cpu", worlds=2)
+    eng.reset(standing_qpos(model))
+    eng.set_pd(1000.0, 100.0)
+    rec = eng.simulate(0.5, record_dt=1 / 24)
+    W, F, B, C = 2, 13, len(model.bodies), 8
+    assert rec.qpos.shape == (W, F, model.nq) and rec.qvel.shape == (W, F, model.nv)
+    assert rec.body_pos.shape == (W, F, B, 3) and rec.body_quat.shape == (W, F, B, 4)
+    assert rec.contact_force.shape == (W, F, C, 3) and rec.com_pos.shape == (W, F, 3)
+    np.testing.assert_allclose(rec.time[0], np.arange(F) / 24, atol=1e-9)
+    # body 0 pose is the root's qpos
+    np.testing.assert_allclose(rec.body_pos[:, :, 0], rec.qpos[:, :, :3], atol=1e-12)
+    np.testing.assert_allclose(np.abs(np.sum(rec.body_quat[:, :, 0] * rec.qpos[:, :, 3:7], -1)), 1, atol=1e-9)
+    path = rec.save_npz(tmp_path / "rec.npz")
+    back = Recording.load_npz(path)
+    np.testing.assert_array_equal(back.qpos, rec.qpos)
+    assert back.meta["qpos_names"][:3] == ["pelvis:x", "pelvis:y", "pelvis:z"]
+
+
+def test_com_recording_matches_host_kinematics():
+    from warpgait.kinematics import center_of_mass
+
+    rng = np.random.default_rng(4)
+    model = random_model(rng, 7)
+    q, v = random_state(rng, model)
+    eng = Engine(model, SimOptions(ground=False), device="cpu")
+    eng.reset(q, v)
+    rec = eng.simulate(0.1, record_dt=0.05)
+    for f in range(rec.num_frames):
+        np.testing.assert_allclose(rec.com_pos[0, f], center_of_mass(model, rec.qpos[0, f]), atol=1e-10)
+    # COM velocity is the derivative of the COM position: semi-implicit Euler moves positions with the
+    # end-of-step velocity, so the finite difference over one step equals the velocity at its end
+    eng.reset(q, v)
+    r2 = eng.simulate(0.002, record_dt=1 / 2400)
+    fd = (r2.com_pos[0, 1:] - r2.com_pos[0, :-1]) * 2400
+    np.testing.assert_allclose(fd, r2.com_vel[0, 1:], atol=5e-4)
+
+
+def test_joint_limits_hold_a_hinge():
+    model = standard_human()
+    q = standing_qpos(model, 0.3)
+    eng = Engine(model, SimOptions(ground=False, gravity=(0, 0, 0)), device="cpu")
+    i = model.index("shank_l")
+    vs = model.v_starts()[i]
+    v = np.zeros(model.nv)
+    v[vs] = -5.0  # drive the knee into hyper-extension (lower limit 0)
+    eng.reset(q, v)
+    rec = eng.simulate(1.0, record_dt=0.01)
+    knee = rec.qpos[0, :, model.q_starts()[i]]
+    assert knee.min() > -0.15 and knee[-1] > -0.05
+
+
+def _block(mass=10.0):
+    """A single free body with 4 contact points 5 cm below its COM (a block resting on its corners)."""
+    from warpgait.model import Body, Joint, Model
+
+    corners = np.array([[sx * 0.2, -0.05, sz * 0.2] for sx in (-1, 1) for sz in (-1, 1)])
+    return Model("block", [Body("block", None, Joint("free"), mass, np.zeros(3), np.array([0.2, 0.3, 0.2]),
+                                contact_points=corners)]).validate()
+
+
+@pytest.mark.parametrize("friction", [0.8, 0.2])
+def test_coulomb_friction_on_a_tilted_ground(friction):
+    """Gravity tilted by atan(0.3): a block sticks when μ > 0.3 and otherwise slides with a = g_t − μ·g_n."""
+    g_n, g_t = 9.81, 0.3 * 9.81
+    block = _block()
+    q = block.zero_qpos()
+    q[1] = 0.05 - 10.0 * 9.81 / 4 / 1e5  # resting at its static sink
+    eng = Engine(block, SimOptions(friction=friction, gravity=(0.0, -g_n, g_t)), device="cpu")
+    eng.reset(q)
+    rec = eng.simulate(1.0, record_dt=0.05)
+    z = rec.qpos[0, :, 2]
+    if friction > 0.3:
+        assert abs(z[-1] - z[0]) < 1e-3, f"block crept {abs(z[-1] - z[0]) * 1000:.2f} mm"
+    else:
+        # fit z = z0 + a t²/2 over the last half (after the stick spring has let go)
+        t = rec.time[0]
+        a = np.polyfit(t[10:], z[10:], 2)[0] * 2
+        assert a == pytest.approx(g_t - friction * g_n, rel=0.03)
+
+
+def test_bad_options_are_rejected():
+    model = standard_human()
+    with pytest.raises(OptionError, match="dt"):
+        Engine(model, SimOptions(dt=-1.0), device="cpu")
+    eng = Engine(model, SimOptions(), device="cpu")
+    with pytest.raises(OptionError, match="record-dt"):
+        eng.simulate(1.0, record_dt=1 / 2400 * 2.5)
+    with pytest.raises(OptionError, match="qpos"):
+        eng.reset(np.zeros(model.nq + 1))
+    other = standard_human(1.6, 60.0)
+    with pytest.raises(OptionError, match="skeleton"):
+        Engine([model, other], device="cpu")
