@@ -19,9 +19,10 @@ import numpy as np
 
 
 def _warpgait_rate(model, q0, n_worlds, steps, device, kp, kd):
-    import warp as wp
-
+    from .device import init_warp
     from .engine import Engine, SimOptions
+
+    wp = init_warp()
 
     eng = Engine(model, SimOptions(), device=device, worlds=n_worlds)
     eng.reset(q0)

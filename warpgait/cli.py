@@ -171,15 +171,20 @@ def cmd_simulate(args) -> int:
     opts = SimOptions(dt=args.dt, gravity=tuple(gravity), ground=not args.no_ground, friction=args.friction,
                       integrator=args.integrator)
     qpos, qvel = _initial_state(args, model)
-    engine = Engine(model, opts, device=args.device)
-    engine.reset(qpos, qvel)
     pd = None
     if args.pd_hold is not None:
         kp, kd = _floats(args.pd_hold, 2, "--pd-hold")
         if kp < 0 or kd < 0:
             raise OptionError(f"--pd-hold: gains must be >= 0, got {args.pd_hold!r}")
-        engine.set_pd(kp, kd)
         pd = {"kp": kp, "kd": kd}
+    opts.validate()
+    ratio = args.record_dt / args.dt
+    if args.record_dt <= 0 or abs(ratio - round(ratio)) > 1e-6 * max(ratio, 1.0) or round(ratio) < 1:
+        raise OptionError(f"--record-dt: {args.record_dt} s is not a positive multiple of --dt = {args.dt} s")
+    engine = Engine(model, opts, device=args.device)
+    engine.reset(qpos, qvel)
+    if pd is not None:
+        engine.set_pd(pd["kp"], pd["kd"])
     run = new_run_folder("simulate", args.out)
     t_sim = time.perf_counter()
     rec = engine.simulate(args.seconds, args.record_dt)

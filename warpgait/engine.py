@@ -14,6 +14,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import warp as wp
 
+from .device import init_warp
 from .errors import OptionError
 from .kernels import step as step_kernels
 from .kernels import types as T
@@ -123,8 +124,11 @@ class Engine:
         self.batch = Batch(list(models))
         self.model = self.batch.skeleton
         self.options = (options or SimOptions()).validate()
-        wp.init()
-        self.device = wp.get_device(device)
+        init_warp()
+        try:
+            self.device = wp.get_device(device)
+        except (RuntimeError, ValueError) as e:
+            raise OptionError(f"--device: {e}") from None
         self.num_worlds = len(self.batch.models)
         self.nq, self.nv = self.model.nq, self.model.nv
         self.num_bodies = len(self.model.bodies)

@@ -60,7 +60,11 @@ def standard_human(height: float = 1.75, mass: float = 70.0, sex: str = "male", 
     T = table(sex)
     s = height / REFERENCE[sex][0]
     L = {k: seg.length(s) for k, seg in T.items()}
-    m = {k: seg.mass_pct * 0.01 * mass for k, seg in T.items()}
+    # de Leva's percentages sum to 100 % (male) and 99.99 % (female): normalize so the model weighs `mass`
+    used = ("lower_trunk", "middle_trunk", "upper_trunk", "head2") + ("upper_arm", "forearm", "hand", "thigh",
+                                                                     "shank2", "foot") * 2
+    total_pct = sum(T[k].mass_pct for k in used)
+    m = {k: seg.mass_pct / total_pct * mass for k, seg in T.items()}
 
     ankle_h = 0.039 * height
     hip_y = ankle_h + L["shank2"] + L["thigh"]

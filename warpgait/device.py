@@ -1,0 +1,46 @@
+"""Warp initialization for warpgait: quiet by default (set ``WARPGAIT_VERBOSE=1`` for Warp's banner).
+
+On machines without an NVIDIA driver (CI, laptops) Warp's native layer prints a CUDA-driver warning to
+stderr at init; that single expected line is dropped so command-line errors stay one line. Anything else
+Warp prints at init is passed through.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+
+_EXPECTED = "Could not find or load the NVIDIA CUDA driver"
+_done = False
+
+
+def init_warp():
+    """Initialize Warp once; returns the ``warp`` module."""
+    global _done
+    import warp as wp
+
+    if _done:
+        return wp
+    verbose = bool(os.environ.get("WARPGAIT_VERBOSE"))
+    if not verbose:
+        wp.config.log_level = wp.LOG_WARNING
+    if verbose:
+        wp.init()
+    else:
+        sys.stderr.flush()
+        saved = os.dup(2)
+        with tempfile.TemporaryFile(mode="w+b") as tmp:
+            os.dup2(tmp.fileno(), 2)
+            try:
+                wp.init()
+            finally:
+                os.dup2(saved, 2)
+                os.close(saved)
+            tmp.seek(0)
+            text = tmp.read().decode("utf-8", "replace")
+        kept = [line for line in text.splitlines() if line.strip() and _EXPECTED not in line]
+        if kept:
+            print("\n".join(kept), file=sys.stderr)
+    _done = True
+    return wp
