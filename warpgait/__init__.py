@@ -8,9 +8,18 @@ works without initializing Warp):
 * Export: :func:`export_mjcf`, :func:`export_model_usd`, :func:`export_motion_usd`
 """
 
-from .errors import ModelError, OptionError, WarpgaitError
-from .model import Body, Joint, Model, Shape
-from .standard import standard_human, standing_qpos
+import os as _os
+
+# In a source checkout used without installation (PYTHONPATH=repo), let ``warpgait.kernels`` and
+# ``warpgait.capture`` resolve to the top-level kernels/ and capture/ folders, as the installed package-dir
+# mapping of pyproject.toml does.
+_root = _os.path.dirname(_os.path.dirname(_os.path.abspath(__file__)))
+if _os.path.isfile(_os.path.join(_root, "kernels", "__init__.py")) and _root not in __path__:
+    __path__.append(_root)
+
+from .errors import ModelError, OptionError, WarpgaitError  # noqa: E402
+from .model import Body, Joint, Model, Shape  # noqa: E402
+from .standard import standard_human, standing_qpos  # noqa: E402
 
 __version__ = "0.1.0"
 
