@@ -15,7 +15,7 @@ import warp as wp
 from .spatial import (ONE, ZERO, ang, axis_angle_mat, cross_force, cross_motion, force_at, lin, mat63_col,
                       mat63_cols, motion_axis, quat_conj, quat_integrate, quat_mul, quat_to_mat, quat_to_rotvec,
                       solve_spd66, spatial_inertia, sv)
-from .types import (JOINT_BALL, JOINT_FREE, JOINT_HINGE, ControlArrays, ModelArrays, Options, RK4Arrays,
+from .types import (JOINT_BALL, JOINT_FREE, JOINT_HINGE, ControlArrays, ModelArrays, Options,
                     Scratch, StateArrays, mat33, mat63, real, vec3, vec4, vec6)
 
 
@@ -119,7 +119,7 @@ def limit_force(excess: real, rate: real, stiffness: real, damping: real) -> rea
 @wp.func
 def joint_forces(w: int, m: ModelArrays, opt: Options, st: StateArrays, ctl: ControlArrays, scr: Scratch,
                  h: real):
-    """scr.tau = feed-forward + joint-space PD + viscous damping + joint-limit penalties (MuJoCo layout).
+    """scr.tau = feed-forward + controller torques (scr.tau_ctrl) + joint-space PD + viscous damping + joint-limit penalties (MuJoCo layout).
 
     With ``h`` = dt the spring-dampers are integrated implicitly per DOF: τ(q + h·q̇', q̇') linearized gives
     the extra joint-space inertia ``h·kd + h²·kp`` (scr.arm), added to the ABA's D like rotor armature. This
@@ -131,7 +131,7 @@ def joint_forces(w: int, m: ModelArrays, opt: Options, st: StateArrays, ctl: Con
         vs = m.v_start[i]
         if jt == JOINT_FREE:
             for k in range(6):
-                scr.tau[w, vs + k] = ctl.tau_ff[w, vs + k]
+                scr.tau[w, vs + k] = ctl.tau_ff[w, vs + k] + scr.tau_ctrl[w, vs + k]
                 scr.arm[w, vs + k] = ZERO
         elif jt == JOINT_BALL:
             q = read_quat(st.qpos, w, qs)
@@ -140,7 +140,8 @@ def joint_forces(w: int, m: ModelArrays, opt: Options, st: StateArrays, ctl: Con
             tau = vec3()
             for k in range(3):
                 d = vs + k
-                tau[k] = ctl.tau_ff[w, d] + ctl.kp[w, d] * err[k] - (ctl.kd[w, d] + m.dof_damping[d]) * omega[k]
+                tau[k] = ctl.tau_ff[w, d] + scr.tau_ctrl[w, d] + ctl.kp[w, d] * err[k] \
+                    - (ctl.kd[w, d] + m.dof_damping[d]) * omega[k]
             cone = m.joint_cone[i]
             if cone >= ZERO:
                 rv = quat_to_rotvec(q)
@@ -151,15 +152,17 @@ def joint_forces(w: int, m: ModelArrays, opt: Options, st: StateArrays, ctl: Con
             for k in range(3):
                 d = vs + k
                 scr.tau[w, d] = tau[k]
-                scr.arm[w, d] = h * (ctl.kd[w, d] + m.dof_damping[d]) + h * h * ctl.kp[w, d]
+                scr.arm[w, d] = h * (ctl.kd[w, d] + scr.ctrl_kd[w, d] + m.dof_damping[d]) \
+                    + h * h * (ctl.kp[w, d] + scr.ctrl_kp[w, d])
         else:
             nd = joint_ndof(jt)
             for k in range(nd):
                 d = vs + k
                 qk = st.qpos[w, qs + k]
                 qdk = st.qvel[w, d]
-                t = ctl.tau_ff[w, d] + ctl.kp[w, d] * (ctl.qpos_target[w, qs + k] - qk) - (ctl.kd[w, d] + m.dof_damping[d]) * qdk
-                arm = h * (ctl.kd[w, d] + m.dof_damping[d]) + h * h * ctl.kp[w, d]
+                t = ctl.tau_ff[w, d] + scr.tau_ctrl[w, d] + ctl.kp[w, d] * (ctl.qpos_target[w, qs + k] - qk) \
+                    - (ctl.kd[w, d] + m.dof_damping[d]) * qdk
+                arm = h * (ctl.kd[w, d] + scr.ctrl_kd[w, d] + m.dof_damping[d]) + h * h * (ctl.kp[w, d] + scr.ctrl_kp[w, d])
                 lo = m.dof_lower[d]
                 hi = m.dof_upper[d]
                 if qk < lo:
@@ -283,16 +286,6 @@ def articulated_body_algorithm(w: int, m: ModelArrays, st: StateArrays, scr: Scr
 
 
 @wp.func
-def evaluate(w: int, m: ModelArrays, opt: Options, st: StateArrays, ctl: ControlArrays, scr: Scratch,
-             update_contacts: int, h: real):
-    """Full forward dynamics of one world at its current state (``h``: implicit spring-damper step, 0 = explicit)."""
-    kinematics(w, m, st, scr)
-    joint_forces(w, m, opt, st, ctl, scr, h)
-    body_forces(w, m, opt, st, ctl, scr, update_contacts)
-    articulated_body_algorithm(w, m, st, scr)
-
-
-@wp.func
 def integrate_positions(w: int, m: ModelArrays, q_src: wp.array2d(dtype=real), vel: wp.array2d(dtype=real),
                         h: real, q_dst: wp.array2d(dtype=real)):
     """q_dst = q_src ⊕ h·vel: translations and angles add, quaternions advance by q ⊗ exp(ω·h) (MuJoCo's
@@ -315,77 +308,3 @@ def integrate_positions(w: int, m: ModelArrays, q_src: wp.array2d(dtype=real), v
         else:
             for k in range(joint_ndof(jt)):
                 q_dst[w, qs + k] = q_src[w, qs + k] + vel[w, vs + k] * h
-
-
-@wp.func
-def euler_step(w: int, m: ModelArrays, opt: Options, st: StateArrays, ctl: ControlArrays, scr: Scratch):
-    """Semi-implicit (symplectic) Euler, MuJoCo's ``Euler``: qvel += qacc·dt, then positions with the new
-    qvel. Joint spring-dampers (PD, damping, limits) are implicit per DOF (see :func:`joint_forces`)."""
-    evaluate(w, m, opt, st, ctl, scr, 1, opt.dt)
-    dt = opt.dt
-    nv = st.qvel.shape[1]
-    for j in range(nv):
-        st.qvel[w, j] = st.qvel[w, j] + scr.qacc[w, j] * dt
-    integrate_positions(w, m, st.qpos, st.qvel, dt, st.qpos)
-    st.time[w] = st.time[w] + dt
-
-
-@wp.func
-def rk4_step(w: int, m: ModelArrays, opt: Options, st: StateArrays, ctl: ControlArrays, scr: Scratch,
-             rk: RK4Arrays):
-    """Classical 4th-order Runge-Kutta, as MuJoCo's ``RK4`` (velocities weighted, positions advanced once
-    from the start by the weighted velocity). Explicit throughout; contact anchors advance in stage 1."""
-    dt = opt.dt
-    nq = st.qpos.shape[1]
-    nv = st.qvel.shape[1]
-    for j in range(nq):
-        rk.q0[w, j] = st.qpos[w, j]
-    for j in range(nv):
-        rk.v0[w, j] = st.qvel[w, j]
-        rk.vsum[w, j] = ZERO
-        rk.asum[w, j] = ZERO
-    for stage in range(4):
-        update = 0
-        if stage == 0:
-            update = 1
-        evaluate(w, m, opt, st, ctl, scr, update, ZERO)
-        b = real(1.0) / real(6.0)
-        c_next = real(0.5)
-        if stage == 1 or stage == 2:
-            b = real(1.0) / real(3.0)
-        if stage == 2:
-            c_next = ONE
-        for j in range(nv):
-            rk.vsum[w, j] = rk.vsum[w, j] + b * st.qvel[w, j]
-            rk.asum[w, j] = rk.asum[w, j] + b * scr.qacc[w, j]
-        if stage < 3:
-            integrate_positions(w, m, rk.q0, st.qvel, c_next * dt, st.qpos)
-            for j in range(nv):
-                st.qvel[w, j] = rk.v0[w, j] + c_next * dt * scr.qacc[w, j]
-    for j in range(nv):
-        st.qvel[w, j] = rk.v0[w, j] + dt * rk.asum[w, j]
-    integrate_positions(w, m, rk.q0, rk.vsum, dt, st.qpos)
-    st.time[w] = st.time[w] + dt
-
-
-@wp.func
-def rot_to_quat(R: mat33) -> vec4:
-    """w-x-y-z quaternion (w ≥ 0) of a rotation matrix (Shepperd's method)."""
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
-    q = vec4()
-    if tr > ZERO:
-        s = wp.sqrt(tr + ONE) * real(2.0)
-        q = vec4(real(0.25) * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s)
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = wp.sqrt(ONE + R[0, 0] - R[1, 1] - R[2, 2]) * real(2.0)
-        q = vec4((R[2, 1] - R[1, 2]) / s, real(0.25) * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s)
-    elif R[1, 1] > R[2, 2]:
-        s = wp.sqrt(ONE + R[1, 1] - R[0, 0] - R[2, 2]) * real(2.0)
-        q = vec4((R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, real(0.25) * s, (R[1, 2] + R[2, 1]) / s)
-    else:
-        s = wp.sqrt(ONE + R[2, 2] - R[0, 0] - R[1, 1]) * real(2.0)
-        q = vec4((R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, real(0.25) * s)
-    q = q / wp.length(q)
-    if q[0] < ZERO:
-        q = -q
-    return q

@@ -192,3 +192,26 @@ def axis_angle_mat(axis: vec3, angle: real) -> mat33:
     """Rotation matrix about a unit ``axis`` by ``angle`` [rad] (Rodrigues)."""
     K = skew(axis)
     return wp.identity(3, dtype=real) + wp.sin(angle) * K + (ONE - wp.cos(angle)) * (K * K)
+
+
+@wp.func
+def rot_to_quat(R: mat33) -> vec4:
+    """w-x-y-z quaternion (w ≥ 0) of a rotation matrix (Shepperd's method)."""
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    q = vec4()
+    if tr > ZERO:
+        s = wp.sqrt(tr + ONE) * TWO
+        q = vec4(wp.float64(0.25) * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s)
+    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
+        s = wp.sqrt(ONE + R[0, 0] - R[1, 1] - R[2, 2]) * TWO
+        q = vec4((R[2, 1] - R[1, 2]) / s, wp.float64(0.25) * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s)
+    elif R[1, 1] > R[2, 2]:
+        s = wp.sqrt(ONE + R[1, 1] - R[0, 0] - R[2, 2]) * TWO
+        q = vec4((R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, wp.float64(0.25) * s, (R[1, 2] + R[2, 1]) / s)
+    else:
+        s = wp.sqrt(ONE + R[2, 2] - R[0, 0] - R[1, 1]) * TWO
+        q = vec4((R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, wp.float64(0.25) * s)
+    q = q / wp.length(q)
+    if q[0] < ZERO:
+        q = -q
+    return q

@@ -22,6 +22,13 @@ JOINT_BALL = wp.constant(1)
 JOINT_HINGE = wp.constant(2)
 JOINT_UNIVERSAL = wp.constant(3)
 
+TERM_NONE = wp.constant(0)
+TERM_FALL = wp.constant(1)
+TERM_BODY_CONTACT = wp.constant(2)
+TERM_HEADING = wp.constant(3)
+TERM_LEG_CROSSING = wp.constant(4)
+TERM_NONFINITE = wp.constant(5)
+
 INTEGRATOR_EULER = wp.constant(0)
 INTEGRATOR_RK4 = wp.constant(1)
 
@@ -107,6 +114,9 @@ class Scratch:
     u: wp.array2d(dtype=vec3)  # (W, B)
     a: wp.array2d(dtype=vec6)  # (W, B) spatial acceleration
     tau: wp.array2d(dtype=real)  # (W, nv) total generalized force of the last evaluation
+    tau_ctrl: wp.array2d(dtype=real)  # (W, nv) controller torques of the last evaluation
+    ctrl_kp: wp.array2d(dtype=real)  # (W, nv) controller PD stiffness per DOF (for implicit integration)
+    ctrl_kd: wp.array2d(dtype=real)  # (W, nv) controller PD damping per DOF
     arm: wp.array2d(dtype=real)  # (W, nv) implicit spring-damper inertia h·kd + h²·kp [kg·m²]
     qacc: wp.array2d(dtype=real)  # (W, nv) generalized acceleration (MuJoCo layout)
     contact_force: wp.array2d(dtype=vec3)  # (W, C) ground force on each contact point [N], world
@@ -121,3 +131,73 @@ class RK4Arrays:
     v0: wp.array2d(dtype=real)  # (W, nv)
     vsum: wp.array2d(dtype=real)  # (W, nv) weighted stage velocities
     asum: wp.array2d(dtype=real)  # (W, nv) weighted stage accelerations
+
+
+@wp.struct
+class ControllerArrays:
+    """A SIMBICON controller compiled for a batch: structure shared by all worlds, parameters per world.
+
+    S states, T trajectories, K components, N knots, P ground probes (points of non-foot shapes)."""
+
+    enabled: wp.int32  # 0: no controller (the arrays below may be empty)
+    state_stance: wp.array(dtype=wp.int32)  # (S,) 0 left, 1 right, 2 reverse, 3 same (applied on entry)
+    state_transition: wp.array(dtype=wp.int32)  # (S,) 0 foot contact, 1 time
+    state_next: wp.array(dtype=wp.int32)  # (S,)
+    state_min_phase: wp.array(dtype=real)  # (S,)
+    state_min_force: wp.array(dtype=real)  # (S,) [N]
+    state_traj_start: wp.array(dtype=wp.int32)  # (S,)
+    state_traj_count: wp.array(dtype=wp.int32)  # (S,)
+    traj_body_left: wp.array(dtype=wp.int32)  # (T,) joint (body index) in left stance; 0 = the root target
+    traj_body_right: wp.array(dtype=wp.int32)  # (T,) in right stance
+    traj_frame: wp.array(dtype=wp.int32)  # (T,) 0 parent, 1 character (heading)
+    traj_comp_start: wp.array(dtype=wp.int32)  # (T,)
+    traj_comp_count: wp.array(dtype=wp.int32)  # (T,)
+    comp_axis: wp.array(dtype=vec3)  # (K,) unit rotation axis
+    comp_reverse: wp.array(dtype=wp.int32)  # (K,) 0 never, 1 on left stance, 2 on right stance
+    comp_knot_start: wp.array(dtype=wp.int32)  # (K,)
+    comp_knot_count: wp.array(dtype=wp.int32)  # (K,)
+    comp_has_feedback: wp.array(dtype=wp.int32)  # (K,)
+    comp_fb_axis: wp.array(dtype=vec3)  # (K,) projection axis (heading frame)
+    comp_fb_limits: wp.array(dtype=wp.vec4d)  # (K,) d_min, d_max, v_min, v_max
+    knot_phase: wp.array(dtype=real)  # (N,)
+    joint_max_torque: wp.array(dtype=real)  # (B,) [N·m], per child-frame axis
+    joint_torque_scale: wp.array(dtype=vec3)  # (B,) child-frame axis scales
+    probe_body: wp.array(dtype=wp.int32)  # (P,)
+    probe_pos: wp.array(dtype=vec3)  # (P,) body frame [m]
+    probe_radius: wp.array(dtype=real)  # (P,) [m]
+    hip_left: wp.int32
+    hip_right: wp.int32
+    foot_left: wp.int32
+    foot_right: wp.int32
+    fade_start: real  # [m] pelvis height
+    fade_end: real
+    fall_fraction: real  # COM height fraction
+    body_contact: wp.int32
+    max_heading_dev: real  # [rad], < 0: off
+    leg_crossing: wp.int32
+    # per world
+    state_duration: wp.array2d(dtype=real)  # (W, S) [s]
+    knot_value: wp.array2d(dtype=real)  # (W, N) [rad]
+    comp_offset: wp.array2d(dtype=real)  # (W, K) [rad]
+    comp_scale: wp.array2d(dtype=real)  # (W, K)
+    comp_cd: wp.array2d(dtype=real)  # (W, K) [rad/m]
+    comp_cv: wp.array2d(dtype=real)  # (W, K) [rad·s/m]
+    kp: wp.array2d(dtype=real)  # (W, B) [N·m/rad]; body 0 = the pelvis (root) gains
+    kd: wp.array2d(dtype=real)  # (W, B) [N·m·s/rad]
+    desired_heading: wp.array(dtype=real)  # (W,) [rad]
+
+
+@wp.struct
+class ControllerState:
+    """Per-world controller state and work arrays."""
+
+    fsm_state: wp.array(dtype=wp.int32)  # (W,)
+    stance: wp.array(dtype=wp.int32)  # (W,) 0 left, 1 right
+    phase: wp.array(dtype=real)  # (W,)
+    steps: wp.array(dtype=wp.int32)  # (W,) transitions so far
+    terminated: wp.array(dtype=wp.int32)  # (W,) 0 running, else the reason code (TERM_*)
+    term_time: wp.array(dtype=real)  # (W,) [s]
+    com0_y: wp.array(dtype=real)  # (W,) initial COM height [m]
+    com: wp.array(dtype=vec3)  # (W,) COM of the last evaluation [m]
+    target: wp.array2d(dtype=vec4)  # (W, B) desired joint rotation (joint frame; root: world)
+    tau_world: wp.array2d(dtype=vec3)  # (W, B) work: joint torques in world axes

@@ -110,13 +110,16 @@ class Engine:
         options: :class:`SimOptions`.
         device: Warp device (``"cpu"``, ``"cuda:0"``, ``None`` = Warp's default).
         worlds: number of worlds when a single model is given (copies of it).
+        controller: a :class:`~warpgait.controller.Controller` for every world, or one per world (same structure,
+            own parameters); ``None`` = joint-space PD / feed-forward only.
 
     State, control and results use MuJoCo's layout for the exported MJCF (see :mod:`warpgait.export.mjcf`):
     ``qpos`` (W, nq), ``qvel`` (W, nv). Bodies are simulated in depth-first order, :attr:`model`; this is the
     order given whenever parents are listed depth-first (as in the standard model).
     """
 
-    def __init__(self, models, options: SimOptions | None = None, device=None, worlds: int | None = None):
+    def __init__(self, models, options: SimOptions | None = None, device=None, worlds: int | None = None,
+                 controller=None):
         if isinstance(models, Model):
             models = [models] * (worlds or 1)
         elif worlds is not None and worlds != len(models):
@@ -135,6 +138,17 @@ class Engine:
         self.num_contacts = sum(len(b.contact_points) for b in self.model.bodies)
         self._build_model_arrays()
         self._build_state_arrays()
+        from . import simbicon
+
+        if controller is None:
+            self.controllers = None
+            self.controller_arrays, self.controller_state = simbicon.disabled_controller(
+                self.device, self.num_worlds, self.num_bodies)
+        else:
+            self.controllers = [controller] * self.num_worlds if not isinstance(controller, (list, tuple)) \
+                else list(controller)
+            self.controller_arrays, self.controller_state, self._start_state, self._start_stance = \
+                simbicon.compile_controller(self.controllers, self.model, self.device, self.num_worlds)
         self.reset()
 
     # ---- construction ---------------------------------------------------------------------------
@@ -230,6 +244,9 @@ class Engine:
                             ("a", T.vec6)):
             setattr(scr, name, wp.zeros((W, B), dtype=dtype, device=dev))
         scr.tau = wp.zeros((W, nv), dtype=T.real, device=dev)
+        scr.tau_ctrl = wp.zeros((W, nv), dtype=T.real, device=dev)
+        scr.ctrl_kp = wp.zeros((W, nv), dtype=T.real, device=dev)
+        scr.ctrl_kd = wp.zeros((W, nv), dtype=T.real, device=dev)
         scr.arm = wp.zeros((W, nv), dtype=T.real, device=dev)
         scr.qacc = wp.zeros((W, nv), dtype=T.real, device=dev)
         scr.contact_force = wp.zeros((W, C), dtype=T.vec3, device=dev)
@@ -264,6 +281,44 @@ class Engine:
         self.state.time.zero_()
         self.state.contact_active.zero_()
         self.state.contact_anchor.zero_()
+        if self.controllers is not None:
+            cs = self.controller_state
+            cs.fsm_state.assign(self._start_state)
+            cs.stance.assign(self._start_stance)
+            cs.phase.zero_()
+            cs.steps.zero_()
+            cs.terminated.zero_()
+            cs.term_time.zero_()
+            wp.launch(step_kernels.controller_init_kernel, dim=self.num_worlds,
+                      inputs=[self.model_arrays, self.state, self.scratch, cs], device=self.device)
+
+    def set_controller_state(self, fsm_state=None, stance=None, phase=None) -> None:
+        """Override the controller's FSM state index, stance ('left'/'right' or 0/1) and phase per world."""
+        cs = self.controller_state
+        if self.controllers is None:
+            raise OptionError("this engine has no controller")
+        W = self.num_worlds
+        if fsm_state is not None:
+            cs.fsm_state.assign(np.broadcast_to(np.asarray(fsm_state, np.int32), (W,)).copy())
+        if stance is not None:
+            code = {"left": 0, "right": 1}
+            st = [code.get(x, x) for x in np.atleast_1d(stance)] if not np.isscalar(stance) else [code.get(stance, stance)]
+            cs.stance.assign(np.broadcast_to(np.asarray(st, np.int32), (W,)).copy())
+        if phase is not None:
+            cs.phase.assign(np.broadcast_to(np.asarray(phase, float), (W,)).copy())
+
+    def controller_status(self) -> dict:
+        """Per-world controller status: termination reason (None while running) and time, steps, stance, phase."""
+        from .simbicon import TERMINATION_REASONS
+
+        if self.controllers is None:
+            return {}
+        cs = self.controller_state
+        term = cs.terminated.numpy()
+        return {"terminated": [TERMINATION_REASONS[int(r)] for r in term],
+                "termination_time": [float(t) if r else None for r, t in zip(term, cs.term_time.numpy())],
+                "steps": cs.steps.numpy().tolist(), "stance": cs.stance.numpy().tolist(),
+                "phase": cs.phase.numpy().tolist(), "fsm_state": cs.fsm_state.numpy().tolist()}
 
     def set_pd(self, kp, kd, qpos_target=None) -> None:
         """Joint-space PD on every non-root DOF: kp [N·m/rad], kd [N·m·s/rad] (scalars, (nv,) or (W, nv));
@@ -306,19 +361,26 @@ class Engine:
     def _args(self):
         return [self.model_arrays, self.options_struct, self.state, self.control, self.scratch]
 
+    def _ctrl_args(self):
+        return [self.controller_arrays, self.controller_state]
+
     def forward(self) -> np.ndarray:
         """Generalized accelerations (W, nv) at the current state (MuJoCo's qacc layout); no stepping."""
-        wp.launch(step_kernels.forward_kernel, dim=self.num_worlds, inputs=self._args(), device=self.device)
+        wp.launch(step_kernels.forward_kernel, dim=self.num_worlds, inputs=self._args() + self._ctrl_args(),
+                  device=self.device)
         return self.scratch.qacc.numpy()
 
     def step(self, n: int = 1) -> None:
         """Advance every world by ``n`` steps of ``options.dt`` (one kernel launch)."""
         if n > 0:
-            wp.launch(step_kernels.step_kernel, dim=self.num_worlds, inputs=self._args() + [self.rk4, int(n)],
-                      device=self.device)
+            wp.launch(step_kernels.step_kernel, dim=self.num_worlds,
+                      inputs=self._args() + [self.rk4] + self._ctrl_args() + [int(n)], device=self.device)
 
-    def simulate(self, seconds: float, record_dt: float = 1.0 / 24.0) -> Recording:
-        """Advance for ``seconds`` and record every ``record_dt`` (a multiple of dt), frames at t = 0, record_dt, …"""
+    def simulate(self, seconds: float, record_dt: float = 1.0 / 24.0, pushes=()) -> Recording:
+        """Advance for ``seconds`` and record every ``record_dt`` (a multiple of dt), frames at t = 0, record_dt, ….
+
+        ``pushes``: :class:`Push` list — world-frame forces at a body's COM over [start, start + duration),
+        applied to every world (their start and end are rounded to whole steps)."""
         dt = self.options.dt
         ratio = record_dt / dt
         if record_dt <= 0 or abs(ratio - round(ratio)) > 1e-6 * max(ratio, 1.0) or round(ratio) < 1:
@@ -327,13 +389,29 @@ class Engine:
             raise OptionError(f"--seconds: must be >= 0, got {seconds}")
         sub = int(round(ratio))
         frames = int(math.floor(seconds / record_dt + 1e-9)) + 1
+        schedule = _PushSchedule(pushes, self.model, dt, self.num_worlds)
+        base_force = self.control.body_force.numpy()
         rec = self._alloc_record(frames)
+        step_index = 0
         for f in range(frames):
             if f:
-                self.step(sub)
-            wp.launch(step_kernels.record_kernel, dim=self.num_worlds, inputs=self._args() + [rec, f],
-                      device=self.device)
-        return Recording.from_device(rec, self.model, record_dt=record_dt, dt=dt)
+                end = step_index + sub
+                while step_index < end:
+                    nxt = min(end, schedule.next_change(step_index))
+                    force = schedule.force_at(step_index)
+                    if force is not None:
+                        self.control.body_force.assign(base_force + force)
+                    self.step(nxt - step_index)
+                    step_index = nxt
+            wp.launch(step_kernels.record_kernel, dim=self.num_worlds,
+                      inputs=self._args() + self._ctrl_args() + [rec, f], device=self.device)
+        if pushes:
+            self.control.body_force.assign(base_force)
+        out = Recording.from_device(rec, self.model, record_dt=record_dt, dt=dt)
+        if self.controllers is not None:
+            out.meta["controller"] = self.controllers[0].name
+            out.meta["status"] = self.controller_status()
+        return out
 
     def _alloc_record(self, frames: int):
         W, F, B, C, dev = self.num_worlds, frames, self.num_bodies, self.num_contacts, self.device
@@ -349,7 +427,68 @@ class Engine:
         rec.contact_pos = wp.zeros((W, F, C), dtype=T.vec3, device=dev)
         rec.contact_force = wp.zeros((W, F, C), dtype=T.vec3, device=dev)
         rec.contact_depth = wp.zeros((W, F, C), dtype=T.real, device=dev)
+        Wc, Fc, Bc = (W, F, B) if self.controllers is not None else (0, 0, 0)
+        rec.stance = wp.zeros((Wc, Fc), dtype=wp.int32, device=dev)
+        rec.fsm_state = wp.zeros((Wc, Fc), dtype=wp.int32, device=dev)
+        rec.phase = wp.zeros((Wc, Fc), dtype=T.real, device=dev)
+        rec.target = wp.zeros((Wc, Fc, Bc), dtype=T.vec4, device=dev)
+        rec.terminated = wp.zeros((Wc, Fc), dtype=wp.int32, device=dev)
         return rec
+
+
+@dataclass
+class Push:
+    """An external force [N] (world frame) at the COM of ``body`` from ``start`` for ``duration`` seconds."""
+
+    start: float
+    body: str
+    force: tuple
+    duration: float
+
+    @staticmethod
+    def parse(text: str) -> "Push":
+        """``T,BODY,FX,FY,FZ,DURATION`` (the CLI's ``--push``)."""
+        parts = text.split(",")
+        if len(parts) != 6:
+            raise OptionError(f"--push: expected T,BODY,FX,FY,FZ,DURATION, got {text!r}")
+        try:
+            t, fx, fy, fz, dur = (float(parts[i]) for i in (0, 2, 3, 4, 5))
+        except ValueError:
+            raise OptionError(f"--push: non-numeric value in {text!r}") from None
+        if not (t >= 0 and dur > 0 and all(math.isfinite(x) for x in (t, fx, fy, fz, dur))):
+            raise OptionError(f"--push: need T >= 0, DURATION > 0 and finite forces, got {text!r}")
+        return Push(t, parts[1].strip(), (fx, fy, fz), dur)
+
+
+class _PushSchedule:
+    """Step indices where the total push force changes, and the force between them."""
+
+    def __init__(self, pushes, model, dt, num_worlds):
+        self.items = []
+        for p in pushes:
+            i = model.index(p.body) if p.body in model.body_names else None
+            if i is None:
+                raise OptionError(f"--push: unknown body {p.body!r} (bodies: {', '.join(model.body_names)})")
+            a = int(round(p.start / dt))
+            b = max(a + 1, int(round((p.start + p.duration) / dt)))
+            self.items.append((a, b, i, np.asarray(p.force, float)))
+        self.changes = sorted({x for a, b, _, _ in self.items for x in (a, b)})
+        self.B, self.W = len(model.bodies), num_worlds
+
+    def next_change(self, step: int) -> int:
+        for c in self.changes:
+            if c > step:
+                return c
+        return 1 << 62
+
+    def force_at(self, step: int):
+        if not self.items:
+            return None
+        f = np.zeros((self.W, self.B, 3))
+        for a, b, i, force in self.items:
+            if a <= step < b:
+                f[:, i] += force
+        return f
 
 
 def _normalize_quaternions(model: Model, qpos: np.ndarray) -> np.ndarray:

@@ -139,6 +139,7 @@ class Joint:
         lower, upper: per-axis limits [rad] for hinge/universal (``-inf``/``inf`` = none).
         cone: ball joint's largest rotation angle [rad] (``inf`` = none).
         damping: viscous joint damping [N·m·s/rad], applied to every DOF of the joint.
+        name: joint name used by controllers (e.g. ``hip_l``); ``None`` = the child body's name.
     """
 
     type: str
@@ -150,6 +151,7 @@ class Joint:
     upper: list = field(default_factory=list)
     cone: float = math.inf
     damping: float = 0.0
+    name: str | None = None
 
     @property
     def nq(self) -> int:
@@ -161,6 +163,8 @@ class Joint:
 
     def to_dict(self) -> dict:
         d = {"type": self.type}
+        if self.name:
+            d["name"] = self.name
         if self.type != "free":
             d.update(pos_parent=self.pos_parent.tolist(), quat_parent=self.quat_parent.tolist(),
                      pos_child=self.pos_child.tolist())
@@ -182,6 +186,10 @@ class Joint:
         if jtype not in JOINT_TYPES:
             raise ModelError(f"{where}.type: unknown joint type {jtype!r} (expected one of {', '.join(JOINT_TYPES)})")
         j = Joint(type=jtype)
+        name = d.get("name")
+        if name is not None and (not isinstance(name, str) or not name):
+            raise ModelError(f"{where}.name: must be a non-empty string")
+        j.name = name
         j.pos_parent = _vec(d.get("pos_parent", [0, 0, 0]), 3, f"{where}.pos_parent")
         j.quat_parent = _unit_quat(d.get("quat_parent", [1, 0, 0, 0]), f"{where}.quat_parent")
         j.pos_child = _vec(d.get("pos_child", [0, 0, 0]), 3, f"{where}.pos_child")
@@ -283,6 +291,18 @@ class Model:
 
     def body(self, name: str) -> Body:
         return self.bodies[self.index(name)]
+
+    @property
+    def joint_names(self) -> list:
+        """Joint name of every body (its ``joint.name``, else the body name)."""
+        return [b.joint.name or b.name for b in self.bodies]
+
+    def joint_index(self, name: str) -> int:
+        """Body index of the joint called ``name``."""
+        names = self.joint_names
+        if name in names:
+            return names.index(name)
+        raise ModelError(f"unknown joint {name!r} (joints: {', '.join(names)})")
 
     @property
     def parent_indices(self) -> np.ndarray:
@@ -401,6 +421,10 @@ class Model:
                     raise ModelError(
                         f"{where}.inertia: {I.tolist()} violates the triangle inequality "
                         f"(I[{k}] > sum of the other two)")
+        jnames = self.joint_names
+        for i, n in enumerate(jnames):
+            if jnames.index(n) != i:
+                raise ModelError(f"bodies[{i}] ({self.bodies[i].name}).joint.name: duplicate joint name {n!r}")
         # cycles: follow parents from each body; more than len(bodies) hops means a cycle
         for i, b in enumerate(self.bodies):
             hops, cur = 0, b

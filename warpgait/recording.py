@@ -20,6 +20,14 @@ contact_pos        (W, F, C, 3)  contact points [m]
 contact_force      (W, F, C, 3)  ground force on each contact point [N]
 contact_depth      (W, F, C)     penetration below y = 0 [m] (> 0 in contact)
 contact_body       (C,)          body index of each contact point
+contact_normal     (3,)          ground normal (0, 1, 0) of every contact
+foot_contact       (W, F, K)     True where a contact body (sorted indices of contact_body: the feet) is loaded
+stance             (W, F)        controller stance, 0 left, 1 right (only with a controller; else shape (0, 0))
+fsm_state, phase   (W, F)        controller state index and phase in [0, 1]
+target             (W, F, B, 4)  desired joint rotations (w, x, y, z) in each joint's frame (body 0: the
+                                 pelvis's desired world orientation)
+terminated         (W, F)        termination reason code so far (0 running, 1 fall, 2 body contact,
+                                 3 heading, 4 leg crossing, 5 non-finite)
 meta               ()            JSON: body_names, qpos_names, qvel_names, dt, record_dt, model name
 =================  ============  =================================================================
 """
@@ -35,7 +43,7 @@ import numpy as np
 from .errors import WarpgaitError
 
 ARRAYS = ("time", "qpos", "qvel", "tau", "body_pos", "body_quat", "com_pos", "com_vel", "contact_pos",
-          "contact_force", "contact_depth")
+          "contact_force", "contact_depth", "stance", "fsm_state", "phase", "target", "terminated")
 
 
 def coordinate_names(model) -> tuple:
@@ -70,6 +78,11 @@ class Recording:
     contact_pos: np.ndarray
     contact_force: np.ndarray
     contact_depth: np.ndarray
+    stance: np.ndarray
+    fsm_state: np.ndarray
+    phase: np.ndarray
+    target: np.ndarray
+    terminated: np.ndarray
     contact_body: np.ndarray
     meta: dict = field(default_factory=dict)
 
@@ -105,9 +118,17 @@ class Recording:
         return Recording(**{n: getattr(self, n)[w:w + 1] for n in ARRAYS}, contact_body=self.contact_body,
                          meta=dict(self.meta))
 
+    @property
+    def foot_contact(self) -> np.ndarray:
+        """(W, F, K) True where any contact point of the k-th contact body (sorted: the feet) carries load."""
+        bodies = np.unique(self.contact_body)
+        fy = self.contact_force[..., 1]
+        return np.stack([(fy[..., self.contact_body == b] > 0).any(-1) for b in bodies], axis=-1)
+
     def save_npz(self, path) -> Path:
         from .runfolder import atomic_save_npz
         return atomic_save_npz(path, **{n: getattr(self, n) for n in ARRAYS}, contact_body=self.contact_body,
+                               contact_normal=np.array([0.0, 1.0, 0.0]), foot_contact=self.foot_contact,
                                meta=np.array(json.dumps(self.meta)))
 
     @staticmethod

@@ -1,5 +1,8 @@
 """The standard human model: 17 bodies built from height, mass and sex with de Leva 1996 parameters.
 
+Joint names (for controllers): root, spine (pelvis→trunk), neck, shoulder, elbow, wrist, hip, knee, ankle
+(``_l``/``_r``).
+
 Geometry (T-pose, every body frame aligned with the world; X left, Y up, Z forward):
 
 * Segment lengths are de Leva's reference lengths scaled by ``height / reference height``; the head
@@ -150,6 +153,13 @@ def standard_human(height: float = 1.75, mass: float = 70.0, sex: str = "male", 
             [Shape("box", pos=vec(0, -0.5 * ankle_h, 0.5 * (heel_z + toe_z)), half_extents=vec(0.045 * s, 0.5 * ankle_h, 0.5 * lf))],
             contacts)
 
+    joint_names = {"pelvis": "root", "trunk": "spine", "head": "neck"}
+    for side in ("l", "r"):
+        joint_names.update({f"upper_arm_{side}": f"shoulder_{side}", f"forearm_{side}": f"elbow_{side}",
+                            f"hand_{side}": f"wrist_{side}", f"thigh_{side}": f"hip_{side}",
+                            f"shank_{side}": f"knee_{side}", f"foot_{side}": f"ankle_{side}"})
+    for b in bodies:
+        b.joint.name = joint_names[b.name]
     by_name = {b.name: b for b in bodies}
     model = Model(name=name or f"standard_{sex}_{height:.2f}m_{mass:.1f}kg", bodies=[by_name[n] for n in BODY_NAMES])
     return model.validate()
