@@ -1,5 +1,13 @@
 """Benchmarks: warpgait against a peer measured in the same process (never timed assertions in tests).
 
+``walk``: the canonical SIMBICON walk on the standard model (ground contact, dt = 1/2400 s) from its mid-stride
+initial state. Peer: MuJoCo C stepping the exported MJCF with a joint-space PD controller written in Python —
+every step, for every world: τ = kp·(q_target ⊖ q) − kd·q̇ on every non-root DOF (ball joints through the
+quaternion difference, numpy), with the walk's per-joint gains and targets taken from warpgait's recorded
+desired pose of the same walk at that time, written to ``qfrc_applied``, then one ``mj_step``. This is the
+cost of "a SIMBICON-like PD controller in Python around MuJoCo"; the peer has no balance feedback, so it is a
+cost comparison, not a walking one.
+
 ``engine``: the standard model standing on the ground with a joint-space PD hold at dt = 1/2400 s.
 warpgait advances N worlds per kernel launch; the peer is MuJoCo C (``mj_step`` with ``nstep``, one thread)
 on the exported MJCF, N ``MjData`` stepped one after another, with the same PD done inside MuJoCo as joint
@@ -87,19 +95,125 @@ def bench_engine(worlds=(1, 20, 256), device="cpu", kp=1000.0, kd=100.0, seconds
     return rows
 
 
+def _mujoco_walk_rate(model, q0, v0, targets, kp, kd, n_worlds, steps):
+    import mujoco
+
+    from .export.mjcf import model_to_mjcf
+
+    m = mujoco.MjModel.from_xml_string(model_to_mjcf(model, dt=1 / 2400))
+    # per-DOF description of the joints: (qpos address, dof address, type)
+    joints = [(m.jnt_qposadr[j], m.jnt_dofadr[j], m.jnt_type[j]) for j in range(m.njnt)
+              if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_FREE]
+    datas = []
+    for _ in range(n_worlds):
+        d = mujoco.MjData(m)
+        d.qpos[:] = q0
+        d.qvel[:] = v0
+        datas.append(d)
+    err = np.zeros(3)
+    t = time.perf_counter()
+    for s in range(steps):
+        target = targets[min(s * len(targets) // max(steps, 1), len(targets) - 1)]
+        for d in datas:
+            tau = np.zeros(m.nv)
+            for qa, da, jt in joints:
+                if jt == mujoco.mjtJoint.mjJNT_BALL:
+                    mujoco.mju_subQuat(err, target[qa:qa + 4], d.qpos[qa:qa + 4])
+                    tau[da:da + 3] = kp[da:da + 3] * err - kd[da:da + 3] * d.qvel[da:da + 3]
+                else:
+                    tau[da] = kp[da] * (target[qa] - d.qpos[qa]) - kd[da] * d.qvel[da]
+            d.qfrc_applied[:] = tau
+            mujoco.mj_step(m, d)
+    return n_worlds * steps / (time.perf_counter() - t)
+
+
+def bench_walk(worlds=(1, 20, 256), device="cpu", peer=True, seconds=2.0):
+    from .device import init_warp
+    from .engine import Engine, SimOptions
+    from .standard import standard_human
+    from .walks import canonical_walk, walk_initial_state
+
+    wp = init_warp()
+    model = standard_human()
+    controller = canonical_walk()
+    q0, v0 = walk_initial_state(model, controller)
+    steps = int(round(seconds * 2400))
+    rows = []
+    targets = kp = kd = None
+    for n in worlds:
+        eng = Engine(model, SimOptions(), device=device, worlds=n, controller=controller)
+        eng.reset(q0, v0)
+        eng.step(1)
+        wp.synchronize_device(eng.device)
+        eng.reset(q0, v0)
+        t = time.perf_counter()
+        eng.step(steps)
+        wp.synchronize_device(eng.device)
+        rate = n * steps / (time.perf_counter() - t)
+        status = eng.controller_status()
+        row = {"worlds": n, "steps": steps, "warpgait_world_steps_per_s": rate,
+               "warpgait_terminated": sum(1 for r in status["terminated"] if r)}
+        if peer:
+            if targets is None:
+                targets, kp, kd = _walk_targets(model, controller, q0, v0, seconds)
+            msteps = max(240, int(steps / max(n, 1) // 4))
+            mrate = _mujoco_walk_rate(model, q0, v0, targets, kp, kd, n, msteps)
+            row.update(mujoco_world_steps_per_s=mrate, mujoco_steps=msteps, ratio=rate / mrate)
+        rows.append(row)
+    return rows
+
+
+def _walk_targets(model, controller, q0, v0, seconds):
+    """Desired poses (F, nq) of the canonical walk in MuJoCo's qpos layout, and per-DOF gains (nv,)."""
+    from .engine import Engine
+    from .kinematics import joint_rotation  # noqa: F401  (documented relation of target → coordinates)
+    from .model import quat_to_matrix
+
+    eng = Engine(model, controller=controller)
+    eng.reset(q0, v0)
+    rec = eng.simulate(seconds, record_dt=1 / 240)
+    qs, vs = model.q_starts(), model.v_starts()
+    targets = rec.qpos[0].copy()
+    kp = np.zeros(model.nv)
+    kd = np.zeros(model.nv)
+    for i, b in enumerate(model.bodies):
+        if i == 0:
+            continue
+        g = controller.gains_for(model.joint_names[i])
+        if g is not None:
+            kp[vs[i]:vs[i] + b.joint.nv] = g.kp
+            kd[vs[i]:vs[i] + b.joint.nv] = g.kd
+        for f in range(rec.num_frames):
+            qd = rec.target[0, f, i]
+            if b.joint.type == "ball":
+                targets[f, qs[i]:qs[i] + 4] = qd
+            else:
+                R = quat_to_matrix(qd)
+                # angle about each joint axis of the desired rotation (small-angle projection)
+                rv = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) * 0.5
+                for k, a in enumerate(b.joint.axes):
+                    targets[f, qs[i] + k] = float(np.dot(rv, a))
+    return targets, kp, kd
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="warpgait bench", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("workload", choices=("engine",))
+    p.add_argument("workload", choices=("engine", "walk"))
     p.add_argument("--worlds", default="1,20,256", help="comma-separated world counts (default 1,20,256)")
     p.add_argument("--device", default="cpu", help="Warp device (default cpu; e.g. cuda:0)")
     p.add_argument("--no-peer", action="store_true", help="skip MuJoCo (e.g. on a GPU machine without it)")
     p.add_argument("--json", help="also write the rows to this JSON file")
     args = p.parse_args(argv)
     worlds = [int(x) for x in args.worlds.split(",")]
-    rows = bench_engine(worlds, device=args.device, peer=not args.no_peer)
-    print(f"engine benchmark: standard model standing, PD hold 1000/100, ground contact, dt 1/2400 s; "
-          f"device {args.device}; {platform.processor() or platform.machine()}")
+    if args.workload == "walk":
+        rows = bench_walk(worlds, device=args.device, peer=not args.no_peer)
+        print(f"walk benchmark: canonical SIMBICON walk, ground contact, dt 1/2400 s; peer MuJoCo + Python PD; "
+              f"device {args.device}; {platform.processor() or platform.machine()}")
+    else:
+        rows = bench_engine(worlds, device=args.device, peer=not args.no_peer)
+        print(f"engine benchmark: standard model standing, PD hold 1000/100, ground contact, dt 1/2400 s; "
+              f"device {args.device}; {platform.processor() or platform.machine()}")
     print(f"{'worlds':>7} {'warpgait steps/s':>17} {'MuJoCo steps/s':>15} {'ratio':>7}")
     for r in rows:
         mj = r.get("mujoco_world_steps_per_s")

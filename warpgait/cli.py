@@ -155,10 +155,41 @@ def _initial_state(args, model):
     return qpos, qvel
 
 
+def _load_controller(spec: str):
+    from .controller import Controller
+    from .walks import BUILTIN
+
+    if spec in BUILTIN:
+        return BUILTIN[spec]()
+    if not Path(spec).exists():
+        raise OptionError(f"--controller: {spec!r} is neither a built-in controller ({', '.join(BUILTIN)}) nor a file")
+    return Controller.load(spec)
+
+
+def _population(model, n: int, vary: float, seed: int) -> list:
+    """``n`` copies of ``model`` with every segment's mass (and inertia) scaled by a factor in [1 − vary, 1 + vary]."""
+    if n < 1:
+        raise OptionError(f"--population: must be >= 1, got {n}")
+    if not (0 <= vary < 1):
+        raise OptionError(f"--vary-mass: must be in [0, 1), got {vary}")
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        m = model.copy()
+        if vary > 0:
+            for b in m.bodies:
+                s = rng.uniform(1 - vary, 1 + vary)
+                b.mass *= s
+                b.inertia = b.inertia * s
+        out.append(m)
+    return out
+
+
 def cmd_simulate(args) -> int:
-    from .engine import Engine, SimOptions
+    from .engine import Engine, Push, SimOptions
     from .export.mjcf import export_mjcf
     from .export.usd import export_motion_usd
+    from .gait import walk_summary
     from .runfolder import new_run_folder
 
     t0 = time.perf_counter()
@@ -170,48 +201,86 @@ def cmd_simulate(args) -> int:
     gravity = _floats(args.gravity, 3, "--gravity")
     opts = SimOptions(dt=args.dt, gravity=tuple(gravity), ground=not args.no_ground, friction=args.friction,
                       integrator=args.integrator)
-    qpos, qvel = _initial_state(args, model)
     pd = None
     if args.pd_hold is not None:
         kp, kd = _floats(args.pd_hold, 2, "--pd-hold")
         if kp < 0 or kd < 0:
             raise OptionError(f"--pd-hold: gains must be >= 0, got {args.pd_hold!r}")
         pd = {"kp": kp, "kd": kd}
+    pushes = [Push.parse(p) for p in args.push]
+    for p in pushes:
+        if p.body not in model.body_names:
+            raise OptionError(f"--push: unknown body {p.body!r} (bodies: {', '.join(model.body_names)})")
     opts.validate()
     ratio = args.record_dt / args.dt
     if args.record_dt <= 0 or abs(ratio - round(ratio)) > 1e-6 * max(ratio, 1.0) or round(ratio) < 1:
         raise OptionError(f"--record-dt: {args.record_dt} s is not a positive multiple of --dt = {args.dt} s")
-    engine = Engine(model, opts, device=args.device)
+    controller = _load_controller(args.controller) if args.controller else None
+    if controller is not None:
+        controller.validate(joint_names=model.joint_names, source=args.controller)
+    models = _population(model, args.population, args.vary_mass, args.seed)
+    if args.init is not None:
+        qpos, qvel = _initial_state(args, model)
+        init_source = args.init
+    elif controller is not None:
+        from .walks import walk_initial_state
+
+        qpos, qvel = walk_initial_state(model, controller, options=opts)
+        init_source = "mid-stride state on the controller's limit cycle (walks.walk_initial_state)"
+    else:
+        qpos, qvel = _initial_state(args, model)
+        init_source = "zero pose standing on the ground"
+    engine = Engine(models, opts, device=args.device, controller=controller)
     engine.reset(qpos, qvel)
     if pd is not None:
         engine.set_pd(pd["kp"], pd["kd"])
     run = new_run_folder("simulate", args.out)
     t_sim = time.perf_counter()
-    rec = engine.simulate(args.seconds, args.record_dt)
+    rec = engine.simulate(args.seconds, args.record_dt, pushes=pushes)
     sim_wall = time.perf_counter() - t_sim
     files = {"recording": run / "recording.npz", "motion_usd": run / "motion.usda", "model_json": run / "model.json",
              "mjcf": run / "model.xml"}
     rec.save_npz(files["recording"])
-    export_motion_usd(model, rec, files["motion_usd"])
+    export_motion_usd(model, rec, files["motion_usd"], models=models)
+    if len(models) > 1:
+        files["population_usd"] = run / "population.usda"
+        export_motion_usd(model, rec, files["population_usd"], world=list(range(min(len(models), 16))),
+                          models=models)
     model.save_json(files["model_json"])
     export_mjcf(model, files["mjcf"], dt=args.dt, gravity=gravity, friction=args.friction,
                 ground=not args.no_ground)
-    pelvis_y = rec.qpos[0, :, 1]
+    if controller is not None:
+        files["controller"] = run / "controller.json"
+        controller.save(files["controller"])
+    pelvis_y = rec.qpos[:, :, 1]
     finite = bool(np.all(np.isfinite(rec.qpos)))
     summary = {
-        "command": "simulate", "options": _options(args), "resolved": {"sim": opts.to_dict(), "pd_hold": pd,
-                                                                    "device": str(engine.device)},
-        "model": model.name, "total_mass_kg": model.total_mass, "frames": rec.num_frames,
-        "simulated_s": float(rec.time[0, -1]), "steps": int(round(rec.time[0, -1] / args.dt)),
-        "finite": finite,
-        "pelvis_height_m": {"start": float(pelvis_y[0]), "end": float(pelvis_y[-1]), "min": float(np.nanmin(pelvis_y))},
+        "command": "simulate", "options": _options(args),
+        "resolved": {"sim": opts.to_dict(), "pd_hold": pd, "device": str(engine.device), "initial_state": init_source,
+                     "controller": controller.name if controller else None,
+                     "pushes": [vars(p) for p in pushes]},
+        "model": model.name, "total_mass_kg": model.total_mass, "worlds": len(models), "frames": rec.num_frames,
+        "simulated_s": float(rec.time[0, -1]), "finite": finite,
+        "pelvis_height_m": {"start": float(pelvis_y[0, 0]), "end": float(pelvis_y[0, -1]),
+                            "min": float(np.nanmin(pelvis_y[0]))},
         "max_contact_depth_m": float(np.nanmax(rec.contact_depth)) if rec.contact_depth.size else 0.0,
         "outputs": {k: str(v) for k, v in files.items()},
         "sim_wall_time_s": sim_wall, "wall_time_s": time.perf_counter() - t0,
     }
+    if controller is not None:
+        per_world = [dict(walk_summary(rec, world=w), mass_kg=m.total_mass) for w, m in enumerate(models)]
+        summary["per_world"] = per_world
+        summary["terminated_worlds"] = sum(1 for p in per_world if p["terminated"])
     _write_summary(run, summary)
-    print(f"simulated {summary['simulated_s']:.3f} s of {model.name} in {sim_wall:.2f} s wall; "
-          f"pelvis height {pelvis_y[0]:.3f} → {pelvis_y[-1]:.3f} m; wrote {run}/")
+    line = f"simulated {summary['simulated_s']:.3f} s of {len(models)} world(s) of {model.name} in {sim_wall:.2f} s wall"
+    if controller is not None:
+        w0 = summary["per_world"][0]
+        line += (f"; world 0 walked {w0['distance_m']:.2f} m at {w0['mean_speed_m_s']:.2f} m/s, {w0['steps']} steps"
+                 + (f", terminated ({w0['termination_reason']}) at {w0['termination_time_s']:.2f} s"
+                    if w0["terminated"] else "") + f"; {summary['terminated_worlds']} of {len(models)} terminated")
+    else:
+        line += f"; pelvis height {pelvis_y[0, 0]:.3f} → {pelvis_y[0, -1]:.3f} m"
+    print(line + f"; wrote {run}/")
     return 0 if finite else 1
 
 
@@ -256,14 +325,26 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--integrator", choices=("euler", "rk4"), default="euler",
                    help="euler: semi-implicit Euler with implicit joint spring-dampers (default); rk4: explicit "
                         "Runge-Kutta 4 for passive-dynamics checks")
+    s.add_argument("--controller", metavar="walk|FILE",
+                   help="drive the model with a SIMBICON controller: 'walk' (the built-in canonical walk) or a "
+                        "controller file (.json or .toml); the walk then starts from a mid-stride state on the "
+                        "controller's own limit cycle unless --init is given")
+    s.add_argument("--push", action="append", default=[], metavar="T,BODY,FX,FY,FZ,DURATION",
+                   help="world-frame force FX,FY,FZ [N] at BODY's COM from time T for DURATION [s]; repeatable")
+    s.add_argument("--population", type=int, default=1, metavar="N", help="number of worlds simulated at once")
+    s.add_argument("--vary-mass", type=float, default=0.0, metavar="FRACTION",
+                   help="scale every segment's mass and inertia of each world by a random factor in "
+                        "[1-FRACTION, 1+FRACTION] (default 0)")
+    s.add_argument("--seed", type=int, default=0, help="random seed of --vary-mass (default 0)")
     s.add_argument("--device", default=None, help="Warp device, e.g. cpu or cuda:0 (default: Warp's default)")
     s.add_argument("--out", help="run folder (default: a new folder under usd_out/)")
     s.set_defaults(func=cmd_simulate)
 
     b = sub.add_parser("bench", help="benchmarks against MuJoCo (see bench/)",
                        description="Run a benchmark: 'engine' (standing PD hold with ground contact, "
-                                   "world-steps/s of warpgait vs MuJoCo C on the exported MJCF).")
-    b.add_argument("workload", choices=("engine",), help="which benchmark")
+                                   "world-steps/s of warpgait vs MuJoCo C on the exported MJCF) or 'walk' (the "
+                                   "canonical SIMBICON walk vs MuJoCo C with a PD controller in Python).")
+    b.add_argument("workload", choices=("engine", "walk"), help="which benchmark")
     b.add_argument("rest", nargs=argparse.REMAINDER, help="options of the benchmark (see its --help)")
     b.set_defaults(func=cmd_bench)
     return p

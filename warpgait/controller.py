@@ -75,6 +75,26 @@ class Component:
     scale: float = 1.0
 
 
+def catmull_rom(knots, t: float) -> float:
+    """Host reference of the kernel's spline: Catmull-Rom through ``knots`` [[phase, value], ...], held
+    constant outside them (tangents (p[i+1] − p[i−1]) / (t[i+1] − t[i−1]), end knots repeated)."""
+    ts = [k[0] for k in knots]
+    ps = [k[1] for k in knots]
+    n = len(ts)
+    if n == 1 or t <= ts[0]:
+        return float(ps[0])
+    if t >= ts[-1]:
+        return float(ps[-1])
+    j = next(i for i in range(1, n) if ts[i] > t)
+    i1, i0, i3 = j - 1, max(j - 2, 0), min(j + 1, n - 1)
+    h = ts[j] - ts[i1]
+    m1 = (ps[j] - ps[i0]) / max(ts[j] - ts[i0], 1e-9) * h
+    m2 = (ps[i3] - ps[i1]) / max(ts[i3] - ts[i1], 1e-9) * h
+    u = (t - ts[i1]) / h
+    return float((2 * u**3 - 3 * u**2 + 1) * ps[i1] + (u**3 - 2 * u**2 + u) * m1 + (3 * u**2 - 2 * u**3) * ps[j]
+                 + (u**3 - u**2) * m2)
+
+
 @dataclass
 class Trajectory:
     joint: str  # joint name, role (SWING_hip, STANCE_ankle, ...) or 'root'

@@ -438,12 +438,14 @@ class Engine:
 
 @dataclass
 class Push:
-    """An external force [N] (world frame) at the COM of ``body`` from ``start`` for ``duration`` seconds."""
+    """An external force [N] (world frame) at the COM of ``body`` from ``start`` for ``duration`` seconds,
+    on the worlds listed in ``worlds`` (``None`` = every world)."""
 
     start: float
     body: str
     force: tuple
     duration: float
+    worlds: tuple | None = None
 
     @staticmethod
     def parse(text: str) -> "Push":
@@ -471,8 +473,9 @@ class _PushSchedule:
                 raise OptionError(f"--push: unknown body {p.body!r} (bodies: {', '.join(model.body_names)})")
             a = int(round(p.start / dt))
             b = max(a + 1, int(round((p.start + p.duration) / dt)))
-            self.items.append((a, b, i, np.asarray(p.force, float)))
-        self.changes = sorted({x for a, b, _, _ in self.items for x in (a, b)})
+            mask = np.ones(num_worlds, bool) if p.worlds is None else np.isin(np.arange(num_worlds), p.worlds)
+            self.items.append((a, b, i, np.asarray(p.force, float), mask))
+        self.changes = sorted({x for a, b, *_ in self.items for x in (a, b)})
         self.B, self.W = len(model.bodies), num_worlds
 
     def next_change(self, step: int) -> int:
@@ -485,9 +488,9 @@ class _PushSchedule:
         if not self.items:
             return None
         f = np.zeros((self.W, self.B, 3))
-        for a, b, i, force in self.items:
+        for a, b, i, force, mask in self.items:
             if a <= step < b:
-                f[:, i] += force
+                f[mask, i] += force
         return f
 
 

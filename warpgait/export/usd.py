@@ -239,10 +239,17 @@ def export_model_usd(model: Model, path, name: str | None = None) -> Path:
     return save_stage(stage, path)
 
 
-def export_motion_usd(model: Model, recording, path, world: int = 0, name: str | None = None) -> Path:
-    """Write the character with world ``world`` of ``recording`` as time-sampled body transforms."""
+def export_motion_usd(model: Model, recording, path, world=0, name: str | None = None, spacing: float = 1.0,
+                      models=None) -> Path:
+    """Write world ``world`` of ``recording`` (or a list of worlds, side by side ``spacing`` metres apart
+    along −X, each named ``<name>_w<k>``) as time-sampled body transforms. ``models``: per-world models (for
+    their masses), default ``model`` for all."""
     fps = 1.0 / recording.record_dt
     stage = new_stage(path, fps=fps, frames=recording.num_frames)
-    add_character(stage, model, f"/World/{_sanitize(name or model.name)}",
-                  body_pos=recording.body_pos[world], body_quat=recording.body_quat[world])
+    worlds = [world] if isinstance(world, (int, np.integer)) else list(world)
+    base = _sanitize(name or model.name)
+    for n, w in enumerate(worlds):
+        prim = f"/World/{base}" if len(worlds) == 1 else f"/World/{base}_w{w}"
+        add_character(stage, model if models is None else models[w], prim, body_pos=recording.body_pos[w],
+                      body_quat=recording.body_quat[w], offset=(-spacing * n, 0.0, 0.0))
     return save_stage(stage, path)
