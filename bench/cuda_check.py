@@ -17,17 +17,10 @@ import numpy as np
 
 def _batch():
     from warpgait import standard_human
+    from warpgait.model import mass_varied_population
 
     base = standard_human()
-    rng = np.random.default_rng(0)
-    models = []
-    for _ in range(8):
-        m = base.copy()
-        for b in m.bodies:
-            s = rng.uniform(0.8, 1.2)
-            b.mass *= s
-            b.inertia = b.inertia * s
-        models.append(m)
+    models = mass_varied_population(base, 8, 0.2, seed=0)
     return base, models
 
 
@@ -42,6 +35,52 @@ def standing_run(device: str) -> np.ndarray:
     return eng.simulate(0.5).qpos
 
 
+def walk_run(device: str, seconds: float = 2.0) -> np.ndarray:
+    """qpos (4, F, nq) of the canonical walk for 4 mass-varied worlds."""
+    from warpgait import Engine, SimOptions, standard_human
+    from warpgait.model import mass_varied_population
+    from warpgait.walks import canonical_walk, walk_initial_state
+
+    base = standard_human()
+    c = canonical_walk()
+    q0, v0 = _walk_state(base, c)
+    eng = Engine(mass_varied_population(base, 4, 0.2, seed=1), SimOptions(), device=device, controller=c)
+    eng.reset(q0, v0)
+    return eng.simulate(seconds).qpos
+
+
+def _walk_state(base, c):
+    import os
+
+    from warpgait.walks import walk_initial_state
+
+    path = os.path.join(os.path.dirname(__file__), "..", ".device", "b", "walk_state.npz")
+    if os.path.exists(path):
+        z = np.load(path)
+        return z["q0"], z["v0"]
+    return walk_initial_state(base, c)
+
+
+def walk_checks(device: str) -> dict:
+    """30 s canonical walk and the 20-world ±20 % mass batch for 20 s on ``device``."""
+    from warpgait import Engine, SimOptions, standard_human
+    from warpgait.gait import walk_summary
+    from warpgait.model import mass_varied_population
+    from warpgait.walks import canonical_walk
+
+    base = standard_human()
+    c = canonical_walk()
+    q0, v0 = _walk_state(base, c)
+    eng = Engine(base, SimOptions(), device=device, controller=c)
+    eng.reset(q0, v0)
+    out = {"walk_30s": walk_summary(eng.simulate(30.0))}
+    eng = Engine(mass_varied_population(base, 20, 0.2, seed=42), SimOptions(), device=device, controller=c)
+    eng.reset(q0, v0)
+    rec = eng.simulate(20.0)
+    out["mass_varied_20_worlds_terminated"] = sum(walk_summary(rec, world=w)["terminated"] for w in range(20))
+    return out
+
+
 def main(argv=None):
     p = argparse.ArgumentParser()
     p.add_argument("--device", default="cuda:0")
@@ -53,7 +92,13 @@ def main(argv=None):
     from warpgait.bench import bench_engine
 
     if args.make_reference:
-        np.savez(args.make_reference, qpos=standing_run("cpu"))
+        from warpgait import standard_human
+        from warpgait.walks import canonical_walk, walk_initial_state
+        import os
+
+        q0, v0 = walk_initial_state(standard_human(), canonical_walk())
+        np.savez(os.path.join(os.path.dirname(args.make_reference), "walk_state.npz"), q0=q0, v0=v0)
+        np.savez(args.make_reference, qpos=standing_run("cpu"), walk_qpos=walk_run("cpu"))
         return 0
     t = time.time()
     result = {}
@@ -61,6 +106,12 @@ def main(argv=None):
         ref = np.load(args.reference)["qpos"]
         result["cpu_vs_cuda_max_qpos_diff"] = float(np.abs(standing_run(args.device) - ref).max())
         print("max |qpos cpu - cuda| after 0.5 s, 8 worlds:", result["cpu_vs_cuda_max_qpos_diff"], flush=True)
+        walk = walk_run(args.device)
+        result["walk_cpu_vs_cuda_max_qpos_diff"] = float(np.abs(walk - ref["walk_qpos"]).max())
+        result["walk_cpu_vs_cuda_max_pelvis_diff_m"] = float(np.abs(walk[:, :, :3] - ref["walk_qpos"][:, :, :3]).max())
+        print("walk, 4 worlds, 2 s: max |qpos cpu - cuda|", result["walk_cpu_vs_cuda_max_qpos_diff"], flush=True)
+    result["walk"] = walk_checks(args.device)
+    print("walk on", args.device, result["walk"], flush=True)
     try:
         import mujoco  # noqa: F401
         peer = True
@@ -83,6 +134,11 @@ def main(argv=None):
     result["cuda"] = bench_engine((20, 256, 4096, 16384), device=args.device, peer=False)
     for r in result["cuda"]:
         print("cuda", r, flush=True)
+    from warpgait.bench import bench_walk
+
+    result["cuda_walk"] = bench_walk((20, 256, 4096), device=args.device, peer=False)
+    for r in result["cuda_walk"]:
+        print("cuda walk", r, flush=True)
     result["wall_s"] = time.time() - t
     if args.json:
         with open(args.json, "w") as f:

@@ -35,14 +35,10 @@ def evaluate(params, seconds=12.0):
 def _evaluate_body(params, model, seconds, full):
     from warpgait import Engine, SimOptions
     from warpgait.gait import heading_angles
+    from warpgait.model import mass_varied_population
     from warpgait.walks import ADJUSTMENT_NAMES, canonical_walk, crude_start
 
-    rng = np.random.default_rng(0)
-    varied = model.copy()
-    for b in varied.bodies:
-        s = rng.uniform(0.8, 1.2)
-        b.mass *= s
-        b.inertia = b.inertia * s
+    varied = mass_varied_population(model, 1, 0.2, seed=0)[0]
     conditions = [model, model, model, model, model.with_added_mass("trunk", 9.5), varied] if full else [model]
     K = len(conditions)
     controllers = [canonical_walk(dict(zip(ADJUSTMENT_NAMES, p))) for p in params for _ in range(K)]

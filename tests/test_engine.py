@@ -5,6 +5,7 @@ import pytest
 
 from conftest import random_model, random_state
 from warpgait import Engine, OptionError, SimOptions, standard_human, standing_qpos
+from warpgait.model import mass_varied_population
 from warpgait.recording import Recording
 
 
@@ -25,14 +26,7 @@ def test_standard_model_stands_five_seconds_with_pd_hold():
 def test_batched_worlds_equal_single_world_runs_exactly():
     base = standard_human()
     rng = np.random.default_rng(0)
-    models = []
-    for _ in range(4):
-        m = base.copy()
-        for b in m.bodies:
-            s = rng.uniform(0.8, 1.2)
-            b.mass *= s
-            b.inertia = b.inertia * s
-        models.append(m)
+    models = mass_varied_population(base, 4, 0.2, seed=rng)
     q0 = standing_qpos(base, 0.02)
     v0 = rng.normal(size=(4, base.nv)) * 0.2
     batch = Engine(models, SimOptions(), device="cpu")

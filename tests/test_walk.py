@@ -11,7 +11,7 @@ from warpgait import Engine, SimOptions, standard_human
 from warpgait.controller import Component, Controller, ControllerError, Gains, State, Trajectory, catmull_rom
 from warpgait.engine import Push
 from warpgait.gait import steps, walk_summary
-from warpgait.model import quat_to_matrix
+from warpgait.model import mass_varied_population, quat_to_matrix
 from warpgait.walks import canonical_walk, walk_initial_state
 
 
@@ -83,15 +83,7 @@ def test_hung_weights(walk):
 
 def test_twenty_worlds_with_random_segment_masses(walk):
     model, controller, q0, v0 = walk
-    rng = np.random.default_rng(42)
-    models = []
-    for _ in range(20):
-        m = model.copy()
-        for b in m.bodies:
-            s = rng.uniform(0.8, 1.2)
-            b.mass *= s
-            b.inertia = b.inertia * s
-        models.append(m)
+    models = mass_varied_population(model, 20, 0.2, seed=42)
     _, rec = _run(models, controller, q0, v0, 20.0)
     _assert_walked(rec, label="mass ±20 %")
 
@@ -142,7 +134,9 @@ def test_recording_has_controller_channels(walk):
         body = model.index("shank_r" if rec.stance[0, f] == 0 else "shank_l")
         R = quat_to_matrix(rec.target[0, f, body])
         angle = np.arctan2(R[2, 1], R[1, 1])
-        assert angle == pytest.approx(catmull_rom(knee.components[0].knots, min(rec.phase[0, f], 1.0)), abs=1e-9)
+        comp = knee.components[0]
+        expected = comp.offset + comp.scale * catmull_rom(comp.knots, min(rec.phase[0, f], 1.0))
+        assert angle == pytest.approx(expected, abs=1e-9)
     contact = rec.foot_contact[0]
     assert contact.shape == (rec.num_frames, 2) and contact.any(0).all()
 

@@ -136,7 +136,7 @@ def bench_walk(worlds=(1, 20, 256), device="cpu", peer=True, seconds=2.0):
     wp = init_warp()
     model = standard_human()
     controller = canonical_walk()
-    q0, v0 = walk_initial_state(model, controller)
+    q0, v0 = walk_initial_state(model, controller, device=device)
     steps = int(round(seconds * 2400))
     rows = []
     targets = kp = kd = None

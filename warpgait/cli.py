@@ -167,22 +167,13 @@ def _load_controller(spec: str):
 
 
 def _population(model, n: int, vary: float, seed: int) -> list:
-    """``n`` copies of ``model`` with every segment's mass (and inertia) scaled by a factor in [1 − vary, 1 + vary]."""
+    from .model import mass_varied_population
+
     if n < 1:
         raise OptionError(f"--population: must be >= 1, got {n}")
     if not (0 <= vary < 1):
         raise OptionError(f"--vary-mass: must be in [0, 1), got {vary}")
-    rng = np.random.default_rng(seed)
-    out = []
-    for _ in range(n):
-        m = model.copy()
-        if vary > 0:
-            for b in m.bodies:
-                s = rng.uniform(1 - vary, 1 + vary)
-                b.mass *= s
-                b.inertia = b.inertia * s
-        out.append(m)
-    return out
+    return mass_varied_population(model, n, vary, seed)
 
 
 def cmd_simulate(args) -> int:

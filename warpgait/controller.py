@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import json
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -369,17 +368,9 @@ class Controller:
     @staticmethod
     def load(path) -> "Controller":
         """Read a controller from ``.json`` or ``.toml``."""
-        path = Path(path)
-        try:
-            text = path.read_text()
-        except OSError as e:
-            raise ControllerError(f"{path}: cannot read controller file ({e.strerror})") from None
-        try:
-            d = tomllib.loads(text) if path.suffix.lower() == ".toml" else json.loads(text)
-        except json.JSONDecodeError as e:
-            raise ControllerError(f"{path}: line {e.lineno}: invalid JSON ({e.msg})") from None
-        except tomllib.TOMLDecodeError as e:
-            raise ControllerError(f"{path}: invalid TOML ({e})") from None
+        from .runfolder import read_structured
+
+        d = read_structured(path, ControllerError, "controller file")
         return Controller.from_dict(d, source=str(path))
 
 

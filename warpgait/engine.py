@@ -323,15 +323,16 @@ class Engine:
     def set_pd(self, kp, kd, qpos_target=None) -> None:
         """Joint-space PD on every non-root DOF: kp [N·m/rad], kd [N·m·s/rad] (scalars, (nv,) or (W, nv));
         ``qpos_target`` (nq,) or (W, nq), default the current qpos (hold the pose)."""
-        mask = np.ones(self.nv)
-        mask[:6] = 0.0
-        kp = self._per_world(np.broadcast_to(np.asarray(kp, float), (self.nv,)) * mask if np.ndim(kp) == 0 else kp,
-                             self.nv, "kp")
-        kd = self._per_world(np.broadcast_to(np.asarray(kd, float), (self.nv,)) * mask if np.ndim(kd) == 0 else kd,
-                             self.nv, "kd")
+        def per_dof(value, name):
+            a = np.asarray(value, float)
+            if a.ndim == 0:  # a scalar acts on every non-root DOF
+                a = np.concatenate([np.zeros(6), np.full(self.nv - 6, float(a))])
+            return self._per_world(a, self.nv, name)
+
+        kp, kd = per_dof(kp, "kp"), per_dof(kd, "kd")
         self.control.kp.assign(kp)
         self.control.kd.assign(kd)
-        target = self.state.qpos.numpy() if qpos_target is None else self._per_world(qpos_target, self.nq, "qpos_target")
+        target = self.qpos if qpos_target is None else self._per_world(qpos_target, self.nq, "qpos_target")
         self.control.qpos_target.assign(target)
 
     def set_generalized_force(self, tau) -> None:
@@ -347,15 +348,15 @@ class Engine:
 
     @property
     def qpos(self) -> np.ndarray:
-        return self.state.qpos.numpy()
+        return self.state.qpos.numpy().copy()
 
     @property
     def qvel(self) -> np.ndarray:
-        return self.state.qvel.numpy()
+        return self.state.qvel.numpy().copy()
 
     @property
     def time(self) -> np.ndarray:
-        return self.state.time.numpy()
+        return self.state.time.numpy().copy()
 
     # ---- dynamics -------------------------------------------------------------------------------
     def _args(self):
@@ -368,7 +369,7 @@ class Engine:
         """Generalized accelerations (W, nv) at the current state (MuJoCo's qacc layout); no stepping."""
         wp.launch(step_kernels.forward_kernel, dim=self.num_worlds, inputs=self._args() + self._ctrl_args(),
                   device=self.device)
-        return self.scratch.qacc.numpy()
+        return self.scratch.qacc.numpy().copy()
 
     def step(self, n: int = 1) -> None:
         """Advance every world by ``n`` steps of ``options.dt`` (one kernel launch)."""
@@ -390,7 +391,7 @@ class Engine:
         sub = int(round(ratio))
         frames = int(math.floor(seconds / record_dt + 1e-9)) + 1
         schedule = _PushSchedule(pushes, self.model, dt, self.num_worlds)
-        base_force = self.control.body_force.numpy()
+        base_force = self.control.body_force.numpy().copy()  # a copy: numpy() of a CPU array is a view
         rec = self._alloc_record(frames)
         step_index = 0
         for f in range(frames):

@@ -383,6 +383,16 @@ class Model:
         b.inertia, b.inertia_quat = principal_axes(I)
         return m
 
+    def with_scaled_segments(self, factors) -> "Model":
+        """A copy with each body's mass and inertia multiplied by ``factors[i]`` (COMs unchanged)."""
+        m = self.copy()
+        for b, f in zip(m.bodies, np.broadcast_to(np.asarray(factors, float), (len(m.bodies),))):
+            if not f > 0:
+                raise ModelError(f"segment scale factor for {b.name!r} must be > 0, got {f}")
+            b.mass *= float(f)
+            b.inertia = b.inertia * float(f)
+        return m
+
     # ---- validation and JSON ---------------------------------------------------------------------
     def validate(self) -> "Model":
         """Check structure and physics; raise :class:`ModelError` naming the offending field."""
@@ -494,16 +504,20 @@ class Model:
 
     @staticmethod
     def load_json(path) -> "Model":
-        path = Path(path)
-        try:
-            text = path.read_text()
-        except OSError as e:
-            raise ModelError(f"{path}: cannot read model file ({e.strerror})") from None
-        try:
-            d = json.loads(text)
-        except json.JSONDecodeError as e:
-            raise ModelError(f"{path}: line {e.lineno}: invalid JSON ({e.msg})") from None
+        from .runfolder import read_structured
+
+        d = read_structured(path, ModelError, "model file")
         return Model.from_dict(d, source=str(path))
+
+
+def mass_varied_population(model: Model, n: int, fraction: float, seed=0) -> list:
+    """``n`` copies of ``model``, every segment's mass and inertia scaled by its own factor drawn uniformly from
+    [1 − fraction, 1 + fraction] (``seed``: an int or a numpy Generator)."""
+    if not (0 <= fraction < 1):
+        raise ModelError(f"mass variation fraction must be in [0, 1), got {fraction}")
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    return [model.with_scaled_segments(rng.uniform(1 - fraction, 1 + fraction, len(model.bodies))) if fraction else
+            model.copy() for _ in range(n)]
 
 
 # ---- small rotation helpers (numpy, w-x-y-z) -------------------------------------------------------

@@ -48,6 +48,23 @@ def atomic_save_npz(path, **arrays) -> Path:
     return atomic_write_bytes(path, buf.getvalue())
 
 
+def read_structured(path, error_cls, what: str):
+    """Parse a JSON (or, by extension, TOML) file; errors name the file (and line) via ``error_cls``."""
+    import tomllib
+
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise error_cls(f"{path}: cannot read {what} ({e.strerror})") from None
+    try:
+        return tomllib.loads(text) if path.suffix.lower() == ".toml" else json.loads(text)
+    except json.JSONDecodeError as e:
+        raise error_cls(f"{path}: line {e.lineno}: invalid JSON ({e.msg})") from None
+    except tomllib.TOMLDecodeError as e:
+        raise error_cls(f"{path}: invalid TOML ({e})") from None
+
+
 def _json_default(o):
     if isinstance(o, np.ndarray):
         return o.tolist()

@@ -43,22 +43,22 @@ ADJUSTMENT_NAMES = tuple(ADJUSTMENT_BOUNDS)
 
 #: the canonical walk's adjustments (bench/tune_walk.py)
 ADJUSTMENTS = {
-    "swing_hip_offset": -0.3101,
-    "swing_hip_scale": 1.0554,
-    "swing_knee_offset": 0.7635,
-    "stance_knee_offset": 0.3231,
-    "swing_ankle_offset": 0.2925,
-    "swing_ankle_scale": 0.4831,
-    "stance_ankle_offset": 0.3101,
-    "cd": -0.0924,
-    "cv": -0.2241,
-    "cd_coronal": 1.0622,
-    "cv_coronal": 0.0736,
-    "duration": 0.4702,
-    "pelvis_lean": 0.2249,
-    "hip_gain": 1.0754,
-    "swing_hip_coronal_offset": -0.1963,
-    "knee_gain": 1.0775
+    "swing_hip_offset": -0.2859,
+    "swing_hip_scale": 0.6532,
+    "swing_knee_offset": 0.646,
+    "stance_knee_offset": 0.2398,
+    "swing_ankle_offset": 0.0688,
+    "swing_ankle_scale": 0.5071,
+    "stance_ankle_offset": 0.4994,
+    "cd": -0.0013,
+    "cv": -0.2388,
+    "cd_coronal": 0.8433,
+    "cv_coronal": 0.0819,
+    "duration": 0.4931,
+    "pelvis_lean": 0.1675,
+    "hip_gain": 0.8973,
+    "swing_hip_coronal_offset": -0.1764,
+    "knee_gain": 1.4218
 }
 
 
