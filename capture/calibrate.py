@@ -8,8 +8,11 @@
    of the floor or sensor about the left axis. Left = up × forward. The rotation has determinant +1: a camera
    recording of a subject walking toward the sensor (facing −Z) becomes a 180° rotation about Y, never a
    reflection.
-3. **Scale** to the given real height: the stature measured in the capture is the median height of the Head
-   joint above the floor divided by :data:`HEAD_JOINT_FRACTION`.
+3. **Scale** to the given real height. The stature is measured from segment lengths, which do not depend on
+   posture (a walking head is lower than a standing one, and more so in a crouched gait): medians over frames of
+   shank (knee→ankle) + thigh (hip→knee, both sides averaged) + SpineBase→SpineShoulder + 2 × SpineShoulder→Head
+   (the Head joint sits mid-head), divided by 1 − :data:`ANKLE_HEIGHT_FRACTION` (the ankle's height above the
+   sole, as in the standard model).
 4. **Origin** between the feet (FootLeft/FootRight midpoint) in the first frame, on the floor; the floor lies
    ``foot_joint_height`` (default 0.03 m, the Kinect foot joints' height above the sole) below the robust
    lowest foot-joint level (5th percentile of the lower foot per frame), i.e. the report's "minus ε in Y".
@@ -23,9 +26,8 @@ import numpy as np
 
 from .recording import Capture, CaptureError
 
-#: height of the Kinect Head joint (centre of the head) as a fraction of stature (de Leva: the head-and-neck
-#: COM lies 50 % of the vertex→C7 length below the vertex, C7 at 0.86 of stature) [documented estimate]
-HEAD_JOINT_FRACTION = 0.93
+#: ankle joint height above the sole as a fraction of stature (Drillis & Contini; the standard model's value)
+ANKLE_HEIGHT_FRACTION = 0.039
 AXIS_NAMES = ("x", "y", "z")
 
 
@@ -55,6 +57,19 @@ class Calibration:
 def _axis_label(v: np.ndarray) -> str:
     k = int(np.argmax(np.abs(v)))
     return ("+" if v[k] > 0 else "-") + AXIS_NAMES[k]
+
+
+def measured_stature(capture: Capture) -> float:
+    """Stature [capture units] from posture-independent segment lengths (see the module docstring)."""
+    def seg(a, b):
+        d = np.linalg.norm(capture.joint(a) - capture.joint(b), axis=1)
+        d = d[np.isfinite(d)]
+        if len(d) == 0:
+            raise CaptureError(f"{capture.source}: {a}→{b} is never seen; cannot measure the stature")
+        return float(np.median(d))
+
+    legs = np.mean([seg(f"Knee{s}", f"Ankle{s}") + seg(f"Hip{s}", f"Knee{s}") for s in ("Left", "Right")])
+    return (legs + seg("SpineBase", "SpineShoulder") + 2 * seg("SpineShoulder", "Head")) / (1 - ANKLE_HEIGHT_FRACTION)
 
 
 def calibrate(capture: Capture, height: float, foot_joint_height: float = 0.03) -> tuple:
@@ -88,15 +103,12 @@ def calibrate(capture: Capture, height: float, foot_joint_height: float = 0.03) 
     R = np.stack([left, up, fwd])
     tilt = float(np.degrees(np.arccos(np.clip(np.dot(up0, up), -1, 1))))
     # floor and scale
-    heights = P @ up  # (F, J) heights along up in source units
     foot_h = np.minimum(capture.joint("FootLeft") @ up, capture.joint("FootRight") @ up)
-    floor = float(np.nanpercentile(foot_h, 5)) - foot_joint_height
-    head_h = float(np.nanmedian(capture.joint("Head") @ up)) - floor
-    measured = head_h / HEAD_JOINT_FRACTION
+    measured = measured_stature(capture)
     scale = height / measured
+    floor = float(np.nanpercentile(foot_h, 5)) - foot_joint_height / scale
     mid0 = feet[np.nonzero(np.all(np.isfinite(feet), axis=1))[0][0]]
     origin = mid0 - (np.dot(mid0, up) - floor) * up
-    del heights
     # heading: the walking direction's angle about up from the source axis closest to it
     fwd_label = _axis_label(fwd)
     k = AXIS_NAMES.index(fwd_label[1])

@@ -42,13 +42,24 @@ def _lateral_inertia(mass, seg, length):
     return mass * (np.array([seg.r_longitudinal_pct, seg.r_transverse_pct, seg.r_sagittal_pct]) * 0.01 * length) ** 2
 
 
-def standard_human(height: float = 1.75, mass: float = 70.0, sex: str = "male", name: str | None = None) -> Model:
+#: segment lengths a personal model may set (metres): joint-centre distances, and joint-centre spacings
+LENGTH_KEYS = ("thigh", "shank", "upper_arm", "forearm", "hand", "pelvis_trunk", "hip_width", "shoulder_width")
+
+
+def standard_human(height: float = 1.75, mass: float = 70.0, sex: str = "male", name: str | None = None,
+                   lengths: dict | None = None) -> Model:
     """Build the standard model.
 
     Args:
         height: standing height [m] (0.5–2.5).
         mass: body mass [kg] (10–300).
         sex: ``'male'`` or ``'female'`` (selects de Leva's table).
+        lengths: measured lengths [m] replacing the scaled de Leva ones (a personal model, see
+            ``warpgait.capture.personal``): any of :data:`LENGTH_KEYS` — ``thigh`` hip→knee, ``shank`` knee→ankle,
+            ``upper_arm`` shoulder→elbow, ``forearm`` elbow→wrist, ``hand`` wrist→hand centre, ``pelvis_trunk``
+            mid-hip → suprasternale (split between pelvis and trunk in de Leva's proportion), ``hip_width`` and
+            ``shoulder_width`` (joint-centre spacings). Mass fractions, COM fractions and radii of gyration stay
+            de Leva's, applied to these lengths.
 
     Returns:
         A validated :class:`~warpgait.model.Model`: pelvis (free root), trunk, head, and per side upper_arm,
@@ -69,14 +80,35 @@ def standard_human(height: float = 1.75, mass: float = 70.0, sex: str = "male", 
     total_pct = sum(T[k].mass_pct for k in used)
     m = {k: seg.mass_pct / total_pct * mass for k, seg in T.items()}
 
+    hip_dx = 0.5 * 0.097 * height
+    shoulder_dx = 0.5 * 0.21 * height
+    if lengths:
+        unknown = set(lengths) - set(LENGTH_KEYS)
+        if unknown:
+            raise ModelError(f"lengths: unknown segment(s) {', '.join(sorted(unknown))} (known: {', '.join(LENGTH_KEYS)})")
+        for key, value in lengths.items():
+            if not (0.01 < float(value) < 1.5):
+                raise ModelError(f"lengths.{key}: {value} m is not a plausible segment length")
+        L["thigh"] = lengths.get("thigh", L["thigh"])
+        L["shank2"] = lengths.get("shank", L["shank2"])
+        L["upper_arm"] = lengths.get("upper_arm", L["upper_arm"])
+        L["forearm"] = lengths.get("forearm", L["forearm"])
+        L["hand"] = lengths.get("hand", L["hand"])
+        if "pelvis_trunk" in lengths:
+            total = L["lower_trunk"] + L["middle_trunk"] + L["upper_trunk"]
+            for k in ("lower_trunk", "middle_trunk", "upper_trunk"):
+                L[k] = L[k] / total * lengths["pelvis_trunk"]
+        hip_dx = 0.5 * lengths.get("hip_width", 2 * hip_dx)
+        shoulder_dx = 0.5 * lengths.get("shoulder_width", 2 * shoulder_dx)
     ankle_h = 0.039 * height
     hip_y = ankle_h + L["shank2"] + L["thigh"]
     l_pelvis = L["lower_trunk"]
     l_trunk = L["middle_trunk"] + L["upper_trunk"]
     suprasternale_y = hip_y + l_pelvis + l_trunk
     l_head = height - suprasternale_y
-    hip_dx = 0.5 * 0.097 * height
-    shoulder_dx = 0.5 * 0.21 * height
+    if l_head < 0.1 * height:
+        raise ModelError(f"lengths: legs and trunk ({suprasternale_y:.2f} m) leave too little of the "
+                         f"{height:.2f} m height for the head")
     shoulder_y = l_trunk - 0.0094 * height  # in the trunk frame (origin at the omphalion)
 
     bodies = []
