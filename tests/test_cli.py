@@ -83,3 +83,29 @@ def test_help_explains_every_option():
     for opt in ("--model", "--seconds", "--dt", "--record-dt", "--init", "--gravity", "--no-ground", "--add-mass",
                 "--pd-hold", "--out"):
         assert opt in out
+
+
+def test_devices_lists_kinects_and_explains_missing_libusb(monkeypatch, capsys):
+    import types
+
+    import usb.core
+
+    class Dev:
+        def __init__(self, vid, pid):
+            self.idVendor, self.idProduct, self.bus, self.address = vid, pid, 1, 7
+
+    monkeypatch.setattr(usb.core, "find", lambda find_all=True: [Dev(0x045E, 0x02C4), Dev(0x1234, 0x0001)])
+    assert main(["devices"]) == 0
+    out = capsys.readouterr().out
+    assert "045e:02c4" in out and "1234" not in out
+    monkeypatch.setattr(usb.core, "find", lambda find_all=True: [])
+    assert main(["devices"]) == 0
+    assert "no Kinect v2 connected" in capsys.readouterr().out
+
+    def no_backend(find_all=True):
+        raise usb.core.NoBackendError("No backend available")
+
+    monkeypatch.setattr(usb.core, "find", no_backend)
+    assert main(["devices"]) == 2
+    assert "libusb" in capsys.readouterr().err
+    del types

@@ -275,6 +275,27 @@ def cmd_simulate(args) -> int:
     return 0 if finite else 1
 
 
+# ---- devices -----------------------------------------------------------------------------------------
+
+def cmd_devices(args) -> int:
+    from .devices import UsbUnavailable, list_kinects
+
+    try:
+        found = list_kinects()
+    except UsbUnavailable as e:
+        print(f"warpgait devices: cannot list USB devices: {e}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(found, indent=1))
+    elif not found:
+        print("no Kinect v2 connected (looked for USB 045e:02c4 and 045e:02d8). Record with Microsoft's Kinect SDK / "
+              "Kinect Studio and export a warpgait Kinect CSV (see the README).")
+    else:
+        for d in found:
+            print(f"{d['vendor']}:{d['product']}  {d['name']}  (bus {d['bus']}, address {d['address']})")
+    return 0
+
+
 # ---- bench -------------------------------------------------------------------------------------------
 
 def cmd_bench(args) -> int:
@@ -330,6 +351,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--device", default=None, help="Warp device, e.g. cpu or cuda:0 (default: Warp's default)")
     s.add_argument("--out", help="run folder (default: a new folder under usd_out/)")
     s.set_defaults(func=cmd_simulate)
+
+    d = sub.add_parser("devices", help="list connected Kinect v2 sensors (USB, via pyusb)",
+                       description="List connected Kinect v2 sensors (USB 045e:02c4 and 045e:02d8). Says so when none "
+                                   "is connected, or when pyusb/libusb is missing and what to install.")
+    d.add_argument("--json", action="store_true", help="print the list as JSON")
+    d.set_defaults(func=cmd_devices)
 
     b = sub.add_parser("bench", help="benchmarks against MuJoCo (see bench/)",
                        description="Run a benchmark: 'engine' (standing PD hold with ground contact, "
