@@ -36,3 +36,44 @@ def test_personal_model_recovers_the_generating_model(tmp_path, simulated, noise
     for key in ("thigh", "shank"):
         true = abs(model.body({"thigh": "shank_l", "shank": "foot_l"}[key]).joint.pos_parent[1])
         assert abs(seg[key]["length"] - true) <= tol_m, key
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.015])
+def test_stance_detection_matches_the_simulation(simulated, noise):
+    from warpgait.capture.stance import detect_stance
+
+    model, rec = simulated
+    cap = synthetic_kinect(model, rec.time[0], rec.body_pos[0], rec.body_quat[0], noise=noise, seed=5)
+    calibrated, _ = calibrate(clean(cap), height=1.75)
+    stance = detect_stance(calibrated)
+    # truth: the simulation's foot contact at the capture's frames
+    t = calibrated.time + (cap.time[0] - rec.time[0, 0])
+    idx = np.clip(np.round(t * 120).astype(int), 0, rec.num_frames - 1)
+    truth = rec.foot_contact[0][idx]  # (F, 2): contact bodies in index order: foot_l, foot_r
+    agree = np.mean([(stance["left"] == truth[:, 0]).mean(), (stance["right"] == truth[:, 1]).mean()])
+    print(f"noise {noise}: stance right on {agree * 100:.1f} % of frames")
+    assert agree >= 0.95
+
+
+def test_joint_rotations_of_spine_and_arms_noise_free(simulated):
+    """Capture → joint rotations for the joints whose twist landmarks are well conditioned (spine, neck, arms).
+    Legs, feet and hands are not yet within 1° (see capture/motion.py and the issue note)."""
+    from warpgait.capture.motion import capture_qpos
+
+    model, rec = simulated
+    cap = synthetic_kinect(model, rec.time[0], rec.body_pos[0], rec.body_quat[0], noise=0.0, seed=3)
+    calibrated, _ = calibrate(clean(cap), height=1.75)
+    personal, _ = personal_model(calibrated, 1.75, 70.0)
+    q = capture_qpos(calibrated, personal, cutoff=None)
+    idx = np.clip(np.round(calibrated.time * 120).astype(int), 0, rec.num_frames - 1)
+    truth = rec.qpos[0, idx]
+    qs = model.q_starts()
+    for name in ("trunk", "head", "upper_arm_l", "upper_arm_r"):
+        i = model.index(name)
+        d = 2 * np.degrees(np.arccos(np.clip(np.abs(np.sum(q[:, qs[i]:qs[i] + 4] * truth[:, qs[i]:qs[i] + 4], 1)), 0, 1)))
+        assert np.sqrt(np.mean(d ** 2)) < 1.0, name
+    for name in ("forearm_l", "forearm_r"):  # elbow hinge angles
+        i = model.index(name)
+        assert np.sqrt(np.mean(np.degrees(q[:, qs[i]] - truth[:, qs[i]]) ** 2)) < 1.0, name
+    # the root follows the pelvis height (the horizontal frame differs by the trajectory-line heading)
+    np.testing.assert_allclose(q[:, 1], truth[:, 1], atol=0.02)

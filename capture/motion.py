@@ -1,0 +1,189 @@
+"""Joint rotations of a calibrated capture relative to the T-pose, low-pass filtered, as model coordinates.
+
+**Segment orientations** (the founding report's Algorithm 1, "from → to", plus twist): each body's rotation takes
+its T-pose direction of a primary landmark pair onto the captured one exactly, and turns about it so that a
+secondary direction matches as well as it can (the twist). Primary / secondary directions per body:
+
+=============  ==============================  ===============================================
+body           primary                         secondary (twist)
+=============  ==============================  ===============================================
+pelvis         SpineBase → SpineMid (up)       HipRight → HipLeft (left)
+trunk          SpineMid → SpineShoulder        ShoulderRight → ShoulderLeft
+head           SpineShoulder → Head            the trunk's left axis
+upper_arm      Shoulder → Elbow                elbow axis (upper arm × forearm), else the trunk's
+forearm        Elbow → Wrist                   elbow axis
+hand           Wrist → Hand                    Wrist → Thumb
+thigh          Hip → Knee                      knee axis (thigh × shank), else the pelvis's left
+shank          Knee → Ankle                    knee axis
+foot           Ankle → Foot                    the shank's left axis
+=============  ==============================  ===============================================
+
+Joint rotations are child relative to parent (the standard model's joint frames are world-aligned in the
+T-pose); they become MuJoCo-layout coordinates: ball quaternions, hinge angles (the rotation's component about
+the hinge axis) and universal angle pairs. A zero-phase Butterworth low-pass (default 2 Hz, order 2, as in the
+report) runs on every quaternion (hemisphere-continuous, renormalized) and on the root position.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.signal import butter, filtfilt
+
+from ..kinematics import forward_kinematics
+from ..model import Model, matrix_to_quat, quat_to_matrix
+from .recording import Capture, CaptureError
+
+
+def _unit(v):
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.where(n < 1e-12, 1.0, n)
+
+
+def _frame(primary, secondary):
+    """(F, 3, 3) orthonormal frames with column 0 along ``primary`` and column 1 along ``secondary`` ⊥ primary."""
+    p = _unit(primary)
+    s = secondary - np.sum(secondary * p, -1, keepdims=True) * p
+    s = _unit(s)
+    return np.stack([p, s, np.cross(p, s)], axis=-1)
+
+
+def _fill_unreliable(axis: np.ndarray, ok: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    """Replace axis samples where ``ok`` is False by the nearest reliable sample in time (or ``fallback``)."""
+    if ok.all():
+        return axis
+    if not ok.any():
+        return fallback
+    idx = np.nonzero(ok)[0]
+    nearest = idx[np.clip(np.searchsorted(idx, np.arange(len(ok))), 0, len(idx) - 1)]
+    prev = idx[np.clip(np.searchsorted(idx, np.arange(len(ok))) - 1, 0, len(idx) - 1)]
+    pick = np.where(np.abs(prev - np.arange(len(ok))) < np.abs(nearest - np.arange(len(ok))), prev, nearest)
+    return np.where(ok[:, None], axis, axis[pick])
+
+
+def _tpose_landmarks(model: Model) -> dict:
+    """World positions of the Kinect landmarks in the model's T-pose (root at the origin)."""
+    from .personal import kinect_landmarks
+
+    pos, rot = forward_kinematics(model, model.zero_qpos())
+    names = model.body_names
+    return {j: pos[names.index(b)] + rot[names.index(b)] @ p for j, (b, p) in kinect_landmarks(model).items()}
+
+
+def segment_rotations(capture: Capture, model: Model) -> dict:
+    """Body name → (F, 3, 3) world rotation of each body over the capture (character frame)."""
+    if capture.frame != "character":
+        raise CaptureError(f"{capture.source}: joint rotations need a calibrated capture (frame 'character')")
+    J = capture.joint
+    T = _tpose_landmarks(model)
+    F = capture.num_frames
+    out = {}
+
+    def solve(body, a, b, sec_now, sec_t):
+        p_now = J(b) - J(a)
+        p_t = np.broadcast_to(T[b] - T[a], (F, 3))
+        Fm = _frame(p_now, sec_now)
+        F0 = _frame(p_t, np.broadcast_to(sec_t, (F, 3)))
+        out[body] = Fm @ np.swapaxes(F0, -1, -2)
+
+    X = np.array([1.0, 0.0, 0.0])
+    solve("pelvis", "SpineBase", "SpineMid", J("HipLeft") - J("HipRight"), T["HipLeft"] - T["HipRight"])
+    solve("trunk", "SpineMid", "SpineShoulder", J("ShoulderLeft") - J("ShoulderRight"),
+          T["ShoulderLeft"] - T["ShoulderRight"])
+    solve("head", "SpineShoulder", "Head", out["trunk"] @ X, X)
+    for side, s in (("Left", "l"), ("Right", "r")):
+        sx = 1.0 if s == "l" else -1.0
+        # arm: the elbow axis (upper arm × forearm); T-pose elbow axis is ∓Y, flexion swings the forearm forward
+        ua, fa = J(f"Elbow{side}") - J(f"Shoulder{side}"), J(f"Wrist{side}") - J(f"Elbow{side}")
+        elbow = np.cross(ua, fa)  # the model's elbow axis (flexion positive) for either side
+        bent = np.linalg.norm(elbow, axis=-1) > 0.1 * np.linalg.norm(ua, axis=-1) * np.linalg.norm(fa, axis=-1)
+        elbow = _fill_unreliable(elbow, bent, out["trunk"] @ np.array([0.0, -sx, 0.0]))
+        elbow_t = np.array([0.0, -sx, 0.0])
+        solve(f"upper_arm_{s}", f"Shoulder{side}", f"Elbow{side}", elbow, elbow_t)
+        solve(f"forearm_{s}", f"Elbow{side}", f"Wrist{side}", elbow, elbow_t)
+        solve(f"hand_{s}", f"Wrist{side}", f"Hand{side}", J(f"Thumb{side}") - J(f"Wrist{side}"),
+              T[f"Thumb{side}"] - T[f"Wrist{side}"])
+        # leg: the knee axis (thigh × shank) points to the character's left when the knee flexes; straight
+        # knees and arms leave the axis undefined: take the nearest frame where it is defined
+        th, sh = J(f"Knee{side}") - J(f"Hip{side}"), J(f"Ankle{side}") - J(f"Knee{side}")
+        knee = np.cross(th, sh)  # +X (left) for a flexed knee
+        flexed = np.linalg.norm(knee, axis=-1) > 0.1 * np.linalg.norm(th, axis=-1) * np.linalg.norm(sh, axis=-1)
+        knee = _fill_unreliable(knee, flexed, out["pelvis"] @ X)
+        solve(f"thigh_{s}", f"Hip{side}", f"Knee{side}", knee, X)
+        solve(f"shank_{s}", f"Knee{side}", f"Ankle{side}", knee, X)
+        solve(f"foot_{s}", f"Ankle{side}", f"Foot{side}", out[f"shank_{s}"] @ X, X)
+    return out
+
+
+def _angle_about(R: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Rotation angle about ``axis`` of rotations R (F, 3, 3) (swing-twist: the twist part's angle)."""
+    q = np.array([matrix_to_quat(r) for r in R])
+    proj = q[:, 1:] @ axis
+    return 2.0 * np.arctan2(proj, q[:, 0])
+
+
+def _axis_angle_mats(axis, angles):
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    s, c = np.sin(angles)[:, None, None], np.cos(angles)[:, None, None]
+    return np.eye(3) + s * K + (1 - c) * (K @ K)
+
+
+def lowpass(x: np.ndarray, fs: float, cutoff: float = 2.0, order: int = 2) -> np.ndarray:
+    """Zero-phase Butterworth low-pass along axis 0 (filtfilt); short signals are padded as far as possible."""
+    if cutoff <= 0 or cutoff >= 0.5 * fs:
+        raise CaptureError(f"low-pass cut-off {cutoff} Hz must be in (0, {0.5 * fs}) Hz at {fs} Hz")
+    b, a = butter(order, cutoff / (0.5 * fs))
+    pad = min(3 * max(len(a), len(b)), len(x) - 1)
+    return filtfilt(b, a, x, axis=0, padlen=pad)
+
+
+def lowpass_quaternions(q: np.ndarray, fs: float, cutoff: float = 2.0) -> np.ndarray:
+    """Butterworth low-pass of quaternions (F, 4): hemisphere continuity, filter, renormalize."""
+    q = np.array(q, float)
+    for f in range(1, len(q)):
+        if np.dot(q[f], q[f - 1]) < 0:
+            q[f] = -q[f]
+    q = lowpass(q, fs, cutoff)
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+def capture_qpos(capture: Capture, model: Model, cutoff: float | None = 2.0) -> np.ndarray:
+    """MuJoCo-layout qpos (F, nq) of ``model`` following a calibrated capture, low-pass filtered at ``cutoff`` Hz
+    (``None``: unfiltered)."""
+    model = model.in_dfs_order()
+    R = segment_rotations(capture, model)
+    names = model.body_names
+    parents = model.parent_indices
+    fs = 1.0 / float(np.median(np.diff(capture.time)))
+    F = capture.num_frames
+    qpos = np.zeros((F, model.nq))
+    qs = model.q_starts()
+    for i, b in enumerate(model.bodies):
+        j = b.joint
+        if j.type == "free":
+            root = capture.joint("SpineBase").copy()  # the pelvis origin (mid-hip), personal.kinect_landmarks
+            quat = np.array([matrix_to_quat(r) for r in R[b.name]])
+            if cutoff:
+                root, quat = lowpass(root, fs, cutoff), lowpass_quaternions(quat, fs, cutoff)
+            qpos[:, qs[i]:qs[i] + 3] = root
+            qpos[:, qs[i] + 3:qs[i] + 7] = quat
+            continue
+        Rp = R[names[parents[i]]] @ quat_to_matrix(j.quat_parent)
+        rel = np.swapaxes(Rp, -1, -2) @ R[b.name]
+        if j.type == "ball":
+            quat = np.array([matrix_to_quat(r) for r in rel])
+            qpos[:, qs[i]:qs[i] + 4] = lowpass_quaternions(quat, fs, cutoff) if cutoff else quat
+        elif j.type == "hinge":
+            ang = np.unwrap(_angle_about(rel, j.axes[0]))
+            qpos[:, qs[i]] = lowpass(ang, fs, cutoff) if cutoff else ang
+        else:
+            a0, a1 = j.axes
+            # first angle: turn a1 about a0 onto the rotated a1; second: what remains about a1
+            ra1 = rel @ a1
+            perp = ra1 - np.outer(ra1 @ a0, a0)
+            ref = a1 - np.dot(a1, a0) * a0
+            q0 = np.arctan2(np.cross(ref, perp) @ a0, perp @ ref)
+            rest = np.swapaxes(_axis_angle_mats(a0, q0), -1, -2) @ rel
+            q1 = _angle_about(rest, a1)
+            for k, ang in enumerate((np.unwrap(q0), np.unwrap(q1))):
+                qpos[:, qs[i] + k] = lowpass(ang, fs, cutoff) if cutoff else ang
+    return qpos
