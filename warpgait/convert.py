@@ -1,0 +1,259 @@
+"""Capture → SIMBICON controller: one FSM state per step, phase-parameterized trajectories fitted to the capture.
+
+The structure comes from a template controller (default the canonical walk): its states' stance rule and
+transition, its trajectories (joints by role, frames, component axes and order, reverse flags), its balance
+feedback and its PD gains. Every component's base trajectory is replaced by the captured joint angle:
+
+1. the capture's joint rotations (:func:`warpgait.capture.motion.segment_rotations`) give, per frame, each
+   trajectory's rotation in the trajectory's frame — relative to the parent body, or to the heading frame
+   (``character``; the swing hip always), or the pelvis in the world relative to its heading (``root``);
+2. that rotation is decomposed in exactly the controller's component order (q = q_n ⋯ q_1, extrinsic about the
+   frame's axes) into one angle per component;
+3. the capture is cut into steps at the detected foot contacts (:mod:`warpgait.capture.stance`); a step of the
+   stance side that the component reverses on is negated (the controller negates it back), so left and right
+   steps average into one curve over the phase;
+4. the state's duration is the mean step time; ``knots`` knots at equally spaced phases carry each component's
+   target curve. The targets start at the template's and are moved toward the captured curves by iterative
+   learning control on the personal model (see :func:`convert`): a PD controller with zero desired velocity lags
+   its targets, so targets equal to the captured angles would not reproduce them.
+
+Feedback stays on with the template's gains; the initial state is the capture's pose at the start of a left
+stance with finite-difference velocities, lowered onto the ground.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from .capture.motion import capture_qpos, segment_rotations
+from .capture.recording import Capture, CaptureError
+from .controller import Controller, resolve_joint
+from .kinematics import forward_kinematics
+from .model import Model, quat_to_matrix
+from .walks import canonical_walk
+
+
+def _heading_rotations(R_pelvis: np.ndarray) -> np.ndarray:
+    """(F, 3, 3) heading frames: the pelvis's rotation about +Y."""
+    h = np.arctan2(R_pelvis[:, 0, 2], R_pelvis[:, 2, 2])
+    c, s = np.cos(h), np.sin(h)
+    out = np.zeros((len(h), 3, 3))
+    out[:, 0, 0], out[:, 0, 2], out[:, 1, 1], out[:, 2, 0], out[:, 2, 2] = c, s, 1.0, -s, c
+    return out
+
+
+def decompose(R: np.ndarray, axes) -> np.ndarray:
+    """Angles (F, n) of R = R(a_n, θ_n) ⋯ R(a_1, θ_1) for coordinate axes a_i (1 to 3 components)."""
+    letters = []
+    for a in axes:
+        a = np.asarray(a, float)
+        k = int(np.argmax(np.abs(a)))
+        if abs(abs(a[k]) - 1.0) > 1e-9:
+            raise CaptureError(f"component axis {a.tolist()} is not a coordinate axis; cannot decompose")
+        letters.append(("xyz"[k], np.sign(a[k])))
+    if len(letters) == 1:
+        axis = np.asarray(axes[0], float)
+        q = Rotation.from_matrix(R).as_quat()  # x, y, z, w
+        return (2.0 * np.arctan2(q[:, :3] @ axis, q[:, 3]))[:, None]
+    seq = "".join(c for c, _ in letters)
+    if len(seq) == 2:
+        seq += next(c for c in "xyz" if c not in seq)
+    if len(set(seq)) != 3:
+        raise CaptureError(f"component axes {seq} repeat an axis; cannot decompose")
+    ang = Rotation.from_matrix(R).as_euler(seq)  # lower case: extrinsic, first letter applied first
+    return ang[:, :len(letters)] * np.array([s for _, s in letters])
+
+
+def steps_from_stance(time: np.ndarray, stance: dict) -> list:
+    """[(side, start index, end index)]: a step of ``side`` lasts from that foot's contact onset to the other
+    foot's next contact onset."""
+    onsets = []
+    for side in ("left", "right"):
+        s = stance[side]
+        onsets += [(int(i), side) for i in np.nonzero(s[1:] & ~s[:-1])[0] + 1]
+    onsets.sort()
+    steps = []
+    for (a, side), (b, nxt) in zip(onsets[:-1], onsets[1:]):
+        if nxt != side and b - a >= 3:
+            steps.append((side, a, b))
+    return steps
+
+
+def component_curves(R: dict, model: Model, steps: list, controller: Controller, grid: np.ndarray) -> dict:
+    """Step-averaged angle curves of every trajectory component of ``controller``'s state 0.
+
+    ``R``: body name → (F, 3, 3) world rotations; ``steps``: [(side, start, end)] frame ranges. Returns
+    {trajectory index: (len(grid), n_components) mean curve, with reversed sides negated}."""
+    names, jnames, parents = model.body_names, model.joint_names, model.parent_indices
+    heading = _heading_rotations(R["pelvis"])
+    out = {}
+    for ti, t in enumerate(controller.states[0].trajectories):
+        curves = []
+        for side, a, b in steps:
+            joint = resolve_joint(t.joint, side, jnames)
+            sl = slice(a, b + 1)
+            if joint == "root":
+                Rt = np.swapaxes(heading[sl], -1, -2) @ R["pelvis"][sl]
+            else:
+                i = jnames.index(joint)
+                char = t.frame == "character" or t.joint == "SWING_hip"
+                ref = heading[sl] if char else \
+                    R[names[parents[i]]][sl] @ quat_to_matrix(model.bodies[i].joint.quat_parent)
+                Rt = np.swapaxes(ref, -1, -2) @ R[names[i]][sl]
+            ang = np.unwrap(decompose(Rt, [c.axis for c in t.components]), axis=0)
+            for k, comp in enumerate(t.components):
+                if comp.reverse_on == side:
+                    ang[:, k] = -ang[:, k]
+            phase = np.linspace(0.0, 1.0, b - a + 1)
+            curves.append(np.stack([np.interp(grid, phase, ang[:, k]) for k in range(len(t.components))], 1))
+        out[ti] = (np.mean(curves, axis=0), np.std(curves, axis=0))
+    return out
+
+
+def _set_knots(controller: Controller, grid: np.ndarray, values: dict) -> None:
+    for ti, t in enumerate(controller.states[0].trajectories):
+        for k, comp in enumerate(t.components):
+            comp.knots = [[float(p), float(v)] for p, v in zip(grid, values[ti][:, k])]
+            comp.offset, comp.scale = 0.0, 1.0
+
+
+def _template_values(controller: Controller, grid: np.ndarray) -> dict:
+    from .controller import catmull_rom
+
+    return {ti: np.stack([[c.offset + c.scale * catmull_rom(c.knots, p) for p in grid] for c in t.components], 1)
+            for ti, t in enumerate(controller.states[0].trajectories)}
+
+
+def recording_rotations(rec, world: int = 0) -> dict:
+    """Body name → (F, 3, 3) world rotations of a recording."""
+    q = rec.body_quat[world]
+    return {name: Rotation.from_quat(q[:, i][:, [1, 2, 3, 0]]).as_matrix() for i, name in enumerate(rec.body_names)}
+
+
+def recording_steps(rec, world: int = 0) -> list:
+    """Completed steps [(side, start, end)] of a controlled recording (before any termination)."""
+    st = rec.stance[world]
+    term = np.nonzero(rec.terminated[world])[0]
+    last = term[0] if len(term) else len(st) - 1
+    change = np.nonzero(np.diff(st[: last + 1]) != 0)[0] + 1
+    return [("left" if st[a] == 0 else "right", int(a), int(b)) for a, b in zip(change[:-1], change[1:]) if b - a >= 3]
+
+
+def convert(capture: Capture, model: Model, stance: dict, template: Controller | None = None, knots: int = 6,
+            cutoff: float = 2.0, iterations: int = 8, sim_seconds: float = 6.0, options=None, device="cpu") -> tuple:
+    """(Controller, initial qpos (nq,), initial qvel (nv,), report) from a calibrated capture.
+
+    Trajectories start at the template's (a controller that walks) and move toward the captured joint angles
+    by iterative learning control: each iteration simulates candidates with step sizes 0.25, 0.5 and 1 of the
+    remaining difference between the captured and the *simulated* step-averaged angles (PD tracking lags, so
+    the targets must lead the motion), in one batch, and keeps the best candidate that walks for
+    ``sim_seconds`` without terminating. ``iterations=0`` gives the template's trajectories with the capture's
+    step time; the report says how far the simulated angles are from the captured ones.
+    """
+    from .engine import Engine
+    from .errors import WarpgaitError
+
+    template = copy.deepcopy(template or canonical_walk())
+    if len(template.states) != 1:
+        raise CaptureError("the converter needs a one-state (reverse-stance) template controller")
+    steps = steps_from_stance(capture.time, stance)
+    if len(steps) < 2:
+        raise CaptureError(f"{capture.source}: found {len(steps)} step(s); need at least 2 to build a walk")
+    grid = np.linspace(0.0, 1.0, knots)
+    target = {ti: v[0] for ti, v in component_curves(segment_rotations(capture, model), model, steps, template,
+                                                     grid).items()}
+    durations = [capture.time[b] - capture.time[a] for _, a, b in steps]
+    template.states[0].duration = float(np.mean(durations))
+    template.name = f"converted:{capture.source}"
+    qpos_all = capture_qpos(capture, model, cutoff=cutoff)
+    first = next((a for side, a, _ in steps if side == "left"), steps[0][1])
+    qpos, qvel = initial_state(model, capture.time, qpos_all, first)
+
+    values = _template_values(template, grid)
+    _set_knots(template, grid, values)
+    history = []
+
+    def candidates(vals, err):
+        out = []
+        for alpha in (0.25, 0.5, 1.0):
+            c = copy.deepcopy(template)
+            _set_knots(c, grid, {ti: vals[ti] + alpha * err[ti] for ti in vals})
+            out.append((alpha, c))
+        return out
+
+    def simulate(controllers):
+        eng = Engine(model, options, device=device, worlds=len(controllers), controller=controllers)
+        eng.reset(qpos, qvel)
+        eng.set_controller_state(stance="left", phase=0.0)
+        return eng.simulate(sim_seconds, record_dt=1 / 120)
+
+    def curves_of(rec, w):
+        st = recording_steps(rec, w)[1:]
+        if len(st) < 2:
+            return None
+        return {ti: v[0] for ti, v in component_curves(recording_rotations(rec, w), model, st, template, grid).items()}
+
+    def rms(err):
+        return float(np.sqrt(np.mean(np.concatenate([e.ravel() for e in err.values()]) ** 2)))
+
+    rec = simulate([template])
+    if rec.terminated[0].any():
+        raise WarpgaitError(f"{capture.source}: the template controller does not walk the personal model")
+    sim = curves_of(rec, 0)
+    err = {ti: target[ti] - sim[ti] for ti in target}
+    history.append({"iteration": 0, "alpha": 0.0, "rms_angle_error_rad": rms(err)})
+    for it in range(1, iterations + 1):
+        cands = candidates(values, err)
+        rec = simulate([c for _, c in cands])
+        best = None
+        for w, (alpha, c) in enumerate(cands):
+            if rec.terminated[w].any():
+                continue
+            s = curves_of(rec, w)
+            if s is None:
+                continue
+            e = {ti: target[ti] - s[ti] for ti in target}
+            if best is None or rms(e) < rms(best[2]):
+                best = (alpha, {ti: values[ti] + alpha * err[ti] for ti in values}, e)
+        if best is None or rms(best[2]) >= history[-1]["rms_angle_error_rad"]:
+            history.append({"iteration": it, "alpha": None, "rms_angle_error_rad": history[-1]["rms_angle_error_rad"],
+                            "note": "no candidate walked closer; stopped"})
+            break
+        values, err = best[1], best[2]
+        history.append({"iteration": it, "alpha": best[0], "rms_angle_error_rad": rms(err)})
+    _set_knots(template, grid, values)
+    template.validate(joint_names=model.joint_names)
+    report = {"steps": len(steps), "step_durations_s": durations, "state_duration_s": template.states[0].duration,
+              "first_left_step_frame": int(first), "tracking": history,
+              "captured_rms_step_to_step_sd_rad": None}
+    return template, qpos, qvel, report
+
+
+def initial_state(model: Model, time: np.ndarray, qpos_all: np.ndarray, frame: int) -> tuple:
+    """qpos at ``frame`` lowered so the lowest contact point touches the ground, and its central-difference qvel."""
+    from .model import quat_to_matrix as q2m
+
+    f0, f1 = max(frame - 1, 0), min(frame + 1, len(time) - 1)
+    dt = time[f1] - time[f0]
+    q = qpos_all[frame].copy()
+    v = np.zeros(model.nv)
+    qs, vs = model.q_starts(), model.v_starts()
+    for i, b in enumerate(model.bodies):
+        j = b.joint
+        a, c = qpos_all[f0, qs[i]:qs[i] + j.nq], qpos_all[f1, qs[i]:qs[i] + j.nq]
+        if j.type in ("free", "ball"):
+            k = 3 if j.type == "free" else 0
+            if j.type == "free":
+                v[vs[i]:vs[i] + 3] = (c[:3] - a[:3]) / dt
+            Ra, Rc = q2m(a[k:k + 4]), q2m(c[k:k + 4])
+            w = Rotation.from_matrix(Ra.T @ Rc).as_rotvec() / dt  # body/child-frame angular velocity
+            v[vs[i] + (3 if j.type == "free" else 0):vs[i] + (6 if j.type == "free" else 3)] = w
+        else:
+            v[vs[i]:vs[i] + j.nv] = (c - a) / dt
+    pos, rot = forward_kinematics(model, q)
+    low = min(pos[i][1] + (rot[i] @ p)[1] for i, b in enumerate(model.bodies) for p in b.contact_points)
+    q[1] -= low
+    return q, v
