@@ -77,3 +77,38 @@ def test_joint_rotations_of_spine_and_arms_noise_free(simulated):
         assert np.sqrt(np.mean(np.degrees(q[:, qs[i]] - truth[:, qs[i]]) ** 2)) < 1.0, name
     # the root follows the pelvis height (the horizontal frame differs by the trajectory-line heading)
     np.testing.assert_allclose(q[:, 1], truth[:, 1], atol=0.02)
+
+
+def test_converted_controller_walks_the_round_trip_capture(tmp_path, simulated):
+    """The capture's controller walks the personal model for the capture's duration and 10 s beyond."""
+    import json
+    import subprocess
+    import sys
+
+    model, rec = simulated
+    cap = synthetic_kinect(model, rec.time[0], rec.body_pos[0], rec.body_quat[0], noise=0.015, seed=3)
+    path = write_warpgait_csv(cap, tmp_path / "walk.csv")
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "warpgait.cli", "capture", str(path), "--height", "1.75", "--mass", "70",
+                        "--out", str(out)], capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["frame_detected"]["up_axis"] == "+y" and s["steps_found"] >= 10
+    assert not s["simulation"]["terminated"]
+    assert s["simulation"]["duration_s"] >= cap.time[-1] + 10.0 - 0.1
+    track = s["conversion"]["tracking"]
+    assert track[-1]["rms_angle_error_rad"] <= track[0]["rms_angle_error_rad"]
+    for f in ("model.json", "model.usda", "controller.json", "captured.usda", "simulated.usda", "compare.usda"):
+        assert (out / f).stat().st_size > 0
+
+
+def test_capture_cli_bad_input_one_line(tmp_path):
+    import subprocess
+    import sys
+
+    bad = tmp_path / "bad.csv"
+    bad.write_text("1.0\t2.0\n")
+    r = subprocess.run([sys.executable, "-m", "warpgait.cli", "capture", str(bad), "--height", "1.7", "--mass", "65",
+                        "--out", str(tmp_path / "o")], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert str(bad) in r.stderr and "line 1" in r.stderr

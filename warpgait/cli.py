@@ -275,6 +275,93 @@ def cmd_simulate(args) -> int:
     return 0 if finite else 1
 
 
+# ---- capture -----------------------------------------------------------------------------------------
+
+def cmd_capture(args) -> int:
+    from .capture.calibrate import calibrate
+    from .capture.clean import clean
+    from .capture.motion import capture_qpos
+    from .capture.personal import personal_model
+    from .capture.readers import read_capture
+    from .capture.recording import CaptureError
+    from .capture.stance import detect_stance, load_stance_override
+    from .convert import convert
+    from .engine import Engine, SimOptions
+    from .export.usd import add_character, new_stage, save_stage
+    from .gait import walk_summary
+    from .kinematics import forward_kinematics
+    from .model import matrix_to_quat
+    from .runfolder import atomic_save_npz, new_run_folder
+
+    t0 = time.perf_counter()
+    if not (0.5 < args.height < 2.6):
+        raise OptionError(f"--height: {args.height} m is outside 0.5–2.6 m")
+    if not (10 < args.mass < 300):
+        raise OptionError(f"--mass: {args.mass} kg is outside 10–300 kg")
+    try:
+        raw = read_capture(args.file)
+        cleaned = clean(raw, dt=args.dt)
+        calibrated, cal = calibrate(cleaned, args.height)
+        model, segments = personal_model(calibrated, args.height, args.mass, args.sex, name="personal")
+        stance = load_stance_override(args.stance, calibrated.time) if args.stance else detect_stance(calibrated)
+        qpos_capture = capture_qpos(calibrated, model, cutoff=args.cutoff)
+        controller, q0, v0, conv = convert(calibrated, model, stance, iterations=args.iterations)
+    except CaptureError as e:
+        raise WarpgaitError(str(e)) from None
+    run = new_run_folder("capture", args.out)
+    files = {"cleaned": run / "capture_clean.npz", "model_json": run / "model.json", "model_usd": run / "model.usda",
+             "controller": run / "controller.json", "captured_usd": run / "captured.usda",
+             "simulated_usd": run / "simulated.usda", "compare_usd": run / "compare.usda",
+             "recording": run / "simulated.npz"}
+    atomic_save_npz(files["cleaned"], time=calibrated.time, positions=calibrated.positions,
+                    tracking=calibrated.tracking, qpos=qpos_capture, stance_left=stance["left"],
+                    stance_right=stance["right"], joint_names=np.array(calibrated.joint_names))
+    model.save_json(files["model_json"])
+    from .export.usd import export_model_usd, export_motion_usd
+
+    export_model_usd(model, files["model_usd"])
+    controller.save(files["controller"])
+    # captured motion: the personal model posed by the capture's joint rotations
+    poses = [forward_kinematics(model, q) for q in qpos_capture]
+    cap_pos = np.array([p for p, _ in poses])
+    cap_quat = np.array([[matrix_to_quat(r) for r in rot] for _, rot in poses])
+    fps = 1.0 / args.dt
+    seconds = float(calibrated.time[-1] + args.extra_seconds)
+    engine = Engine(model, SimOptions(), controller=controller)
+    engine.reset(q0, v0)
+    engine.set_controller_state(stance="left", phase=0.0)
+    rec = engine.simulate(seconds, record_dt=args.dt)
+    rec.save_npz(files["recording"])
+    walk = walk_summary(rec)
+    stage = new_stage(files["captured_usd"], fps=fps, frames=len(cap_pos))
+    add_character(stage, model, "/World/Captured", body_pos=cap_pos, body_quat=cap_quat, physics=False)
+    save_stage(stage, files["captured_usd"])
+    export_motion_usd(model, rec, files["simulated_usd"], name="Simulated")
+    stage = new_stage(files["compare_usd"], fps=fps, frames=max(len(cap_pos), rec.num_frames))
+    add_character(stage, model, "/World/Captured", body_pos=cap_pos, body_quat=cap_quat, physics=False,
+                  offset=(1.0, 0.0, 0.0))
+    add_character(stage, model, "/World/Simulated", body_pos=rec.body_pos[0], body_quat=rec.body_quat[0])
+    save_stage(stage, files["compare_usd"])
+    summary = {
+        "command": "capture", "options": _options(args), "input": str(args.file),
+        "rows_read": raw.report.get("rows_read"), "rows_dropped": raw.report.get("rows_dropped"),
+        "dropped": raw.report.get("dropped"), "cleaning": {k: cleaned.report.get(k) for k in
+                                                          ("filled_joint_samples", "pieces", "kept", "frames")},
+        "frame_detected": {"input_frame": raw.frame, **cal.to_dict()},
+        "steps_found": conv["steps"], "step_durations_s": conv["step_durations_s"],
+        "model": {"total_mass_kg": model.total_mass, "masses_kg": {b.name: b.mass for b in model.bodies},
+                  "segment_lengths_m": segments},
+        "conversion": conv, "simulation": walk,
+        "outputs": {k: str(v) for k, v in files.items()}, "wall_time_s": time.perf_counter() - t0,
+    }
+    _write_summary(run, summary)
+    print(f"{args.file}: {raw.report.get('rows_dropped')} row(s) dropped, up {cal.up_axis}, forward "
+          f"{cal.forward_axis}, {conv['steps']} steps; converted walk "
+          + (f"terminated ({walk['termination_reason']}) at {walk['termination_time_s']:.2f} s"
+             if walk["terminated"] else f"walked {walk['duration_s']:.1f} s") + f"; wrote {run}/")
+    return 0
+
+
 # ---- devices -----------------------------------------------------------------------------------------
 
 def cmd_devices(args) -> int:
@@ -351,6 +438,26 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--device", default=None, help="Warp device, e.g. cpu or cuda:0 (default: Warp's default)")
     s.add_argument("--out", help="run folder (default: a new folder under usd_out/)")
     s.set_defaults(func=cmd_simulate)
+
+    c = sub.add_parser("capture", help="Kinect v2 recording → personal model, controller, USD",
+                       description="Read a Kinect v2 recording (pathological-gait TSV, warpgait Kinect CSV or NTU "
+                                   ".skeleton), clean and calibrate it, build the personal model, detect stance, "
+                                   "convert it into a SIMBICON controller and simulate it; writes model.json/.usda, "
+                                   "controller.json, capture_clean.npz, captured.usda, simulated.usda, compare.usda "
+                                   "(side by side) and summary.json.")
+    c.add_argument("file", help="the recording")
+    c.add_argument("--height", type=float, required=True, help="the person's height [m]")
+    c.add_argument("--mass", type=float, required=True, help="the person's body mass [kg]")
+    c.add_argument("--sex", choices=("male", "female"), default="male", help="de Leva table (default male)")
+    c.add_argument("--dt", type=float, default=1 / 24, help="resampling interval [s] (default 1/24)")
+    c.add_argument("--cutoff", type=float, default=2.0, help="Butterworth low-pass of joint rotations [Hz] (default 2)")
+    c.add_argument("--stance", help="stance override JSON {\"left\": [[t0, t1], ...], \"right\": [...]} [s]")
+    c.add_argument("--iterations", type=int, default=6,
+                   help="iterative-learning iterations moving the walk's targets toward the capture (default 6)")
+    c.add_argument("--extra-seconds", type=float, default=10.0,
+                   help="simulate this long beyond the capture's duration [s] (default 10)")
+    c.add_argument("--out", help="run folder (default: a new folder under usd_out/)")
+    c.set_defaults(func=cmd_capture)
 
     d = sub.add_parser("devices", help="list connected Kinect v2 sensors (USB, via pyusb)",
                        description="List connected Kinect v2 sensors (USB 045e:02c4 and 045e:02d8). Says so when none "
