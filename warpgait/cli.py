@@ -329,7 +329,7 @@ def cmd_capture(args) -> int:
     seconds = float(calibrated.time[-1] + args.extra_seconds)
     engine = Engine(model, SimOptions(), controller=controller)
     engine.reset(q0, v0)
-    engine.set_controller_state(stance="left", phase=0.0)
+    engine.set_controller_state(stance=conv["start_stance"], phase=0.0)
     rec = engine.simulate(seconds, record_dt=args.dt)
     rec.save_npz(files["recording"])
     walk = walk_summary(rec)

@@ -144,7 +144,8 @@ def recording_steps(rec, world: int = 0) -> list:
 
 def convert(capture: Capture, model: Model, stance: dict, template: Controller | None = None, knots: int = 6,
             cutoff: float = 2.0, iterations: int = 8, sim_seconds: float = 6.0, options=None, device="cpu") -> tuple:
-    """(Controller, initial qpos (nq,), initial qvel (nv,), report) from a calibrated capture.
+    """(Controller, initial qpos (nq,), initial qvel (nv,), report) from a calibrated capture. The report's
+    ``start_stance`` is the stance to start the controller in (``Engine.set_controller_state``).
 
     Trajectories start at the template's (a controller that walks) and move toward the captured joint angles
     by iterative learning control: each iteration simulates candidates with step sizes 0.25, 0.5 and 1 of the
@@ -169,11 +170,22 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     template.states[0].duration = float(np.mean(durations))
     template.name = f"converted:{capture.source}"
     qpos_all = capture_qpos(capture, model, cutoff=cutoff)
-    first = next((a for side, a, _ in steps if side == "left"), steps[0][1])
-    qpos, qvel = initial_state(model, capture.time, qpos_all, first)
-
     values = _template_values(template, grid)
     _set_knots(template, grid, values)
+    # initial state: the capture's pose and velocities at a step onset; every onset is tried in one batch
+    starts = [(a, side) for side, a, _ in steps]
+    states = [initial_state(model, capture.time, qpos_all, a) for a, _ in starts]
+    eng = Engine(model, options, device=device, worlds=len(starts), controller=template)
+    eng.reset(np.array([q for q, _ in states]), np.array([v for _, v in states]))
+    eng.set_controller_state(stance=[side for _, side in starts], phase=0.0)
+    trial = eng.simulate(sim_seconds, record_dt=0.1)
+    walking = [w for w in range(len(starts)) if not trial.terminated[w].any()]
+    if not walking:
+        raise WarpgaitError(f"{capture.source}: the template controller falls from every step onset of the capture "
+                            f"({len(starts)} tried)")
+    first, first_side = starts[walking[0]]
+    qpos, qvel = states[walking[0]]
+
     history = []
 
     def candidates(vals, err):
@@ -187,7 +199,7 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     def simulate(controllers):
         eng = Engine(model, options, device=device, worlds=len(controllers), controller=controllers)
         eng.reset(qpos, qvel)
-        eng.set_controller_state(stance="left", phase=0.0)
+        eng.set_controller_state(stance=first_side, phase=0.0)
         return eng.simulate(sim_seconds, record_dt=1 / 120)
 
     def curves_of(rec, w):
@@ -200,8 +212,6 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
         return float(np.sqrt(np.mean(np.concatenate([e.ravel() for e in err.values()]) ** 2)))
 
     rec = simulate([template])
-    if rec.terminated[0].any():
-        raise WarpgaitError(f"{capture.source}: the template controller does not walk the personal model")
     sim = curves_of(rec, 0)
     err = {ti: target[ti] - sim[ti] for ti in target}
     history.append({"iteration": 0, "alpha": 0.0, "rms_angle_error_rad": rms(err)})
@@ -227,8 +237,8 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     _set_knots(template, grid, values)
     template.validate(joint_names=model.joint_names)
     report = {"steps": len(steps), "step_durations_s": durations, "state_duration_s": template.states[0].duration,
-              "first_left_step_frame": int(first), "tracking": history,
-              "captured_rms_step_to_step_sd_rad": None}
+              "start_frame": int(first), "start_stance": first_side, "start_time_s": float(capture.time[first]),
+              "tracking": history}
     return template, qpos, qvel, report
 
 

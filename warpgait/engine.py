@@ -302,7 +302,7 @@ class Engine:
             cs.fsm_state.assign(np.broadcast_to(np.asarray(fsm_state, np.int32), (W,)).copy())
         if stance is not None:
             code = {"left": 0, "right": 1}
-            st = [code.get(x, x) for x in np.atleast_1d(stance)] if not np.isscalar(stance) else [code.get(stance, stance)]
+            st = [code.get(x, x) for x in (stance if isinstance(stance, (list, tuple, np.ndarray)) else [stance])]
             cs.stance.assign(np.broadcast_to(np.asarray(st, np.int32), (W,)).copy())
         if phase is not None:
             cs.phase.assign(np.broadcast_to(np.asarray(phase, float), (W,)).copy())
