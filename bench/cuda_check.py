@@ -39,7 +39,7 @@ def walk_run(device: str, seconds: float = 2.0) -> np.ndarray:
     """qpos (4, F, nq) of the canonical walk for 4 mass-varied worlds."""
     from warpgait import Engine, SimOptions, standard_human
     from warpgait.model import mass_varied_population
-    from warpgait.walks import canonical_walk, walk_initial_state
+    from warpgait.walks import canonical_walk
 
     base = standard_human()
     c = canonical_walk()

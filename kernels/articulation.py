@@ -12,11 +12,10 @@ the root origin in world, angular velocity in the root frame).
 
 import warp as wp
 
-from .spatial import (ONE, ZERO, ang, axis_angle_mat, cross_force, cross_motion, force_at, lin, mat63_col,
-                      mat63_cols, motion_axis, quat_conj, quat_integrate, quat_mul, quat_to_mat, quat_to_rotvec,
+from .spatial import (ONE, ZERO, ang, axis_angle_mat, cross_force, cross_motion, force_at, lin, mat63_cols, motion_axis, quat_conj, quat_integrate, quat_mul, quat_to_mat, quat_to_rotvec,
                       solve_spd66, spatial_inertia, sv)
 from .types import (JOINT_BALL, JOINT_FREE, JOINT_HINGE, ControlArrays, ModelArrays, Options,
-                    Scratch, StateArrays, mat33, mat63, real, vec3, vec4, vec6)
+                    Scratch, StateArrays, mat63, real, vec3, vec4, vec6)
 
 
 @wp.func
@@ -119,7 +118,8 @@ def limit_force(excess: real, rate: real, stiffness: real, damping: real) -> rea
 @wp.func
 def joint_forces(w: int, m: ModelArrays, opt: Options, st: StateArrays, ctl: ControlArrays, scr: Scratch,
                  h: real):
-    """scr.tau = feed-forward + controller torques (scr.tau_ctrl) + joint-space PD + viscous damping + joint-limit penalties (MuJoCo layout).
+    """scr.tau = feed-forward + controller torques (scr.tau_ctrl) + joint-space PD + viscous damping +
+    joint-limit penalties (MuJoCo layout).
 
     With ``h`` = dt the spring-dampers are integrated implicitly per DOF: τ(q + h·q̇', q̇') linearized gives
     the extra joint-space inertia ``h·kd + h²·kp`` (scr.arm), added to the ABA's D like rotor armature. This

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from conftest import SHARED_DATA
 from warpgait.capture.calibrate import calibrate
 from warpgait.capture.clean import clean
-from warpgait.capture.kinect import INDEX, JOINTS
+from warpgait.capture.kinect import INDEX
 from warpgait.capture.readers import (read_capture, read_ntu_skeleton, read_pathological_tsv, read_warpgait_csv,
                                       write_warpgait_csv)
 from warpgait.capture.recording import Capture, CaptureError

@@ -19,7 +19,6 @@ Euler, damping implicit. Reported: world-steps per second of each and their rati
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import time
 

@@ -156,7 +156,7 @@ class Engine:
         return wp.array(np.asarray(data), dtype=dtype, device=self.device)
 
     def _build_model_arrays(self):
-        mdl, W, B = self.model, self.num_worlds, self.num_bodies
+        mdl, _W, _B = self.model, self.num_worlds, self.num_bodies
         ma = T.ModelArrays()
         ma.body_parent = self._arr(mdl.parent_indices, wp.int32)
         ma.joint_type = self._arr([_JOINT_CODE[b.joint.type] for b in mdl.bodies], wp.int32)
@@ -223,41 +223,26 @@ class Engine:
     def _build_state_arrays(self):
         W, B, C, nq, nv = self.num_worlds, self.num_bodies, max(self.num_contacts, 0), self.nq, self.nv
         dev = self.device
-        st = T.StateArrays()
-        st.time = wp.zeros(W, dtype=T.real, device=dev)
-        st.qpos = wp.zeros((W, nq), dtype=T.real, device=dev)
-        st.qvel = wp.zeros((W, nv), dtype=T.real, device=dev)
-        st.contact_anchor = wp.zeros((W, C), dtype=T.vec3, device=dev)
-        st.contact_active = wp.zeros((W, C), dtype=wp.int32, device=dev)
-        self.state = st
-        ctl = T.ControlArrays()
-        ctl.qpos_target = wp.zeros((W, nq), dtype=T.real, device=dev)
-        ctl.kp = wp.zeros((W, nv), dtype=T.real, device=dev)
-        ctl.kd = wp.zeros((W, nv), dtype=T.real, device=dev)
-        ctl.tau_ff = wp.zeros((W, nv), dtype=T.real, device=dev)
-        ctl.body_force = wp.zeros((W, B), dtype=T.vec3, device=dev)
-        ctl.body_torque = wp.zeros((W, B), dtype=T.vec3, device=dev)
-        self.control = ctl
-        scr = T.Scratch()
-        for name, dtype in (("rot", T.mat33), ("pos", T.vec3), ("S", T.mat63), ("v", T.vec6), ("c", T.vec6),
-                            ("IA", T.mat66), ("pA", T.vec6), ("U", T.mat63), ("Dinv", T.mat33), ("u", T.vec3),
-                            ("a", T.vec6)):
-            setattr(scr, name, wp.zeros((W, B), dtype=dtype, device=dev))
-        scr.tau = wp.zeros((W, nv), dtype=T.real, device=dev)
-        scr.tau_ctrl = wp.zeros((W, nv), dtype=T.real, device=dev)
-        scr.ctrl_kp = wp.zeros((W, nv), dtype=T.real, device=dev)
-        scr.ctrl_kd = wp.zeros((W, nv), dtype=T.real, device=dev)
-        scr.arm = wp.zeros((W, nv), dtype=T.real, device=dev)
-        scr.qacc = wp.zeros((W, nv), dtype=T.real, device=dev)
-        scr.contact_force = wp.zeros((W, C), dtype=T.vec3, device=dev)
-        scr.contact_depth = wp.zeros((W, C), dtype=T.real, device=dev)
-        self.scratch = scr
-        rk = T.RK4Arrays()
-        use_rk4 = self.options.integrator == "rk4"
-        rk.q0 = wp.zeros((W, nq) if use_rk4 else (1, 1), dtype=T.real, device=dev)
-        for name in ("v0", "vsum", "asum"):
-            setattr(rk, name, wp.zeros((W, nv) if use_rk4 else (1, 1), dtype=T.real, device=dev))
-        self.rk4 = rk
+
+        def alloc(struct, fields):
+            for name, shape, dtype in fields:
+                setattr(struct, name, wp.zeros(shape, dtype=dtype, device=dev))
+            return struct
+
+        self.state = alloc(T.StateArrays(), [
+            ("time", W, T.real), ("qpos", (W, nq), T.real), ("qvel", (W, nv), T.real),
+            ("contact_anchor", (W, C), T.vec3), ("contact_active", (W, C), wp.int32)])
+        self.control = alloc(T.ControlArrays(), [
+            ("qpos_target", (W, nq), T.real), ("kp", (W, nv), T.real), ("kd", (W, nv), T.real),
+            ("tau_ff", (W, nv), T.real), ("body_force", (W, B), T.vec3), ("body_torque", (W, B), T.vec3)])
+        per_body = [("rot", T.mat33), ("pos", T.vec3), ("S", T.mat63), ("v", T.vec6), ("c", T.vec6), ("IA", T.mat66),
+                    ("pA", T.vec6), ("U", T.mat63), ("Dinv", T.mat33), ("u", T.vec3), ("a", T.vec6)]
+        per_dof = ("tau", "tau_ctrl", "ctrl_kp", "ctrl_kd", "arm", "qacc")
+        self.scratch = alloc(T.Scratch(), [(n, (W, B), d) for n, d in per_body] + [(n, (W, nv), T.real) for n in per_dof]
+                             + [("contact_force", (W, C), T.vec3), ("contact_depth", (W, C), T.real)])
+        rk4 = self.options.integrator == "rk4"  # RK4 work arrays only when used
+        self.rk4 = alloc(T.RK4Arrays(), [("q0", (W, nq) if rk4 else (1, 1), T.real)]
+                         + [(n, (W, nv) if rk4 else (1, 1), T.real) for n in ("v0", "vsum", "asum")])
 
     # ---- state and control ----------------------------------------------------------------------
     def _per_world(self, value, width: int, name: str) -> np.ndarray:

@@ -26,7 +26,6 @@ import copy
 import json
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
