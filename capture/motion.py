@@ -60,6 +60,30 @@ def _fill_unreliable(axis: np.ndarray, ok: np.ndarray, fallback: np.ndarray) -> 
     return np.where(ok[:, None], axis, axis[pick])
 
 
+def _universal_child(R_parent: np.ndarray, joint, v_tpose: np.ndarray, v_now: np.ndarray) -> np.ndarray:
+    """(F, 3, 3) child rotations R_parent · R(a0, q0) · R(a1, q1) of a universal joint whose angles turn the
+    child's T-pose vector ``v_tpose`` onto the captured direction ``v_now`` (Gauss-Newton per frame)."""
+    a0, a1 = (np.asarray(a, float) for a in joint.axes)
+    v0 = v_tpose / np.linalg.norm(v_tpose)
+    target = np.einsum("fji,fj->fi", R_parent, _unit(v_now))  # in the parent (joint) frame
+    F = len(target)
+    q = np.zeros((F, 2))
+
+    def apply(q):
+        return np.einsum("fij,fjk,k->fi", _axis_angle_mats(a0, q[:, 0]), _axis_angle_mats(a1, q[:, 1]), v0)
+
+    for _ in range(12):
+        r = apply(q) - target
+        J = np.empty((F, 3, 2))
+        for k in range(2):
+            dq = np.zeros((F, 2))
+            dq[:, k] = 1e-6
+            J[:, :, k] = (apply(q + dq) - apply(q)) / 1e-6
+        JtJ = np.einsum("fik,fil->fkl", J, J) + 1e-9 * np.eye(2)
+        q -= np.linalg.solve(JtJ, np.einsum("fik,fi->fk", J, r)[..., None])[..., 0]
+    return R_parent @ _axis_angle_mats(a0, q[:, 0]) @ _axis_angle_mats(a1, q[:, 1])
+
+
 def _tpose_landmarks(model: Model) -> dict:
     """World positions of the Kinect landmarks in the model's T-pose (root at the origin)."""
     from .personal import kinect_landmarks
@@ -90,27 +114,28 @@ def segment_rotations(capture: Capture, model: Model) -> dict:
     solve("trunk", "SpineMid", "SpineShoulder", J("ShoulderLeft") - J("ShoulderRight"),
           T["ShoulderLeft"] - T["ShoulderRight"])
     solve("head", "SpineShoulder", "Head", out["trunk"] @ X, X)
+    bodies = {b.name: b for b in model.bodies}
     for side, s in (("Left", "l"), ("Right", "r")):
         sx = 1.0 if s == "l" else -1.0
-        # arm: the elbow axis (upper arm × forearm); T-pose elbow axis is ∓Y, flexion swings the forearm forward
+        # arm: the elbow axis (upper arm × forearm) is the model's elbow axis (flexion positive) on either side;
+        # straight elbows leave it undefined: take the nearest frame where it is defined
         ua, fa = J(f"Elbow{side}") - J(f"Shoulder{side}"), J(f"Wrist{side}") - J(f"Elbow{side}")
-        elbow = np.cross(ua, fa)  # the model's elbow axis (flexion positive) for either side
+        elbow = np.cross(ua, fa)
         bent = np.linalg.norm(elbow, axis=-1) > 0.1 * np.linalg.norm(ua, axis=-1) * np.linalg.norm(fa, axis=-1)
         elbow = _fill_unreliable(elbow, bent, out["trunk"] @ np.array([0.0, -sx, 0.0]))
         elbow_t = np.array([0.0, -sx, 0.0])
         solve(f"upper_arm_{s}", f"Shoulder{side}", f"Elbow{side}", elbow, elbow_t)
         solve(f"forearm_{s}", f"Elbow{side}", f"Wrist{side}", elbow, elbow_t)
-        solve(f"hand_{s}", f"Wrist{side}", f"Hand{side}", J(f"Thumb{side}") - J(f"Wrist{side}"),
-              T[f"Thumb{side}"] - T[f"Wrist{side}"])
-        # leg: the knee axis (thigh × shank) points to the character's left when the knee flexes; straight
-        # knees and arms leave the axis undefined: take the nearest frame where it is defined
-        th, sh = J(f"Knee{side}") - J(f"Hip{side}"), J(f"Ankle{side}") - J(f"Knee{side}")
-        knee = np.cross(th, sh)  # +X (left) for a flexed knee
-        flexed = np.linalg.norm(knee, axis=-1) > 0.1 * np.linalg.norm(th, axis=-1) * np.linalg.norm(sh, axis=-1)
-        knee = _fill_unreliable(knee, flexed, out["pelvis"] @ X)
-        solve(f"thigh_{s}", f"Hip{side}", f"Knee{side}", knee, X)
-        solve(f"shank_{s}", f"Knee{side}", f"Ankle{side}", knee, X)
-        solve(f"foot_{s}", f"Ankle{side}", f"Foot{side}", out[f"shank_{s}"] @ X, X)
+        # the wrist cannot twist (universal joint): the hand is the forearm turned by its two angles
+        out[f"hand_{s}"] = _universal_child(out[f"forearm_{s}"], bodies[f"hand_{s}"].joint,
+                                            T[f"Hand{side}"] - T[f"Wrist{side}"], J(f"Hand{side}") - J(f"Wrist{side}"))
+        # leg: neither the knee (hinge) nor the ankle (universal) can twist about the shank, so the foot's
+        # direction fixes the shank's twist, and the thigh shares the shank's knee axis (X)
+        solve(f"shank_{s}", f"Knee{side}", f"Ankle{side}", J(f"Foot{side}") - J(f"Ankle{side}"),
+              T[f"Foot{side}"] - T[f"Ankle{side}"])
+        solve(f"thigh_{s}", f"Hip{side}", f"Knee{side}", out[f"shank_{s}"] @ X, X)
+        out[f"foot_{s}"] = _universal_child(out[f"shank_{s}"], bodies[f"foot_{s}"].joint,
+                                            T[f"Foot{side}"] - T[f"Ankle{side}"], J(f"Foot{side}") - J(f"Ankle{side}"))
     return out
 
 

@@ -206,3 +206,25 @@ def test_real_normal_gait_files():
 def test_real_files_rows_dropped():
     total = sum(read_capture(f).report["rows_dropped"] for f in glob.glob(os.path.join(PATHOLOGICAL, "*", "*.csv")))
     assert total == 8  # the dataset README: 8 corrupt rows in 3 files
+
+
+@needs_data
+def test_real_normal_gait_converted_controllers_walk_the_capture():
+    """Every normal-gait file: personal model (1.70 m, 65 kg) + converted controller walk the capture's duration."""
+    from warpgait import Engine, SimOptions
+    from warpgait.capture.personal import personal_model
+    from warpgait.capture.stance import detect_stance
+    from warpgait.convert import convert
+    from warpgait.gait import walk_summary
+
+    files = sorted(glob.glob(os.path.join(PATHOLOGICAL, "human1_normal*", "*.csv")))
+    for f in files:
+        calibrated, _ = calibrate(clean(read_capture(f)), height=1.70)
+        model, seg = personal_model(calibrated, 1.70, 65.0)
+        assert 0.3 < seg["thigh"]["length"] < 0.5 and 0.3 < seg["shank"]["length"] < 0.5
+        controller, q0, v0, report = convert(calibrated, model, detect_stance(calibrated), iterations=4)
+        eng = Engine(model, SimOptions(), controller=controller)
+        eng.reset(q0, v0)
+        eng.set_controller_state(stance=report["start_stance"], phase=0.0)
+        s = walk_summary(eng.simulate(calibrated.time[-1]))
+        assert not s["terminated"], f"{os.path.basename(f)}: {s['termination_reason']} at {s['termination_time_s']}"
