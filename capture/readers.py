@@ -74,7 +74,12 @@ def _bad_value(values: np.ndarray) -> str | None:
 
 def _finish(path, times, frames, states, frame, dropped, fmt) -> Capture:
     if not frames:
-        raise CaptureError(f"{path}: no valid frames ({len(dropped)} row(s) dropped)")
+        far = sum(1 for d in dropped if "beyond" in d["reason"])
+        hint = (f"; {far} row(s) have coordinates beyond {MAX_ABS_COORD:g} m — are the units millimetres? "
+                "Kinect files are in metres") if far and far >= len(dropped) // 2 else ""
+        first = next((d["line"] for d in dropped if d["line"]), None)
+        where = f"line {first}: " if first else ""
+        raise CaptureError(f"{path}: {where}no valid frames ({len(dropped)} row(s) dropped){hint}")
     t = np.array(times)
     pos = np.array(frames)
     st = np.array(states, dtype=np.int8)

@@ -102,7 +102,10 @@ def test_ntu_skeleton(tmp_path):
     (lambda rows: rows[:2] + [rows[2].replace("\t0.5", "\tabc", 1) if "\t0.5" in rows[2] else
                                rows[2].split("\t", 3)[0] + "\tabc\t" + rows[2].split("\t", 3)[2] + "\t" +
                                rows[2].split("\t", 3)[3]] + rows[3:], "line 3: 'abc' is not a number"),
-    (lambda rows: ["\t".join(["nan"] * 101)] * 5, "no valid frames"),
+    (lambda rows: ["\t".join(["nan"] * 101)] * 5, "line 1: no valid frames"),
+    (lambda rows: ["\t".join([r.split("\t")[0]] + [str(float(x) * 1000) if i % 4 else x
+                                                     for i, x in enumerate(r.split("\t")[1:])]) for r in rows],
+     "millimetres"),
 ])
 def test_bad_pathological_inputs(tmp_path, mutate, needle):
     p = tmp_path / "bad.csv"
