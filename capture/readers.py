@@ -10,6 +10,8 @@ Formats:
   ``time,SpineBase_x,SpineBase_y,SpineBase_z,SpineBase_state,…`` (the 25 joints in SDK order), then one line per
   frame: time [s], per joint x, y, z [m] in Kinect camera space and the tracking state 0/1/2. Lines starting with
   ``#`` are comments. This is what a recorder (Kinect SDK / Kinect Studio export or any tool) should write.
+* **DeepMimic** humanoid3d motion JSON (a clean reference walk): :func:`read_deepmimic` places Kinect landmarks
+  on the character's joints by forward kinematics.
 * **NTU RGB+D** ``.skeleton``: frame count; per frame a body count; per body a line of 10 values, a joint count
   (25) and 25 lines of 12 values (x y z depthX depthY colorX colorY orientationW X Y Z trackingState); camera
   space, 30 Hz. The first tracked body of each frame is used.
@@ -258,7 +260,109 @@ def read_capture(path) -> Capture:
     if lines and lines[0].strip() == WARPGAIT_CSV_MAGIC:
         return read_warpgait_csv(p)
     first = next((ln for ln in lines if ln.strip()), "")
+    if first.lstrip().startswith("{") and '"Frames"' in "\n".join(lines[:5]):
+        return read_deepmimic(p)
     if "\t" in first:
         return read_pathological_tsv(p)
     raise CaptureError(f"{p}: line 1: unrecognized capture format (expected a warpgait Kinect CSV, an NTU "
                        ".skeleton file or a tab-separated pathological-gait file)")
+
+
+#: DeepMimic humanoid3d joint → Kinect landmark, with an offset in that joint's frame [m] (the character's
+#: shapes: the foot box spans x from −0.044 to 0.134 below the ankle, the head sphere sits 0.175 above the neck)
+DEEPMIMIC_LANDMARKS = {
+    "SpineBase": ("root", (0.0, 0.0, 0.0)), "SpineMid": ("chest", (0.0, 0.0, 0.0)),
+    "SpineShoulder": ("neck", (0.0, 0.0, 0.0)), "Neck": ("neck", (0.0, 0.08, 0.0)), "Head": ("neck", (0.0, 0.175, 0.0)),
+    "HipRight": ("right_hip", (0.0, 0.0, 0.0)), "KneeRight": ("right_knee", (0.0, 0.0, 0.0)),
+    "AnkleRight": ("right_ankle", (0.0, 0.0, 0.0)), "FootRight": ("right_ankle", (0.11, -0.02, 0.0)),
+    "HipLeft": ("left_hip", (0.0, 0.0, 0.0)), "KneeLeft": ("left_knee", (0.0, 0.0, 0.0)),
+    "AnkleLeft": ("left_ankle", (0.0, 0.0, 0.0)), "FootLeft": ("left_ankle", (0.11, -0.02, 0.0)),
+    "ShoulderRight": ("right_shoulder", (0.0, 0.0, 0.0)), "ElbowRight": ("right_elbow", (0.0, 0.0, 0.0)),
+    "WristRight": ("right_wrist", (0.0, 0.0, 0.0)), "HandRight": ("right_wrist", (0.0, -0.07, 0.0)),
+    "HandTipRight": ("right_wrist", (0.0, -0.15, 0.0)), "ThumbRight": ("right_wrist", (0.03, -0.05, 0.0)),
+    "ShoulderLeft": ("left_shoulder", (0.0, 0.0, 0.0)), "ElbowLeft": ("left_elbow", (0.0, 0.0, 0.0)),
+    "WristLeft": ("left_wrist", (0.0, 0.0, 0.0)), "HandLeft": ("left_wrist", (0.0, -0.07, 0.0)),
+    "HandTipLeft": ("left_wrist", (0.0, -0.15, 0.0)), "ThumbLeft": ("left_wrist", (0.03, -0.05, 0.0)),
+}
+#: order of the joints' coordinates in a DeepMimic humanoid3d motion frame (after dt, root pos, root quat)
+DEEPMIMIC_FRAME = (("chest", 4), ("neck", 4), ("right_hip", 4), ("right_knee", 1), ("right_ankle", 4),
+                   ("right_shoulder", 4), ("right_elbow", 1), ("left_hip", 4), ("left_knee", 1), ("left_ankle", 4),
+                   ("left_shoulder", 4), ("left_elbow", 1))
+
+
+def read_deepmimic(motion_path, character_path=None, cycles: int = 1) -> Capture:
+    """A DeepMimic humanoid3d motion (JSON ``{"Loop", "Frames"}``) as Kinect-style landmarks (Y up, walking along
+    +X, +Z the character's right: calibration finds these). ``character_path``: the humanoid3d character JSON
+    (default ``humanoid3d.txt`` beside the motion). ``cycles`` > 1 repeats a wrapping clip, advancing the root by
+    its displacement per cycle."""
+    import json
+
+    motion_path = Path(motion_path)
+    character_path = Path(character_path) if character_path else motion_path.with_name("humanoid3d.txt")
+    try:
+        motion = json.loads(motion_path.read_text())
+        character = json.loads(character_path.read_text())
+    except FileNotFoundError as e:
+        raise CaptureError(f"{e.filename}: no such file") from None
+    except json.JSONDecodeError as e:
+        raise CaptureError(f"{motion_path if 'Frames' not in str(e.doc)[:200] else character_path}: line {e.lineno}: "
+                           f"invalid JSON ({e.msg})") from None
+    frames = motion.get("Frames") if isinstance(motion, dict) else None
+    if not isinstance(frames, list) or not frames:
+        raise CaptureError(f"{motion_path}: field 'Frames' must be a non-empty list")
+    width = 8 + sum(n for _, n in DEEPMIMIC_FRAME)
+    try:
+        joints = {j["Name"]: j for j in character["Skeleton"]["Joints"]}
+    except (KeyError, TypeError):
+        raise CaptureError(f"{character_path}: no Skeleton.Joints (not a DeepMimic character file)") from None
+    data = []
+    for k, fr in enumerate(frames):
+        if not isinstance(fr, list) or len(fr) != width or not all(isinstance(x, (int, float)) for x in fr):
+            raise CaptureError(f"{motion_path}: Frames[{k}]: expected {width} numbers")
+        data.append(fr)
+    data = np.array(data, float)
+    if cycles > 1:
+        shift = data[-1, 1:4] - data[0, 1:4]
+        shift[1] = 0.0
+        reps = [data[:-1] if c < cycles - 1 else data for c in range(cycles)]
+        data = np.concatenate([r + np.concatenate([[0], c * shift, np.zeros(width - 4)]) for c, r in enumerate(reps)])
+
+    def qmat(q):
+        w, x, y, z = q / np.linalg.norm(q)
+        return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+    F = len(data)
+    P = np.zeros((F, len(JOINTS), 3))
+    for f in range(F):
+        row = data[f]
+        pose = {"root": (row[1:4], qmat(row[4:8]))}
+        k = 8
+        local = {}
+        for name, n in DEEPMIMIC_FRAME:
+            local[name] = row[k:k + n]
+            k += n
+        for name in ("chest", "neck", "right_hip", "right_knee", "right_ankle", "right_shoulder", "right_elbow",
+                     "right_wrist", "left_hip", "left_knee", "left_ankle", "left_shoulder", "left_elbow", "left_wrist"):
+            j = joints[name]
+            parent = [n for n, jj in joints.items() if jj["ID"] == j["Parent"]][0]
+            pp, pR = pose[parent]
+            pos = pp + pR @ np.array([j["AttachX"], j["AttachY"], j["AttachZ"]])
+            v = local.get(name)
+            if v is None:  # fixed joint
+                R = pR
+            elif len(v) == 4:
+                R = pR @ qmat(v)
+            else:  # revolute about the joint's z axis (DeepMimic's convention)
+                c, s = np.cos(v[0]), np.sin(v[0])
+                R = pR @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+            pose[name] = (pos, R)
+        for i, joint in enumerate(JOINTS):
+            body, off = DEEPMIMIC_LANDMARKS[joint]
+            p, R = pose[body]
+            P[f, i] = p + R @ np.array(off)
+    dt = float(data[0, 0])
+    return Capture(np.arange(F) * dt, P, np.full((F, len(JOINTS)), TRACKED, np.int8), "deepmimic_y_up",
+                   source=str(motion_path), report={"format": "deepmimic", "rows_read": F, "rows_dropped": 0,
+                                                    "dropped": []})

@@ -231,3 +231,20 @@ def test_real_normal_gait_converted_controllers_walk_the_capture():
         eng.set_controller_state(stance=report["start_stance"], phase=0.0)
         s = walk_summary(eng.simulate(calibrated.time[-1]))
         assert not s["terminated"], f"{os.path.basename(f)}: {s['termination_reason']} at {s['termination_time_s']}"
+
+
+DEEPMIMIC = os.path.join(SHARED_DATA, "deepmimic-walk", "humanoid3d_walk.txt")
+
+
+@pytest.mark.skipif(not os.path.exists(DEEPMIMIC), reason="shared/data/deepmimic-walk absent")
+def test_deepmimic_walk():
+    from warpgait.capture.readers import read_deepmimic
+    from warpgait.capture.stance import detect_stance
+
+    assert read_capture(DEEPMIMIC).num_frames == 39
+    out, cal = calibrate(clean(read_deepmimic(DEEPMIMIC, cycles=4)), height=1.70)
+    assert cal.up_axis == "+y" and cal.forward_axis == "+x"  # DeepMimic: Y up, walking along +X
+    assert out.joint("HipLeft")[:, 0].mean() > 0  # +Z (the character's right) became −X
+    stance = detect_stance(out)
+    assert 0.4 < stance["left"].mean() < 0.8 and 0.4 < stance["right"].mean() < 0.8
+    assert (stance["left"] | stance["right"]).mean() > 0.95  # walking: always a foot on the ground
