@@ -12,7 +12,8 @@ feedback and its PD gains. Every component's base trajectory is replaced by the 
 3. the capture is cut into steps at the detected foot contacts (:mod:`warpgait.capture.stance`); a step of the
    stance side that the component reverses on is negated (the controller negates it back), so left and right
    steps average into one curve over the phase;
-4. the state's duration is the mean step time; ``knots`` knots at equally spaced phases carry each component's
+4. the state's duration is the measured step time × ``duration_margin`` (1.05: contact, not the clock, should end
+   a step); ``knots`` knots at equally spaced phases carry each component's
    target curve. The targets start at the template's and are moved toward the captured curves by iterative
    learning control on the personal model (see :func:`convert`): a PD controller with zero desired velocity lags
    its targets, so targets equal to the captured angles would not reproduce them.
@@ -143,7 +144,8 @@ def recording_steps(rec, world: int = 0) -> list:
 
 
 def convert(capture: Capture, model: Model, stance: dict, template: Controller | None = None, knots: int = 6,
-            cutoff: float = 2.0, iterations: int = 8, sim_seconds: float = 6.0, options=None, device="cpu") -> tuple:
+            cutoff: float = 2.0, iterations: int = 8, sim_seconds: float = 6.0, options=None, device="cpu",
+            duration_margin: float = 1.05) -> tuple:
     """(Controller, initial qpos (nq,), initial qvel (nv,), report) from a calibrated capture. The report's
     ``start_stance`` is the stance to start the controller in (``Engine.set_controller_state``).
 
@@ -167,7 +169,10 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     target = {ti: v[0] for ti, v in component_curves(segment_rotations(capture, model), model, steps, template,
                                                      grid).items()}
     durations = [capture.time[b] - capture.time[a] for _, a, b in steps]
-    template.states[0].duration = float(np.mean(durations))
+    # the step time from first to last onset (frame quantization averages out over many steps), 5 % longer so
+    # that the swing foot's contact, not the clock, ends a step (research notes §A.3, causes 1 and 2)
+    step_time = (capture.time[steps[-1][2]] - capture.time[steps[0][1]]) / len(steps)
+    template.states[0].duration = float(step_time * duration_margin)
     template.name = f"converted:{capture.source}"
     qpos_all = capture_qpos(capture, model, cutoff=cutoff)
     values = _template_values(template, grid)
@@ -236,7 +241,8 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
         history.append({"iteration": it, "alpha": best[0], "rms_angle_error_rad": rms(err)})
     _set_knots(template, grid, values)
     template.validate(joint_names=model.joint_names)
-    report = {"steps": len(steps), "step_durations_s": durations, "state_duration_s": template.states[0].duration,
+    report = {"steps": len(steps), "step_durations_s": durations, "step_time_s": float(step_time),
+              "state_duration_s": template.states[0].duration,
               "start_frame": int(first), "start_stance": first_side, "start_time_s": float(capture.time[first]),
               "tracking": history}
     return template, qpos, qvel, report
