@@ -12,8 +12,8 @@ feedback and its PD gains. Every component's base trajectory is replaced by the 
 3. the capture is cut into steps at the detected foot contacts (:mod:`warpgait.capture.stance`); a step of the
    stance side that the component reverses on is negated (the controller negates it back), so left and right
    steps average into one curve over the phase;
-4. the state's duration is the measured step time × ``duration_margin`` (1.05: contact, not the clock, should end
-   a step); ``knots`` knots at equally spaced phases carry each component's
+4. the state's duration is the measured step time × a margin (chosen in :func:`convert` so that contact, not the
+   clock, ends the steps); ``knots`` knots at equally spaced phases carry each component's
    target curve. The targets start at the template's and are moved toward the captured curves by iterative
    learning control on the personal model (see :func:`convert`): a PD controller with zero desired velocity lags
    its targets, so targets equal to the captured angles would not reproduce them.
@@ -145,7 +145,7 @@ def recording_steps(rec, world: int = 0) -> list:
 
 def convert(capture: Capture, model: Model, stance: dict, template: Controller | None = None, knots: int = 6,
             cutoff: float = 2.0, iterations: int = 8, sim_seconds: float = 6.0, options=None, device="cpu",
-            duration_margin: float = 1.05) -> tuple:
+            duration_margins=(1.0, 1.03, 1.06, 1.1)) -> tuple:
     """(Controller, initial qpos (nq,), initial qvel (nv,), report) from a calibrated capture. The report's
     ``start_stance`` is the stance to start the controller in (``Engine.set_controller_state``).
 
@@ -169,27 +169,46 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     target = {ti: v[0] for ti, v in component_curves(segment_rotations(capture, model), model, steps, template,
                                                      grid).items()}
     durations = [capture.time[b] - capture.time[a] for _, a, b in steps]
-    # the step time from first to last onset (frame quantization averages out over many steps), 5 % longer so
-    # that the swing foot's contact, not the clock, ends a step (research notes §A.3, causes 1 and 2)
+    # the step time from first to last onset (frame quantization averages out over many steps)
     step_time = (capture.time[steps[-1][2]] - capture.time[steps[0][1]]) / len(steps)
-    template.states[0].duration = float(step_time * duration_margin)
     template.name = f"converted:{capture.source}"
     qpos_all = capture_qpos(capture, model, cutoff=cutoff)
     values = _template_values(template, grid)
     _set_knots(template, grid, values)
-    # initial state: the capture's pose and velocities at a step onset; every onset is tried in one batch
+    # initial state and state duration, chosen in one batch: every step onset of the capture (its pose and
+    # finite-difference velocities) × duration margins over the step time. Preferred: walks ``sim_seconds``;
+    # then the most steps ended by the swing foot's contact rather than by the clock (causes 1 and 2 of the
+    # research notes §A.3); then the smallest margin.
     starts = [(a, side) for side, a, _ in steps]
     states = [initial_state(model, capture.time, qpos_all, a) for a, _ in starts]
-    eng = Engine(model, options, device=device, worlds=len(starts), controller=template)
-    eng.reset(np.array([q for q, _ in states]), np.array([v for _, v in states]))
-    eng.set_controller_state(stance=[side for _, side in starts], phase=0.0)
-    trial = eng.simulate(sim_seconds, record_dt=0.1)
-    walking = [w for w in range(len(starts)) if not trial.terminated[w].any()]
-    if not walking:
+    trials = [(k, mg) for k in range(len(starts)) for mg in duration_margins]
+    controllers = []
+    for _, mg in trials:
+        c = copy.deepcopy(template)
+        c.states[0].duration = float(step_time * mg)
+        controllers.append(c)
+    eng = Engine(model, options, device=device, worlds=len(trials), controller=controllers)
+    eng.reset(np.array([states[k][0] for k, _ in trials]), np.array([states[k][1] for k, _ in trials]))
+    eng.set_controller_state(stance=[starts[k][1] for k, _ in trials], phase=0.0)
+    trial = eng.simulate(sim_seconds, record_dt=1 / 240)
+    feet_idx = [model.joint_index("ankle_l"), model.joint_index("ankle_r")]
+    scores = []
+    for w, (k, mg) in enumerate(trials):
+        if trial.terminated[w].any():
+            continue
+        change = np.nonzero(np.diff(trial.stance[w]) != 0)[0][2:] + 1
+        feet = trial.contact_body == np.array(feet_idx)[trial.stance[w][change]][:, None]  # (n, C)
+        loaded = [trial.contact_force[w, i:i + 3, feet[n], 1].sum(-1).max() > 20.0 for n, i in enumerate(change)]
+        by_contact = float(np.mean(loaded)) if len(change) else 0.0
+        scores.append((-by_contact, mg, w))
+    if not scores:
         raise WarpgaitError(f"{capture.source}: the template controller falls from every step onset of the capture "
                             f"({len(starts)} tried)")
-    first, first_side = starts[walking[0]]
-    qpos, qvel = states[walking[0]]
+    by_contact, margin, w = min(scores)
+    k = trials[w][0]
+    first, first_side = starts[k]
+    qpos, qvel = states[k]
+    template.states[0].duration = float(step_time * margin)
 
     history = []
 
@@ -242,7 +261,8 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     _set_knots(template, grid, values)
     template.validate(joint_names=model.joint_names)
     report = {"steps": len(steps), "step_durations_s": durations, "step_time_s": float(step_time),
-              "state_duration_s": template.states[0].duration,
+              "state_duration_s": template.states[0].duration, "duration_margin": float(margin),
+              "steps_ended_by_contact": float(-by_contact),
               "start_frame": int(first), "start_stance": first_side, "start_time_s": float(capture.time[first]),
               "tracking": history}
     return template, qpos, qvel, report
