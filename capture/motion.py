@@ -171,35 +171,53 @@ def lowpass_quaternions(q: np.ndarray, fs: float, cutoff: float = 2.0) -> np.nda
     return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
-def capture_qpos(capture: Capture, model: Model, cutoff: float | None = 2.0) -> np.ndarray:
-    """MuJoCo-layout qpos (F, nq) of ``model`` following a calibrated capture, low-pass filtered at ``cutoff`` Hz
-    (``None``: unfiltered)."""
+def capture_qpos(capture: Capture, model: Model, cutoff: float | None = 2.0, ik: bool = True) -> np.ndarray:
+    """MuJoCo-layout qpos (F, nq) of ``model`` following a calibrated capture: segment-wise rotations, refined by
+    whole-skeleton inverse kinematics (``ik``, :mod:`warpgait.capture.ik`), then low-pass filtered at ``cutoff``
+    Hz (``None``: unfiltered)."""
     model = model.in_dfs_order()
+    q = _segmentwise_qpos(capture, model)
+    if ik:
+        from .ik import fit_frames
+
+        q = fit_frames(model, capture.positions, capture.tracking, q)
+    if not cutoff:
+        return q
+    fs = 1.0 / float(np.median(np.diff(capture.time)))
+    out = q.copy()
+    qs = model.q_starts()
+    for i, b in enumerate(model.bodies):
+        j = b.joint
+        if j.type == "free":
+            out[:, qs[i]:qs[i] + 3] = lowpass(q[:, qs[i]:qs[i] + 3], fs, cutoff)
+            out[:, qs[i] + 3:qs[i] + 7] = lowpass_quaternions(q[:, qs[i] + 3:qs[i] + 7], fs, cutoff)
+        elif j.type == "ball":
+            out[:, qs[i]:qs[i] + 4] = lowpass_quaternions(q[:, qs[i]:qs[i] + 4], fs, cutoff)
+        else:
+            out[:, qs[i]:qs[i] + j.nv] = lowpass(np.unwrap(q[:, qs[i]:qs[i] + j.nv], axis=0), fs, cutoff)
+    return out
+
+
+def _segmentwise_qpos(capture: Capture, model: Model) -> np.ndarray:
+    """Unfiltered qpos from the segment rotations."""
     R = segment_rotations(capture, model)
     names = model.body_names
     parents = model.parent_indices
-    fs = 1.0 / float(np.median(np.diff(capture.time)))
     F = capture.num_frames
     qpos = np.zeros((F, model.nq))
     qs = model.q_starts()
     for i, b in enumerate(model.bodies):
         j = b.joint
         if j.type == "free":
-            root = capture.joint("SpineBase").copy()  # the pelvis origin (mid-hip), personal.kinect_landmarks
-            quat = np.array([matrix_to_quat(r) for r in R[b.name]])
-            if cutoff:
-                root, quat = lowpass(root, fs, cutoff), lowpass_quaternions(quat, fs, cutoff)
-            qpos[:, qs[i]:qs[i] + 3] = root
-            qpos[:, qs[i] + 3:qs[i] + 7] = quat
+            qpos[:, qs[i]:qs[i] + 3] = capture.joint("SpineBase")  # the pelvis origin (mid-hip)
+            qpos[:, qs[i] + 3:qs[i] + 7] = np.array([matrix_to_quat(r) for r in R[b.name]])
             continue
         Rp = R[names[parents[i]]] @ quat_to_matrix(j.quat_parent)
         rel = np.swapaxes(Rp, -1, -2) @ R[b.name]
         if j.type == "ball":
-            quat = np.array([matrix_to_quat(r) for r in rel])
-            qpos[:, qs[i]:qs[i] + 4] = lowpass_quaternions(quat, fs, cutoff) if cutoff else quat
+            qpos[:, qs[i]:qs[i] + 4] = np.array([matrix_to_quat(r) for r in rel])
         elif j.type == "hinge":
-            ang = np.unwrap(_angle_about(rel, j.axes[0]))
-            qpos[:, qs[i]] = lowpass(ang, fs, cutoff) if cutoff else ang
+            qpos[:, qs[i]] = np.unwrap(_angle_about(rel, j.axes[0]))
         else:
             a0, a1 = j.axes
             # first angle: turn a1 about a0 onto the rotated a1; second: what remains about a1
@@ -208,7 +226,6 @@ def capture_qpos(capture: Capture, model: Model, cutoff: float | None = 2.0) -> 
             ref = a1 - np.dot(a1, a0) * a0
             q0 = np.arctan2(np.cross(ref, perp) @ a0, perp @ ref)
             rest = np.swapaxes(_axis_angle_mats(a0, q0), -1, -2) @ rel
-            q1 = _angle_about(rest, a1)
-            for k, ang in enumerate((np.unwrap(q0), np.unwrap(q1))):
-                qpos[:, qs[i] + k] = lowpass(ang, fs, cutoff) if cutoff else ang
+            qpos[:, qs[i]] = np.unwrap(q0)
+            qpos[:, qs[i] + 1] = np.unwrap(_angle_about(rest, a1))
     return qpos

@@ -203,8 +203,12 @@ def simbicon_torques(w: int, m: ModelArrays, st: StateArrays, scr: Scratch, c: C
     err0 = quat_to_rotvec(rot_to_quat(wp.transpose(R0) * Rd0))
     w0 = wp.transpose(R0) * ang(scr.v[w, 0])
     tau_root = R0 * clamp_axes(c.kp[w, 0] * err0 - c.kd[w, 0] * w0, c.joint_torque_scale[0], c.joint_max_torque[0])
-    f_stance = foot_vertical_force(m, scr, w, stance_foot)
-    f_swing = foot_vertical_force(m, scr, w, swing_foot)
+    ff = cs.foot_force[w]  # sensed after the previous step
+    f_stance = ff[0]
+    f_swing = ff[1]
+    if stance == 1:
+        f_stance = ff[1]
+        f_swing = ff[0]
     if f_stance + f_swing > real(1e-6):
         r = f_stance / (f_stance + f_swing)
         makeup = -tau_root
@@ -269,9 +273,15 @@ def simbicon_advance(w: int, m: ModelArrays, opt: Options, st: StateArrays, scr:
     if stance == 1:
         swing_foot = c.foot_left
         stance_foot = c.foot_right
+    f_left = foot_vertical_force(m, scr, w, c.foot_left)
+    f_right = foot_vertical_force(m, scr, w, c.foot_right)
+    cs.foot_force[w] = wp.vec2d(f_left, f_right)
+    f_swing = f_right
+    if stance == 1:
+        f_swing = f_left
     transition = phase >= ONE
     if c.state_transition[state] == 0:
-        if phase > c.state_min_phase[state] and foot_vertical_force(m, scr, w, swing_foot) > c.state_min_force[state]:
+        if phase > c.state_min_phase[state] and f_swing > c.state_min_force[state]:
             transition = True
     if transition:
         nxt = c.state_next[state]

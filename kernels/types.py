@@ -199,5 +199,7 @@ class ControllerState:
     term_time: wp.array(dtype=real)  # (W,) [s]
     com0_y: wp.array(dtype=real)  # (W,) initial COM height [m]
     com: wp.array(dtype=vec3)  # (W,) COM of the last evaluation [m]
+    foot_force: wp.array(dtype=wp.vec2d)  # (W,) vertical ground force on the left and right foot after the last
+    # step [N]; the controller reads these (not the scratch contact forces, which a recording evaluation rewrites)
     target: wp.array2d(dtype=vec4)  # (W, B) desired joint rotation (joint frame; root: world)
     tau_world: wp.array2d(dtype=vec3)  # (W, B) work: joint torques in world axes

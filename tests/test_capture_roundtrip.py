@@ -55,9 +55,10 @@ def test_stance_detection_matches_the_simulation(simulated, noise):
     assert agree >= 0.95
 
 
-def test_joint_rotations_of_spine_and_arms_noise_free(simulated):
-    """Capture → joint rotations for the joints whose twist landmarks are well conditioned (spine, neck, arms).
-    Legs, feet and hands are not yet within 1° (see capture/motion.py and the issue note)."""
+def test_joint_rotations_noise_free(simulated):
+    """Capture → joint rotations (segment-wise estimate refined by whole-skeleton IK) within 1° RMS for every
+    joint the Kinect landmarks determine; a foot's inversion (about its long axis) is not seen by the two foot
+    landmarks and is excluded."""
     from warpgait.capture.motion import capture_qpos
 
     model, rec = simulated
@@ -68,13 +69,15 @@ def test_joint_rotations_of_spine_and_arms_noise_free(simulated):
     idx = np.clip(np.round(calibrated.time * 120).astype(int), 0, rec.num_frames - 1)
     truth = rec.qpos[0, idx]
     qs = model.q_starts()
-    for name in ("trunk", "head", "upper_arm_l", "upper_arm_r"):
+    for name in ("trunk", "head", "upper_arm_l", "upper_arm_r", "thigh_l", "thigh_r"):
         i = model.index(name)
         d = 2 * np.degrees(np.arccos(np.clip(np.abs(np.sum(q[:, qs[i]:qs[i] + 4] * truth[:, qs[i]:qs[i] + 4], 1)), 0, 1)))
         assert np.sqrt(np.mean(d ** 2)) < 1.0, name
-    for name in ("forearm_l", "forearm_r"):  # elbow hinge angles
+    for name in ("forearm_l", "forearm_r", "shank_l", "shank_r", "hand_l", "hand_r", "foot_l", "foot_r"):
         i = model.index(name)
-        assert np.sqrt(np.mean(np.degrees(q[:, qs[i]] - truth[:, qs[i]]) ** 2)) < 1.0, name
+        n = 1 if name.startswith("foot") else model.bodies[i].joint.nv  # the ankle's first axis (pitch)
+        err = np.degrees(q[:, qs[i]:qs[i] + n] - truth[:, qs[i]:qs[i] + n])
+        assert np.sqrt(np.mean(err ** 2)) < 1.0, name
     # the root follows the pelvis height (the horizontal frame differs by the trajectory-line heading)
     np.testing.assert_allclose(q[:, 1], truth[:, 1], atol=0.02)
 

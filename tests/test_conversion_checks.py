@@ -124,7 +124,8 @@ def test_05_stance_reversal_signs(conv):
 def test_06_kinect_mapping_is_a_rotation(conv):
     R = np.asarray(conv["cal"].rotation)
     assert np.linalg.det(R) == pytest.approx(1.0) and np.allclose(R @ R.T, np.eye(3), atol=1e-9)
-    assert np.allclose(R, np.diag([-1.0, 1.0, -1.0]), atol=0.05)  # 180° about Y, never a reflection
+    # 180° about Y (within the few degrees the walk turns), never a reflection
+    assert np.allclose(R, np.diag([-1.0, 1.0, -1.0]), atol=0.07)
     hips = conv["calibrated"].joint("HipLeft")[:, 0] - conv["calibrated"].joint("HipRight")[:, 0]
     assert np.median(hips) > 0  # Kinect joint 12 (HipLeft) maps to +X
 

@@ -221,3 +221,11 @@ def test_cli_walk_with_population_and_push(tmp_path):
     assert len({round(w["mass_kg"], 3) for w in s["per_world"]}) == 3
     for f in ("recording.npz", "motion.usda", "population.usda", "controller.json"):
         assert (out / f).exists()
+
+
+def test_recording_does_not_change_the_motion(walk):
+    """Recording is read-only: the same walk recorded every 1/24 s and every 1/240 s is identical."""
+    model, controller, q0, v0 = walk
+    _, coarse = _run(model, controller, q0, v0, 2.0, record_dt=1 / 24)
+    _, fine = _run(model, controller, q0, v0, 2.0, record_dt=1 / 240)
+    np.testing.assert_array_equal(coarse.qpos[0], fine.qpos[0, ::10])

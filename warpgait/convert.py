@@ -29,6 +29,7 @@ import copy
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from .capture.ik import fit_frames
 from .capture.motion import capture_qpos, segment_rotations
 from .capture.recording import Capture, CaptureError
 from .controller import Controller, resolve_joint
@@ -172,15 +173,20 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     # the step time from first to last onset (frame quantization averages out over many steps)
     step_time = (capture.time[steps[-1][2]] - capture.time[steps[0][1]]) / len(steps)
     template.name = f"converted:{capture.source}"
-    qpos_all = capture_qpos(capture, model, cutoff=cutoff)
+    # filtered segment-wise poses for all frames, and whole-skeleton IK at the frames around each step onset
+    qpos_seg = capture_qpos(capture, model, cutoff=cutoff, ik=False)
+    qpos_ik = qpos_seg.copy()
+    onset_frames = sorted({f for _, a, _ in steps for f in (a - 1, a, a + 1) if 0 <= f < capture.num_frames})
+    qpos_ik[onset_frames] = fit_frames(model, capture.positions[onset_frames], capture.tracking[onset_frames],
+                                       qpos_seg[onset_frames])
     values = _template_values(template, grid)
     _set_knots(template, grid, values)
-    # initial state and state duration, chosen in one batch: every step onset of the capture (its pose and
-    # finite-difference velocities) × duration margins over the step time. Preferred: walks ``sim_seconds``;
+    # initial state and state duration, chosen in one batch: every step onset of the capture (its pose — by IK
+    # or segment-wise — and finite-difference velocities) × duration margins over the step time. Preferred: walks ``sim_seconds``;
     # then the most steps ended by the swing foot's contact rather than by the clock (causes 1 and 2 of the
     # research notes §A.3); then the smallest margin.
-    starts = [(a, side) for side, a, _ in steps]
-    states = [initial_state(model, capture.time, qpos_all, a) for a, _ in starts]
+    starts = [(a, side, how) for side, a, _ in steps for how in ("ik", "segments")]
+    states = [initial_state(model, capture.time, qpos_ik if how == "ik" else qpos_seg, a) for a, _, how in starts]
     trials = [(k, mg) for k in range(len(starts)) for mg in duration_margins]
     controllers = []
     for _, mg in trials:
@@ -206,7 +212,7 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
                             f"({len(starts)} tried)")
     by_contact, margin, w = min(scores)
     k = trials[w][0]
-    first, first_side = starts[k]
+    first, first_side, start_pose = starts[k]
     qpos, qvel = states[k]
     template.states[0].duration = float(step_time * margin)
 
@@ -263,7 +269,7 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     report = {"steps": len(steps), "step_durations_s": durations, "step_time_s": float(step_time),
               "state_duration_s": template.states[0].duration, "duration_margin": float(margin),
               "steps_ended_by_contact": float(-by_contact),
-              "start_frame": int(first), "start_stance": first_side, "start_time_s": float(capture.time[first]),
+              "start_frame": int(first), "start_stance": first_side, "start_pose": start_pose, "start_time_s": float(capture.time[first]),
               "tracking": history}
     return template, qpos, qvel, report
 

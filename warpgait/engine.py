@@ -274,6 +274,7 @@ class Engine:
             cs.steps.zero_()
             cs.terminated.zero_()
             cs.term_time.zero_()
+            cs.foot_force.zero_()
             wp.launch(step_kernels.controller_init_kernel, dim=self.num_worlds,
                       inputs=[self.model_arrays, self.state, self.scratch, cs], device=self.device)
 

@@ -188,6 +188,7 @@ def compile_controller(controllers, model: Model, device, num_worlds: int):
     cs.term_time = wp.zeros(W, dtype=T.real, device=device)
     cs.com0_y = wp.zeros(W, dtype=T.real, device=device)
     cs.com = wp.zeros(W, dtype=T.vec3, device=device)
+    cs.foot_force = wp.zeros(W, dtype=wp.vec2d, device=device)
     cs.target = wp.zeros((W, B), dtype=T.vec4, device=device)
     cs.tau_world = wp.zeros((W, B), dtype=T.vec3, device=device)
     start = np.array([c.state_index(c.start_state) if c.start_state else 0 for c in controllers], np.int32)
@@ -213,7 +214,8 @@ def disabled_controller(device, num_worlds: int, num_bodies: int):
         setattr(ca, name, wp.zeros((1, 1), dtype=T.real, device=device))
     cs = T.ControllerState()
     for name, dtype in (("fsm_state", wp.int32), ("stance", wp.int32), ("phase", T.real), ("steps", wp.int32),
-                        ("terminated", wp.int32), ("term_time", T.real), ("com0_y", T.real), ("com", T.vec3)):
+                        ("terminated", wp.int32), ("term_time", T.real), ("com0_y", T.real), ("com", T.vec3),
+                        ("foot_force", wp.vec2d)):
         setattr(cs, name, wp.zeros(1, dtype=dtype, device=device))
     cs.target = wp.zeros((1, 1), dtype=T.vec4, device=device)
     cs.tau_world = wp.zeros((1, 1), dtype=T.vec3, device=device)

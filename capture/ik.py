@@ -1,0 +1,111 @@
+"""Inverse kinematics: the model pose whose Kinect landmarks best match a captured frame (weighted least squares
+over all 25 landmarks at once, Levenberg-Marquardt in the joints' tangent space).
+
+Segment-by-segment rotations (:mod:`warpgait.capture.motion`) use two or three landmarks per body, so a short
+segment's noise becomes a large angle error; fitting the whole skeleton at once spreads each landmark's noise
+over every joint it constrains. A small prior toward the initial pose (``prior``, per DOF) keeps directions the
+landmarks cannot see — a foot's inversion, a straight limb's twist — where the segment-wise estimate put them.
+Tracked landmarks weigh 1, inferred 0.5, lost 0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..kinematics import forward_kinematics
+from ..model import Model, quat_to_matrix
+from .kinect import INFERRED, JOINTS, TRACKED
+
+
+def _quat_mul(a, b):
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+def _exp(r):
+    a = np.linalg.norm(r)
+    if a < 1e-12:
+        q = np.array([1.0, *(0.5 * r)])
+    else:
+        q = np.array([np.cos(0.5 * a), *(np.sin(0.5 * a) / a * r)])
+    return q / np.linalg.norm(q)
+
+
+def retract(model: Model, q: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """q ⊕ delta (delta in qvel layout: root translation in world, rotations in body/child frames)."""
+    out = q.copy()
+    qs, vs = model.q_starts(), model.v_starts()
+    for i, b in enumerate(model.bodies):
+        t = b.joint.type
+        if t == "free":
+            out[qs[i]:qs[i] + 3] += delta[vs[i]:vs[i] + 3]
+            out[qs[i] + 3:qs[i] + 7] = _quat_mul(q[qs[i] + 3:qs[i] + 7], _exp(delta[vs[i] + 3:vs[i] + 6]))
+        elif t == "ball":
+            out[qs[i]:qs[i] + 4] = _quat_mul(q[qs[i]:qs[i] + 4], _exp(delta[vs[i]:vs[i] + 3]))
+        else:
+            out[qs[i]:qs[i] + b.joint.nv] += delta[vs[i]:vs[i] + b.joint.nv]
+    return out
+
+
+class LandmarkModel:
+    """Kinect landmark positions of a model for any qpos (numpy FK)."""
+
+    def __init__(self, model: Model):
+        from .personal import kinect_landmarks
+
+        self.model = model
+        lm = kinect_landmarks(model)
+        names = model.body_names
+        self.body = np.array([names.index(lm[j][0]) for j in JOINTS])
+        self.point = np.array([lm[j][1] for j in JOINTS])
+
+    def __call__(self, q: np.ndarray) -> np.ndarray:
+        pos, rot = forward_kinematics(self.model, q)
+        return pos[self.body] + np.einsum("jab,jb->ja", rot[self.body], self.point)
+
+
+def fit_frames(model: Model, positions: np.ndarray, tracking: np.ndarray, q_init: np.ndarray,
+               iterations: int = 6, prior: float = 0.02, damping: float = 1e-4) -> np.ndarray:
+    """qpos (F, nq) fitting landmark ``positions`` (F, 25, 3) [m], starting from (and weakly held at) ``q_init``."""
+    lm = LandmarkModel(model)
+    nv = model.nv
+    F = len(positions)
+    out = np.empty_like(q_init)
+    eps = 1e-6
+    for f in range(F):
+        w = np.where(tracking[f] == TRACKED, 1.0, np.where(tracking[f] == INFERRED, 0.5, 0.0))
+        ok = np.isfinite(positions[f]).all(1) & (w > 0)
+        target = positions[f][ok]
+        sw = np.sqrt(w[ok])[:, None]
+        q = q_init[f].copy()
+        acc = np.zeros(nv)  # tangent offset from the initial pose (for the prior)
+        for _ in range(iterations):
+            base = lm(q)[ok]
+            r = ((base - target) * sw).ravel()
+            J = np.empty((len(r), nv))
+            for k in range(nv):
+                d = np.zeros(nv)
+                d[k] = eps
+                J[:, k] = ((lm(retract(model, q, d))[ok] - base) * sw).ravel() / eps
+            H = J.T @ J + (prior ** 2 + damping) * np.eye(nv)
+            g = J.T @ r + prior ** 2 * acc
+            step = -np.linalg.solve(H, g)
+            q = retract(model, q, step)
+            acc += step
+            if np.abs(step).max() < 1e-7:
+                break
+        out[f] = q
+    return out
+
+
+def landmark_rms(model: Model, positions: np.ndarray, qpos: np.ndarray) -> float:
+    """RMS distance [m] between captured landmarks and the model's, over finite samples."""
+    lm = LandmarkModel(model)
+    d = np.stack([lm(q) for q in qpos]) - positions
+    d = np.linalg.norm(d, axis=-1)
+    return float(np.sqrt(np.nanmean(d ** 2)))
+
+
+__all__ = ["fit_frames", "retract", "LandmarkModel", "landmark_rms", "quat_to_matrix"]
