@@ -107,3 +107,16 @@ class MujocoTwin:
         P = mass * self.d.subtree_linvel[1]
         L = self.d.subtree_angmom[1] + np.cross(com, P)
         return P, L, float(self.d.energy[0] + self.d.energy[1])
+
+
+@pytest.fixture(scope="session")
+def simulated():
+    """The canonical walk of the standard model (1.75 m, 70 kg), 8 s recorded at 120 Hz: (model, recording)."""
+    from warpgait import Engine, SimOptions, standard_human
+    from warpgait.walks import canonical_walk, walk_initial_state
+
+    model = standard_human(1.75, 70.0)
+    controller = canonical_walk()
+    eng = Engine(model, SimOptions(), controller=controller)
+    eng.reset(*walk_initial_state(model, controller))
+    return model, eng.simulate(8.0, record_dt=1 / 120)

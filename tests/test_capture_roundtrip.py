@@ -3,22 +3,11 @@
 import numpy as np
 import pytest
 
-from warpgait import Engine, SimOptions, standard_human
 from warpgait.capture.calibrate import calibrate
 from warpgait.capture.clean import clean
 from warpgait.capture.personal import personal_model
 from warpgait.capture.readers import read_capture, write_warpgait_csv
 from warpgait.capture.synthetic import synthetic_kinect
-from warpgait.walks import canonical_walk, walk_initial_state
-
-
-@pytest.fixture(scope="module")
-def simulated():
-    model = standard_human(1.75, 70.0)
-    controller = canonical_walk()
-    eng = Engine(model, SimOptions(), controller=controller)
-    eng.reset(*walk_initial_state(model, controller))
-    return model, eng.simulate(8.0, record_dt=1 / 120)
 
 
 @pytest.mark.parametrize("noise,tol_m", [(0.0, 0.002), (0.015, 0.01)])

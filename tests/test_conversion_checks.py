@@ -14,18 +14,14 @@ from warpgait.capture.synthetic import synthetic_kinect
 from warpgait.controller import Controller, ControllerError, catmull_rom
 from warpgait.convert import convert, decompose
 from warpgait.engine import Push
-from warpgait.gait import steps, walk_summary
+from warpgait.gait import steps
 from warpgait.kinematics import forward_kinematics
-from warpgait.walks import canonical_walk, walk_initial_state
+from warpgait.walks import canonical_walk
 
 
 @pytest.fixture(scope="module")
-def conv():
-    model = standard_human(1.75, 70.0)
-    walk = canonical_walk()
-    eng = Engine(model, SimOptions(), controller=walk)
-    eng.reset(*walk_initial_state(model, walk))
-    rec = eng.simulate(8.0, record_dt=1 / 120)
+def conv(simulated):
+    model, rec = simulated
     cap = synthetic_kinect(model, rec.time[0], rec.body_pos[0], rec.body_quat[0], noise=0.015, seed=11)
     calibrated, cal = calibrate(clean(cap), 1.75)
     personal, _ = personal_model(calibrated, 1.75, 70.0)
