@@ -149,11 +149,9 @@ def simbicon_torques(w: int, m: ModelArrays, st: StateArrays, scr: Scratch, c: C
         if stance == 1:
             body = c.traj_body_right[t]
         q = identity
-        k0 = c.comp_knot_start[0]  # placeholder for typing
         for k in range(c.traj_comp_start[t], c.traj_comp_start[t] + c.traj_comp_count[t]):
-            k0 = c.comp_knot_start[k]
             angle = c.comp_offset[w, k] + c.comp_scale[w, k] * catmull_rom(
-                c.knot_phase, c.knot_value, w, k0, c.comp_knot_count[k], phi)
+                c.knot_phase, c.knot_value, w, c.comp_knot_start[k], c.comp_knot_count[k], phi)
             rev = c.comp_reverse[k]
             if (rev == 1 and stance == 0) or (rev == 2 and stance == 1):
                 angle = -angle
