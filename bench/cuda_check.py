@@ -88,6 +88,7 @@ def main(argv=None):
     p.add_argument("--reference", help="NPZ with 'qpos' of standing_run('cpu') made on a CPU machine")
     p.add_argument("--make-reference", help="write standing_run('cpu') to this NPZ and exit")
     p.add_argument("--no-cpu", action="store_true", help="skip warpgait's CPU backend (Warp without its CPU compiler)")
+    p.add_argument("--walk-only", action="store_true", help="only the walking checks and the walk benchmark")
     args = p.parse_args(argv)
     from warpgait.bench import bench_engine
 
@@ -102,16 +103,36 @@ def main(argv=None):
         return 0
     t = time.time()
     result = {}
+    def save():
+        if args.json:
+            with open(args.json, "w") as f:
+                json.dump(result, f, indent=1)
+
     if args.reference:
-        ref = np.load(args.reference)["qpos"]
-        result["cpu_vs_cuda_max_qpos_diff"] = float(np.abs(standing_run(args.device) - ref).max())
-        print("max |qpos cpu - cuda| after 0.5 s, 8 worlds:", result["cpu_vs_cuda_max_qpos_diff"], flush=True)
+        ref = np.load(args.reference)
+        if not args.walk_only:
+            result["cpu_vs_cuda_max_qpos_diff"] = float(np.abs(standing_run(args.device) - ref["qpos"]).max())
+            print("max |qpos cpu - cuda| after 0.5 s, 8 worlds:", result["cpu_vs_cuda_max_qpos_diff"], flush=True)
         walk = walk_run(args.device)
         result["walk_cpu_vs_cuda_max_qpos_diff"] = float(np.abs(walk - ref["walk_qpos"]).max())
         result["walk_cpu_vs_cuda_max_pelvis_diff_m"] = float(np.abs(walk[:, :, :3] - ref["walk_qpos"][:, :, :3]).max())
         print("walk, 4 worlds, 2 s: max |qpos cpu - cuda|", result["walk_cpu_vs_cuda_max_qpos_diff"], flush=True)
+    save()
     result["walk"] = walk_checks(args.device)
     print("walk on", args.device, result["walk"], flush=True)
+    save()
+    if args.walk_only:
+        from warpgait import standard_human
+        from warpgait.bench import bench_walk
+        from warpgait.walks import canonical_walk
+
+        state = _walk_state(standard_human(), canonical_walk())
+        result["cuda_walk"] = bench_walk((20, 256, 4096), device=args.device, peer=False, initial_state=state)
+        for r in result["cuda_walk"]:
+            print("cuda walk", r, flush=True)
+        result["wall_s"] = time.time() - t
+        save()
+        return 0
     try:
         import mujoco  # noqa: F401
         peer = True
@@ -134,9 +155,12 @@ def main(argv=None):
     result["cuda"] = bench_engine((20, 256, 4096, 16384), device=args.device, peer=False)
     for r in result["cuda"]:
         print("cuda", r, flush=True)
+    from warpgait import standard_human
     from warpgait.bench import bench_walk
+    from warpgait.walks import canonical_walk
 
-    result["cuda_walk"] = bench_walk((20, 256, 4096), device=args.device, peer=False)
+    result["cuda_walk"] = bench_walk((20, 256, 4096), device=args.device, peer=False,
+                                     initial_state=_walk_state(standard_human(), canonical_walk()))
     for r in result["cuda_walk"]:
         print("cuda walk", r, flush=True)
     result["wall_s"] = time.time() - t

@@ -126,7 +126,7 @@ def _mujoco_walk_rate(model, q0, v0, targets, kp, kd, n_worlds, steps):
     return n_worlds * steps / (time.perf_counter() - t)
 
 
-def bench_walk(worlds=(1, 20, 256), device="cpu", peer=True, seconds=2.0):
+def bench_walk(worlds=(1, 20, 256), device="cpu", peer=True, seconds=2.0, initial_state=None):
     from .device import init_warp
     from .engine import Engine, SimOptions
     from .standard import standard_human
@@ -135,7 +135,7 @@ def bench_walk(worlds=(1, 20, 256), device="cpu", peer=True, seconds=2.0):
     wp = init_warp()
     model = standard_human()
     controller = canonical_walk()
-    q0, v0 = walk_initial_state(model, controller, device=device)
+    q0, v0 = initial_state if initial_state is not None else walk_initial_state(model, controller, device=device)
     steps = int(round(seconds * 2400))
     rows = []
     targets = kp = kd = None
