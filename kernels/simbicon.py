@@ -126,12 +126,10 @@ def simbicon_torques(w: int, m: ModelArrays, st: StateArrays, scr: Scratch, c: C
     R0 = scr.rot[w, 0]
     Rh = rot_y(heading_of(R0))
     stance_foot = c.foot_left
-    swing_foot = c.foot_right
     stance_hip = c.hip_left
     swing_hip = c.hip_right
     if stance == 1:
         stance_foot = c.foot_right
-        swing_foot = c.foot_left
         stance_hip = c.hip_right
         swing_hip = c.hip_left
     d = wp.transpose(Rh) * (com - scr.pos[w, stance_foot])

@@ -116,11 +116,6 @@ def mat63_cols(c0: vec6, c1: vec6, c2: vec6) -> mat63:
     return S
 
 
-@wp.func
-def mat63_col(S: mat63, k: int) -> vec6:
-    return vec6(S[0, k], S[1, k], S[2, k], S[3, k], S[4, k], S[5, k])
-
-
 # ---- rotations --------------------------------------------------------------------------------------
 
 @wp.func

@@ -165,7 +165,6 @@ def bench_walk(worlds=(1, 20, 256), device="cpu", peer=True, seconds=2.0, initia
 def _walk_targets(model, controller, q0, v0, seconds):
     """Desired poses (F, nq) of the canonical walk in MuJoCo's qpos layout, and per-DOF gains (nv,)."""
     from .engine import Engine
-    from .kinematics import joint_rotation  # noqa: F401  (documented relation of target → coordinates)
     from .model import quat_to_matrix
 
     eng = Engine(model, controller=controller)

@@ -132,13 +132,11 @@ def compile_controller(controllers, model: Model, device, num_worlds: int):
     ca.state_min_force = arr(st_minforce, T.real)
     ca.state_traj_start = arr(st_tstart, wp.int32)
     ca.state_traj_count = arr(st_tcount, wp.int32)
-    n_t = max(len(tr_left), 1)
     ca.traj_body_left = arr(tr_left or [0], wp.int32)
     ca.traj_body_right = arr(tr_right or [0], wp.int32)
     ca.traj_frame = arr(tr_frame or [0], wp.int32)
     ca.traj_comp_start = arr(tr_cstart or [0], wp.int32)
     ca.traj_comp_count = arr(tr_ccount or [0], wp.int32)
-    del n_t
     ca.comp_axis = arr(np.array(cp_axis or [[1.0, 0, 0]]).reshape(-1, 3), T.vec3)
     ca.comp_reverse = arr(cp_rev or [0], wp.int32)
     ca.comp_knot_start = arr(cp_kstart or [0], wp.int32)

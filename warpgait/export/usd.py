@@ -58,7 +58,7 @@ def _sanitize(name: str) -> str:
 
 def new_stage(path, fps: float | None = None, frames: int | None = None):
     """Create a Y-up, metre/kilogram stage with /World as default prim, a physics scene and a ground plane."""
-    from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics
+    from pxr import Gf, Usd, UsdGeom, UsdPhysics
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -82,7 +82,6 @@ def new_stage(path, fps: float | None = None, frames: int | None = None):
         stage.SetStartTimeCode(0)
         stage.SetEndTimeCode(max((frames or 1) - 1, 0))
     stage.GetRootLayer().documentation = "written by warpgait; X left, Y up, Z forward; metres, kilograms"
-    del Sdf
     return stage
 
 
@@ -176,7 +175,7 @@ def _add_shape(stage, path, s, physics):
 def _add_joint(stage, path, b, body_paths):
     """Joint frames: localRot0 = quat_parent ⊗ align, localRot1 = align, where ``align`` turns the joint's
     first axis onto X (so revolute axis X, D6 rotX / rotY are the universal joint's axes)."""
-    from pxr import Gf, UsdPhysics
+    from pxr import UsdPhysics
 
     j = b.joint
     if j.type == "ball":
@@ -215,7 +214,6 @@ def _add_joint(stage, path, b, body_paths):
     joint.CreateLocalRot0Attr(_gf_quatf(matrix_to_quat(quat_to_matrix(j.quat_parent) @ quat_to_matrix(align))))
     joint.CreateLocalPos1Attr(_gf_vec3(j.pos_child))
     joint.CreateLocalRot1Attr(_gf_quatf(align))
-    del Gf
 
 
 def save_stage(stage, path) -> Path:
