@@ -71,6 +71,47 @@ def test_joint_rotations_noise_free(simulated):
     np.testing.assert_allclose(q[:, 1], truth[:, 1], atol=0.02)
 
 
+# RMS bounds [deg] with 1.5 cm noise per axis (3 cm at ankles and feet), per joint component, measured against the
+# truth at the pipeline's bandwidth (the same 2 Hz filter). Ball joints: rotation-vector components of the error in
+# the joint frame (X left, Y up, Z forward; the arms' long axis is X, the legs' and trunk's Y). The levels are
+# noise-limited: σ·√2/L per frame for a segment of length L, × ≈ 0.37 after a 2 Hz filter at 30 Hz.
+NOISY_BOUNDS = {
+    "trunk": (4.0, 4.5, 2.5), "head": (4.0, 1.5, 3.5), "upper_arm_l": (7.0, 2.5, 2.0), "upper_arm_r": (9.0, 3.0, 2.0),
+    "forearm_l": (4.5,), "forearm_r": (5.0,), "hand_l": (6.0, 5.0), "hand_r": (6.5, 5.5),
+    "thigh_l": (3.5, 5.0, 3.0), "thigh_r": (3.5, 5.0, 3.0), "shank_l": (3.0,), "shank_r": (3.5,),
+    "foot_l": (6.5,), "foot_r": (7.0,),
+}
+
+
+def test_joint_rotations_with_noise(simulated):
+    """1.5 cm noise: each joint component within its measured noise-limited bound (see NOISY_BOUNDS)."""
+    from scipy.spatial.transform import Rotation
+
+    from warpgait.capture.motion import capture_qpos, lowpass, lowpass_quaternions
+
+    model, rec = simulated
+    cap = synthetic_kinect(model, rec.time[0], rec.body_pos[0], rec.body_quat[0], noise=0.015, seed=3)
+    calibrated, _ = calibrate(clean(cap), height=1.75)
+    personal, _ = personal_model(calibrated, 1.75, 70.0)
+    q = capture_qpos(calibrated, personal, cutoff=2.0)
+    fs = 1.0 / float(np.median(np.diff(calibrated.time)))
+    truth = rec.qpos[0, np.clip(np.round(calibrated.time * 120).astype(int), 0, rec.num_frames - 1)]
+    qs = model.q_starts()
+    for name, bound in NOISY_BOUNDS.items():
+        i = model.index(name)
+        j = model.bodies[i].joint
+        if j.type == "ball":
+            t = lowpass_quaternions(truth[:, qs[i]:qs[i] + 4], fs, 2.0)
+            err = (Rotation.from_quat(t[:, [1, 2, 3, 0]]).inv()
+                   * Rotation.from_quat(q[:, qs[i]:qs[i] + 4][:, [1, 2, 3, 0]])).as_rotvec()
+        else:
+            n = len(bound)
+            err = q[:, qs[i]:qs[i] + n] - lowpass(truth[:, qs[i]:qs[i] + n], fs, 2.0)
+        rms = np.degrees(np.sqrt(np.mean(err ** 2, axis=0)))
+        print(name, rms.round(2))
+        assert np.all(rms <= bound), (name, rms)
+
+
 def test_converted_controller_walks_the_round_trip_capture(tmp_path, simulated):
     """The capture's controller walks the personal model for the capture's duration and 10 s beyond."""
     import json
