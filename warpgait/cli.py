@@ -386,9 +386,78 @@ def cmd_devices(args) -> int:
 # ---- bench -------------------------------------------------------------------------------------------
 
 def cmd_bench(args) -> int:
+    if args.workload == "identify":
+        from . import twin
+
+        return twin.main(args.rest)
     from . import bench
 
     return bench.main([args.workload, *args.rest])
+
+
+# ---- optimize ----------------------------------------------------------------------------------------
+
+def cmd_optimize(args) -> int:
+    from .identify import IdentifyConfig
+    from .pipeline import (SAMPLE_HEALTHY, SAMPLE_PATHOLOGICAL, SAMPLE_PERSON, load_config_file, run_optimize,
+                           sample_config)
+
+    if args.resume:
+        s = run_optimize(None, None, 0, 0, resume=args.resume, progress=not args.no_progress)
+    else:
+        cfg_dict = {}
+        healthy, patho = args.healthy, args.pathological
+        height, mass, sex = args.height, args.mass, args.sex
+        if healthy is None and patho is None:
+            healthy, patho = SAMPLE_HEALTHY, SAMPLE_PATHOLOGICAL
+            height, mass, sex = SAMPLE_PERSON["height"], SAMPLE_PERSON["mass"], SAMPLE_PERSON["sex"]
+            cfg_dict = sample_config()
+            print(f"warpgait optimize: no captures given: running the bundled sample pair ({healthy.name}, "
+                  f"{patho.name}; {height} m, {mass} kg) with a reduced configuration: "
+                  + json.dumps(cfg_dict))
+        elif args.mode == "two-capture" and (healthy is None or patho is None):
+            raise OptionError("give HEALTHY and PATHOLOGICAL captures (or none for the bundled sample)")
+        if args.mode == "single-capture" and patho is None:
+            patho, healthy = healthy, None
+        if height is None or mass is None:
+            raise OptionError("--height and --mass are required with your own captures")
+        if args.config:
+            cfg_dict = _merge(cfg_dict, load_config_file(args.config))
+        for key, value in (("duration", args.duration), ("dt", args.dt), ("device", args.device)):
+            if value is not None:
+                cfg_dict[key] = value
+        cma = dict(cfg_dict.get("cma", {}))
+        for key, value in (("popsize", args.popsize), ("generations", args.generations), ("seed", args.seed),
+                           ("restarts", args.restarts), ("sigma0", args.sigma0)):
+            if value is not None:
+                cma[key] = value
+        cfg_dict["cma"] = cma
+        params = dict(cfg_dict.get("parameters", {}))
+        if args.mass_only:
+            params["mass_only"] = True
+        if args.symmetric:
+            params["symmetric"] = True
+        if args.bodies:
+            params["bodies"] = [b.strip() for b in args.bodies.split(",") if b.strip()]
+        cfg_dict["parameters"] = params
+        if args.staged:
+            cfg_dict["staged"] = True
+        if args.calibrate:
+            cfg_dict["calibrate"] = [c.strip() for c in args.calibrate.split(",") if c.strip()]
+        cfg = IdentifyConfig.from_dict(cfg_dict, str(args.config) if args.config else "options")
+        s = run_optimize(healthy, patho, height, mass, sex, cfg, out=args.out, controller=args.controller,
+                         mode=args.mode, progress=not args.no_progress)
+    top = max(s["difference"], key=lambda r: abs(r["dmass_kg"]))
+    print(f"largest change: {top['body']} {top['dmass_kg']:+.2f} kg; " + ", ".join(
+        f"{k} fit loss {f['loss']:.4g}" for k, f in s["fits"].items()) + f"; wrote {s['run_folder']}/")
+    return 0
+
+
+def _merge(a: dict, b: dict) -> dict:
+    out = dict(a)
+    for k, v in b.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -468,10 +537,46 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="benchmarks against MuJoCo (see bench/)",
                        description="Run a benchmark: 'engine' (standing PD hold with ground contact, "
                                    "world-steps/s of warpgait vs MuJoCo C on the exported MJCF) or 'walk' (the "
-                                   "canonical SIMBICON walk vs MuJoCo C with a PD controller in Python).")
-    b.add_argument("workload", choices=("engine", "walk"), help="which benchmark")
+                                   "canonical SIMBICON walk vs MuJoCo C with a PD controller in Python), 'identify' "
+                                   "(twin experiments: recover hung weights; see --help) or 'generation' (one CMA "
+                                   "generation's wall time, batched vs one candidate at a time).")
+    b.add_argument("workload", choices=("engine", "walk", "identify", "generation"), help="which benchmark")
     b.add_argument("rest", nargs=argparse.REMAINDER, help="options of the benchmark (see its --help)")
     b.set_defaults(func=cmd_bench)
+    o = sub.add_parser("optimize", help="fit segment masses and inertias to a healthy and a pathological capture",
+                       description="CMA-ES over segment masses and inertias of the personal model so that it, walked "
+                                   "by one controller, matches each capture; writes fitted models, the per-segment "
+                                   "difference, plots, USD, report.md and summary.json. Without captures: the bundled "
+                                   "sample pair with a reduced configuration.")
+    o.add_argument("healthy", nargs="?", help="healthy capture (any format `warpgait capture` reads)")
+    o.add_argument("pathological", nargs="?", help="pathological (weighted) capture")
+    o.add_argument("--height", type=float, help="the person's height [m]")
+    o.add_argument("--mass", type=float, help="the person's body mass [kg]")
+    o.add_argument("--sex", choices=("male", "female"), default="male")
+    o.add_argument("--mode", choices=("two-capture", "single-capture"), default="two-capture",
+                   help="two-capture (default): the controller comes from the healthy capture and walks both; "
+                        "single-capture: the report's mode, one capture converted and fitted")
+    o.add_argument("--controller", metavar="walk|FILE",
+                   help="controller for every fit (default: converted from the healthy capture)")
+    o.add_argument("--config", help="TOML/JSON configuration (tables cma, parameters, loss; see the README)")
+    o.add_argument("--popsize", type=int)
+    o.add_argument("--generations", type=int)
+    o.add_argument("--seed", type=int)
+    o.add_argument("--restarts", type=int, help="BIPOP restarts after the first run")
+    o.add_argument("--sigma0", type=float)
+    o.add_argument("--duration", type=float, help="seconds of each capture in the loss")
+    o.add_argument("--dt", type=float, help="simulation step [s] (default 1/1200)")
+    o.add_argument("--mass-only", action="store_true")
+    o.add_argument("--symmetric", action="store_true")
+    o.add_argument("--bodies", help="comma-separated bodies to fit (default all)")
+    o.add_argument("--staged", action="store_true", help="fit masses first, then inertias")
+    o.add_argument("--calibrate", metavar="PARAMS",
+                   help="comma-separated controller adjustments fitted on the healthy walk first (e.g. cd,cv,duration)")
+    o.add_argument("--device", help="Warp device (cpu, cuda:0)")
+    o.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run")
+    o.add_argument("--no-progress", action="store_true", help="no progress bar")
+    o.add_argument("--out", help="run folder (default: a new folder under usd_out/)")
+    o.set_defaults(func=cmd_optimize)
     return p
 
 

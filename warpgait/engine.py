@@ -368,6 +368,16 @@ class Engine:
 
         ``pushes``: :class:`Push` list — world-frame forces at a body's COM over [start, start + duration),
         applied to every world (their start and end are rounded to whole steps)."""
+        rec = self.simulate_on_device(seconds, record_dt, pushes)
+        out = Recording.from_device(rec, self.model, record_dt=record_dt, dt=self.options.dt)
+        if self.controllers is not None:
+            out.meta["controller"] = self.controllers[0].name
+            out.meta["status"] = self.controller_status()
+        return out
+
+    def simulate_on_device(self, seconds: float, record_dt: float = 1.0 / 24.0, pushes=()):
+        """:meth:`simulate`, leaving the recorded frames on the device (:class:`warpgait.kernels.step.RecordArrays`,
+        (W, F, ...) Warp arrays) for device-side consumers such as the loss."""
         dt = self.options.dt
         ratio = record_dt / dt
         if record_dt <= 0 or abs(ratio - round(ratio)) > 1e-6 * max(ratio, 1.0) or round(ratio) < 1:
@@ -394,11 +404,7 @@ class Engine:
                       inputs=self._args() + self._ctrl_args() + [rec, f], device=self.device)
         if pushes:
             self.control.body_force.assign(base_force)
-        out = Recording.from_device(rec, self.model, record_dt=record_dt, dt=dt)
-        if self.controllers is not None:
-            out.meta["controller"] = self.controllers[0].name
-            out.meta["status"] = self.controller_status()
-        return out
+        return rec
 
     def _alloc_record(self, frames: int):
         W, F, B, C, dev = self.num_worlds, frames, self.num_bodies, self.num_contacts, self.device

@@ -1,0 +1,286 @@
+"""Body-model identification: the founding report's central experiment.
+
+A healthy and a pathological (weighted) walk become targets; CMA-ES (:mod:`warpgait.optimize`) fits the segment
+masses and inertias (:mod:`warpgait.params`) of the personal model so that the model, walked by one fixed
+controller, matches each; the difference of the two fits says where the body changed.
+
+Stages (each checkpointed under the run folder's ``checkpoints/``):
+
+0. *controller calibration* (optional, beyond the report): a few controller parameters — the canonical walk's
+   adjustments named in ``calibrate`` (e.g. ``cd``, ``cv``, ``duration``, ``swing_hip_offset``) — are fitted so the
+   start model walks the healthy target with a low loss; the controller is then fixed;
+1. *body fit* on the healthy target, then on the pathological target, from the start model each time (optionally
+   staged: masses first, then inertias with the masses fixed).
+
+Modes: ``two-capture`` (the controller comes from the healthy capture and walks both), ``single-capture`` (the
+report's: the pathological capture is converted and fitted alone; Δ against the start model).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .errors import OptionError, WarpgaitError
+from .loss import TERMS, LossConfig, Target
+from .optimize import CMAConfig, minimize
+from .params import BodyParameters, ParameterSpec
+from .population import BodyEvaluator
+
+
+@dataclass
+class IdentifyConfig:
+    """Everything that defines a fit (written to the run folder as ``config.toml``)."""
+
+    dt: float = 1.0 / 1200.0  # simulation step [s] (coarser than the engine's default 1/2400, see the README)
+    record_dt: float = 1.0 / 24.0  # loss frame spacing [s]
+    duration: float | None = 4.0  # seconds of each target used (None = all)
+    staged: bool = False
+    calibrate: tuple = ()  # controller adjustments fitted in stage 0 (two-capture mode)
+    calibrate_generations: int = 30
+    device: str | None = None
+    cma: CMAConfig = field(default_factory=CMAConfig)
+    parameters: ParameterSpec = field(default_factory=ParameterSpec)
+    loss: LossConfig = field(default_factory=LossConfig)
+
+    def to_dict(self) -> dict:
+        return {"dt": self.dt, "record_dt": self.record_dt, "duration": self.duration, "staged": self.staged,
+                "calibrate": list(self.calibrate), "calibrate_generations": self.calibrate_generations,
+                "device": self.device, "cma": self.cma.to_dict(), "parameters": self.parameters.to_dict(),
+                "loss": self.loss.to_dict()}
+
+    @staticmethod
+    def from_dict(d: dict, where: str = "config") -> "IdentifyConfig":
+        from .walks import ADJUSTMENT_NAMES
+
+        c = IdentifyConfig()
+        for k, v in d.items():
+            if k == "cma":
+                c.cma = CMAConfig.from_dict(v, f"{where}.cma")
+            elif k == "parameters":
+                c.parameters = ParameterSpec.from_dict(v, f"{where}.parameters")
+            elif k == "loss":
+                c.loss = LossConfig.from_dict(v, f"{where}.loss")
+            elif k in ("dt", "record_dt"):
+                if not isinstance(v, (int, float)) or isinstance(v, bool) or not v > 0:
+                    raise OptionError(f"{where}.{k}: expected a time > 0 s, got {v!r}")
+                setattr(c, k, float(v))
+            elif k == "duration":
+                if v is not None and (not isinstance(v, (int, float)) or isinstance(v, bool) or not v > 0):
+                    raise OptionError(f"{where}.duration: expected seconds > 0, got {v!r}")
+                c.duration = None if v is None else float(v)
+            elif k == "staged":
+                if not isinstance(v, bool):
+                    raise OptionError(f"{where}.staged: expected true or false")
+                c.staged = v
+            elif k == "calibrate":
+                bad = [a for a in v if a not in ADJUSTMENT_NAMES]
+                if bad:
+                    raise OptionError(f"{where}.calibrate: unknown controller parameter(s) {', '.join(bad)} "
+                                      f"(known: {', '.join(ADJUSTMENT_NAMES)})")
+                c.calibrate = tuple(v)
+            elif k == "calibrate_generations":
+                c.calibrate_generations = int(v)
+            elif k == "device":
+                c.device = v
+            else:
+                raise OptionError(f"{where}.{k}: unknown option")
+        ratio = c.record_dt / c.dt
+        if abs(ratio - round(ratio)) > 1e-6 * ratio:
+            raise OptionError(f"{where}: record_dt {c.record_dt} s is not a multiple of dt {c.dt} s")
+        return c
+
+    def sim_options(self):
+        from .engine import SimOptions
+
+        return SimOptions(dt=self.dt)
+
+
+@dataclass
+class BodyFit:
+    """The result of fitting one target: the fitted model, its loss and terms, the CMA history, and an
+    uncertainty per parameter (σ·sqrt(diag C) of the final CMA distribution, in physical units)."""
+
+    label: str
+    model: object
+    x: np.ndarray
+    loss: float
+    terms: dict
+    history: list
+    evaluations: int
+    wall_s: float
+    sd: np.ndarray | None
+    parameter_names: list
+    fell: bool = False
+
+
+def _stage_params(model, spec: ParameterSpec, staged: bool) -> list:
+    if not staged or spec.mass_only:
+        return [(spec, "")]
+    return [(replace(spec, mass_only=True), "-masses"), (spec, "-inertias")]
+
+
+def fit_body(label: str, start_model, controller, target: Target, cfg: IdentifyConfig, checkpoint_dir=None,
+             progress: bool = True, log=print) -> BodyFit:
+    """Fit ``start_model``'s masses and inertias to ``target`` with CMA-ES (one batched simulation per generation)."""
+    from pathlib import Path
+
+    model = start_model
+    history, evaluations, wall = [], 0, 0.0
+    P = None
+    x_final = None
+    for spec, suffix in _stage_params(start_model, cfg.parameters, cfg.staged):
+        if suffix == "-inertias":  # masses fixed at the first stage's result, inertias fitted
+            spec = replace(spec, allowance={}, mass_cv=0.0)
+        P = BodyParameters(model, spec) if spec.mass_cv > 0 else _InertiaOnly(model, spec)
+        ev = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt, cfg.duration,
+                           device=cfg.device)
+        ck = Path(checkpoint_dir) / f"{label}{suffix}.pkl" if checkpoint_dir else None
+        res = minimize(lambda X: ev(X).loss, P.x0, cfg.cma, checkpoint=ck, progress=progress,
+                       label=f"{label}{suffix}")
+        model = P.models(res.x_best)[0]
+        history += [dict(h, stage=label + suffix) for h in res.history]
+        evaluations += res.evaluations
+        wall += res.wall_s
+        x_final = res
+    best = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt, cfg.duration,
+                         device=cfg.device)(x_final.x_best)
+    sd = None
+    if x_final.covariance_sd is not None:
+        sd = np.array([(d["upper"] - d["lower"]) for d in P.describe()]) * x_final.covariance_sd
+    model.name = label
+    return BodyFit(label, model, x_final.x_best, float(best.loss[0]), best.term_dict(0), history, evaluations, wall,
+                   sd, P.names, bool(best.fell[0]))
+
+
+class _InertiaOnly(BodyParameters):
+    """Stage 2 of a staged fit: masses fixed (zero-width), inertias fitted."""
+
+    def __init__(self, model, spec):
+        super().__init__(model, replace(spec, mass_cv=1e-9, allowance={}))
+        keep = [s for s, (g, k) in enumerate(self.slots) if k > 0]
+        self.slots = [self.slots[s] for s in keep]
+        self.names = [self.names[s] for s in keep]
+
+
+# ---- targets -------------------------------------------------------------------------------------
+
+@dataclass
+class PreparedCapture:
+    """A capture read, cleaned, calibrated and turned into model coordinates."""
+
+    path: str
+    calibrated: object
+    calibration: object
+    model: object
+    segments: dict
+    stance: dict
+    qpos: np.ndarray
+    report: dict
+
+
+def prepare_capture(path, height: float, mass: float, sex: str = "male", model=None, cutoff: float = 2.0,
+                    dt: float = 1.0 / 24.0) -> PreparedCapture:
+    """Read → clean → calibrate → personal model (unless ``model`` is given) → stance → joint coordinates."""
+    from .capture.calibrate import calibrate
+    from .capture.clean import clean
+    from .capture.motion import capture_qpos
+    from .capture.personal import personal_model
+    from .capture.readers import read_capture
+    from .capture.recording import CaptureError
+    from .capture.stance import detect_stance
+
+    try:
+        raw = read_capture(path)
+        cleaned = clean(raw, dt=dt)
+        calibrated, cal = calibrate(cleaned, height)
+        segments = None
+        if model is None:
+            model, segments = personal_model(calibrated, height, mass, sex, name="personal")
+        stance = detect_stance(calibrated)
+        qpos = capture_qpos(calibrated, model, cutoff=cutoff)
+    except CaptureError as e:
+        raise WarpgaitError(str(e)) from None
+    if sum(1 for s in ("left", "right") for f in range(1, len(stance[s])) if stance[s][f] and not stance[s][f - 1]) < 2:
+        raise WarpgaitError(f"{path}: the capture is too short: fewer than two foot contacts were found "
+                            f"({calibrated.time[-1]:.2f} s)")
+    report = {"rows_read": raw.report.get("rows_read"), "rows_dropped": raw.report.get("rows_dropped"),
+              "frames": int(calibrated.num_frames), "duration_s": float(calibrated.time[-1]),
+              "frame": cal.to_dict()}
+    return PreparedCapture(str(path), calibrated, cal, model, segments, stance, qpos, report)
+
+
+def capture_target(cap: PreparedCapture, start_frame: int | None = None, name: str = "capture") -> Target:
+    """The capture from ``start_frame`` (default: the first left-foot contact) as a target, its initial state
+    from the capture (lowered onto the ground, central-difference velocities)."""
+    from .convert import initial_state
+    from .loss import stance_side
+
+    side = stance_side(cap.calibrated.time, cap.stance)
+    if start_frame is None:
+        onsets = [f for f in range(1, len(side)) if side[f] == 0 and side[f - 1] != 0]
+        if not onsets:
+            raise WarpgaitError(f"{cap.path}: no left-foot contact found to start from")
+        start_frame = onsets[0]
+    q0, v0 = initial_state(cap.model, cap.calibrated.time, cap.qpos, start_frame)
+    t = Target.from_qpos(cap.model, cap.calibrated.time[start_frame:], cap.qpos[start_frame:], side[start_frame:],
+                         q0, v0, name=name)
+    t.meta.update(source=cap.path, start_frame=int(start_frame), start_time_s=float(cap.calibrated.time[start_frame]))
+    t.start_stance = int(side[start_frame]) if side[start_frame] >= 0 else 0
+    return t
+
+
+# ---- controller calibration (stage 0) ------------------------------------------------------------
+
+def calibrate_controller(names, start_model, target: Target, cfg: IdentifyConfig, checkpoint=None,
+                         progress: bool = True):
+    """Fit the canonical walk's adjustments ``names`` (within ±25 % of their search ranges around the canonical
+    values) so that ``start_model`` walks ``target`` with the lowest loss. Returns (controller, result)."""
+    from .engine import Engine
+    from .loss import DeviceLoss
+    from .walks import ADJUSTMENT_BOUNDS, ADJUSTMENTS, canonical_walk
+
+    names = list(names)
+    lo = np.array([max(ADJUSTMENT_BOUNDS[n][0], ADJUSTMENTS[n] - 0.25 * np.ptp(ADJUSTMENT_BOUNDS[n])) for n in names])
+    hi = np.array([min(ADJUSTMENT_BOUNDS[n][1], ADJUSTMENTS[n] + 0.25 * np.ptp(ADJUSTMENT_BOUNDS[n])) for n in names])
+    x0 = (np.array([ADJUSTMENTS[n] for n in names]) - lo) / (hi - lo)
+    tgt = target.resampled(cfg.record_dt, cfg.duration)
+
+    def controllers(X):
+        return [canonical_walk({n: float(lo[i] + x[i] * (hi[i] - lo[i])) for i, n in enumerate(names)}) for x in X]
+
+    def evaluate(X):
+        eng = Engine(start_model, cfg.sim_options(), device=cfg.device, worlds=len(X), controller=controllers(X))
+        eng.reset(tgt.qpos0, tgt.qvel0)
+        eng.set_controller_state(stance=tgt.start_stance, phase=0.0)
+        dl = DeviceLoss(eng, [tgt] * len(X), cfg.loss, cfg.record_dt)
+        return dl(eng.simulate_on_device(dl.seconds, cfg.record_dt))[0]
+
+    ccfg = replace(cfg.cma, generations=cfg.calibrate_generations, restarts=0, sigma0=0.1)
+    res = minimize(evaluate, x0, ccfg, checkpoint=checkpoint, progress=progress, label="controller")
+    return controllers([res.x_best])[0], res
+
+
+# ---- differences ---------------------------------------------------------------------------------
+
+def model_difference(healthy, pathological, sd_h=None, sd_p=None, names_h=None) -> list:
+    """Per body: Δmass [kg] and Δ principal inertia [kg·m²] (pathological − healthy), with 1-σ uncertainties
+    combined from the two fits' final CMA distributions where given."""
+    rows = []
+    sd_map = {}
+    if sd_h is not None and sd_p is not None and names_h is not None:
+        for name, a, b in zip(names_h, sd_h, sd_p):
+            sd_map[name] = float(math.hypot(a, b))
+    for bh, bp in zip(healthy.bodies, pathological.bodies):
+        key = next((k for k in sd_map if bh.name in k.split(":")[0].split("+") and k.endswith(":mass")), None)
+        rows.append({"body": bh.name, "mass_healthy_kg": bh.mass, "mass_pathological_kg": bp.mass,
+                     "dmass_kg": bp.mass - bh.mass, "dmass_sd_kg": sd_map.get(key),
+                     "dinertia_kgm2": (bp.inertia - bh.inertia).tolist()})
+    return rows
+
+
+__all__ = ["IdentifyConfig", "BodyFit", "fit_body", "prepare_capture", "capture_target", "calibrate_controller",
+           "model_difference", "TERMS", "time"]

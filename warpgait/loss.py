@@ -1,0 +1,322 @@
+"""The tracking loss of the founding report (§3.6–3.7) and the target motions it compares against.
+
+    Ē = Σ_m W_m · { ∫₀^tmax 1 − exp(−c_m ‖E_m(t)‖) dt }_{H_m},   {x}_H = max(0, x − H)
+
+over the nine terms ``pos, vel, head, local, angvel, end, effort, slide, skip`` (error norms and units in
+:mod:`warpgait.kernels.loss`), integrated with the trapezoid rule over the recorded frames up to the target's
+duration tmax; the threshold H [s] applies after integration (an integral below H costs nothing). A world whose
+controller terminated (a fall) before tmax costs ``fall_loss`` (100) and nothing else.
+
+The report's Table 1 (its W, H and c) is not available to this project; the defaults below were chosen by
+warpgait so that each term saturates (1 − e⁻¹) at a clearly wrong error — 10 cm of pelvis position, 0.5 m/s,
+0.2 rad of heading, 0.5 rad of joint angles over all joints, 5 rad/s, 20 cm of end effectors, 500 N·m, 0.5 m/s of
+foot sliding, one frame of wrong stance — with effort weighted low (it has no target). They are configurable
+per term in a TOML ``[loss]`` table (see :meth:`LossConfig.from_dict`). All terms are computed on the device for
+every world at once (:class:`DeviceLoss`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import OptionError, WarpgaitError
+from .kinematics import forward_kinematics
+from .model import Model, matrix_to_quat, quat_to_matrix
+
+TERMS = ("pos", "vel", "head", "local", "angvel", "end", "effort", "slide", "skip")
+TERM_UNITS = {"pos": "m", "vel": "m/s", "head": "rad", "local": "rad", "angvel": "rad/s", "end": "m",
+              "effort": "N·m", "slide": "m/s", "skip": "1"}
+DEFAULT_WEIGHT = {"pos": 1.0, "vel": 1.0, "head": 1.0, "local": 2.0, "angvel": 1.0, "end": 2.0, "effort": 0.1,
+                  "slide": 0.5, "skip": 1.0}
+DEFAULT_SCALE = {"pos": 10.0, "vel": 2.0, "head": 5.0, "local": 2.0, "angvel": 0.2, "end": 5.0, "effort": 0.002,
+                 "slide": 2.0, "skip": 1.0}
+DEFAULT_THRESHOLD = {t: 0.0 for t in TERMS}
+DEFAULT_END_BODIES = ("head", "hand_l", "hand_r", "foot_l", "foot_r")
+
+
+@dataclass
+class LossConfig:
+    """Weights W (dimensionless), thresholds H [s] and scales c [1/unit] per term; end-effector bodies; fall loss."""
+
+    weight: dict = field(default_factory=lambda: dict(DEFAULT_WEIGHT))
+    threshold: dict = field(default_factory=lambda: dict(DEFAULT_THRESHOLD))
+    scale: dict = field(default_factory=lambda: dict(DEFAULT_SCALE))
+    end_bodies: tuple = DEFAULT_END_BODIES
+    fall_loss: float = 100.0
+
+    def to_dict(self) -> dict:
+        return {"fall_loss": self.fall_loss, "end_bodies": list(self.end_bodies),
+                **{t: {"W": self.weight[t], "H": self.threshold[t], "c": self.scale[t]} for t in TERMS}}
+
+    @staticmethod
+    def from_dict(d: dict, where: str = "[loss]") -> "LossConfig":
+        """``{"pos": {"W": 1, "H": 0, "c": 10}, ..., "end_bodies": [...], "fall_loss": 100}``; missing entries keep
+        their defaults; unknown names and non-finite or negative values raise :class:`OptionError`."""
+        cfg = LossConfig()
+        if not isinstance(d, dict):
+            raise OptionError(f"{where}: expected a table")
+        for key, value in d.items():
+            if key == "fall_loss":
+                cfg.fall_loss = _nonneg(value, f"{where}.fall_loss")
+            elif key == "end_bodies":
+                if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+                    raise OptionError(f"{where}.end_bodies: expected a list of body names")
+                cfg.end_bodies = tuple(value)
+            elif key in TERMS:
+                if not isinstance(value, dict):
+                    raise OptionError(f"{where}.{key}: expected a table with W, H, c")
+                for k, v in value.items():
+                    target = {"W": cfg.weight, "H": cfg.threshold, "c": cfg.scale}.get(k)
+                    if target is None:
+                        raise OptionError(f"{where}.{key}.{k}: unknown field (expected W, H or c)")
+                    target[key] = _nonneg(v, f"{where}.{key}.{k}")
+            else:
+                raise OptionError(f"{where}.{key}: unknown loss term (terms: {', '.join(TERMS)})")
+        return cfg
+
+
+def _nonneg(v, where: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
+        raise OptionError(f"{where}: expected a finite number >= 0, got {v!r}")
+    return float(v)
+
+
+@dataclass
+class Target:
+    """A motion to match, on a uniform grid starting at t = 0, and the state a simulation of it starts from.
+
+    Attributes:
+        time: (F,) [s], uniform spacing ``dt``.
+        body_pos: (F, B, 3) body-frame origins [m] (the model's bodies, depth-first order).
+        body_quat: (F, B, 4) body orientations (w, x, y, z).
+        stance: (F,) int, 0 left, 1 right, −1 unknown.
+        qpos0, qvel0: initial state (nq,), (nv,) of the simulation.
+        name: label for reports.
+        start_stance: the controller's stance side at t = 0 (0 left, 1 right; its phase starts at 0).
+    """
+
+    time: np.ndarray
+    body_pos: np.ndarray
+    body_quat: np.ndarray
+    stance: np.ndarray
+    qpos0: np.ndarray
+    qvel0: np.ndarray
+    name: str = "target"
+    meta: dict = field(default_factory=dict)
+    start_stance: int = 0
+
+    @property
+    def num_frames(self) -> int:
+        return len(self.time)
+
+    @property
+    def dt(self) -> float:
+        return float(self.time[1] - self.time[0])
+
+    @property
+    def duration(self) -> float:
+        return float(self.time[-1])
+
+    @staticmethod
+    def from_recording(rec, world: int = 0, name: str = "simulated") -> "Target":
+        """The motion of one world of a :class:`~warpgait.recording.Recording` (starting from its first frame)."""
+        stance = rec.stance[world] if rec.stance.size else np.full(rec.num_frames, -1)
+        return Target(rec.time[world] - rec.time[world, 0], rec.body_pos[world].copy(), rec.body_quat[world].copy(),
+                      np.asarray(stance, np.int32).copy(), rec.qpos[world, 0].copy(), rec.qvel[world, 0].copy(),
+                      name=name, meta={"source": "recording"}, start_stance=int(stance[0]) if stance[0] >= 0 else 0)
+
+    @staticmethod
+    def from_qpos(model: Model, time: np.ndarray, qpos: np.ndarray, stance: np.ndarray, qpos0, qvel0,
+                  name: str = "capture") -> "Target":
+        """A target from model coordinates over time (e.g. the capture pipeline's :func:`capture_qpos`)."""
+        model = model.in_dfs_order()
+        F, B = len(time), len(model.bodies)
+        pos, quat = np.empty((F, B, 3)), np.empty((F, B, 4))
+        for f in range(F):
+            p, R = forward_kinematics(model, qpos[f])
+            pos[f] = p
+            quat[f] = [matrix_to_quat(r) for r in R]
+        return Target(np.asarray(time, float) - time[0], pos, quat, np.asarray(stance, np.int32), np.asarray(qpos0, float),
+                      np.asarray(qvel0, float), name=name, meta={"source": "qpos"})
+
+    def resampled(self, dt: float, duration: float | None = None) -> "Target":
+        """Linear (positions) and normalized-linear (quaternions, hemisphere-continuous) resampling onto
+        t = 0, dt, … ≤ ``duration`` (default the whole target); stance by nearest frame."""
+        duration = self.duration if duration is None else min(duration, self.duration)
+        t = np.arange(0.0, duration + 1e-9, dt)
+        if len(t) < 2:
+            raise WarpgaitError(f"target {self.name!r}: {duration:.3f} s is shorter than two frames of {dt} s")
+        idx = np.clip(np.searchsorted(self.time, t, side="right") - 1, 0, len(self.time) - 2)
+        a = ((t - self.time[idx]) / (self.time[idx + 1] - self.time[idx]))[:, None, None]
+        pos = (1 - a) * self.body_pos[idx] + a * self.body_pos[idx + 1]
+        q0, q1 = self.body_quat[idx], self.body_quat[idx + 1]
+        q1 = np.where(np.sum(q0 * q1, -1, keepdims=True) < 0, -q1, q1)
+        quat = (1 - a) * q0 + a * q1
+        quat /= np.linalg.norm(quat, axis=-1, keepdims=True)
+        near = np.clip(np.round(np.interp(t, self.time, np.arange(len(self.time)))).astype(int), 0, len(self.time) - 1)
+        return Target(t, pos, quat, self.stance[near].copy(), self.qpos0, self.qvel0, self.name, dict(self.meta),
+                      self.start_stance)
+
+    def aligned_to(self, pelvis_xz: np.ndarray) -> "Target":
+        """This target moved rigidly on the floor (a rotation about +Y and a horizontal translation, least squares
+        over the frames both have) onto a reference pelvis trajectory ``pelvis_xz`` (F', 2) [m] sampled on the same
+        grid — for targets from a capture, whose calibrated frame is not the simulation's."""
+        n = min(len(pelvis_xz), self.num_frames)
+        src = self.body_pos[:n, 0][:, [0, 2]]
+        dst = np.asarray(pelvis_xz[:n], float)
+        ms, md = src.mean(0), dst.mean(0)
+        H = (src - ms).T @ (dst - md)
+        ang = np.arctan2(H[0, 1] - H[1, 0], H[0, 0] + H[1, 1])  # rotation in the (x, z) plane
+        c, s = np.cos(ang), np.sin(ang)
+        # (x, z) → (c x − s z, s x + c z) is a rotation about +Y by −ang (right-handed about Y: x' = c x + s z)
+        Ry = np.array([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])
+        shift = md - np.array([[c, -s], [s, c]]) @ ms
+        pos = self.body_pos @ Ry.T
+        pos[..., 0] += shift[0]
+        pos[..., 2] += shift[1]
+        qr = matrix_to_quat(Ry)
+        quat = _quat_mul_left(qr, self.body_quat)
+        q0 = self.qpos0.copy()
+        q0[:3] = Ry @ q0[:3] + np.array([shift[0], 0.0, shift[1]])
+        q0[3:7] = _quat_mul_left(qr, q0[3:7][None])[0]
+        v0 = self.qvel0.copy()
+        v0[:3] = Ry @ v0[:3]
+        meta = dict(self.meta, aligned={"yaw_rad": float(-ang), "shift_m": shift.tolist()})
+        return Target(self.time, pos, quat, self.stance, q0, v0, self.name, meta, self.start_stance)
+
+    def save_npz(self, path) -> Path:
+        import json
+
+        from .runfolder import atomic_save_npz
+        return atomic_save_npz(path, time=self.time, body_pos=self.body_pos, body_quat=self.body_quat,
+                               stance=self.stance, qpos0=self.qpos0, qvel0=self.qvel0,
+                               meta=np.array(json.dumps({"name": self.name, "start_stance": self.start_stance,
+                                                         **self.meta})))
+
+    @staticmethod
+    def load_npz(path) -> "Target":
+        import json
+
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                meta = json.loads(str(z["meta"]))
+                return Target(z["time"], z["body_pos"], z["body_quat"], z["stance"], z["qpos0"], z["qvel0"],
+                              name=meta.pop("name", path.stem), start_stance=int(meta.pop("start_stance", 0)),
+                              meta=meta)
+        except (OSError, ValueError, KeyError) as e:
+            raise WarpgaitError(f"{path}: not a warpgait target ({e})") from None
+
+
+def _quat_mul_left(q: np.ndarray, qs: np.ndarray) -> np.ndarray:
+    """q ⊗ qs for a batch qs (..., 4)."""
+    w1, x1, y1, z1 = q
+    w2, x2, y2, z2 = np.moveaxis(qs, -1, 0)
+    return np.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2], axis=-1)
+
+
+def stance_side(time: np.ndarray, stance: dict) -> np.ndarray:
+    """(F,) stance side per frame from per-foot contact flags ``{"left": (F,), "right": (F,)}``: the side whose
+    foot touched down last (0 left, 1 right); −1 before the first touchdown."""
+    left, right = np.asarray(stance["left"], bool), np.asarray(stance["right"], bool)
+    out = np.full(len(time), -1, np.int32)
+    side = -1
+    for f in range(len(time)):
+        on_l = left[f] and (f == 0 or not left[f - 1])
+        on_r = right[f] and (f == 0 or not right[f - 1])
+        if on_l and not on_r:
+            side = 0
+        elif on_r and not on_l:
+            side = 1
+        out[f] = side
+    return out
+
+
+class DeviceLoss:
+    """The loss of a batch, evaluated on the engine's device from its recorded frames.
+
+    ``targets``: one :class:`Target` per world (on the recording grid: ``dt`` = record_dt). The target arrays are
+    uploaded once; :meth:`__call__` takes the :class:`~warpgait.kernels.step.RecordArrays` of
+    :meth:`Engine.simulate_on_device` and returns ``(total (W,), terms (W, 9), fell (W,) bool)``.
+    """
+
+    def __init__(self, engine, targets, config: LossConfig, record_dt: float):
+        import warp as wp
+
+        from .kernels import loss as K
+        from .kernels.types import real, vec3, vec4
+
+        self.wp, self.K, self.engine, self.config = wp, K, engine, config
+        W = engine.num_worlds
+        if len(targets) != W:
+            raise OptionError(f"{len(targets)} targets for {W} worlds")
+        names = engine.model.body_names
+        for t in targets:
+            if abs(t.dt - record_dt) > 1e-9:
+                raise OptionError(f"target {t.name!r}: frame spacing {t.dt} s differs from record_dt {record_dt} s "
+                                  "(use Target.resampled)")
+            if t.body_pos.shape[1] != len(names):
+                raise OptionError(f"target {t.name!r}: {t.body_pos.shape[1]} bodies, the model has {len(names)}")
+        self.frames = np.array([t.num_frames for t in targets], np.int32)
+        F = int(self.frames.max())
+        pos = np.zeros((W, F, len(names), 3))
+        quat = np.zeros((W, F, len(names), 4))
+        quat[..., 0] = 1.0
+        stance = np.full((W, F), -1, np.int32)
+        for w, t in enumerate(targets):
+            pos[w, :t.num_frames], quat[w, :t.num_frames], stance[w, :t.num_frames] = t.body_pos, t.body_quat, t.stance
+        dev = engine.device
+        ta = K.TargetArrays()
+        ta.body_pos = wp.array(pos, dtype=vec3, device=dev)
+        ta.body_quat = wp.array(quat, dtype=vec4, device=dev)
+        ta.stance = wp.array(stance, dtype=wp.int32, device=dev)
+        ta.frames = wp.array(self.frames, dtype=wp.int32, device=dev)
+        self.target_arrays = ta
+        for b in config.end_bodies:
+            if b not in names:
+                raise OptionError(f"[loss].end_bodies: unknown body {b!r} (bodies: {', '.join(names)})")
+        lp = K.LossParams()
+        lp.weight = wp.array([config.weight[t] for t in TERMS], dtype=real, device=dev)
+        lp.threshold = wp.array([config.threshold[t] for t in TERMS], dtype=real, device=dev)
+        lp.scale = wp.array([config.scale[t] for t in TERMS], dtype=real, device=dev)
+        lp.end_bodies = wp.array([names.index(b) for b in config.end_bodies], dtype=wp.int32, device=dev)
+        lp.record_dt = float(record_dt)
+        lp.fall_loss = float(config.fall_loss)
+        self.params = lp
+        self.num_frames = F
+        self.integral = wp.zeros((W, len(TERMS)), dtype=real, device=dev)
+        self.terms = wp.zeros((W, len(TERMS)), dtype=real, device=dev)
+        self.total = wp.zeros(W, dtype=real, device=dev)
+        self.fell = wp.zeros(W, dtype=wp.int32, device=dev)
+
+    @property
+    def seconds(self) -> float:
+        """Simulated time needed to cover the longest target [s]."""
+        return (self.num_frames - 1) * float(self.params.record_dt)
+
+    def __call__(self, rec) -> tuple:
+        wp, K = self.wp, self.K
+        W = self.engine.num_worlds
+        if rec.qpos.shape[1] < self.num_frames:
+            raise OptionError(f"recording has {rec.qpos.shape[1]} frames, the targets need {self.num_frames}")
+        self.integral.zero_()
+        wp.launch(K.loss_integrand_kernel, dim=(W, self.num_frames),
+                  inputs=[self.engine.model_arrays, rec, self.target_arrays, self.params, self.integral],
+                  device=self.engine.device)
+        wp.launch(K.loss_finalize_kernel, dim=W,
+                  inputs=[rec, self.target_arrays, self.params, self.integral, self.terms, self.total, self.fell],
+                  device=self.engine.device)
+        return self.total.numpy().copy(), self.terms.numpy().copy(), self.fell.numpy().astype(bool)
+
+
+def quat_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Angle [rad] between unit quaternions (..., 4)."""
+    return 2.0 * np.arccos(np.clip(np.abs(np.sum(a * b, -1)), 0.0, 1.0))
+
+
+__all__ = ["TERMS", "TERM_UNITS", "LossConfig", "Target", "DeviceLoss", "stance_side", "quat_angle",
+           "quat_to_matrix"]

@@ -1,0 +1,171 @@
+"""Twin experiments (``warpgait bench identify``): a hidden truth (the standard model plus hung weights) walks with the
+canonical controller; its motion — exactly, or through synthetic Kinect (``noise`` cm) and the full capture pipeline —
+is the target; CMA-ES fits the standard model to it and the recovered added mass per segment (fit − start) is
+compared with the truth.
+
+With noise the target is the capture pipeline's joint coordinates on the start model (read → clean → calibrate →
+rotations + IK → 2 Hz filter), its stance detected from the capture, and moved rigidly on the floor onto the start
+model's simulation over the first second (the calibrated frame is not the simulation's); the fits start from the
+truth's initial state (the same for every candidate).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from .errors import OptionError, WarpgaitError
+from .identify import IdentifyConfig, fit_body
+from .loss import Target
+
+
+def parse_add_mass(text: str):
+    from .cli import parse_add_mass as parse
+
+    return parse(text)
+
+
+def truth_model(start, add_mass):
+    """The start model with weights [(body, kg, pos | None)] rigidly added."""
+    m = start
+    for body, kg, pos in add_mass:
+        if body not in m.body_names:
+            raise OptionError(f"--add-mass: unknown body {body!r} (bodies: {', '.join(m.body_names)})")
+        m = m.with_added_mass(body, kg, pos)
+    return m
+
+
+def make_target(start, truth, controller, q0, v0, cfg: IdentifyConfig, noise_cm: float = 0.0, seed: int = 0,
+                height: float = 1.75, workdir: Path | None = None) -> Target:
+    """The truth's walk as a target (exact, or routed through synthetic Kinect + the capture pipeline)."""
+    from .engine import Engine
+
+    seconds = cfg.duration or 4.0
+    eng = Engine(truth, cfg.sim_options(), controller=controller, device=cfg.device)
+    eng.reset(q0, v0)
+    rec = eng.simulate(seconds + 0.5, record_dt=cfg.record_dt)
+    exact = Target.from_recording(rec, name="truth")
+    if noise_cm <= 0:
+        return exact.resampled(cfg.record_dt, seconds)
+    import tempfile
+
+    from .capture.readers import write_warpgait_csv
+    from .capture.synthetic import synthetic_kinect
+    from .identify import prepare_capture
+    from .loss import stance_side
+
+    fine = Engine(truth, cfg.sim_options(), controller=controller, device=cfg.device)
+    fine.reset(q0, v0)
+    hi = fine.simulate(seconds + 0.5, record_dt=cfg.dt * max(1, round(1 / 120 / cfg.dt)))
+    cap = synthetic_kinect(truth, hi.time[0], hi.body_pos[0], hi.body_quat[0], noise=noise_cm / 100.0, seed=seed)
+    with tempfile.TemporaryDirectory(dir=workdir) as d:
+        path = write_warpgait_csv(cap, Path(d) / f"twin_seed{seed}.csv")
+        pc = prepare_capture(path, height, start.total_mass, model=start, dt=cfg.record_dt)
+    offset = float(pc.calibrated.report.get("kept", [0.0])[0])
+    if offset > 1e-9:
+        raise WarpgaitError(f"synthetic capture (seed {seed}): the cleaned capture starts at {offset} s, not 0")
+    side = stance_side(pc.calibrated.time, pc.stance)
+    tgt = Target.from_qpos(start, pc.calibrated.time, pc.qpos, side, q0, v0, name=f"kinect{noise_cm:g}cm")
+    tgt = tgt.resampled(cfg.record_dt, seconds)
+    # the start model's own walk for the floor alignment (first second)
+    ref = Engine(start, cfg.sim_options(), controller=controller, device=cfg.device)
+    ref.reset(q0, v0)
+    rr = ref.simulate(1.0, record_dt=cfg.record_dt)
+    tgt = tgt.aligned_to(rr.body_pos[0, :, 0][:, [0, 2]])
+    tgt.qpos0, tgt.qvel0, tgt.start_stance = np.asarray(q0, float), np.asarray(v0, float), exact.start_stance
+    return tgt
+
+
+def run_twin(add_mass, noise_cm: float = 0.0, seeds: int = 1, cfg: IdentifyConfig | None = None,
+             height: float = 1.75, mass: float = 70.0, progress: bool = True, log=print) -> dict:
+    """Fit the standard model to the truth's walk for ``seeds`` seeds; per segment the recovered added mass."""
+    from .standard import standard_human
+    from .walks import canonical_walk, walk_initial_state
+
+    cfg = cfg or IdentifyConfig()
+    start = standard_human(height, mass)
+    truth = truth_model(start, add_mass)
+    controller = canonical_walk()
+    q0, v0 = walk_initial_state(start, controller, options=cfg.sim_options())
+    names = start.body_names
+    true_add = {n: truth.body(n).mass - start.body(n).mass for n in names}
+    rows = []
+    t0 = time.perf_counter()
+    for s in range(seeds):
+        target = make_target(start, truth, controller, q0, v0, cfg, noise_cm, seed=100 + s, height=height)
+        c = replace(cfg, cma=replace(cfg.cma, seed=cfg.cma.seed + s))
+        t1 = time.perf_counter()
+        fit = fit_body(f"seed{s}", start, controller, target, c, progress=progress, log=log)
+        rec = {n: fit.model.body(n).mass - start.body(n).mass for n in names}
+        largest = max(rec, key=lambda n: abs(rec[n]))
+        weighted = [n for n in names if true_add[n] > 0]
+        rel = {n: (rec[n] - true_add[n]) / true_add[n] for n in weighted}
+        rows.append({"seed": s, "recovered_kg": rec, "loss": fit.loss, "fell": fit.fell,
+                     "evaluations": fit.evaluations, "wall_s": time.perf_counter() - t1,
+                     "largest_body": largest, "relative_error": rel,
+                     "largest_on_weighted": largest in weighted})
+        log(f"seed {s}: " + ", ".join(f"{n} {rec[n]:+.3f} kg (truth {true_add[n]:+.2f}, {100 * rel[n]:+.1f} %)"
+                                      for n in weighted) + f"; largest Δ on {largest}; loss {fit.loss:.4g}; "
+            f"{fit.evaluations} evaluations, {rows[-1]['wall_s']:.0f} s")
+    return {"add_mass": [{"body": b, "kg": kg, "pos": None if p is None else list(p)} for b, kg, p in add_mass],
+            "noise_cm": noise_cm, "seeds": seeds, "truth_added_kg": {n: v for n, v in true_add.items() if v},
+            "runs": rows, "config": cfg.to_dict(), "wall_s": time.perf_counter() - t0,
+            "evaluations": sum(r["evaluations"] for r in rows)}
+
+
+def print_table(result: dict) -> None:
+    names = list(result["runs"][0]["recovered_kg"])
+    truth = result["truth_added_kg"]
+    print(f"{'segment':12s} {'truth kg':>9s} " + " ".join(f"{'seed ' + str(r['seed']):>9s}" for r in result["runs"]))
+    for n in names:
+        vals = [r["recovered_kg"][n] for r in result["runs"]]
+        print(f"{n:12s} {truth.get(n, 0.0):9.3f} " + " ".join(f"{v:+9.3f}" for v in vals))
+    print(f"evaluations {result['evaluations']}, wall {result['wall_s']:.0f} s")
+
+
+def main(argv=None) -> int:
+    from .identify import IdentifyConfig
+    from .optimize import CMAConfig
+    from .params import ParameterSpec
+    from .runfolder import atomic_write_json, new_run_folder
+
+    p = argparse.ArgumentParser(prog="warpgait bench identify",
+                                description="Twin experiments: recover hung weights from the walk they change.")
+    p.add_argument("--add-mass", action="append", default=[], metavar="BODY=KG[@X,Y,Z]", required=True,
+                   help="the hidden truth: a point mass on BODY (at X,Y,Z in the body frame, default its COM); "
+                        "repeatable")
+    p.add_argument("--noise", type=float, default=0.0, metavar="CM",
+                   help="route the target through synthetic Kinect with this noise [cm] and the capture pipeline")
+    p.add_argument("--seeds", type=int, default=1, help="independent fits with seeds 0..N-1 (default 1)")
+    p.add_argument("--mass-only", action="store_true", help="fit masses only (default masses and inertias)")
+    p.add_argument("--bodies", help="comma-separated bodies to fit (default all)")
+    p.add_argument("--popsize", type=int, default=20)
+    p.add_argument("--generations", type=int, default=200)
+    p.add_argument("--duration", type=float, default=4.0, help="seconds of walk in the loss (default 4)")
+    p.add_argument("--dt", type=float, default=1 / 1200, help="simulation step [s] (default 1/1200)")
+    p.add_argument("--device", default=None)
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--out", help="run folder (default: a new folder under usd_out/)")
+    args = p.parse_args(argv)
+    adds = [parse_add_mass(a) for a in args.add_mass]
+    cfg = IdentifyConfig(dt=args.dt, duration=args.duration, device=args.device,
+                         cma=CMAConfig(popsize=args.popsize, generations=args.generations),
+                         parameters=ParameterSpec(bodies=tuple(args.bodies.split(",")) if args.bodies else None,
+                                                  mass_only=args.mass_only))
+    IdentifyConfig.from_dict({"dt": cfg.dt, "record_dt": cfg.record_dt})  # validates the step ratio
+    if args.seeds < 1:
+        raise OptionError("--seeds: must be >= 1")
+    res = run_twin(adds, args.noise, args.seeds, cfg, progress=not args.no_progress)
+    print_table(res)
+    run = new_run_folder("identify", args.out)
+    atomic_write_json(run / "summary.json", {"command": "bench identify", **res})
+    print(f"wrote {run}/summary.json")
+    return 0
+
+
+__all__ = ["run_twin", "make_target", "truth_model", "main", "json"]
