@@ -194,16 +194,85 @@ def _walk_targets(model, controller, q0, v0, seconds):
     return targets, kp, kd
 
 
+def bench_generation(worlds=(20,), device="cpu", duration=4.0, dt=1.0 / 1200.0, single_max=20, on_row=None):
+    """One CMA-ES generation (ask → batched evaluation → tell) of a full fit (every body's mass and 3 inertias)
+    on a twin target, per population size; and the same candidates evaluated one at a time through the same engine
+    (a one-world engine, ``single_max`` candidates timed, the rest extrapolated)."""
+    import cma
+
+    from .device import init_warp
+    from .engine import Engine, SimOptions
+    from .loss import Target
+    from .params import BodyParameters
+    from .population import BodyEvaluator
+    from .standard import standard_human
+    from .walks import canonical_walk, walk_initial_state
+
+    init_warp()
+    model = standard_human(1.75, 70.0)
+    controller = canonical_walk()
+    opt = SimOptions(dt=dt)
+    q0, v0 = walk_initial_state(model, controller, options=opt, device=device)
+    eng = Engine(model.with_added_mass("shank_r", 2.3), opt, controller=controller, device=device)
+    eng.reset(q0, v0)
+    target = Target.from_recording(eng.simulate(duration, record_dt=1 / 24))
+    P = BodyParameters(model)
+    rows = []
+    for lam in worlds:
+        ev = BodyEvaluator(P, controller, target, opt, device=device)
+        es = cma.CMAEvolutionStrategy(P.x0.tolist(), 0.03, {"popsize": lam, "bounds": [0, 1], "verbose": -9,
+                                                             "seed": 1})
+        ev(np.array(es.ask()))  # compile / warm up the engine of this size
+        t = time.perf_counter()
+        X = np.array(es.ask())
+        f = ev(X).loss
+        es.tell(list(X), f.tolist())
+        gen = time.perf_counter() - t
+        one = BodyEvaluator(P, controller, target, opt, device=device)
+        one(X[:1])
+        k = min(lam, single_max)
+        t = time.perf_counter()
+        for x in X[:k]:
+            one(x[None])
+        single = (time.perf_counter() - t) / k * lam
+        rows.append({"popsize": lam, "generation_s": gen, "simulated_s_per_generation": lam * duration,
+                     "one_at_a_time_s": single, "one_at_a_time_timed": k, "ratio": single / gen,
+                     "parameters": P.dim, "dt": dt})
+        if on_row:
+            on_row(rows)
+    return rows
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="warpgait bench", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("workload", choices=("engine", "walk"))
+    p.add_argument("workload", choices=("engine", "walk", "generation"))
     p.add_argument("--worlds", default="1,20,256", help="comma-separated world counts (default 1,20,256)")
     p.add_argument("--device", default="cpu", help="Warp device (default cpu; e.g. cuda:0)")
     p.add_argument("--no-peer", action="store_true", help="skip MuJoCo (e.g. on a GPU machine without it)")
     p.add_argument("--json", help="also write the rows to this JSON file")
     args = p.parse_args(argv)
     worlds = [int(x) for x in args.worlds.split(",")]
+    if args.workload == "generation":
+        def progress(rows):
+            r = rows[-1]
+            print(f"popsize {r['popsize']}: generation {r['generation_s']:.3f} s, one at a time {r['one_at_a_time_s']:.3f} s "
+                  f"(ratio {r['ratio']:.1f})", flush=True)
+            if args.json:
+                from .runfolder import atomic_write_json
+                atomic_write_json(args.json, rows)
+
+        rows = bench_generation(worlds if args.worlds != "1,20,256" else [20], device=args.device, on_row=progress)
+        print(f"CMA-ES generation: full fit ({rows[0]['parameters']} parameters), 4 s twin walk, dt 1/1200 s; "
+              f"device {args.device}; {platform.processor() or platform.machine()}")
+        print(f"{'popsize':>8} {'generation s':>13} {'sim s/gen':>10} {'one-by-one s':>13} {'ratio':>7}")
+        for r in rows:
+            print(f"{r['popsize']:>8} {r['generation_s']:>13.3f} {r['simulated_s_per_generation']:>10.0f} "
+                  f"{r['one_at_a_time_s']:>13.3f} {r['ratio']:>7.2f}")
+        if args.json:
+            from .runfolder import atomic_write_json
+            atomic_write_json(args.json, rows)
+        return 0
     if args.workload == "walk":
         rows = bench_walk(worlds, device=args.device, peer=not args.no_peer)
         print(f"walk benchmark: canonical SIMBICON walk, ground contact, dt 1/2400 s; peer MuJoCo + Python PD; "

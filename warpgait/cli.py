@@ -399,8 +399,8 @@ def cmd_bench(args) -> int:
 
 def cmd_optimize(args) -> int:
     from .identify import IdentifyConfig
-    from .pipeline import (SAMPLE_HEALTHY, SAMPLE_PATHOLOGICAL, SAMPLE_PERSON, load_config_file, run_optimize,
-                           sample_config)
+    from .pipeline import (SAMPLE_HEALTHY, SAMPLE_PATHOLOGICAL, SAMPLE_PERSON, SAMPLE_TRUTH, load_config_file,
+                           run_optimize, sample_config)
 
     if args.resume:
         s = run_optimize(None, None, 0, 0, resume=args.resume, progress=not args.no_progress)
@@ -412,9 +412,11 @@ def cmd_optimize(args) -> int:
             healthy, patho = SAMPLE_HEALTHY, SAMPLE_PATHOLOGICAL
             height, mass, sex = SAMPLE_PERSON["height"], SAMPLE_PERSON["mass"], SAMPLE_PERSON["sex"]
             cfg_dict = sample_config()
+            args.controller = args.controller or "walk"
             print(f"warpgait optimize: no captures given: running the bundled sample pair ({healthy.name}, "
-                  f"{patho.name}; {height} m, {mass} kg) with a reduced configuration: "
-                  + json.dumps(cfg_dict))
+                  f"{patho.name}: the canonical walk of the standard {height} m, {mass} kg model through synthetic "
+                  f"Kinect, without and with {SAMPLE_TRUTH}) with the canonical controller and a reduced "
+                  "configuration: " + json.dumps(cfg_dict), flush=True)
         elif args.mode == "two-capture" and (healthy is None or patho is None):
             raise OptionError("give HEALTHY and PATHOLOGICAL captures (or none for the bundled sample)")
         if args.mode == "single-capture" and patho is None:
@@ -423,7 +425,8 @@ def cmd_optimize(args) -> int:
             raise OptionError("--height and --mass are required with your own captures")
         if args.config:
             cfg_dict = _merge(cfg_dict, load_config_file(args.config))
-        for key, value in (("duration", args.duration), ("dt", args.dt), ("device", args.device)):
+        for key, value in (("duration", args.duration), ("dt", args.dt), ("device", args.device),
+                           ("cutoff", args.cutoff)):
             if value is not None:
                 cfg_dict[key] = value
         cma = dict(cfg_dict.get("cma", {}))
@@ -566,6 +569,7 @@ def build_parser() -> argparse.ArgumentParser:
     o.add_argument("--sigma0", type=float)
     o.add_argument("--duration", type=float, help="seconds of each capture in the loss")
     o.add_argument("--dt", type=float, help="simulation step [s] (default 1/1200)")
+    o.add_argument("--cutoff", type=float, help="low-pass of the captured joint rotations [Hz] (default 2)")
     o.add_argument("--mass-only", action="store_true")
     o.add_argument("--symmetric", action="store_true")
     o.add_argument("--bodies", help="comma-separated bodies to fit (default all)")

@@ -19,13 +19,12 @@ report's: the pathological capture is converted and fitted alone; Δ against the
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from .errors import OptionError, WarpgaitError
-from .loss import TERMS, LossConfig, Target
+from .loss import LossConfig, Target
 from .optimize import CMAConfig, minimize
 from .params import BodyParameters, ParameterSpec
 from .population import BodyEvaluator
@@ -38,6 +37,7 @@ class IdentifyConfig:
     dt: float = 1.0 / 1200.0  # simulation step [s] (coarser than the engine's default 1/2400, see the README)
     record_dt: float = 1.0 / 24.0  # loss frame spacing [s]
     duration: float | None = 4.0  # seconds of each target used (None = all)
+    cutoff: float = 2.0  # Butterworth low-pass of captured joint rotations [Hz] (the report's 2 Hz)
     staged: bool = False
     calibrate: tuple = ()  # controller adjustments fitted in stage 0 (two-capture mode)
     calibrate_generations: int = 30
@@ -47,7 +47,8 @@ class IdentifyConfig:
     loss: LossConfig = field(default_factory=LossConfig)
 
     def to_dict(self) -> dict:
-        return {"dt": self.dt, "record_dt": self.record_dt, "duration": self.duration, "staged": self.staged,
+        return {"dt": self.dt, "record_dt": self.record_dt, "duration": self.duration, "cutoff": self.cutoff,
+                "staged": self.staged,
                 "calibrate": list(self.calibrate), "calibrate_generations": self.calibrate_generations,
                 "device": self.device, "cma": self.cma.to_dict(), "parameters": self.parameters.to_dict(),
                 "loss": self.loss.to_dict()}
@@ -64,7 +65,7 @@ class IdentifyConfig:
                 c.parameters = ParameterSpec.from_dict(v, f"{where}.parameters")
             elif k == "loss":
                 c.loss = LossConfig.from_dict(v, f"{where}.loss")
-            elif k in ("dt", "record_dt"):
+            elif k in ("dt", "record_dt", "cutoff"):
                 if not isinstance(v, (int, float)) or isinstance(v, bool) or not v > 0:
                     raise OptionError(f"{where}.{k}: expected a time > 0 s, got {v!r}")
                 setattr(c, k, float(v))
@@ -124,14 +125,13 @@ def _stage_params(model, spec: ParameterSpec, staged: bool) -> list:
 
 
 def fit_body(label: str, start_model, controller, target: Target, cfg: IdentifyConfig, checkpoint_dir=None,
-             progress: bool = True, log=print) -> BodyFit:
+             progress: bool = True) -> BodyFit:
     """Fit ``start_model``'s masses and inertias to ``target`` with CMA-ES (one batched simulation per generation)."""
     from pathlib import Path
 
     model = start_model
     history, evaluations, wall = [], 0, 0.0
-    P = None
-    x_final = None
+    P = x_final = None
     for spec, suffix in _stage_params(start_model, cfg.parameters, cfg.staged):
         if suffix == "-inertias":  # masses fixed at the first stage's result, inertias fitted
             spec = replace(spec, allowance={}, mass_cv=0.0)
@@ -226,8 +226,9 @@ def capture_target(cap: PreparedCapture, start_frame: int | None = None, name: s
             raise WarpgaitError(f"{cap.path}: no left-foot contact found to start from")
         start_frame = onsets[0]
     q0, v0 = initial_state(cap.model, cap.calibrated.time, cap.qpos, start_frame)
-    t = Target.from_qpos(cap.model, cap.calibrated.time[start_frame:], cap.qpos[start_frame:], side[start_frame:],
-                         q0, v0, name=name)
+    qpos = cap.qpos[start_frame:].copy()
+    qpos[:, 1] += q0[1] - qpos[0, 1]  # the whole motion lowered as its initial state was (feet on the floor)
+    t = Target.from_qpos(cap.model, cap.calibrated.time[start_frame:], qpos, side[start_frame:], q0, v0, name=name)
     t.meta.update(source=cap.path, start_frame=int(start_frame), start_time_s=float(cap.calibrated.time[start_frame]))
     t.start_stance = int(side[start_frame]) if side[start_frame] >= 0 else 0
     return t
@@ -283,4 +284,4 @@ def model_difference(healthy, pathological, sd_h=None, sd_p=None, names_h=None) 
 
 
 __all__ = ["IdentifyConfig", "BodyFit", "fit_body", "prepare_capture", "capture_target", "calibrate_controller",
-           "model_difference", "TERMS", "time"]
+           "model_difference"]

@@ -160,10 +160,14 @@ class Target:
         return Target(t, pos, quat, self.stance[near].copy(), self.qpos0, self.qvel0, self.name, dict(self.meta),
                       self.start_stance)
 
-    def aligned_to(self, pelvis_xz: np.ndarray) -> "Target":
-        """This target moved rigidly on the floor (a rotation about +Y and a horizontal translation, least squares
-        over the frames both have) onto a reference pelvis trajectory ``pelvis_xz`` (F', 2) [m] sampled on the same
-        grid — for targets from a capture, whose calibrated frame is not the simulation's."""
+    def aligned_to(self, pelvis: np.ndarray) -> "Target":
+        """This target moved rigidly onto a reference pelvis trajectory ``pelvis`` (F', 3) [m] sampled on the same
+        grid — a rotation about +Y and a horizontal translation (least squares over the frames both have) and a
+        vertical shift (equal mean pelvis height) — for targets from a capture, whose calibrated frame is not the
+        simulation's."""
+        pelvis = np.asarray(pelvis, float)
+        pelvis_xz = pelvis[:, [0, 2]]
+        dy = float(pelvis[: self.num_frames, 1].mean() - self.body_pos[: len(pelvis), 0, 1].mean())
         n = min(len(pelvis_xz), self.num_frames)
         src = self.body_pos[:n, 0][:, [0, 2]]
         dst = np.asarray(pelvis_xz[:n], float)
@@ -176,15 +180,16 @@ class Target:
         shift = md - np.array([[c, -s], [s, c]]) @ ms
         pos = self.body_pos @ Ry.T
         pos[..., 0] += shift[0]
+        pos[..., 1] += dy
         pos[..., 2] += shift[1]
         qr = matrix_to_quat(Ry)
         quat = _quat_mul_left(qr, self.body_quat)
         q0 = self.qpos0.copy()
-        q0[:3] = Ry @ q0[:3] + np.array([shift[0], 0.0, shift[1]])
+        q0[:3] = Ry @ q0[:3] + np.array([shift[0], dy, shift[1]])
         q0[3:7] = _quat_mul_left(qr, q0[3:7][None])[0]
         v0 = self.qvel0.copy()
         v0[:3] = Ry @ v0[:3]
-        meta = dict(self.meta, aligned={"yaw_rad": float(-ang), "shift_m": shift.tolist()})
+        meta = dict(self.meta, aligned={"yaw_rad": float(-ang), "shift_m": [float(shift[0]), dy, float(shift[1])]})
         return Target(self.time, pos, quat, self.stance, q0, v0, self.name, meta, self.start_stance)
 
     def save_npz(self, path) -> Path:

@@ -8,7 +8,7 @@ generation, so a run killed at any moment resumes from the last finished generat
 uninterrupted run.
 
 Restarts: ``restarts`` > 0 runs BIPOP (Hansen 2009): after each run the regime that has used fewer evaluations so
-far goes next — a large-population run (λ doubled each time, σ0) or a small one (λ_s = ⌊λ0 (λ_l / 2λ0)^(u²)⌋,
+far goes next (the first, default run counts for neither) — a large-population run (λ doubled each time, σ0) or a small one (λ_s = ⌊λ0 (λ_l / 2λ0)^(u²)⌋,
 σ = σ0 · 10^(−2u), u uniform in [0, 1]); batch sizes therefore vary between runs.
 """
 
@@ -125,7 +125,7 @@ class _State:
                 lam_l = self.lam0 * 2 ** max(self.large_runs, 1)
                 lam = max(2, int(self.lam0 * (0.5 * lam_l / self.lam0) ** (u * u)))
                 sigma, self.regime = cfg.sigma0 * 10 ** (-2 * u), "small"
-        opts = {"bounds": [0.0, 1.0], "popsize": lam, "randn": _Randn(self.rng), "seed": np.nan, "verbose": -9,
+        opts = {"bounds": [0.0, 1.0], "BoundaryHandler": cma.BoundPenalty, "popsize": lam, "randn": _Randn(self.rng), "seed": np.nan, "verbose": -9,
                 "tolfun": cfg.tolfun, "tolx": cfg.tolx, "maxiter": cfg.generations, "verb_disp": 0, "verb_log": 0,
                 "verb_filenameprefix": "", "CMA_diagonal": False}
         self.es = cma.CMAEvolutionStrategy(self.x0.tolist(), sigma, opts)
@@ -171,9 +171,9 @@ def minimize(evaluate, x0, config: CMAConfig | None = None, checkpoint: str | Pa
                 st.f_best, st.x_best = float(f[k]), X[k].copy()
                 st.sd_best = st.es.sigma * np.sqrt(np.diag(st.es.C)) if hasattr(st.es, "C") else None
             st.evaluations += len(X)
-            if st.regime == "large" or st.regime == "first":
+            if st.regime == "large":
                 st.evals_large += len(X)
-            else:
+            elif st.regime == "small":
                 st.evals_small += len(X)
             st.generation += 1
             dt = time.perf_counter() - t0
@@ -194,7 +194,7 @@ def minimize(evaluate, x0, config: CMAConfig | None = None, checkpoint: str | Pa
             if on_generation:
                 on_generation(st.history[-1])
             if bar is not None:
-                bar.set_postfix(best=f"{st.f_best:.4g}", lam=len(X))
+                bar.set_postfix(best=f"{st.f_best:.4g}", lam=len(X), refresh=False)
                 bar.update(1)
     finally:
         if bar is not None:

@@ -38,11 +38,12 @@ class ParameterSpec:
     mass_cv: float = 0.1
     inertia_fraction: float = 0.1
     allowance: dict = field(default_factory=lambda: dict(DEFAULT_ALLOWANCE))
+    mass_bounds: dict = field(default_factory=dict)  # body → (lower, upper) [kg], replacing the default range
 
     def to_dict(self) -> dict:
         return {"bodies": list(self.bodies) if self.bodies else None, "mass_only": self.mass_only,
                 "symmetric": self.symmetric, "mass_cv": self.mass_cv, "inertia_fraction": self.inertia_fraction,
-                "allowance": dict(self.allowance)}
+                "allowance": dict(self.allowance), "mass_bounds": {k: list(v) for k, v in self.mass_bounds.items()}}
 
     @staticmethod
     def from_dict(d: dict, where: str = "[parameters]") -> "ParameterSpec":
@@ -67,9 +68,23 @@ class ParameterSpec:
                     if isinstance(kg, bool) or not isinstance(kg, (int, float)) or kg < 0 or not np.isfinite(kg):
                         raise OptionError(f"{where}.allowance.{b}: expected a mass >= 0 kg, got {kg!r}")
                 spec.allowance = {b: float(kg) for b, kg in v.items()}
+            elif k == "mass_bounds":
+                if not isinstance(v, dict):
+                    raise OptionError(f"{where}.mass_bounds: expected a table BODY = [LOWER, UPPER]")
+                out = {}
+                for b, lohi in v.items():
+                    if (not isinstance(lohi, (list, tuple)) or len(lohi) != 2
+                            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x)
+                                       for x in lohi)):
+                        raise OptionError(f"{where}.mass_bounds.{b}: expected [LOWER, UPPER] in kg, got {lohi!r}")
+                    if not 0 < lohi[0] < lohi[1]:
+                        raise OptionError(f"{where}.mass_bounds.{b}: need 0 < LOWER < UPPER, got {list(lohi)} "
+                                          "(inverted or empty bounds)")
+                    out[b] = (float(lohi[0]), float(lohi[1]))
+                spec.mass_bounds = out
             else:
                 raise OptionError(f"{where}.{k}: unknown option (options: bodies, mass_only, symmetric, mass_cv, "
-                                  "inertia_fraction, allowance)")
+                                  "inertia_fraction, allowance, mass_bounds)")
         return spec
 
 
@@ -89,7 +104,7 @@ class BodyParameters:
         self.spec = spec = spec or ParameterSpec()
         names = model.body_names
         chosen = list(spec.bodies) if spec.bodies else list(names)
-        for b in chosen + list(spec.allowance):
+        for b in chosen + list(spec.allowance) + list(spec.mass_bounds):
             if b not in names:
                 raise OptionError(f"unknown body {b!r} (bodies: {', '.join(names)})")
         self.mass0 = np.array([b.mass for b in model.bodies])
@@ -98,6 +113,12 @@ class BodyParameters:
         allow = np.array([spec.allowance.get(n, 0.0) for n in names])
         self.mass_lower = self.mass0 * (1 - 2 * cv / 3)
         self.mass_upper = self.mass0 * (1 + 2 * cv / 3) + allow
+        for b, (lo, hi) in spec.mass_bounds.items():
+            i = names.index(b)
+            if not lo <= self.mass0[i] <= hi:
+                raise OptionError(f"mass_bounds.{b}: [{lo}, {hi}] kg does not contain the start model's "
+                                  f"{self.mass0[i]:.3f} kg")
+            self.mass_lower[i], self.mass_upper[i] = lo, hi
         self.inertia_lower = self.inertia0 * (1 - spec.inertia_fraction)
         self.inertia_upper = self.inertia0 * (1 + spec.inertia_fraction)
         if np.any(self.mass_upper <= self.mass_lower) or np.any(self.mass_lower <= 0):

@@ -39,11 +39,12 @@ SAMPLE_HEALTHY = SAMPLE_DIR / "sample_healthy.csv"
 SAMPLE_PATHOLOGICAL = SAMPLE_DIR / "sample_weighted.csv"
 #: the bundled sample pair's person and hidden truth (see warpgait/sample.py)
 SAMPLE_PERSON = {"height": 1.75, "mass": 70.0, "sex": "male"}
+SAMPLE_TRUTH = "+2.3 kg on the right shank (shank_r)"
 
 
 def sample_config() -> dict:
     """The reduced configuration of the embedded default run (≤ 10 minutes on 2 CPU cores)."""
-    return {"duration": 4.0, "dt": 1.0 / 1200.0, "cma": {"popsize": 16, "generations": 50, "seed": 1},
+    return {"duration": 4.0, "dt": 1.0 / 1200.0, "cma": {"popsize": 16, "generations": 60, "seed": 1, "sigma0": 0.1},
             "parameters": {"mass_only": True}}
 
 
@@ -78,7 +79,7 @@ def load_config_file(path) -> dict:
     return read_structured(path, OptionError, "configuration")
 
 
-def _controller_source(spec: str | None, healthy_cap, cfg: IdentifyConfig, run: Path, progress: bool):
+def _controller_source(spec: str | None, healthy_cap):
     """The controller: 'walk' (the canonical walk), a file, or (default) converted from the healthy capture."""
     from .controller import Controller
     from .walks import canonical_walk
@@ -86,10 +87,7 @@ def _controller_source(spec: str | None, healthy_cap, cfg: IdentifyConfig, run: 
     if spec == "walk":
         return canonical_walk(), {"source": "canonical walk"}
     if spec:
-        try:
-            return Controller.load(spec).validate(joint_names=healthy_cap.model.joint_names), {"source": str(spec)}
-        except WarpgaitError:
-            raise
+        return Controller.load(spec).validate(joint_names=healthy_cap.model.joint_names), {"source": str(spec)}
     from .convert import convert
 
     controller, _q0, _v0, conv = convert(healthy_cap.calibrated, healthy_cap.model, healthy_cap.stance)
@@ -103,7 +101,6 @@ def run_optimize(healthy, pathological, height: float, mass: float, sex: str = "
                  mode: str = "two-capture", progress: bool = True, log=print) -> dict:
     """The whole pipeline (see the module docstring); returns the summary dict."""
     from .controller import Controller
-    from .engine import Engine
     from .export.usd import add_character, export_model_usd, new_stage, save_stage
     from .loss import Target
     from .model import Model
@@ -156,14 +153,14 @@ def run_optimize(healthy, pathological, height: float, mass: float, sex: str = "
         log(f"prepared data loaded from {run}")
     else:
         log(f"preparing {first} …")
-        cap_first = prepare_capture(first, height, mass, sex, dt=cfg.record_dt)
+        cap_first = prepare_capture(first, height, mass, sex, cutoff=cfg.cutoff, dt=cfg.record_dt)
         start = cap_first.model
-        ctrl, ctrl_info = _controller_source(controller, cap_first, cfg, run, progress)
+        ctrl, ctrl_info = _controller_source(controller, cap_first)
         targets = {}
         if mode == "two-capture":
             targets["healthy"] = capture_target(cap_first, name="healthy")
             log(f"preparing {pathological} …")
-            cap_p = prepare_capture(pathological, height, mass, sex, model=start, dt=cfg.record_dt)
+            cap_p = prepare_capture(pathological, height, mass, sex, model=start, cutoff=cfg.cutoff, dt=cfg.record_dt)
             targets["pathological"] = capture_target(cap_p, name="pathological")
         else:
             targets["pathological"] = capture_target(cap_first, name="pathological")
@@ -188,7 +185,7 @@ def run_optimize(healthy, pathological, height: float, mass: float, sex: str = "
     fits = {}
     order = ("healthy", "pathological") if mode == "two-capture" else ("pathological",)
     for key in order:
-        fits[key] = fit_body(key, start, ctrl, targets[key], cfg, ck, progress=progress, log=log)
+        fits[key] = fit_body(key, start, ctrl, targets[key], cfg, ck, progress=progress)
         fits[key].model.save_json(run / f"fit_{key}.json")
         export_model_usd(fits[key].model, run / f"fit_{key}.usda", name=f"fit_{key}")
     ref = fits.get("healthy")

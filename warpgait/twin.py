@@ -12,7 +12,6 @@ truth's initial state (the same for every candidate).
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -65,7 +64,7 @@ def make_target(start, truth, controller, q0, v0, cfg: IdentifyConfig, noise_cm:
     cap = synthetic_kinect(truth, hi.time[0], hi.body_pos[0], hi.body_quat[0], noise=noise_cm / 100.0, seed=seed)
     with tempfile.TemporaryDirectory(dir=workdir) as d:
         path = write_warpgait_csv(cap, Path(d) / f"twin_seed{seed}.csv")
-        pc = prepare_capture(path, height, start.total_mass, model=start, dt=cfg.record_dt)
+        pc = prepare_capture(path, height, start.total_mass, model=start, cutoff=cfg.cutoff, dt=cfg.record_dt)
     offset = float(pc.calibrated.report.get("kept", [0.0])[0])
     if offset > 1e-9:
         raise WarpgaitError(f"synthetic capture (seed {seed}): the cleaned capture starts at {offset} s, not 0")
@@ -76,7 +75,7 @@ def make_target(start, truth, controller, q0, v0, cfg: IdentifyConfig, noise_cm:
     ref = Engine(start, cfg.sim_options(), controller=controller, device=cfg.device)
     ref.reset(q0, v0)
     rr = ref.simulate(1.0, record_dt=cfg.record_dt)
-    tgt = tgt.aligned_to(rr.body_pos[0, :, 0][:, [0, 2]])
+    tgt = tgt.aligned_to(rr.body_pos[0, :, 0])
     tgt.qpos0, tgt.qvel0, tgt.start_stance = np.asarray(q0, float), np.asarray(v0, float), exact.start_stance
     return tgt
 
@@ -91,7 +90,7 @@ def run_twin(add_mass, noise_cm: float = 0.0, seeds: int = 1, cfg: IdentifyConfi
     start = standard_human(height, mass)
     truth = truth_model(start, add_mass)
     controller = canonical_walk()
-    q0, v0 = walk_initial_state(start, controller, options=cfg.sim_options())
+    q0, v0 = walk_initial_state(start, controller, options=cfg.sim_options(), device=cfg.device)
     names = start.body_names
     true_add = {n: truth.body(n).mass - start.body(n).mass for n in names}
     rows = []
@@ -100,7 +99,7 @@ def run_twin(add_mass, noise_cm: float = 0.0, seeds: int = 1, cfg: IdentifyConfi
         target = make_target(start, truth, controller, q0, v0, cfg, noise_cm, seed=100 + s, height=height)
         c = replace(cfg, cma=replace(cfg.cma, seed=cfg.cma.seed + s))
         t1 = time.perf_counter()
-        fit = fit_body(f"seed{s}", start, controller, target, c, progress=progress, log=log)
+        fit = fit_body(f"seed{s}", start, controller, target, c, progress=progress)
         rec = {n: fit.model.body(n).mass - start.body(n).mass for n in names}
         largest = max(rec, key=lambda n: abs(rec[n]))
         weighted = [n for n in names if true_add[n] > 0]
@@ -145,6 +144,9 @@ def main(argv=None) -> int:
     p.add_argument("--mass-only", action="store_true", help="fit masses only (default masses and inertias)")
     p.add_argument("--bodies", help="comma-separated bodies to fit (default all)")
     p.add_argument("--popsize", type=int, default=20)
+    p.add_argument("--sigma0", type=float, default=0.1,
+                   help="CMA-ES initial step in normalized units (default 0.1; the report's 0.03 moves the mean too "
+                        "slowly away from the start model, see the README)")
     p.add_argument("--generations", type=int, default=200)
     p.add_argument("--duration", type=float, default=4.0, help="seconds of walk in the loss (default 4)")
     p.add_argument("--dt", type=float, default=1 / 1200, help="simulation step [s] (default 1/1200)")
@@ -154,13 +156,14 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     adds = [parse_add_mass(a) for a in args.add_mass]
     cfg = IdentifyConfig(dt=args.dt, duration=args.duration, device=args.device,
-                         cma=CMAConfig(popsize=args.popsize, generations=args.generations),
+                         cma=CMAConfig(popsize=args.popsize, generations=args.generations, sigma0=args.sigma0),
                          parameters=ParameterSpec(bodies=tuple(args.bodies.split(",")) if args.bodies else None,
                                                   mass_only=args.mass_only))
     IdentifyConfig.from_dict({"dt": cfg.dt, "record_dt": cfg.record_dt})  # validates the step ratio
     if args.seeds < 1:
         raise OptionError("--seeds: must be >= 1")
-    res = run_twin(adds, args.noise, args.seeds, cfg, progress=not args.no_progress)
+    res = run_twin(adds, args.noise, args.seeds, cfg, progress=not args.no_progress,
+                   log=lambda *a: print(*a, flush=True))
     print_table(res)
     run = new_run_folder("identify", args.out)
     atomic_write_json(run / "summary.json", {"command": "bench identify", **res})
@@ -168,4 +171,4 @@ def main(argv=None) -> int:
     return 0
 
 
-__all__ = ["run_twin", "make_target", "truth_model", "main", "json"]
+__all__ = ["run_twin", "make_target", "truth_model", "main"]

@@ -1,0 +1,350 @@
+"""Identification: loss terms against a numpy reference and hand-computed cases, threshold and fall rules,
+batched = one-by-one evaluation, CMA-ES resume = uninterrupted, a reduced twin experiment, bad inputs."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from warpgait.errors import OptionError
+from warpgait.loss import TERMS, LossConfig, Target, stance_side
+
+RD = 1 / 24
+DT = 1 / 1200
+
+
+@pytest.fixture(scope="module")
+def walk():
+    """Standard model, canonical walk at dt 1/1200 from its limit-cycle state: (model, controller, q0, v0)."""
+    from warpgait import standard_human
+    from warpgait.engine import SimOptions
+    from warpgait.walks import canonical_walk, walk_initial_state
+
+    model = standard_human(1.75, 70.0)
+    c = canonical_walk()
+    q0, v0 = walk_initial_state(model, c, options=SimOptions(dt=DT))
+    return model, c, q0, v0
+
+
+def _simulate(models, c, q0, v0, seconds, loss_targets=None, cfg=None):
+    from warpgait.engine import Engine, SimOptions
+    from warpgait.loss import DeviceLoss
+    from warpgait.recording import Recording
+
+    models = models if isinstance(models, list) else [models]
+    eng = Engine(models, SimOptions(dt=DT), controller=c)
+    eng.reset(q0, v0)
+    dev = eng.simulate_on_device(seconds, RD)
+    rec = Recording.from_device(dev, eng.model, record_dt=RD, dt=DT)
+    out = None
+    if loss_targets is not None:
+        out = DeviceLoss(eng, loss_targets, cfg or LossConfig(), RD)(dev)
+    return eng, rec, out
+
+
+def _quat_mul(a, b):
+    w1, x1, y1, z1 = np.moveaxis(a, -1, 0)
+    w2, x2, y2, z2 = np.moveaxis(b, -1, 0)
+    return np.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2], -1)
+
+
+def _conj(q):
+    return q * np.array([1, -1, -1, -1])
+
+
+def _rotvec(q):
+    q = np.where(q[..., :1] < 0, -q, q)
+    s = np.linalg.norm(q[..., 1:], axis=-1)
+    ang = 2 * np.arctan2(s, q[..., 0])
+    return q[..., 1:] * np.where(s < 1e-12, 2.0, ang / np.maximum(s, 1e-300))[..., None]
+
+
+def reference_loss(model, rec, w, tgt: Target, cfg: LossConfig):
+    """Numpy re-implementation of the nine terms (independent of the kernel), world ``w``."""
+    F = tgt.num_frames
+    par = model.parent_indices
+    end = [model.index(b) for b in cfg.end_bodies]
+    P, Q = rec.body_pos[w, :F], rec.body_quat[w, :F]
+    Pt, Qt = tgt.body_pos, tgt.body_quat
+    f1 = np.minimum(np.arange(F) + 1, F - 1)
+    f0 = f1 - 1
+
+    def heading(q):
+        x, y, z, ww = q[..., 1], q[..., 2], q[..., 3], q[..., 0]
+        return np.arctan2(2 * (x * z + ww * y), 1 - 2 * (x * x + y * y))
+
+    def rel(Qa):
+        return _quat_mul(_conj(Qa[:, par[1:]]), Qa[:, 1:])
+
+    E = np.zeros((F, 9))
+    E[:, 0] = np.linalg.norm(P[:, 0] - Pt[:, 0], axis=-1)
+    E[:, 1] = np.linalg.norm((P[f1, 0] - P[f0, 0]) / RD - (Pt[f1, 0] - Pt[f0, 0]) / RD, axis=-1)
+    hs, ht = heading(Q[:, 0]), heading(Qt[:, 0])
+    E[:, 2] = np.abs((hs - ht + np.pi) % (2 * np.pi) - np.pi)
+    rs, rt = rel(Q), rel(Qt)
+    E[:, 3] = np.sqrt((np.linalg.norm(_rotvec(_quat_mul(_conj(rs), rt)), axis=-1) ** 2).sum(-1))
+    ws = _rotvec(_quat_mul(_conj(rs[f0]), rs[f1])) / RD
+    wt = _rotvec(_quat_mul(_conj(rt[f0]), rt[f1])) / RD
+    E[:, 4] = np.sqrt(((ws - wt) ** 2).sum((-1, -2)))
+
+    def local(Pa, h):
+        d = Pa[:, end] - Pa[:, :1]
+        c, s = np.cos(h)[:, None], np.sin(h)[:, None]
+        return np.stack([c * d[..., 0] - s * d[..., 2], d[..., 1], s * d[..., 0] + c * d[..., 2]], -1)
+
+    E[:, 5] = np.sqrt(((local(P, hs) - local(Pt, ht)) ** 2).sum((-1, -2)))
+    E[:, 6] = np.linalg.norm(rec.tau[w, :F, 6:], axis=-1)
+    depth, cp = rec.contact_depth[w, :F], rec.contact_pos[w, :F]
+    both = (depth[f0] > 0) & (depth[f1] > 0)
+    v = (cp[f1] - cp[f0]) / RD
+    E[:, 7] = np.sqrt((both * (v[..., 0] ** 2 + v[..., 2] ** 2)).sum(-1))
+    st = tgt.stance
+    E[:, 8] = ((st >= 0) & (st != rec.stance[w, :F])).astype(float)
+    h = np.full(F, RD)
+    h[0] = h[-1] = RD / 2
+    c = np.array([cfg.scale[t] for t in TERMS])
+    integral = (h[:, None] * (1 - np.exp(-c * E))).sum(0)
+    W = np.array([cfg.weight[t] for t in TERMS])
+    H = np.array([cfg.threshold[t] for t in TERMS])
+    return W * np.maximum(integral - H, 0), integral
+
+
+def test_loss_terms_match_numpy_reference_and_hand_values(walk):
+    model, c, q0, v0 = walk
+    _, rec0, _ = _simulate(model.with_added_mass("shank_r", 2.3), c, q0, v0, 2.0)
+    tgt = Target.from_recording(rec0)
+    # hand-computable target: the whole motion shifted 0.1 m to the left, stance flipped on frames 10..14
+    shifted = Target(tgt.time, tgt.body_pos + np.array([0.1, 0.0, 0.0]), tgt.body_quat, tgt.stance.copy(),
+                     tgt.qpos0, tgt.qvel0)
+    shifted.stance[10:15] = 1 - shifted.stance[10:15]
+    cfg = LossConfig()
+    _, rec, (total, terms, fell) = _simulate([model, model.with_added_mass("shank_r", 2.3)], c, q0, v0, 2.0,
+                                             [tgt, shifted], cfg)
+    assert not fell.any()
+    for w, t in enumerate([tgt, shifted]):
+        ref, _ = reference_loss(model, rec, w, t, cfg)
+        np.testing.assert_allclose(terms[w], ref, rtol=1e-9, atol=1e-12)
+        assert total[w] == pytest.approx(ref.sum(), rel=1e-12)
+    # world 1 is the target's own body: only pos (0.1 m everywhere), skip (5 frames), effort, slide remain
+    T = tgt.duration
+    assert terms[1, TERMS.index("pos")] == pytest.approx(cfg.weight["pos"] * T * (1 - np.exp(-cfg.scale["pos"] * 0.1)),
+                                                         rel=1e-9)
+    assert terms[1, TERMS.index("skip")] == pytest.approx(cfg.weight["skip"] * 5 * RD * (1 - np.exp(-1.0)), rel=1e-9)
+    for name in ("vel", "head", "local", "angvel", "end"):
+        assert terms[1, TERMS.index(name)] < 1e-9, name
+    assert terms[0, TERMS.index("local")] > 0.1  # the unweighted body moves differently
+
+
+def test_threshold_and_fall_rules(walk):
+    from warpgait.engine import Engine, SimOptions
+    from warpgait.loss import DeviceLoss
+
+    model, c, q0, v0 = walk
+    _, rec0, _ = _simulate(model, c, q0, v0, 2.0)
+    tgt = Target.from_recording(rec0)
+    shifted = Target(tgt.time, tgt.body_pos + np.array([0.1, 0.0, 0.0]), tgt.body_quat, tgt.stance, q0, v0)
+    x = tgt.duration * (1 - np.exp(-10.0 * 0.1))  # the pos integral
+    for H, expect in ((0.5 * x, 0.5 * x), (2 * x, 0.0)):
+        cfg = LossConfig.from_dict({"pos": {"W": 3.0, "H": H}})
+        _, _, (total, terms, _) = _simulate(model, c, q0, v0, 2.0, [shifted], cfg)
+        assert terms[0, 0] == pytest.approx(3.0 * expect, rel=1e-9, abs=1e-12)
+    # a fall: a 2000 N shove topples the walker; its loss is fall_loss and its terms are zero
+    eng = Engine([model, model], SimOptions(dt=DT), controller=c)
+    eng.reset(q0, v0)
+    from warpgait.engine import Push
+
+    dev = eng.simulate_on_device(2.0, RD, pushes=[Push(0.3, "trunk", (2000.0, 0.0, 0.0), 0.3, worlds=(1,))])
+    total, terms, fell = DeviceLoss(eng, [tgt, tgt], LossConfig(), RD)(dev)
+    assert fell.tolist() == [False, True]
+    assert total[1] == 100.0 and not terms[1].any() and total[0] < 100.0
+
+
+def test_batched_equals_one_by_one(walk):
+    from warpgait.params import BodyParameters, ParameterSpec
+    from warpgait.population import BodyEvaluator, evaluate
+
+    model, c, q0, v0 = walk
+    _, rec0, _ = _simulate(model.with_added_mass("trunk", 4.0), c, q0, v0, 1.5)
+    tgt = Target.from_recording(rec0)
+    P = BodyParameters(model, ParameterSpec(bodies=("trunk", "shank_r", "forearm_r")))
+    ev = BodyEvaluator(P, c, tgt, __import__("warpgait.engine", fromlist=["SimOptions"]).SimOptions(dt=DT),
+                       record_dt=RD)
+    X = np.clip(P.x0 + np.random.default_rng(0).normal(0, 0.1, (4, P.dim)), 0, 1)
+    batch = ev(X)
+    single = np.array([ev(x[None]).loss[0] for x in X])
+    np.testing.assert_array_equal(batch.loss, single)
+    # the triple API: the same candidates as explicit models give the same losses
+    from warpgait.engine import SimOptions
+
+    res = evaluate([(m, c, tgt) for m in P.models(X)], SimOptions(dt=DT), record_dt=RD, record=True)
+    np.testing.assert_allclose(res.loss, batch.loss, rtol=1e-12)
+    assert res.recording.num_worlds == 4 and res.recording.num_frames == tgt.num_frames
+
+
+def test_cma_resume_equals_uninterrupted(tmp_path):
+    from warpgait.optimize import CMAConfig, minimize
+
+    target = np.array([0.2, 0.7, 0.4, 0.9])
+
+    def f(X):
+        return np.sum((X - target) ** 2, axis=1) + 0.01 * np.sin(20 * X).sum(1)
+
+    cfg = CMAConfig(generations=25, popsize=8, seed=5, restarts=1)
+    full = minimize(f, np.full(4, 0.5), cfg, progress=False)
+    calls = {"n": 0}
+
+    def interrupted(X):
+        calls["n"] += 1
+        if calls["n"] == 12:
+            raise KeyboardInterrupt
+        return f(X)
+
+    ck = tmp_path / "ck.pkl"
+    with pytest.raises(KeyboardInterrupt):
+        minimize(interrupted, np.full(4, 0.5), cfg, checkpoint=ck, progress=False)
+    resumed = minimize(f, np.full(4, 0.5), cfg, checkpoint=ck, progress=False)
+    np.testing.assert_array_equal(resumed.x_best, full.x_best)
+    assert resumed.f_best == full.f_best and resumed.evaluations == full.evaluations
+    assert [h["best"] for h in resumed.history] == [h["best"] for h in full.history]
+    assert {h["popsize"] for h in full.history} != {8}  # the BIPOP restart changed the batch size
+    other = minimize(f, np.full(4, 0.5), CMAConfig(generations=25, popsize=8, seed=6, restarts=1), progress=False)
+    assert other.history[0]["best"] != full.history[0]["best"]  # the seed matters
+
+
+def test_reduced_twin_recovers_an_ankle_weight():
+    """Mass-only over three bodies, 3 s of walk, dt 1/1200, σ0 0.1: +2.3 kg on the right shank within ±15 %."""
+    from warpgait.identify import IdentifyConfig
+    from warpgait.optimize import CMAConfig
+    from warpgait.params import ParameterSpec
+    from warpgait.twin import run_twin
+
+    cfg = IdentifyConfig(dt=DT, duration=3.0, cma=CMAConfig(popsize=10, generations=25, seed=1, sigma0=0.1),
+                         parameters=ParameterSpec(bodies=("shank_r", "shank_l", "trunk"), mass_only=True))
+    res = run_twin([("shank_r", 2.3, None)], 0.0, 1, cfg, progress=False, log=lambda *_: None)
+    run = res["runs"][0]
+    print(run["recovered_kg"])
+    assert abs(run["recovered_kg"]["shank_r"] - 2.3) <= 0.15 * 2.3
+    assert run["largest_body"] == "shank_r"
+
+
+def test_stance_side_from_contacts():
+    t = np.arange(10) * RD
+    left = np.array([0, 1, 1, 1, 0, 0, 0, 1, 1, 1], bool)
+    right = np.array([0, 0, 0, 1, 1, 1, 1, 1, 0, 0], bool)
+    assert stance_side(t, {"left": left, "right": right}).tolist() == [-1, 0, 0, 1, 1, 1, 1, 0, 0, 0]
+
+
+def test_parameters_bounds_and_options():
+    from warpgait import standard_human
+    from warpgait.params import BodyParameters, ParameterSpec
+
+    m = standard_human(1.75, 70.0)
+    P = BodyParameters(m)
+    assert P.dim == 4 * len(m.bodies)
+    trunk = m.body("trunk").mass
+    d = {r["name"]: r for r in P.describe()}
+    assert d["trunk:mass"]["lower"] == pytest.approx(trunk * (1 - 0.2 / 3))
+    assert d["trunk:mass"]["upper"] == pytest.approx(trunk * (1 + 0.2 / 3) + 9.5)
+    assert d["head:I1"]["upper"] == pytest.approx(1.1 * m.body("head").inertia[0])
+    mass, inertia = P.physical(P.x0)
+    np.testing.assert_allclose(mass[0], [b.mass for b in m.bodies])
+    np.testing.assert_allclose(inertia[0], [b.inertia for b in m.bodies])
+    S = BodyParameters(m, ParameterSpec(symmetric=True, mass_only=True))
+    assert S.dim == 9  # pelvis, trunk, head + 6 left/right pairs
+    mass, _ = S.physical(np.ones(S.dim))
+    assert mass[0, m.index("shank_l")] == mass[0, m.index("shank_r")]
+    with pytest.raises(OptionError, match="unknown body 'tail'"):
+        BodyParameters(m, ParameterSpec(bodies=("tail",)))
+    with pytest.raises(OptionError, match="inverted"):
+        ParameterSpec.from_dict({"mass_bounds": {"trunk": [40.0, 20.0]}})
+    with pytest.raises(OptionError, match=r"\[loss\]\.pos\.Q"):
+        LossConfig.from_dict({"pos": {"Q": 1}})
+
+
+def _cli(*args, timeout=600):
+    return subprocess.run([sys.executable, "-m", "warpgait.cli", *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_optimize_bad_inputs_one_line(tmp_path):
+    from warpgait.pipeline import SAMPLE_HEALTHY
+
+    cases = [
+        (["optimize", str(tmp_path / "missing.csv"), str(tmp_path / "missing2.csv"), "--height", "1.7", "--mass", "65"],
+         "not found"),
+        (["optimize", str(SAMPLE_HEALTHY), str(SAMPLE_HEALTHY), "--height", "1.7", "--mass", "65", "--bodies",
+          "trunk,tail"], "unknown body 'tail'"),
+        (["optimize", "--resume", str(tmp_path)], "not a warpgait optimize run folder"),
+        (["optimize", str(SAMPLE_HEALTHY), str(SAMPLE_HEALTHY), "--height", "1.7"], "--height and --mass"),
+    ]
+    bounds = tmp_path / "bounds.toml"
+    bounds.write_text("[parameters.mass_bounds]\ntrunk = [40.0, 20.0]\n")
+    cases.append((["optimize", str(SAMPLE_HEALTHY), str(SAMPLE_HEALTHY), "--height", "1.7", "--mass", "65",
+                   "--config", str(bounds)], "inverted"))
+    short = tmp_path / "short.csv"
+    short.write_text("\n".join(SAMPLE_HEALTHY.read_text().splitlines()[:3 + 20]) + "\n")  # 20 frames
+    cases.append((["optimize", str(short), str(short), "--height", "1.75", "--mass", "70", "--out",
+                   str(tmp_path / "run_short")], "short"))
+    for args, needle in cases:
+        r = _cli(*args)
+        assert r.returncode == 2, (args, r.stdout, r.stderr)
+        assert needle in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
+        assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_bench_identify_cli(tmp_path):
+    r = _cli("bench", "identify", "--add-mass", "shank_r=2.3", "--mass-only", "--bodies", "shank_r,trunk",
+             "--popsize", "6", "--generations", "3", "--duration", "1.5", "--no-progress", "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["truth_added_kg"] == {"shank_r": pytest.approx(2.3)}
+    assert s["evaluations"] == 18 and s["runs"][0]["recovered_kg"]["pelvis"] == 0.0
+    assert "shank_r" in r.stdout and "2.300" in r.stdout
+
+
+def test_optimize_end_to_end_and_resume(tmp_path, monkeypatch):
+    """`warpgait optimize` on the bundled pair (tiny configuration) writes every output; the same run killed in
+    its second fit (Ctrl-C inside a generation) and resumed gives exactly the uninterrupted result."""
+    from warpgait import population
+    from warpgait.pipeline import SAMPLE_HEALTHY, SAMPLE_PATHOLOGICAL, run_optimize
+
+    out = tmp_path / "run"
+    args = ["optimize", str(SAMPLE_HEALTHY), str(SAMPLE_PATHOLOGICAL), "--height", "1.75", "--mass", "70",
+            "--controller", "walk", "--mass-only", "--bodies", "shank_r,trunk", "--popsize", "4", "--generations", "3",
+            "--duration", "1.5", "--no-progress", "--out", str(out)]
+    r = _cli(*args, timeout=900)
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    for f in ("config.toml", "versions.json", "inputs.json", "fit_healthy.json", "fit_pathological.usda",
+              "difference.csv", "loss.png", "dmass.png", "angles_healthy.png", "compare_pathological.usda",
+              "report.md", "checkpoints/healthy.pkl"):
+        assert (out / f).stat().st_size > 0, f
+    assert {r["body"] for r in s["difference"]} >= {"shank_r", "trunk"} and s["fits"]["healthy"]["generations"] == 3
+
+    # the same run, interrupted in the pathological fit's second generation, then resumed
+    from warpgait.identify import IdentifyConfig
+    from warpgait.pipeline import load_config_file
+
+    cfg = IdentifyConfig.from_dict(load_config_file(out / "config.toml"))
+    calls = {"n": 0}
+    real_call = population.BodyEvaluator.__call__
+
+    def flaky(self, X, record=False):
+        calls["n"] += 1
+        if calls["n"] == 6:  # healthy: 3 generations + the best re-evaluation; pathological: 1 generation
+            raise KeyboardInterrupt
+        return real_call(self, X, record)
+
+    monkeypatch.setattr(population.BodyEvaluator, "__call__", flaky)
+    cut = tmp_path / "cut"
+    with pytest.raises(KeyboardInterrupt):
+        run_optimize(SAMPLE_HEALTHY, SAMPLE_PATHOLOGICAL, 1.75, 70.0, cfg=cfg, out=cut, controller="walk",
+                     progress=False, log=lambda *_: None)
+    assert (cut / "fit_healthy.json").is_file() and not (cut / "summary.json").exists()
+    monkeypatch.setattr(population.BodyEvaluator, "__call__", real_call)
+    s2 = run_optimize(None, None, 0, 0, resume=cut, progress=False, log=lambda *_: None)
+    assert s2["difference"] == s["difference"]
+    assert (cut / "difference.csv").read_text() == (out / "difference.csv").read_text()

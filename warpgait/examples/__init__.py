@@ -1,0 +1,1 @@
+"""Runnable examples (``python -m warpgait.examples.<name>``)."""
