@@ -301,7 +301,7 @@ def test_bench_identify_cli(tmp_path):
     assert r.returncode == 0, r.stderr
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["truth_added_kg"] == {"shank_r": pytest.approx(2.3)}
-    assert s["evaluations"] == 18 and s["runs"][0]["recovered_kg"]["pelvis"] == 0.0
+    assert s["evaluations"] == 19 and s["runs"][0]["recovered_kg"]["pelvis"] == 0.0
     assert "shank_r" in r.stdout and "2.300" in r.stdout
 
 
@@ -334,7 +334,7 @@ def test_optimize_end_to_end_and_resume(tmp_path, monkeypatch):
 
     def flaky(self, X, record=False):
         calls["n"] += 1
-        if calls["n"] == 6:  # healthy: 3 generations + the best re-evaluation; pathological: 1 generation
+        if calls["n"] == 8:  # healthy: start point, 3 generations, best re-evaluation; pathological: start, 1 gen
             raise KeyboardInterrupt
         return real_call(self, X, record)
 
@@ -348,3 +348,31 @@ def test_optimize_end_to_end_and_resume(tmp_path, monkeypatch):
     s2 = run_optimize(None, None, 0, 0, resume=cut, progress=False, log=lambda *_: None)
     assert s2["difference"] == s["difference"]
     assert (cut / "difference.csv").read_text() == (out / "difference.csv").read_text()
+
+
+def test_controller_calibration_and_single_capture_mode(tmp_path, walk):
+    """Stage 0 fits canonical-walk adjustments without raising the loss; the single-capture mode fits one capture
+    and reports Δ against the start model."""
+    from warpgait.identify import IdentifyConfig, calibrate_controller
+    from warpgait.optimize import CMAConfig
+    from warpgait.params import ParameterSpec
+    from warpgait.pipeline import SAMPLE_PATHOLOGICAL, run_optimize
+    from warpgait.population import evaluate
+
+    model, c, q0, v0 = walk
+    _, rec, _ = _simulate(model, c, q0, v0, 1.5)
+    tgt = Target.from_recording(rec)
+    cfg = IdentifyConfig(duration=1.5, calibrate_generations=3, cma=CMAConfig(popsize=4, generations=3))
+    ctrl, res = calibrate_controller(("cd", "cv"), model, tgt, cfg, progress=False)
+    from warpgait.engine import SimOptions
+
+    before = evaluate([(model, c, tgt)], SimOptions(dt=DT)).loss[0]
+    after = evaluate([(model, ctrl, tgt)], SimOptions(dt=DT)).loss[0]
+    assert after <= before + 1e-12 and res.evaluations == 13
+    cfg = IdentifyConfig(duration=1.5, cma=CMAConfig(popsize=4, generations=2),
+                         parameters=ParameterSpec(bodies=("shank_r",), mass_only=True))
+    s = run_optimize(None, SAMPLE_PATHOLOGICAL, 1.75, 70.0, cfg=cfg, out=tmp_path / "single", controller="walk",
+                     mode="single-capture", progress=False, log=lambda *_: None)
+    assert s["mode"] == "single-capture" and list(s["fits"]) == ["pathological"]
+    row = next(r for r in s["difference"] if r["body"] == "shank_r")
+    assert row["mass_healthy_kg"] == pytest.approx(model.body("shank_r").mass, rel=0.02)  # the start model

@@ -136,7 +136,8 @@ def minimize(evaluate, x0, config: CMAConfig | None = None, checkpoint: str | Pa
              progress: bool = True, label: str = "cma", on_generation=None) -> CMAResult:
     """Minimize ``evaluate(X (λ, n)) -> losses (λ,)`` over [0, 1]^n from ``x0``.
 
-    ``checkpoint``: a file written after every generation; when it exists the run resumes from it (a finished
+    The start point is evaluated first (so the best point is never worse than ``x0``). ``checkpoint``: a file
+    written after every generation; when it exists the run resumes from it (a finished
     run returns its stored result). ``on_generation(state_dict)``: called after each generation (e.g. to log).
     """
     cfg = config or CMAConfig()
@@ -159,6 +160,11 @@ def minimize(evaluate, x0, config: CMAConfig | None = None, checkpoint: str | Pa
         total = cfg.generations * (cfg.restarts + 1)
         bar = tqdm(total=total, initial=len(st.history), desc=label, unit="gen", dynamic_ncols=True, leave=True)
     try:
+        if not st.history and not math.isfinite(st.f_best):  # the start point itself, so a fit never ends worse
+            st.f_best = float(np.asarray(evaluate(st.x0[None]), float)[0])
+            st.evaluations += 1
+            if path is not None:
+                atomic_write_bytes(path, pickle.dumps(st))
         while not st.done:
             if st.es is None:
                 st.new_run()
