@@ -21,16 +21,7 @@ from .spatial import HALF, ONE, TWO, ZERO, quat_conj, quat_mul, quat_to_mat, qua
 from .step import RecordArrays
 from .types import ModelArrays, real, vec3, vec4
 
-NUM_TERMS = wp.constant(9)
-TERM_POS = wp.constant(0)
-TERM_VEL = wp.constant(1)
-TERM_HEAD = wp.constant(2)
-TERM_LOCAL = wp.constant(3)
-TERM_ANGVEL = wp.constant(4)
-TERM_END = wp.constant(5)
-TERM_EFFORT = wp.constant(6)
-TERM_SLIDE = wp.constant(7)
-TERM_SKIP = wp.constant(8)
+# term order (index of ``integral``/``terms`` columns): pos, vel, head, local, angvel, end, effort, slide, skip
 
 
 @wp.struct

@@ -596,7 +596,9 @@ def main(argv=None) -> int:
         print(f"warpgait {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"warpgait {args.command}: interrupted", file=sys.stderr)
+        hint = " (every finished generation is checkpointed: continue with --resume RUN_DIR)" \
+            if args.command == "optimize" else ""
+        print(f"warpgait {args.command}: interrupted{hint}", file=sys.stderr)
         return 130
 
 

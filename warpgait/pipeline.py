@@ -139,6 +139,7 @@ def run_optimize(healthy, pathological, height: float, mass: float, sex: str = "
         atomic_write_json(run / "inputs.json", inputs)
         atomic_write_text(run / "config.toml", _toml(cfg.to_dict()))
         atomic_write_json(run / "versions.json", {**versions(), "cma_seed": cfg.cma.seed})
+        log(f"run folder {run} (if interrupted: warpgait optimize --resume {run})")
     ck = run / "checkpoints"
     ck.mkdir(exist_ok=True)
 
