@@ -125,7 +125,7 @@ class _State:
                 lam_l = self.lam0 * 2 ** max(self.large_runs, 1)
                 lam = max(2, int(self.lam0 * (0.5 * lam_l / self.lam0) ** (u * u)))
                 sigma, self.regime = cfg.sigma0 * 10 ** (-2 * u), "small"
-        opts = {"bounds": [0.0, 1.0], "BoundaryHandler": cma.BoundPenalty, "popsize": lam, "randn": _Randn(self.rng), "seed": np.nan, "verbose": -9,
+        opts = {"bounds": [0.0, 1.0], "popsize": lam, "randn": _Randn(self.rng), "seed": np.nan, "verbose": -9,
                 "tolfun": cfg.tolfun, "tolx": cfg.tolx, "maxiter": cfg.generations, "verb_disp": 0, "verb_log": 0,
                 "verb_filenameprefix": "", "CMA_diagonal": False}
         self.es = cma.CMAEvolutionStrategy(self.x0.tolist(), sigma, opts)
