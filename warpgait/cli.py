@@ -451,6 +451,10 @@ def cmd_optimize(args) -> int:
         s = run_optimize(healthy, patho, height, mass, sex, cfg, out=args.out, controller=args.controller,
                          mode=args.mode, progress=not args.no_progress)
     top = max(s["difference"], key=lambda r: abs(r["dmass_kg"]))
+    if not args.resume and args.healthy is None and args.pathological is None:
+        row = next(r for r in s["difference"] if r["body"] == "shank_r")
+        print(f"the sample's truth: {SAMPLE_TRUTH}; fitted Δ shank_r {row['dmass_kg']:+.2f} kg (see the README on "
+              "identification through noisy captures)")
     print(f"largest change: {top['body']} {top['dmass_kg']:+.2f} kg; " + ", ".join(
         f"{k} fit loss {f['loss']:.4g}" for k, f in s["fits"].items()) + f"; wrote {s['run_folder']}/")
     return 0
@@ -569,7 +573,7 @@ def build_parser() -> argparse.ArgumentParser:
     o.add_argument("--sigma0", type=float)
     o.add_argument("--duration", type=float, help="seconds of each capture in the loss")
     o.add_argument("--dt", type=float, help="simulation step [s] (default 1/1200)")
-    o.add_argument("--cutoff", type=float, help="low-pass of the captured joint rotations [Hz] (default 2)")
+    o.add_argument("--cutoff", type=float, help="low-pass of the captured joint rotations [Hz] (default 6)")
     o.add_argument("--mass-only", action="store_true")
     o.add_argument("--symmetric", action="store_true")
     o.add_argument("--bodies", help="comma-separated bodies to fit (default all)")

@@ -37,7 +37,9 @@ class IdentifyConfig:
     dt: float = 1.0 / 1200.0  # simulation step [s] (coarser than the engine's default 1/2400, see the README)
     record_dt: float = 1.0 / 24.0  # loss frame spacing [s]
     duration: float | None = 4.0  # seconds of each target used (None = all)
-    cutoff: float = 2.0  # Butterworth low-pass of captured joint rotations [Hz] (the report's 2 Hz)
+    # Butterworth low-pass of captured joint rotations [Hz]: 6, not the report's 2 Hz, which attenuates the gait's
+    # second harmonic (≈ 2.4 Hz; 5–6° at hip and knee) — a bias the fit absorbs into the masses (README)
+    cutoff: float = 6.0
     staged: bool = False
     calibrate: tuple = ()  # controller adjustments fitted in stage 0 (two-capture mode)
     calibrate_generations: int = 30

@@ -150,12 +150,14 @@ def main(argv=None) -> int:
     p.add_argument("--generations", type=int, default=200)
     p.add_argument("--duration", type=float, default=4.0, help="seconds of walk in the loss (default 4)")
     p.add_argument("--dt", type=float, default=1 / 1200, help="simulation step [s] (default 1/1200)")
+    p.add_argument("--cutoff", type=float, default=6.0,
+                   help="with --noise: low-pass of the captured joint rotations [Hz] (default 6; 0 = none)")
     p.add_argument("--device", default=None)
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--out", help="run folder (default: a new folder under usd_out/)")
     args = p.parse_args(argv)
     adds = [parse_add_mass(a) for a in args.add_mass]
-    cfg = IdentifyConfig(dt=args.dt, duration=args.duration, device=args.device,
+    cfg = IdentifyConfig(dt=args.dt, duration=args.duration, device=args.device, cutoff=args.cutoff,
                          cma=CMAConfig(popsize=args.popsize, generations=args.generations, sigma0=args.sigma0),
                          parameters=ParameterSpec(bodies=tuple(args.bodies.split(",")) if args.bodies else None,
                                                   mass_only=args.mass_only))
