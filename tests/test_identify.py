@@ -376,3 +376,20 @@ def test_controller_calibration_and_single_capture_mode(tmp_path, walk):
     assert s["mode"] == "single-capture" and list(s["fits"]) == ["pathological"]
     row = next(r for r in s["difference"] if r["body"] == "shank_r")
     assert row["mass_healthy_kg"] == pytest.approx(model.body("shank_r").mass, rel=0.02)  # the start model
+
+
+def test_staged_fit_masses_then_inertias(walk):
+    """A staged fit runs a mass stage, then an inertia stage that keeps the first stage's masses."""
+    from warpgait.identify import IdentifyConfig, fit_body
+    from warpgait.optimize import CMAConfig
+    from warpgait.params import ParameterSpec
+
+    model, c, q0, v0 = walk
+    _, rec, _ = _simulate(model.with_added_mass("shank_r", 2.3), c, q0, v0, 1.0)
+    cfg = IdentifyConfig(duration=1.0, staged=True, cma=CMAConfig(popsize=4, generations=2, sigma0=0.2),
+                         parameters=ParameterSpec(bodies=("shank_r",)))
+    fit = fit_body("t", model, c, Target.from_recording(rec), cfg, progress=False)
+    assert [h["stage"] for h in fit.history] == ["t-masses"] * 2 + ["t-inertias"] * 2
+    assert fit.parameter_names == ["shank_r:I1", "shank_r:I2", "shank_r:I3"]
+    assert fit.model.body("shank_r").mass != model.body("shank_r").mass
+    assert fit.recording.num_frames == fit.target.num_frames == 25 and fit.evaluations == 2 * (1 + 8)

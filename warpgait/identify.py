@@ -118,26 +118,27 @@ class BodyFit:
     sd: np.ndarray | None
     parameter_names: list
     fell: bool = False
+    recording: object = None  # the best candidate's simulated motion (warpgait.recording.Recording)
+    target: Target | None = None  # the target on the loss grid
 
 
-def _stage_params(model, spec: ParameterSpec, staged: bool) -> list:
+def _stages(spec: ParameterSpec, staged: bool) -> list:
+    """(spec, checkpoint suffix, parameterization class) per stage."""
     if not staged or spec.mass_only:
-        return [(spec, "")]
-    return [(replace(spec, mass_only=True), "-masses"), (spec, "-inertias")]
+        return [(spec, "", BodyParameters)]
+    return [(replace(spec, mass_only=True), "-masses", BodyParameters), (spec, "-inertias", _InertiaOnly)]
 
 
 def fit_body(label: str, start_model, controller, target: Target, cfg: IdentifyConfig, checkpoint_dir=None,
              progress: bool = True) -> BodyFit:
-    """Fit ``start_model``'s masses and inertias to ``target`` with CMA-ES (one batched simulation per generation)."""
+    """Fit ``start_model``'s masses and inertias to ``target`` with CMA-ES (one batched simulation per generation).
+    In a staged fit the second stage fits the inertias of the first stage's model, its masses fixed."""
     from pathlib import Path
 
     model = start_model
     history, evaluations, wall = [], 0, 0.0
-    P = x_final = None
-    for spec, suffix in _stage_params(start_model, cfg.parameters, cfg.staged):
-        if suffix == "-inertias":  # masses fixed at the first stage's result, inertias fitted
-            spec = replace(spec, allowance={}, mass_cv=0.0)
-        P = BodyParameters(model, spec) if spec.mass_cv > 0 else _InertiaOnly(model, spec)
+    for spec, suffix, parameterization in _stages(cfg.parameters, cfg.staged):
+        P = parameterization(model, spec)
         ev = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt, cfg.duration,
                            device=cfg.device)
         ck = Path(checkpoint_dir) / f"{label}{suffix}.pkl" if checkpoint_dir else None
@@ -147,22 +148,20 @@ def fit_body(label: str, start_model, controller, target: Target, cfg: IdentifyC
         history += [dict(h, stage=label + suffix) for h in res.history]
         evaluations += res.evaluations
         wall += res.wall_s
-        x_final = res
-    best = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt, cfg.duration,
-                         device=cfg.device)(x_final.x_best)
+    best = ev(res.x_best[None], record=True)
     sd = None
-    if x_final.covariance_sd is not None:
-        sd = np.array([(d["upper"] - d["lower"]) for d in P.describe()]) * x_final.covariance_sd
+    if res.covariance_sd is not None:
+        sd = np.array([(d["upper"] - d["lower"]) for d in P.describe()]) * res.covariance_sd
     model.name = label
-    return BodyFit(label, model, x_final.x_best, float(best.loss[0]), best.term_dict(0), history, evaluations, wall,
-                   sd, P.names, bool(best.fell[0]))
+    return BodyFit(label, model, res.x_best, float(best.loss[0]), best.term_dict(0), history, evaluations, wall,
+                   sd, P.names, bool(best.fell[0]), best.recording, ev.target)
 
 
 class _InertiaOnly(BodyParameters):
-    """Stage 2 of a staged fit: masses fixed (zero-width), inertias fitted."""
+    """Stage 2 of a staged fit: masses fixed at the model's, inertias fitted."""
 
     def __init__(self, model, spec):
-        super().__init__(model, replace(spec, mass_cv=1e-9, allowance={}))
+        super().__init__(model, replace(spec, mass_cv=1e-9, allowance={}, mass_bounds={}))
         keep = [s for s, (g, k) in enumerate(self.slots) if k > 0]
         self.slots = [self.slots[s] for s in keep]
         self.names = [self.names[s] for s in keep]

@@ -200,17 +200,8 @@ def run_optimize(healthy, pathological, height: float, mass: float, sex: str = "
     _write_difference_csv(run / "difference.csv", diff)
 
     # ---- best simulated motions, plots, USD ----
-    from .population import BodyEvaluator
-
     for key, fit in fits.items():
-        from .params import BodyParameters
-
-        P = BodyParameters(fit.model, cfg.parameters)
-        ev = BodyEvaluator(P, ctrl, targets[key], cfg.sim_options(), cfg.loss, cfg.record_dt, cfg.duration,
-                           device=cfg.device)
-        best = ev(P.x0[None], record=True)
-        rec = best.recording
-        tgt = ev.target
+        rec, tgt = fit.recording, fit.target
         plot_angle_overlays(fit.model, tgt, rec, run / f"angles_{key}.png")
         stage = new_stage(run / f"compare_{key}.usda", fps=1.0 / cfg.record_dt, frames=tgt.num_frames)
         add_character(stage, fit.model, "/World/Captured", body_pos=tgt.body_pos, body_quat=tgt.body_quat,
