@@ -40,12 +40,14 @@ SAMPLE_PATHOLOGICAL = SAMPLE_DIR / "sample_weighted.csv"
 #: the bundled sample pair's person and hidden truth (see warpgait/sample.py)
 SAMPLE_PERSON = {"height": 1.75, "mass": 70.0, "sex": "male"}
 SAMPLE_TRUTH = "+2.3 kg on the right shank (shank_r)"
+#: the segments the experiment hangs weights on (vest, ankle and wrist weights): the sample fits only these
+SAMPLE_CANDIDATES = ("trunk", "shank_l", "shank_r", "forearm_l", "forearm_r")
 
 
 def sample_config() -> dict:
     """The reduced configuration of the embedded default run (≤ 10 minutes on 2 CPU cores)."""
     return {"duration": 4.0, "dt": 1.0 / 1200.0, "cma": {"popsize": 16, "generations": 60, "seed": 1, "sigma0": 0.1},
-            "parameters": {"mass_only": True}}
+            "parameters": {"mass_only": True, "bodies": list(SAMPLE_CANDIDATES)}}
 
 
 def versions() -> dict:
