@@ -23,12 +23,6 @@ from .identify import IdentifyConfig, fit_body
 from .loss import Target
 
 
-def parse_add_mass(text: str):
-    from .cli import parse_add_mass as parse
-
-    return parse(text)
-
-
 def truth_model(start, add_mass):
     """The start model with weights [(body, kg, pos | None)] rigidly added."""
     m = start
@@ -128,6 +122,8 @@ def print_table(result: dict) -> None:
 
 
 def main(argv=None) -> int:
+    """``warpgait bench identify`` (its argument syntax is the CLI's, ``--add-mass`` as in ``simulate``)."""
+    from .cli import parse_add_mass
     from .identify import IdentifyConfig
     from .optimize import CMAConfig
     from .params import ParameterSpec
