@@ -368,7 +368,11 @@ class Engine:
 
         ``pushes``: :class:`Push` list — world-frame forces at a body's COM over [start, start + duration),
         applied to every world (their start and end are rounded to whole steps)."""
-        rec = self.simulate_on_device(seconds, record_dt, pushes)
+        return self.to_recording(self.simulate_on_device(seconds, record_dt, pushes), record_dt)
+
+    def to_recording(self, rec, record_dt: float) -> Recording:
+        """A host :class:`Recording` of device frames from :meth:`simulate_on_device` (with the controller's
+        status at the end, when there is a controller)."""
         out = Recording.from_device(rec, self.model, record_dt=record_dt, dt=self.options.dt)
         if self.controllers is not None:
             out.meta["controller"] = self.controllers[0].name

@@ -24,7 +24,7 @@ import numpy as np
 
 from .errors import OptionError, WarpgaitError
 from .kinematics import forward_kinematics
-from .model import Model, matrix_to_quat, quat_to_matrix
+from .model import Model, matrix_to_quat
 
 TERMS = ("pos", "vel", "head", "local", "angvel", "end", "effort", "slide", "skip")
 TERM_UNITS = {"pos": "m", "vel": "m/s", "head": "rad", "local": "rad", "angvel": "rad/s", "end": "m",
@@ -318,10 +318,4 @@ class DeviceLoss:
         return self.total.numpy().copy(), self.terms.numpy().copy(), self.fell.numpy().astype(bool)
 
 
-def quat_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Angle [rad] between unit quaternions (..., 4)."""
-    return 2.0 * np.arccos(np.clip(np.abs(np.sum(a * b, -1)), 0.0, 1.0))
-
-
-__all__ = ["TERMS", "TERM_UNITS", "LossConfig", "Target", "DeviceLoss", "stance_side", "quat_angle",
-           "quat_to_matrix"]
+__all__ = ["TERMS", "TERM_UNITS", "LossConfig", "Target", "DeviceLoss", "stance_side"]

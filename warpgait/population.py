@@ -70,9 +70,7 @@ def evaluate(triples, options=None, loss: LossConfig | None = None, record_dt: f
     total, terms, fell = dl(rec)
     out = Evaluation(total, terms, fell)
     if record:
-        from .recording import Recording
-        out.recording = Recording.from_device(rec, eng.model, record_dt=record_dt, dt=eng.options.dt)
-        out.recording.meta["status"] = eng.controller_status()
+        out.recording = eng.to_recording(rec, record_dt)
     return out
 
 
@@ -118,7 +116,5 @@ class BodyEvaluator:
         self.simulated_seconds += len(X) * dl.seconds
         out = Evaluation(total, terms, fell)
         if record:
-            from .recording import Recording
-            out.recording = Recording.from_device(rec, eng.model, record_dt=self.record_dt, dt=eng.options.dt)
-            out.recording.meta["status"] = eng.controller_status()
+            out.recording = eng.to_recording(rec, self.record_dt)
         return out

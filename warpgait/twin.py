@@ -41,10 +41,9 @@ def make_target(start, truth, controller, q0, v0, cfg: IdentifyConfig, noise_cm:
     seconds = cfg.duration or 4.0
     eng = Engine(truth, cfg.sim_options(), controller=controller, device=cfg.device)
     eng.reset(q0, v0)
-    rec = eng.simulate(seconds + 0.5, record_dt=cfg.record_dt)
-    exact = Target.from_recording(rec, name="truth")
     if noise_cm <= 0:
-        return exact.resampled(cfg.record_dt, seconds)
+        rec = eng.simulate(seconds + 0.5, record_dt=cfg.record_dt)
+        return Target.from_recording(rec, name="truth").resampled(cfg.record_dt, seconds)
     import tempfile
 
     from .capture.readers import write_warpgait_csv
@@ -52,9 +51,7 @@ def make_target(start, truth, controller, q0, v0, cfg: IdentifyConfig, noise_cm:
     from .identify import prepare_capture
     from .loss import stance_side
 
-    fine = Engine(truth, cfg.sim_options(), controller=controller, device=cfg.device)
-    fine.reset(q0, v0)
-    hi = fine.simulate(seconds + 0.5, record_dt=cfg.dt * max(1, round(1 / 120 / cfg.dt)))
+    hi = eng.simulate(seconds + 0.5, record_dt=cfg.dt * max(1, round(1 / 120 / cfg.dt)))
     cap = synthetic_kinect(truth, hi.time[0], hi.body_pos[0], hi.body_quat[0], noise=noise_cm / 100.0, seed=seed)
     with tempfile.TemporaryDirectory(dir=workdir) as d:
         path = write_warpgait_csv(cap, Path(d) / f"twin_seed{seed}.csv")
@@ -70,7 +67,8 @@ def make_target(start, truth, controller, q0, v0, cfg: IdentifyConfig, noise_cm:
     ref.reset(q0, v0)
     rr = ref.simulate(1.0, record_dt=cfg.record_dt)
     tgt = tgt.aligned_to(rr.body_pos[0, :, 0])
-    tgt.qpos0, tgt.qvel0, tgt.start_stance = np.asarray(q0, float), np.asarray(v0, float), exact.start_stance
+    tgt.qpos0, tgt.qvel0 = np.asarray(q0, float), np.asarray(v0, float)
+    tgt.start_stance = int(hi.stance[0, 0])
     return tgt
 
 
