@@ -11,7 +11,9 @@ walk's end at ``sensor_height``, facing the subject, who walks toward it facing 
   and lost (state 0, written as zeros) in bursts of 2–6 frames with probability ``dropout_rate`` per frame.
 
 The result is a :class:`~warpgait.capture.recording.Capture` in camera space; write it in the documented
-warpgait CSV with :func:`~warpgait.capture.readers.write_warpgait_csv`.
+warpgait CSV with :func:`~warpgait.capture.readers.write_warpgait_csv`. Its report holds the exact world → camera
+map (``world_to_camera``: ``cam = matrix · p + offset``), which twin experiments use to register a capture's
+calibrated frame with the simulation's.
 """
 
 from __future__ import annotations
@@ -54,7 +56,9 @@ def synthetic_kinect(model, time: np.ndarray, body_pos: np.ndarray, body_quat: n
             P[:, j, k] = np.interp(t, time - time[0], world[:, j, k])
     # camera space: 180° about Y relative to the walking direction (+Z), sensor ahead of the walk
     z_sensor = np.nanmax(P[..., 2]) + sensor_ahead
-    cam = np.stack([-P[..., 0], P[..., 1] - sensor_height, z_sensor - P[..., 2]], axis=-1)
+    A = np.diag([-1.0, 1.0, -1.0])
+    b = np.array([0.0, -sensor_height, z_sensor])
+    cam = P @ A.T + b
     F, J = cam.shape[:2]
     states = np.full((F, J), TRACKED, np.int8)
 
@@ -78,5 +82,6 @@ def synthetic_kinect(model, time: np.ndarray, body_pos: np.ndarray, body_quat: n
     cam[states == NOT_TRACKED] = np.nan
     return Capture(t, cam, states, "kinect_camera", source="synthetic-kinect",
                    report={"format": "synthetic", "noise_m": noise, "fps": fps, "seed": seed,
+                           "world_to_camera": {"matrix": A.tolist(), "offset": b.tolist()},
                            "dropped_samples": int((states == NOT_TRACKED).sum()),
                            "inferred_samples": int((states == INFERRED).sum())})

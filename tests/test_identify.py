@@ -230,6 +230,28 @@ def test_reduced_twin_recovers_an_ankle_weight():
     assert run["largest_body"] == "shank_r"
 
 
+def test_twin_registration_maps_the_calibrated_frame_back_to_the_world(simulated):
+    """A capture's calibrated frame mapped back through the exact frame maps (calibration and synthetic Kinect's
+    camera, both inverted) lands exactly on the simulation's landmarks, though that frame is turned, tilted and
+    scaled against the world's."""
+    from warpgait.capture.calibrate import calibrate
+    from warpgait.capture.clean import clean
+    from warpgait.capture.kinect import JOINTS
+    from warpgait.capture.synthetic import landmark_positions, synthetic_kinect
+    from warpgait.twin import calibrated_to_world
+
+    model, rec = simulated
+    cap = synthetic_kinect(model, rec.time[0], rec.body_pos[0], rec.body_quat[0], noise=0.0, dropout_rate=0.0)
+    calibrated, cal = calibrate(clean(cap, dt=1 / 30), height=1.75)
+    assert abs(cal.heading_deg) > 0.1 or abs(cal.tilt_deg) > 0.01  # a frame that differs from the world's
+    world = landmark_positions(model, rec.body_pos[0], rec.body_quat[0])[::4, JOINTS.index("SpineBase")]
+    back = calibrated_to_world(calibrated.joint("SpineBase"), cal, cap.report["world_to_camera"])
+    n = min(len(world), len(back))
+    err = np.linalg.norm(back[:n] - world[:n], axis=1)
+    print("registration error [m]: max", err.max())
+    assert err.max() < 1e-6
+
+
 def test_stance_side_from_contacts():
     t = np.arange(10) * RD
     left = np.array([0, 1, 1, 1, 0, 0, 0, 1, 1, 1], bool)

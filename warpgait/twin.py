@@ -1,12 +1,17 @@
 """Twin experiments (``warpgait bench identify``): a hidden truth (the standard model plus hung weights) walks with the
 canonical controller; its motion — exactly, or through synthetic Kinect (``noise`` cm) and the full capture pipeline —
-is the target; CMA-ES fits the standard model to it and the recovered added mass per segment (fit − start) is
-compared with the truth.
+is the target; CMA-ES fits the standard model to it and the recovered added mass per segment is compared with the
+truth. The recovered mass is measured against a ``reference``: ``"start"`` (fit − the standard model) or
+``"healthy"`` (fit − the fit of the unweighted standard model's own walk through the same pipeline, with its own
+noise: the difference ``warpgait optimize`` reports, in which biases of the capture pipeline cancel).
 
 With noise the target is the capture pipeline's joint coordinates on the start model (read → clean → calibrate →
-rotations + IK → 2 Hz filter), its stance detected from the capture, and moved rigidly on the floor onto the start
-model's simulation over the first second (the calibrated frame is not the simulation's); the fits start from the
-truth's initial state (the same for every candidate).
+rotations + IK → low-pass), its stance detected from the capture. The calibrated frame is not the simulation's: the
+target is registered into the simulation frame through the exact frame maps (synthetic Kinect's world → camera,
+then the calibration's camera → character, inverted) — a rigid yaw, horizontal shift and height offset, fitted
+over the whole walk to the target's own pelvis mapped back, so no simulated walk enters the registration (an
+earlier version matched the start model's walk over the first second, which pulled every target toward the
+start model). The fits start from the truth's initial state (the same for every candidate).
 """
 
 from __future__ import annotations
@@ -62,19 +67,30 @@ def make_target(start, truth, controller, q0, v0, cfg: IdentifyConfig, noise_cm:
     side = stance_side(pc.calibrated.time, pc.stance)
     tgt = Target.from_qpos(start, pc.calibrated.time, pc.qpos, side, q0, v0, name=f"kinect{noise_cm:g}cm")
     tgt = tgt.resampled(cfg.record_dt, seconds)
-    # the start model's own walk for the floor alignment (first second)
-    ref = Engine(start, cfg.sim_options(), controller=controller, device=cfg.device)
-    ref.reset(q0, v0)
-    rr = ref.simulate(1.0, record_dt=cfg.record_dt)
-    tgt = tgt.aligned_to(rr.body_pos[0, :, 0])
+    tgt = tgt.aligned_to(calibrated_to_world(tgt.body_pos[:, 0], pc.calibration, cap.report["world_to_camera"]))
     tgt.qpos0, tgt.qvel0 = np.asarray(q0, float), np.asarray(v0, float)
     tgt.start_stance = int(hi.stance[0, 0])
     return tgt
 
 
+def calibrated_to_world(points: np.ndarray, calibration, world_to_camera: dict) -> np.ndarray:
+    """Points (..., 3) in a calibrated capture's character frame mapped back into the simulation (world) frame:
+    the calibration inverted (p_cam = Rᵀ p / scale + origin), then synthetic Kinect's camera map inverted."""
+    p_cam = np.asarray(points, float) @ calibration.rotation / calibration.scale + calibration.origin
+    A = np.asarray(world_to_camera["matrix"], float)
+    b = np.asarray(world_to_camera["offset"], float)
+    return (p_cam - b) @ np.linalg.inv(A).T
+
+
 def run_twin(add_mass, noise_cm: float = 0.0, seeds: int = 1, cfg: IdentifyConfig | None = None,
-             height: float = 1.75, mass: float = 70.0, progress: bool = True, log=print) -> dict:
-    """Fit the standard model to the truth's walk for ``seeds`` seeds; per segment the recovered added mass."""
+             height: float = 1.75, mass: float = 70.0, progress: bool = True, log=print,
+             reference: str = "start", healthy_fits: dict | None = None) -> dict:
+    """Fit the standard model to the truth's walk for ``seeds`` seeds; per segment the recovered added mass
+    against ``reference`` (``"start"`` or ``"healthy"``, see the module docstring). ``healthy_fits``: a dict
+    reused across calls with the same settings (seed → the healthy fit's added masses), so experiments over
+    several weight cases fit each healthy walk once."""
+    if reference not in ("start", "healthy"):
+        raise OptionError(f"--reference: expected 'start' or 'healthy', got {reference!r}")
     from .standard import standard_human
     from .walks import canonical_walk, walk_initial_state
 
@@ -92,19 +108,35 @@ def run_twin(add_mass, noise_cm: float = 0.0, seeds: int = 1, cfg: IdentifyConfi
         c = replace(cfg, cma=replace(cfg.cma, seed=cfg.cma.seed + s))
         t1 = time.perf_counter()
         fit = fit_body(f"seed{s}", start, controller, target, c, progress=progress)
-        rec = {n: fit.model.body(n).mass - start.body(n).mass for n in names}
+        vs_start = {n: fit.model.body(n).mass - start.body(n).mass for n in names}
+        healthy = None
+        h_evals = 0
+        if reference == "healthy" and healthy_fits is not None and s in healthy_fits:
+            healthy = healthy_fits[s]
+        elif reference == "healthy":
+            h_target = make_target(start, start, controller, q0, v0, cfg, noise_cm, seed=200 + s, height=height)
+            h_fit = fit_body(f"seed{s}-healthy", start, controller, h_target, c, progress=progress)
+            healthy = {n: h_fit.model.body(n).mass - start.body(n).mass for n in names}
+            h_evals = h_fit.evaluations
+            if healthy_fits is not None:
+                healthy_fits[s] = healthy
+        rec = vs_start if healthy is None else {n: vs_start[n] - healthy[n] for n in names}
         largest = max(rec, key=lambda n: abs(rec[n]))
         weighted = [n for n in names if true_add[n] > 0]
         rel = {n: (rec[n] - true_add[n]) / true_add[n] for n in weighted}
-        rows.append({"seed": s, "recovered_kg": rec, "loss": fit.loss, "fell": fit.fell,
-                     "evaluations": fit.evaluations, "wall_s": time.perf_counter() - t1,
+        rows.append({"seed": s, "recovered_kg": rec, "fit_minus_start_kg": vs_start,
+                     "healthy_fit_minus_start_kg": healthy, "loss": fit.loss, "fell": fit.fell,
+                     "evaluations": fit.evaluations + h_evals,
+                     "wall_s": time.perf_counter() - t1,
                      "largest_body": largest, "relative_error": rel,
                      "largest_on_weighted": largest in weighted})
         log(f"seed {s}: " + ", ".join(f"{n} {rec[n]:+.3f} kg (truth {true_add[n]:+.2f}, {100 * rel[n]:+.1f} %)"
                                       for n in weighted) + f"; largest Δ on {largest}; loss {fit.loss:.4g}; "
-            f"{fit.evaluations} evaluations, {rows[-1]['wall_s']:.0f} s")
+            f"{rows[-1]['evaluations']} evaluations, {rows[-1]['wall_s']:.0f} s"
+            + ("" if healthy is None else "; healthy fit − start: " + ", ".join(
+                f"{n} {healthy[n]:+.2f}" for n in names if abs(healthy[n]) >= 0.05)))
     return {"add_mass": [{"body": b, "kg": kg, "pos": None if p is None else list(p)} for b, kg, p in add_mass],
-            "noise_cm": noise_cm, "seeds": seeds, "truth_added_kg": {n: v for n, v in true_add.items() if v},
+            "noise_cm": noise_cm, "seeds": seeds, "reference": reference, "truth_added_kg": {n: v for n, v in true_add.items() if v},
             "runs": rows, "config": cfg.to_dict(), "wall_s": time.perf_counter() - t0,
             "evaluations": sum(r["evaluations"] for r in rows)}
 
@@ -146,6 +178,10 @@ def main(argv=None) -> int:
     p.add_argument("--dt", type=float, default=1 / 1200, help="simulation step [s] (default 1/1200)")
     p.add_argument("--cutoff", type=float, default=6.0,
                    help="with --noise: low-pass of the captured joint rotations [Hz] (default 6; 0 = none)")
+    p.add_argument("--reference", choices=("start", "healthy"), default=None,
+                   help="recovered mass = fit − the standard model ('start'), or fit − the fit of the unweighted "
+                        "model's own walk through the same pipeline ('healthy', what `warpgait optimize` reports); "
+                        "default: healthy with --noise, else start")
     p.add_argument("--device", default=None)
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--out", help="run folder (default: a new folder under usd_out/)")
@@ -158,8 +194,9 @@ def main(argv=None) -> int:
     IdentifyConfig.from_dict({"dt": cfg.dt, "record_dt": cfg.record_dt})  # validates the step ratio
     if args.seeds < 1:
         raise OptionError("--seeds: must be >= 1")
+    reference = args.reference or ("healthy" if args.noise > 0 else "start")
     res = run_twin(adds, args.noise, args.seeds, cfg, progress=not args.no_progress,
-                   log=lambda *a: print(*a, flush=True))
+                   log=lambda *a: print(*a, flush=True), reference=reference)
     print_table(res)
     run = new_run_folder("identify", args.out)
     atomic_write_json(run / "summary.json", {"command": "bench identify", **res})
@@ -167,4 +204,4 @@ def main(argv=None) -> int:
     return 0
 
 
-__all__ = ["run_twin", "make_target", "truth_model", "main"]
+__all__ = ["run_twin", "make_target", "truth_model", "calibrated_to_world", "main"]
