@@ -228,6 +228,14 @@ def bench_generation(worlds=(20,), device="cpu", duration=4.0, dt=1.0 / 1200.0, 
         f = ev(X).loss
         es.tell(list(X), f.tolist())
         gen = time.perf_counter() - t
+        eng_lam = ev._engine(lam)[0]
+        block = {"block_dim": eng_lam.world_block_dim()}
+        if eng_lam.device.is_cuda and block["block_dim"] != 256:  # the same batch with Warp's default block size
+            eng_lam.block_dim = 256
+            t = time.perf_counter()
+            ev(X)
+            block["evaluation_s_block256"] = time.perf_counter() - t
+            eng_lam.block_dim = None
         one = BodyEvaluator(P, controller, target, opt, device=device)
         one(X[:1])
         k = min(lam, single_max)
@@ -237,7 +245,7 @@ def bench_generation(worlds=(20,), device="cpu", duration=4.0, dt=1.0 / 1200.0, 
         single = (time.perf_counter() - t) / k * lam
         rows.append({"popsize": lam, "generation_s": gen, "simulated_s_per_generation": lam * duration,
                      "one_at_a_time_s": single, "one_at_a_time_timed": k, "ratio": single / gen,
-                     "parameters": P.dim, "dt": dt})
+                     "parameters": P.dim, "dt": dt, **block})
         if on_row:
             on_row(rows)
     return rows
@@ -256,8 +264,9 @@ def main(argv=None) -> int:
     if args.workload == "generation":
         def progress(rows):
             r = rows[-1]
-            print(f"popsize {r['popsize']}: generation {r['generation_s']:.3f} s, one at a time {r['one_at_a_time_s']:.3f} s "
-                  f"(ratio {r['ratio']:.1f})", flush=True)
+            print(f"popsize {r['popsize']}: generation {r['generation_s']:.3f} s (block {r['block_dim']}"
+                  + (f"; {r['evaluation_s_block256']:.3f} s with blocks of 256" if "evaluation_s_block256" in r else "")
+                  + f"), one at a time {r['one_at_a_time_s']:.3f} s (ratio {r['ratio']:.1f})", flush=True)
             if args.json:
                 from .runfolder import atomic_write_json
                 atomic_write_json(args.json, rows)

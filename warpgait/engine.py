@@ -133,6 +133,9 @@ class Engine:
         except (RuntimeError, ValueError) as e:
             raise OptionError(f"--device: {e}") from None
         self.num_worlds = len(self.batch.models)
+        #: CUDA threads per block of the per-world kernels (None: :meth:`world_block_dim` spreads the worlds over
+        #: all multiprocessors); ignored on the CPU
+        self.block_dim: int | None = None
         self.nq, self.nv = self.model.nq, self.model.nv
         self.num_bodies = len(self.model.bodies)
         self.num_contacts = sum(len(b.contact_points) for b in self.model.bodies)
@@ -357,11 +360,24 @@ class Engine:
                   device=self.device)
         return self.scratch.qacc.numpy().copy()
 
+    def world_block_dim(self) -> int:
+        """CUDA block size for one-thread-per-world kernels. A world's step is long, sequential float64 work on
+        a few kB of per-thread state, so worlds run fastest spread thinly over every multiprocessor (a block of
+        256 would put up to 256 worlds on one SM while the others idle): ⌈W / SMs⌉ rounded up to a warp, at most
+        256. ``block_dim`` overrides it."""
+        if self.block_dim:
+            return int(self.block_dim)
+        if not self.device.is_cuda:
+            return 256
+        per_sm = -(-self.num_worlds // max(1, int(self.device.sm_count)))
+        return int(min(256, max(32, -(-per_sm // 32) * 32)))
+
     def step(self, n: int = 1) -> None:
         """Advance every world by ``n`` steps of ``options.dt`` (one kernel launch)."""
         if n > 0:
             wp.launch(step_kernels.step_kernel, dim=self.num_worlds,
-                      inputs=self._args() + [self.rk4] + self._ctrl_args() + [int(n)], device=self.device)
+                      inputs=self._args() + [self.rk4] + self._ctrl_args() + [int(n)], device=self.device,
+                      block_dim=self.world_block_dim())
 
     def simulate(self, seconds: float, record_dt: float = 1.0 / 24.0, pushes=()) -> Recording:
         """Advance for ``seconds`` and record every ``record_dt`` (a multiple of dt), frames at t = 0, record_dt, ….
