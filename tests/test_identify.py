@@ -230,6 +230,35 @@ def test_reduced_twin_recovers_an_ankle_weight():
     assert run["largest_body"] == "shank_r"
 
 
+def test_horizon_continuation_fits_the_short_horizon_first():
+    """``horizons``: a CMA-ES run over the first 1.5 s, then one over the whole 3 s from its best point with the
+    smaller step; both runs in the history, and the ankle weight found."""
+    from warpgait.identify import IdentifyConfig, fit_body
+    from warpgait.optimize import CMAConfig
+    from warpgait.params import ParameterSpec
+    from warpgait.standard import standard_human
+    from warpgait.twin import make_target, truth_model
+    from warpgait.walks import canonical_walk, walk_initial_state
+
+    cfg = IdentifyConfig(dt=DT, duration=3.0, horizons=(1.5,),
+                         cma=CMAConfig(popsize=8, generations=12, seed=2, sigma0=0.1),
+                         parameters=ParameterSpec(bodies=("shank_r", "trunk"), mass_only=True))
+    assert cfg.horizon_schedule() == [(1.5, 0.1), (3.0, pytest.approx(0.03))]
+    start = standard_human(1.75, 70.0)
+    ctl = canonical_walk()
+    q0, v0 = walk_initial_state(start, ctl, options=cfg.sim_options())
+    target = make_target(start, truth_model(start, [("shank_r", 2.3, None)]), ctl, q0, v0, cfg)
+    fit = fit_body("h", start, ctl, target, cfg, progress=False)
+    stages = [h["stage"] for h in fit.history]
+    assert stages[0] == "h-1.5s" and stages[-1] == "h" and len(set(stages)) == 2
+    assert fit.evaluations == 2 * (1 + 12 * 8)
+    assert abs(fit.model.body("shank_r").mass - start.body("shank_r").mass - 2.3) <= 0.15 * 2.3
+    with pytest.raises(OptionError, match="horizons"):
+        IdentifyConfig.from_dict({"duration": 3.0, "horizons": [3.0]})
+    with pytest.raises(OptionError, match="horizons"):
+        IdentifyConfig.from_dict({"horizons": "2"})
+
+
 def test_twin_registration_maps_the_calibrated_frame_back_to_the_world(simulated):
     """A capture's calibrated frame mapped back through the exact frame maps (calibration and synthetic Kinect's
     camera, both inverted) lands exactly on the simulation's landmarks, though that frame is turned, tilted and

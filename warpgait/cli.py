@@ -33,6 +33,17 @@ def _floats(text: str, n: int, option: str) -> list:
     return vals
 
 
+def parse_seconds_list(text: str, option: str) -> list:
+    """'2,3' → [2.0, 3.0] (seconds > 0), or an OptionError naming ``option``."""
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise OptionError(f"{option}: expected comma-separated seconds, got {text!r}") from None
+    if not values or any(not v > 0 for v in values):
+        raise OptionError(f"{option}: expected comma-separated seconds > 0, got {text!r}")
+    return values
+
+
 def parse_add_mass(text: str) -> tuple:
     """``BODY=KG[@X,Y,Z]`` → (body, kg, position or None)."""
     if "=" not in text:
@@ -445,6 +456,8 @@ def cmd_optimize(args) -> int:
         cfg_dict["parameters"] = params
         if args.staged:
             cfg_dict["staged"] = True
+        if args.horizons:
+            cfg_dict["horizons"] = parse_seconds_list(args.horizons, "--horizons")
         if args.calibrate:
             cfg_dict["calibrate"] = [c.strip() for c in args.calibrate.split(",") if c.strip()]
         cfg = IdentifyConfig.from_dict(cfg_dict, str(args.config) if args.config else "options")
@@ -578,6 +591,8 @@ def build_parser() -> argparse.ArgumentParser:
     o.add_argument("--symmetric", action="store_true")
     o.add_argument("--bodies", help="comma-separated bodies to fit (default all)")
     o.add_argument("--staged", action="store_true", help="fit masses first, then inertias")
+    o.add_argument("--horizons", metavar="S[,S...]",
+                   help="fit over these shorter stretches of the walk [s] first (horizon continuation, e.g. 2)")
     o.add_argument("--calibrate", metavar="PARAMS",
                    help="comma-separated controller adjustments fitted on the healthy walk first (e.g. cd,cv,duration)")
     o.add_argument("--device", help="Warp device (cpu, cuda:0)")

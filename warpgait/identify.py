@@ -10,7 +10,11 @@ Stages (each checkpointed under the run folder's ``checkpoints/``):
    adjustments named in ``calibrate`` (e.g. ``cd``, ``cv``, ``duration``, ``swing_hip_offset``) — are fitted so the
    start model walks the healthy target with a low loss; the controller is then fixed;
 1. *body fit* on the healthy target, then on the pathological target, from the start model each time (optionally
-   staged: masses first, then inertias with the masses fixed).
+   staged: masses first, then inertias with the masses fixed). With ``horizons`` (e.g. ``[2.0]``) each stage is
+   first fitted over those shorter stretches of the walk, each from the previous best with the step size
+   ``sigma0 · horizon_sigma``, and last over the whole ``duration``: a walk is chaotic, so the loss over 4 s is
+   rugged near the truth (in twin experiments CMA-ES settled in local minima 5–11 % off), while over 2 s it is
+   smoother and already points the right way (horizon continuation).
 
 Modes: ``two-capture`` (the controller comes from the healthy capture and walks both), ``single-capture`` (the
 report's: the pathological capture is converted and fitted alone; Δ against the start model).
@@ -41,6 +45,8 @@ class IdentifyConfig:
     # second harmonic (≈ 2.4 Hz; 5–6° at hip and knee) — a bias the fit absorbs into the masses (README)
     cutoff: float = 6.0
     staged: bool = False
+    horizons: tuple = ()  # shorter loss horizons [s] fitted first, in order (horizon continuation)
+    horizon_sigma: float = 0.3  # step size of each later horizon's CMA-ES run, relative to cma.sigma0
     calibrate: tuple = ()  # controller adjustments fitted in stage 0 (two-capture mode)
     calibrate_generations: int = 30
     device: str | None = None
@@ -50,7 +56,7 @@ class IdentifyConfig:
 
     def to_dict(self) -> dict:
         return {"dt": self.dt, "record_dt": self.record_dt, "duration": self.duration, "cutoff": self.cutoff,
-                "staged": self.staged,
+                "staged": self.staged, "horizons": list(self.horizons), "horizon_sigma": self.horizon_sigma,
                 "calibrate": list(self.calibrate), "calibrate_generations": self.calibrate_generations,
                 "device": self.device, "cma": self.cma.to_dict(), "parameters": self.parameters.to_dict(),
                 "loss": self.loss.to_dict()}
@@ -75,6 +81,15 @@ class IdentifyConfig:
                 if v is not None and (not isinstance(v, (int, float)) or isinstance(v, bool) or not v > 0):
                     raise OptionError(f"{where}.duration: expected seconds > 0, got {v!r}")
                 c.duration = None if v is None else float(v)
+            elif k == "horizons":
+                if not isinstance(v, (list, tuple)) or not all(
+                        isinstance(h, (int, float)) and not isinstance(h, bool) and h > 0 for h in v):
+                    raise OptionError(f"{where}.horizons: expected a list of seconds > 0, got {v!r}")
+                c.horizons = tuple(float(h) for h in v)
+            elif k == "horizon_sigma":
+                if not isinstance(v, (int, float)) or isinstance(v, bool) or not v > 0:
+                    raise OptionError(f"{where}.horizon_sigma: expected a number > 0, got {v!r}")
+                c.horizon_sigma = float(v)
             elif k == "staged":
                 if not isinstance(v, bool):
                     raise OptionError(f"{where}.staged: expected true or false")
@@ -94,7 +109,16 @@ class IdentifyConfig:
         ratio = c.record_dt / c.dt
         if abs(ratio - round(ratio)) > 1e-6 * ratio:
             raise OptionError(f"{where}: record_dt {c.record_dt} s is not a multiple of dt {c.dt} s")
+        if c.duration is not None and any(h >= c.duration for h in c.horizons):
+            raise OptionError(f"{where}.horizons: each horizon must be shorter than duration ({c.duration} s), "
+                              f"got {list(c.horizons)}")
         return c
+
+    def horizon_schedule(self) -> list:
+        """[(seconds | None for the whole duration, sigma0)] of one stage's CMA-ES runs."""
+        runs = [(h, self.cma.sigma0 if k == 0 else self.cma.sigma0 * self.horizon_sigma)
+                for k, h in enumerate(self.horizons)]
+        return runs + [(self.duration, self.cma.sigma0 if not runs else self.cma.sigma0 * self.horizon_sigma)]
 
     def sim_options(self):
         from .engine import SimOptions
@@ -137,17 +161,22 @@ def fit_body(label: str, start_model, controller, target: Target, cfg: IdentifyC
 
     model = start_model
     history, evaluations, wall = [], 0, 0.0
+    schedule = cfg.horizon_schedule()
     for spec, suffix, parameterization in _stages(cfg.parameters, cfg.staged):
         P = parameterization(model, spec)
-        ev = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt, cfg.duration,
-                           device=cfg.device)
-        ck = Path(checkpoint_dir) / f"{label}{suffix}.pkl" if checkpoint_dir else None
-        res = minimize(lambda X: ev(X).loss, P.x0, cfg.cma, checkpoint=ck, progress=progress,
-                       label=f"{label}{suffix}")
+        x = P.x0
+        for seconds, sigma0 in schedule:
+            ev = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt, seconds,
+                               device=cfg.device)
+            part = suffix if seconds == cfg.duration else f"{suffix}-{seconds:g}s"
+            ck = Path(checkpoint_dir) / f"{label}{part}.pkl" if checkpoint_dir else None
+            res = minimize(lambda X: ev(X).loss, x, replace(cfg.cma, sigma0=sigma0), checkpoint=ck,
+                           progress=progress, label=f"{label}{part}")
+            x = res.x_best
+            history += [dict(h, stage=label + part) for h in res.history]
+            evaluations += res.evaluations
+            wall += res.wall_s
         model = P.models(res.x_best)[0]
-        history += [dict(h, stage=label + suffix) for h in res.history]
-        evaluations += res.evaluations
-        wall += res.wall_s
     best = ev(res.x_best[None], record=True)
     sd = None
     if res.covariance_sd is not None:

@@ -153,7 +153,7 @@ def print_table(result: dict) -> None:
 
 def main(argv=None) -> int:
     """``warpgait bench identify`` (its argument syntax is the CLI's, ``--add-mass`` as in ``simulate``)."""
-    from .cli import parse_add_mass
+    from .cli import parse_add_mass, parse_seconds_list
     from .identify import IdentifyConfig
     from .optimize import CMAConfig
     from .params import ParameterSpec
@@ -176,6 +176,8 @@ def main(argv=None) -> int:
     p.add_argument("--generations", type=int, default=200)
     p.add_argument("--duration", type=float, default=4.0, help="seconds of walk in the loss (default 4)")
     p.add_argument("--dt", type=float, default=1 / 1200, help="simulation step [s] (default 1/1200)")
+    p.add_argument("--horizons", metavar="S[,S...]",
+                   help="fit over these shorter stretches of the walk [s] first (horizon continuation, e.g. 2)")
     p.add_argument("--cutoff", type=float, default=6.0,
                    help="with --noise: low-pass of the captured joint rotations [Hz] (default 6; 0 = none)")
     p.add_argument("--reference", choices=("start", "healthy"), default=None,
@@ -187,11 +189,13 @@ def main(argv=None) -> int:
     p.add_argument("--out", help="run folder (default: a new folder under usd_out/)")
     args = p.parse_args(argv)
     adds = [parse_add_mass(a) for a in args.add_mass]
-    cfg = IdentifyConfig(dt=args.dt, duration=args.duration, device=args.device, cutoff=args.cutoff,
+    horizons = tuple(parse_seconds_list(args.horizons, "--horizons")) if args.horizons else ()
+    cfg = IdentifyConfig(dt=args.dt, duration=args.duration, device=args.device, cutoff=args.cutoff, horizons=horizons,
                          cma=CMAConfig(popsize=args.popsize, generations=args.generations, sigma0=args.sigma0),
                          parameters=ParameterSpec(bodies=tuple(args.bodies.split(",")) if args.bodies else None,
                                                   mass_only=args.mass_only))
-    IdentifyConfig.from_dict({"dt": cfg.dt, "record_dt": cfg.record_dt})  # validates the step ratio
+    IdentifyConfig.from_dict({"dt": cfg.dt, "record_dt": cfg.record_dt, "duration": cfg.duration,
+                              "horizons": list(horizons)})  # validates the step ratio and the horizons
     if args.seeds < 1:
         raise OptionError("--seeds: must be >= 1")
     reference = args.reference or ("healthy" if args.noise > 0 else "start")
