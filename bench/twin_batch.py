@@ -28,10 +28,8 @@ CASES = {"shank": [("shank_r", 2.3, None)], "trunk": [("trunk", 9.5, None)], "fo
 
 
 def build(args):
-    import cma
-
     from warpgait.identify import IdentifyConfig
-    from warpgait.optimize import _Randn
+    from warpgait.optimize import CMAConfig, cma_strategy
     from warpgait.params import BodyParameters, ParameterSpec
     from warpgait.standard import standard_human
     from warpgait.twin import make_target, truth_model
@@ -47,10 +45,8 @@ def build(args):
         truth = truth_model(start, CASES[case])
         target = make_target(start, truth, ctl, q0, v0, cfg).resampled(cfg.record_dt, cfg.duration)
         for s in range(args.seeds):
-            es = cma.CMAEvolutionStrategy(P.x0.tolist(), args.sigma0, {
-                "bounds": [0.0, 1.0], "popsize": args.popsize, "randn": _Randn(np.random.default_rng(1 + s)),
-                "seed": np.nan, "verbose": -9, "tolfun": 1e-6, "tolx": 1e-5, "maxiter": args.generations,
-                "verb_disp": 0, "verb_log": 0})
+            es = cma_strategy(P.x0, args.sigma0, args.popsize, np.random.default_rng(1 + s),
+                              CMAConfig(generations=args.generations))
             problems.append({"case": case, "seed": s, "es": es, "x_best": P.x0.copy(), "f_best": np.inf,
                              "generation": 0, "evaluations": 0, "history": [], "target": target,
                              "truth_added": {n: truth.body(n).mass - start.body(n).mass for n in start.body_names}})
@@ -80,6 +76,10 @@ def main():
 
     ck = Path(args.checkpoint) if args.checkpoint else None
     st = pickle.loads(ck.read_bytes()) if ck and ck.exists() else build(args)
+    keys = ("cases", "seeds", "popsize", "sigma0", "duration", "dt")
+    if any(st["args"][k] != getattr(args, k) for k in keys):
+        made = ", ".join(f"{k}={st['args'][k]}" for k in keys)
+        raise SystemExit(f"{ck}: the checkpoint was made with other settings ({made}); use another --checkpoint")
     probs = st["problems"]
     start = standard_human(1.75, 70.0)
     P = BodyParameters(start, ParameterSpec(mass_only=True))
@@ -108,6 +108,8 @@ def main():
         X = []
         for pr in probs:
             done = pr["generation"] >= args.generations or pr["es"].stop()
+            if done:
+                pr["generation"] = args.generations  # finished (pycma stopped it): no more asks
             pr["asked"] = None if done else np.asarray(pr["es"].ask())
             X.append(np.repeat(pr["x_best"][None], lam, 0) if done else pr["asked"])
         f = run(np.concatenate(X))

@@ -228,7 +228,7 @@ def bench_generation(worlds=(20,), device="cpu", duration=4.0, dt=1.0 / 1200.0, 
         f = ev(X).loss
         es.tell(list(X), f.tolist())
         gen = time.perf_counter() - t
-        eng_lam = ev._engine(lam)[0]
+        eng_lam = ev.engine(lam)[0]
         block = {"block_dim": eng_lam.world_block_dim()}
         if eng_lam.device.is_cuda and block["block_dim"] != 256:  # the same batch with Warp's default block size
             eng_lam.block_dim = 256

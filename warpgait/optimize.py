@@ -74,6 +74,17 @@ class _Randn:
         return self.rng.standard_normal(shape)
 
 
+def cma_strategy(x0, sigma0: float, popsize: int, rng: np.random.Generator, cfg: CMAConfig):
+    """A pycma strategy over [0, 1]^n drawing its samples from ``rng`` (``cfg``: tolerances and ``generations``
+    as pycma's ``maxiter``), silent and writing no files."""
+    import cma
+
+    opts = {"bounds": [0.0, 1.0], "popsize": int(popsize), "randn": _Randn(rng), "seed": np.nan, "verbose": -9,
+            "tolfun": cfg.tolfun, "tolx": cfg.tolx, "maxiter": cfg.generations, "verb_disp": 0, "verb_log": 0,
+            "verb_filenameprefix": "", "CMA_diagonal": False}
+    return cma.CMAEvolutionStrategy(np.asarray(x0, float).tolist(), sigma0, opts)
+
+
 @dataclass
 class CMAResult:
     x_best: np.ndarray
@@ -112,8 +123,6 @@ class _State:
         self.x0 = np.array(x0, float)
 
     def new_run(self):
-        import cma
-
         cfg = self.cfg
         lam, sigma = self.lam0, cfg.sigma0
         if self.run > 0:
@@ -125,10 +134,7 @@ class _State:
                 lam_l = self.lam0 * 2 ** max(self.large_runs, 1)
                 lam = max(2, int(self.lam0 * (0.5 * lam_l / self.lam0) ** (u * u)))
                 sigma, self.regime = cfg.sigma0 * 10 ** (-2 * u), "small"
-        opts = {"bounds": [0.0, 1.0], "popsize": lam, "randn": _Randn(self.rng), "seed": np.nan, "verbose": -9,
-                "tolfun": cfg.tolfun, "tolx": cfg.tolx, "maxiter": cfg.generations, "verb_disp": 0, "verb_log": 0,
-                "verb_filenameprefix": "", "CMA_diagonal": False}
-        self.es = cma.CMAEvolutionStrategy(self.x0.tolist(), sigma, opts)
+        self.es = cma_strategy(self.x0, sigma, lam, self.rng, cfg)
         self.generation = 0
 
 

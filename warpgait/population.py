@@ -96,7 +96,8 @@ class BodyEvaluator:
         self.evaluations = 0
         self.simulated_seconds = 0.0
 
-    def _engine(self, n: int):
+    def engine(self, n: int):
+        """(Engine, DeviceLoss) for batches of ``n`` candidates (built once per size)."""
         if n not in self._engines:
             from .engine import Engine
 
@@ -106,7 +107,7 @@ class BodyEvaluator:
 
     def __call__(self, X, record: bool = False) -> Evaluation:
         X = np.atleast_2d(np.asarray(X, float))
-        eng, dl = self._engine(len(X))
+        eng, dl = self.engine(len(X))
         eng.set_inertial(*self.params.engine_inertials(X))
         eng.reset(self.target.qpos0, self.target.qvel0)
         eng.set_controller_state(stance=self.target.start_stance, phase=0.0)
