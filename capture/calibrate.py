@@ -14,8 +14,10 @@
    (the Head joint sits mid-head), divided by 1 − :data:`ANKLE_HEIGHT_FRACTION` (the ankle's height above the
    sole, as in the standard model).
 4. **Origin** between the feet (FootLeft/FootRight midpoint) in the first frame, on the floor; the floor lies
-   ``foot_joint_height`` (default 0.03 m, the Kinect foot joints' height above the sole) below the robust
-   lowest foot-joint level (5th percentile of the lower foot per frame), i.e. the report's "minus ε in Y".
+   ``foot_joint_height`` (default 0.03 m, the Kinect foot joints' height above the sole) below the stance foot's
+   level: the median over frames of the lower Foot joint, each foot's height low-passed at 2 Hz (the lower foot
+   is the one on the floor most of the time; a low percentile of the raw heights, as before, read the floor
+   4 cm too low with 3 cm of foot noise), i.e. the report's "minus ε in Y".
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .noise import landmark_noise, segment_length
 from .recording import Capture, CaptureError
 
 #: ankle joint height above the sole as a fraction of stature (Drillis & Contini; the standard model's value)
@@ -59,14 +62,30 @@ def _axis_label(v: np.ndarray) -> str:
     return ("+" if v[k] > 0 else "-") + AXIS_NAMES[k]
 
 
+def _steady(capture: Capture, x: np.ndarray) -> np.ndarray:
+    """``x`` (F,) low-passed at 2 Hz where the capture is uniformly sampled and complete (else as it is): the
+    floor is read from foot heights, and per-frame noise would move a low percentile of them down."""
+    from .motion import lowpass
+
+    dt = np.diff(capture.time)
+    if len(x) < 16 or not np.all(np.isfinite(x)) or not np.all(dt > 0) or np.ptp(dt) > 0.01 * np.median(dt):
+        return x
+    return lowpass(x, 1.0 / float(np.median(dt)), 2.0)
+
+
 def measured_stature(capture: Capture) -> float:
-    """Stature [capture units] from posture-independent segment lengths (see the module docstring)."""
+    """Stature [capture units] from posture-independent segment lengths (see the module docstring), each a
+    noise-corrected median distance (:func:`warpgait.capture.noise.segment_length`)."""
+    try:
+        noise = landmark_noise(capture)
+    except CaptureError:
+        noise = np.full(len(capture.joint_names), np.nan)
+
     def seg(a, b):
-        d = np.linalg.norm(capture.joint(a) - capture.joint(b), axis=1)
-        d = d[np.isfinite(d)]
+        length, d = segment_length(capture, a, b, noise)
         if len(d) == 0:
             raise CaptureError(f"{capture.source}: {a}→{b} is never seen; cannot measure the stature")
-        return float(np.median(d))
+        return length
 
     legs = np.mean([seg(f"Knee{s}", f"Ankle{s}") + seg(f"Hip{s}", f"Knee{s}") for s in ("Left", "Right")])
     return (legs + seg("SpineBase", "SpineShoulder") + 2 * seg("SpineShoulder", "Head")) / (1 - ANKLE_HEIGHT_FRACTION)
@@ -103,10 +122,10 @@ def calibrate(capture: Capture, height: float, foot_joint_height: float = 0.03) 
     R = np.stack([left, up, fwd])
     tilt = float(np.degrees(np.arccos(np.clip(np.dot(up0, up), -1, 1))))
     # floor and scale
-    foot_h = np.minimum(capture.joint("FootLeft") @ up, capture.joint("FootRight") @ up)
+    foot_h = np.minimum(_steady(capture, capture.joint("FootLeft") @ up), _steady(capture, capture.joint("FootRight") @ up))
     measured = measured_stature(capture)
     scale = height / measured
-    floor = float(np.nanpercentile(foot_h, 5)) - foot_joint_height / scale
+    floor = float(np.nanmedian(foot_h)) - foot_joint_height / scale
     mid0 = feet[np.nonzero(np.all(np.isfinite(feet), axis=1))[0][0]]
     origin = mid0 - (np.dot(mid0, up) - floor) * up
     # heading: the walking direction's angle about up from the source axis closest to it
@@ -120,7 +139,7 @@ def calibrate(capture: Capture, height: float, foot_joint_height: float = 0.03) 
                       forward_axis=fwd_label, tilt_deg=tilt, heading_deg=heading, measured_height=float(measured),
                       height=float(height))
     out = Capture(capture.time.copy(), cal.apply(P), capture.tracking.copy(), "character", capture.joint_names,
-                  capture.source, dict(capture.report, calibration=cal.to_dict()))
+                  capture.source, dict(capture.report, calibration=cal.to_dict()), capture.source_time)
     # sanity: the left hip must end up on the character's left (+X); otherwise the recording is mirrored
     lx = np.nanmedian(out.joint("HipLeft")[:, 0] - out.joint("HipRight")[:, 0])
     if not lx > 0:

@@ -91,4 +91,4 @@ def clean(capture: Capture, dt: float = 1.0 / 24.0, max_gap: float = 0.25, min_d
     report["resampled_dt"] = dt
     report["frames"] = n
     return Capture(new_t - new_t[0], new_pos, capture.tracking[a:b][nearest], capture.frame, capture.joint_names,
-                   capture.source, report)
+                   capture.source, report, source_time=tt - new_t[0])

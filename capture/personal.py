@@ -1,6 +1,6 @@
-"""Personal model from a calibrated capture: measured segment lengths (median over frames, left/right
-symmetrized) + de Leva mass fractions × the person's mass, COM fractions and radii of gyration × the measured
-lengths, the standard model's joints, collision shapes and contact points (``warpgait.standard``).
+"""Personal model from a calibrated capture: measured segment lengths (median over frames corrected for the
+landmarks' noise, left/right symmetrized) + de Leva mass fractions × the person's mass, COM fractions and radii
+of gyration × the measured lengths, the standard model's joints, collision shapes and contact points (``warpgait.standard``).
 
 Kinect landmark ↔ model joint (also the placement :mod:`warpgait.capture.synthetic` uses):
 Hip → hip joint centre, Knee → knee, Ankle → ankle, Shoulder → shoulder, Elbow → elbow, Wrist → wrist,
@@ -13,6 +13,7 @@ import numpy as np
 
 from ..model import Model
 from ..standard import standard_human
+from .noise import landmark_noise, segment_length
 from .recording import Capture, CaptureError
 
 #: segment → (proximal, distal) Kinect joints, one pair per side ('{s}' = Left/Right)
@@ -31,27 +32,31 @@ SPANS = {
 
 
 def measure_segments(capture: Capture) -> dict:
-    """Per segment: median length over frames [m] (sides averaged), per-side medians and the frame-to-frame SD."""
+    """Per segment: median length over frames [m] (sides averaged), per-side medians and the frame-to-frame SD.
+    The medians are corrected for the landmarks' noise, which makes a distance read long
+    (:func:`warpgait.capture.noise.segment_length`)."""
     if capture.frame != "character":
         raise CaptureError(f"{capture.source}: measure segments on a calibrated capture (frame 'character')")
+    try:
+        noise = landmark_noise(capture)
+    except CaptureError:
+        noise = np.full(len(capture.joint_names), np.nan)  # too short or not uniform: uncorrected medians
     out = {}
 
-    def dist(a, b):
-        d = np.linalg.norm(capture.joint(a) - capture.joint(b), axis=1)
-        return d[np.isfinite(d)]
+    def length(a, b, seg):
+        med, d = segment_length(capture, a, b, noise)
+        if len(d) == 0:
+            raise CaptureError(f"{capture.source}: {seg} ({a}→{b}) is never seen")
+        return med, d
 
     for seg, (a, b) in SEGMENTS.items():
-        sides = {s: dist(a.format(s=s), b.format(s=s)) for s in ("Left", "Right")}
-        if any(len(v) == 0 for v in sides.values()):
-            raise CaptureError(f"{capture.source}: segment {seg} is never seen")
-        med = {s: float(np.median(v)) for s, v in sides.items()}
+        sides = {s: length(a.format(s=s), b.format(s=s), seg) for s in ("Left", "Right")}
+        med = {s: v[0] for s, v in sides.items()}
         out[seg] = {"length": 0.5 * (med["Left"] + med["Right"]), "left": med["Left"], "right": med["Right"],
-                    "sd": float(np.std(np.concatenate(list(sides.values()))))}
+                    "sd": float(np.std(np.concatenate([v[1] for v in sides.values()])))}
     for seg, (a, b) in SPANS.items():
-        d = dist(a, b)
-        if len(d) == 0:
-            raise CaptureError(f"{capture.source}: {seg} is never seen")
-        out[seg] = {"length": float(np.median(d)), "sd": float(np.std(d))}
+        med, d = length(a, b, seg)
+        out[seg] = {"length": med, "sd": float(np.std(d))}
     return out
 
 

@@ -26,6 +26,9 @@ class Capture:
         joint_names: J names (Kinect v2 order by default).
         source: file it was read from.
         report: what reading and cleaning did (dropped rows with their line numbers and reasons, gaps, ...).
+        source_time: (S,) [s] on the same clock as ``time``: the frames the positions were linearly interpolated
+            from when :func:`~warpgait.capture.clean.clean` resampled them (None: not resampled). The noise
+            model (:mod:`warpgait.capture.noise`) needs it.
     """
 
     time: np.ndarray
@@ -35,6 +38,7 @@ class Capture:
     joint_names: tuple = JOINTS
     source: str = ""
     report: dict = field(default_factory=dict)
+    source_time: np.ndarray | None = None
 
     @property
     def num_frames(self) -> int:
@@ -46,4 +50,4 @@ class Capture:
 
     def subset(self, index) -> "Capture":
         return Capture(self.time[index], self.positions[index], self.tracking[index], self.frame, self.joint_names,
-                       self.source, dict(self.report))
+                       self.source, dict(self.report), self.source_time)
