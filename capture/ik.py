@@ -3,9 +3,9 @@ over all 25 landmarks at once, Levenberg-Marquardt in the joints' tangent space)
 
 Segment-by-segment rotations (:mod:`warpgait.capture.motion`) use two or three landmarks per body, so a short
 segment's noise becomes a large angle error; fitting the whole skeleton at once spreads each landmark's noise
-over every joint it constrains. A small prior toward the initial pose (``prior``, per DOF) keeps directions the
-landmarks cannot see — a foot's inversion, a straight limb's twist — where the segment-wise estimate put them.
-Tracked landmarks weigh 1, inferred 0.5, lost 0.
+over every joint it constrains. Residuals weigh by the landmarks' noise (1/σ², inferred ones at 2σ, lost ones
+not at all), and a prior toward the initial pose (``prior_sd`` per DOF) keeps directions the landmarks barely
+see — a foot's inversion, a straight limb's twist — near where the segment-wise estimate put them.
 """
 
 from __future__ import annotations
@@ -66,20 +66,49 @@ class LandmarkModel:
         return pos[self.body] + np.einsum("jab,jb->ja", rot[self.body], self.point)
 
 
+def _limited_coordinates(model: Model) -> tuple:
+    """(qpos indices, qvel indices, lower, upper) of the hinge and universal coordinates with finite limits."""
+    qi, vi, lo, hi = [], [], [], []
+    qs, vs = model.q_starts(), model.v_starts()
+    for i, b in enumerate(model.bodies):
+        j = b.joint
+        if j.type in ("hinge", "universal"):
+            for k in range(j.nv):
+                if np.isfinite(j.lower[k]) or np.isfinite(j.upper[k]):
+                    qi.append(qs[i] + k)
+                    vi.append(vs[i] + k)
+                    lo.append(j.lower[k])
+                    hi.append(j.upper[k])
+    return np.array(qi, int), np.array(vi, int), np.array(lo, float), np.array(hi, float)
+
+
 def fit_frames(model: Model, positions: np.ndarray, tracking: np.ndarray, q_init: np.ndarray,
-               iterations: int = 6, prior: float = 0.02, damping: float = 1e-4) -> np.ndarray:
-    """qpos (F, nq) fitting landmark ``positions`` (F, 25, 3) [m], starting from (and weakly held at) ``q_init``."""
+               sigma: np.ndarray | float = 0.01, prior_sd: np.ndarray | float = 0.5, iterations: int = 6,
+               damping: float = 1e-4) -> np.ndarray:
+    """qpos (F, nq) fitting landmark ``positions`` (F, 25, 3) [m], starting from (and held by a prior at)
+    ``q_init``.
+
+    Maximum a posteriori per frame: landmark residuals weigh 1/σ² with ``sigma`` (25,) or scalar the landmarks'
+    noise SD [m] (:func:`warpgait.capture.noise.landmark_noise`; × 2 where inferred, lost ones not at all), and
+    each tangent coordinate's offset from ``q_init`` weighs 1/``prior_sd``² [rad or m] (scalar or (nv,)). Hinge
+    and universal coordinates stay within the joints' limits (each step is projected onto them).
+    """
     lm = LandmarkModel(model)
     nv = model.nv
     F = len(positions)
     out = np.empty_like(q_init)
     eps = 1e-6
+    sigma = np.broadcast_to(np.asarray(sigma, float), (len(JOINTS),))
+    prior_precision = np.broadcast_to(1.0 / np.asarray(prior_sd, float) ** 2, (nv,))
+    scale = float(np.median(sigma)) ** 2  # solve in units of the median landmark's noise (conditioning)
+    qi, vi, lo, hi = _limited_coordinates(model)
     for f in range(F):
-        w = np.where(tracking[f] == TRACKED, 1.0, np.where(tracking[f] == INFERRED, 0.5, 0.0))
+        w = scale / sigma ** 2 * np.where(tracking[f] == TRACKED, 1.0, np.where(tracking[f] == INFERRED, 0.25, 0.0))
         ok = np.isfinite(positions[f]).all(1) & (w > 0)
         target = positions[f][ok]
         sw = np.sqrt(w[ok])[:, None]
         q = q_init[f].copy()
+        q[qi] = np.clip(q[qi], lo, hi)
         acc = np.zeros(nv)  # tangent offset from the initial pose (for the prior)
         for _ in range(iterations):
             base = lm(q)[ok]
@@ -89,11 +118,13 @@ def fit_frames(model: Model, positions: np.ndarray, tracking: np.ndarray, q_init
                 d = np.zeros(nv)
                 d[k] = eps
                 J[:, k] = ((lm(retract(model, q, d))[ok] - base) * sw).ravel() / eps
-            H = J.T @ J + (prior ** 2 + damping) * np.eye(nv)
-            g = J.T @ r + prior ** 2 * acc
+            H = J.T @ J + np.diag(scale * prior_precision + damping)
+            g = J.T @ r + scale * prior_precision * acc
             step = -np.linalg.solve(H, g)
             q = retract(model, q, step)
+            q[qi] = np.clip(q[qi], lo, hi)  # joint limits: project (a lost knee landmark must not bend it backward)
             acc += step
+            acc[vi] = q[qi] - q_init[f][qi]
             if np.abs(step).max() < 1e-7:
                 break
         out[f] = q

@@ -20,8 +20,11 @@ foot           Ankle → Foot                    the shank's left axis
 
 Joint rotations are child relative to parent (the standard model's joint frames are world-aligned in the
 T-pose); they become MuJoCo-layout coordinates: ball quaternions, hinge angles (the rotation's component about
-the hinge axis) and universal angle pairs. A zero-phase Butterworth low-pass (default 2 Hz, order 2, as in the
-report) runs on every quaternion (hemisphere-continuous, renormalized) and on the root position.
+the hinge axis) and universal angle pairs. :func:`capture_qpos` refines them by whole-skeleton IK weighted by
+each landmark's measured noise (:mod:`warpgait.capture.ik`, :mod:`warpgait.capture.noise`), smooths every
+rotation coordinate by how much of it is movement rather than noise (:mod:`warpgait.capture.denoise`), and
+finally runs the report's zero-phase Butterworth low-pass (default 2 Hz, order 2) on every quaternion
+(hemisphere-continuous, renormalized) and on the root position.
 """
 
 from __future__ import annotations
@@ -171,19 +174,62 @@ def lowpass_quaternions(q: np.ndarray, fs: float, cutoff: float = 2.0) -> np.nda
     return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
-def capture_qpos(capture: Capture, model: Model, cutoff: float | None = 2.0, ik: bool = True) -> np.ndarray:
+#: body → its joint coordinates the Kinect landmarks barely see, with the prior SD [rad] that holds them at
+#: zero: the ankle's inversion (second axis) moves the Foot landmark, 5 cm below the ankle, sideways by 5 cm per
+#: radian, which noise of a few cm (and a leg's twist) hides; walking inverts a foot by a few degrees.
+HELD_COORDINATES = {"foot_l": {1: 0.2}, "foot_r": {1: 0.2}}
+#: prior SD [rad, m] of every other coordinate about the segment-wise estimate (weak: a landmark's noise over 1 m)
+PRIOR_SD = 0.5
+#: fewest and most a landmark's noise SD is taken to be [m] (noise-free input, or a landmark that barely moves)
+NOISE_RANGE_M = (0.001, 0.1)
+
+
+def ik_prior(model: Model) -> np.ndarray:
+    """(nv,) prior SD of every tangent coordinate for :func:`warpgait.capture.ik.fit_frames`."""
+    sd = np.full(model.nv, PRIOR_SD)
+    vs = model.v_starts()
+    for name, held in HELD_COORDINATES.items():
+        if name in model.body_names:
+            for k, v in held.items():
+                sd[vs[model.index(name)] + k] = v
+    return sd
+
+
+def capture_noise(capture: Capture) -> np.ndarray:
+    """(25,) landmark noise SD [m] used to weigh the IK (:func:`warpgait.capture.noise.landmark_noise`, clipped
+    to :data:`NOISE_RANGE_M`; landmarks it cannot measure take the median)."""
+    from .noise import landmark_noise
+
+    try:
+        sigma = landmark_noise(capture)
+    except CaptureError:
+        return np.full(len(capture.joint_names), 0.01)
+    med = np.nanmedian(sigma) if np.isfinite(sigma).any() else 0.01
+    return np.clip(np.where(np.isfinite(sigma), sigma, med), *NOISE_RANGE_M)
+
+
+def capture_qpos(capture: Capture, model: Model, cutoff: float | None = 2.0, ik: bool = True,
+                 denoise: bool = True) -> np.ndarray:
     """MuJoCo-layout qpos (F, nq) of ``model`` following a calibrated capture: segment-wise rotations, refined by
-    whole-skeleton inverse kinematics (``ik``, :mod:`warpgait.capture.ik`), then low-pass filtered at ``cutoff``
-    Hz (``None``: unfiltered)."""
+    whole-skeleton inverse kinematics weighted by the landmarks' measured noise (``ik``,
+    :mod:`warpgait.capture.ik`), each rotation coordinate smoothed by the noise-adaptive Wiener filter
+    (``denoise``, :mod:`warpgait.capture.denoise`), then low-pass filtered at ``cutoff`` Hz (``None``: not)."""
+    from .noise import noise_shape, sample_rate
+
     model = model.in_dfs_order()
     q = _segmentwise_qpos(capture, model)
     if ik:
         from .ik import fit_frames
 
-        q = fit_frames(model, capture.positions, capture.tracking, q)
+        q = fit_frames(model, capture.positions, capture.tracking, q, sigma=capture_noise(capture),
+                       prior_sd=ik_prior(model))
+    fs = sample_rate(capture) if (denoise or cutoff) else None
+    if denoise:
+        from .denoise import denoise_qpos
+
+        q = denoise_qpos(model, q, fs, noise_shape(capture))
     if not cutoff:
         return q
-    fs = 1.0 / float(np.median(np.diff(capture.time)))
     out = q.copy()
     qs = model.q_starts()
     for i, b in enumerate(model.bodies):
@@ -199,7 +245,7 @@ def capture_qpos(capture: Capture, model: Model, cutoff: float | None = 2.0, ik:
 
 
 def _segmentwise_qpos(capture: Capture, model: Model) -> np.ndarray:
-    """Unfiltered qpos from the segment rotations."""
+    """Unfiltered qpos from the segment rotations; :data:`HELD_COORDINATES` at zero."""
     R = segment_rotations(capture, model)
     names = model.body_names
     parents = model.parent_indices
@@ -228,4 +274,6 @@ def _segmentwise_qpos(capture: Capture, model: Model) -> np.ndarray:
             rest = np.swapaxes(_axis_angle_mats(a0, q0), -1, -2) @ rel
             qpos[:, qs[i]] = np.unwrap(q0)
             qpos[:, qs[i] + 1] = np.unwrap(_angle_about(rest, a1))
+        for k in HELD_COORDINATES.get(b.name, {}):
+            qpos[:, qs[i] + k] = 0.0
     return qpos

@@ -45,16 +45,16 @@ def test_stance_detection_matches_the_simulation(simulated, noise):
 
 
 def test_joint_rotations_noise_free(simulated):
-    """Capture → joint rotations (segment-wise estimate refined by whole-skeleton IK) within 1° RMS for every
-    joint the Kinect landmarks determine; a foot's inversion (about its long axis) is not seen by the two foot
-    landmarks and is excluded."""
+    """Capture → joint rotations (segment-wise estimate refined by whole-skeleton IK, unfiltered) within 1° RMS
+    for every joint the Kinect landmarks determine; a foot's inversion (about its long axis) is not seen by the
+    two foot landmarks and is excluded. The whole pipeline (noise-adaptive filter and 2 Hz low-pass) too."""
     from warpgait.capture.motion import capture_qpos
 
     model, rec = simulated
     cap = synthetic_kinect(model, rec.time[0], rec.body_pos[0], rec.body_quat[0], noise=0.0, seed=3)
     calibrated, _ = calibrate(clean(cap), height=1.75)
     personal, _ = personal_model(calibrated, 1.75, 70.0)
-    q = capture_qpos(calibrated, personal, cutoff=None)
+    q = capture_qpos(calibrated, personal, cutoff=None, denoise=False)
     idx = np.clip(np.round(calibrated.time * 120).astype(int), 0, rec.num_frames - 1)
     truth = rec.qpos[0, idx]
     qs = model.q_starts()
@@ -69,47 +69,60 @@ def test_joint_rotations_noise_free(simulated):
         assert np.sqrt(np.mean(err ** 2)) < 1.0, name
     # the root follows the pelvis height (the horizontal frame differs by the trajectory-line heading)
     np.testing.assert_allclose(q[:, 1], truth[:, 1], atol=0.02)
+    filtered = _joint_angle_errors(model, rec, 0.0, 3)
+    worst = max(filtered.items(), key=lambda kv: np.mean(kv[1] ** 2))
+    assert np.degrees(np.sqrt(np.mean(worst[1] ** 2))) < 1.0, worst[0]
 
 
-# RMS bounds [deg] with 1.5 cm noise per axis (3 cm at ankles and feet), per joint component, measured against the
-# truth at the pipeline's bandwidth (the same 2 Hz filter). Ball joints: rotation-vector components of the error in
-# the joint frame (X left, Y up, Z forward; the arms' long axis is X, the legs' and trunk's Y). The levels are
-# noise-limited: σ·√2/L per frame for a segment of length L, × ≈ 0.37 after a 2 Hz filter at 30 Hz.
-NOISY_BOUNDS = {
-    "trunk": (4.0, 4.5, 2.5), "head": (4.0, 1.5, 3.5), "upper_arm_l": (7.0, 2.5, 2.0), "upper_arm_r": (9.0, 3.0, 2.0),
-    "forearm_l": (4.5,), "forearm_r": (5.0,), "hand_l": (6.0, 5.0), "hand_r": (6.5, 5.5),
-    "thigh_l": (3.5, 5.0, 3.0), "thigh_r": (3.5, 5.0, 3.0), "shank_l": (3.0,), "shank_r": (3.5,),
-    "foot_l": (6.5,), "foot_r": (7.0,),
-}
-
-
-def test_joint_rotations_with_noise(simulated):
-    """1.5 cm noise: each joint component within its measured noise-limited bound (see NOISY_BOUNDS)."""
+def _joint_angle_errors(model, rec, noise, seed, denoise=True):
+    """Per joint component: (F,) errors [rad] of the capture pipeline's joint angles against the simulation's,
+    both through the pipeline's 2 Hz low-pass. Ball joints: rotation-vector components of the error in the joint
+    frame (X left, Y up, Z forward; the arms' long axis is X, the legs' and trunk's Y)."""
     from scipy.spatial.transform import Rotation
 
     from warpgait.capture.motion import capture_qpos, lowpass, lowpass_quaternions
 
-    model, rec = simulated
-    cap = synthetic_kinect(model, rec.time[0], rec.body_pos[0], rec.body_quat[0], noise=0.015, seed=3)
+    cap = synthetic_kinect(model, rec.time[0], rec.body_pos[0], rec.body_quat[0], noise=noise, seed=seed)
     calibrated, _ = calibrate(clean(cap), height=1.75)
     personal, _ = personal_model(calibrated, 1.75, 70.0)
-    q = capture_qpos(calibrated, personal, cutoff=2.0)
+    q = capture_qpos(calibrated, personal, cutoff=2.0, denoise=denoise)
     fs = 1.0 / float(np.median(np.diff(calibrated.time)))
-    truth = rec.qpos[0, np.clip(np.round(calibrated.time * 120).astype(int), 0, rec.num_frames - 1)]
+    t = calibrated.time + calibrated.report["kept"][0]
+    truth = rec.qpos[0, np.clip(np.round(t * 120).astype(int), 0, rec.num_frames - 1)]
     qs = model.q_starts()
-    for name, bound in NOISY_BOUNDS.items():
-        i = model.index(name)
-        j = model.bodies[i].joint
+    out = {}
+    for i, b in enumerate(model.bodies):
+        j = b.joint
+        if j.type == "free":
+            continue
         if j.type == "ball":
-            t = lowpass_quaternions(truth[:, qs[i]:qs[i] + 4], fs, 2.0)
-            err = (Rotation.from_quat(t[:, [1, 2, 3, 0]]).inv()
+            tq = lowpass_quaternions(truth[:, qs[i]:qs[i] + 4], fs, 2.0)
+            err = (Rotation.from_quat(tq[:, [1, 2, 3, 0]]).inv()
                    * Rotation.from_quat(q[:, qs[i]:qs[i] + 4][:, [1, 2, 3, 0]])).as_rotvec()
         else:
-            n = len(bound)
+            # a foot's inversion (the ankle's second axis) is not seen by the two foot landmarks: held at zero
+            n = 1 if b.name.startswith("foot") else j.nv
             err = q[:, qs[i]:qs[i] + n] - lowpass(truth[:, qs[i]:qs[i] + n], fs, 2.0)
-        rms = np.degrees(np.sqrt(np.mean(err ** 2, axis=0)))
-        print(name, rms.round(2))
-        assert np.all(rms <= bound), (name, rms)
+        for k in range(err.shape[1]):
+            out[(b.name, k)] = err[:, k]
+    return out
+
+
+def test_joint_rotations_with_noise(simulated):
+    """1.5 cm noise (3 cm at ankles and feet), two captures: every joint-angle component the landmarks determine
+    within 3° RMS over both (issue 4). The noise-limited per-frame estimate scatters far more (σ·√2/L per frame
+    for a segment of length L: ±15° for a slightly bent arm's twist); the noise-adaptive filter
+    (warpgait.capture.denoise) is what brings it there, so it is also checked to matter."""
+    errors = [_joint_angle_errors(*simulated, 0.015, seed) for seed in (3, 4)]
+    rms = {key: float(np.degrees(np.sqrt(np.mean(np.concatenate([e[key] for e in errors]) ** 2)))) for key in errors[0]}
+    for key, v in sorted(rms.items(), key=lambda kv: -kv[1])[:8]:
+        print(key, round(v, 2))
+    assert len(rms) == 28  # 6 ball joints × 3, 2 hinges, 2 wrists × 2, 2 ankles (pitch)
+    assert max(rms.values()) <= 3.0, max(rms.items(), key=lambda kv: kv[1])
+    overall = np.degrees(np.sqrt(np.mean(np.concatenate([np.concatenate(list(e.values())) for e in errors]) ** 2)))
+    assert overall <= 2.0, overall
+    plain = _joint_angle_errors(*simulated, 0.015, 3, denoise=False)
+    assert max(np.degrees(np.sqrt(np.mean(v ** 2))) for v in plain.values()) > 5.0  # without it: 7° (arm twist)
 
 
 def test_converted_controller_walks_the_round_trip_capture(tmp_path, simulated):

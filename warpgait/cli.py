@@ -291,7 +291,7 @@ def cmd_simulate(args) -> int:
 def cmd_capture(args) -> int:
     from .capture.calibrate import calibrate
     from .capture.clean import clean
-    from .capture.motion import capture_qpos
+    from .capture.motion import capture_noise, capture_qpos
     from .capture.personal import personal_model
     from .capture.readers import read_capture
     from .capture.recording import CaptureError
@@ -315,7 +315,7 @@ def cmd_capture(args) -> int:
         calibrated, cal = calibrate(cleaned, args.height)
         model, segments = personal_model(calibrated, args.height, args.mass, args.sex, name="personal")
         stance = load_stance_override(args.stance, calibrated.time) if args.stance else detect_stance(calibrated)
-        qpos_capture = capture_qpos(calibrated, model, cutoff=args.cutoff)
+        qpos_capture = capture_qpos(calibrated, model, cutoff=args.cutoff, denoise=not args.no_denoise)
         controller, q0, v0, conv = convert(calibrated, model, stance, iterations=args.iterations)
     except CaptureError as e:
         raise WarpgaitError(str(e)) from None
@@ -359,6 +359,7 @@ def cmd_capture(args) -> int:
         "dropped": raw.report.get("dropped"), "cleaning": {k: cleaned.report.get(k) for k in
                                                           ("filled_joint_samples", "pieces", "kept", "frames")},
         "frame_detected": {"input_frame": raw.frame, **cal.to_dict()},
+        "landmark_noise_m": {j: float(v) for j, v in zip(calibrated.joint_names, capture_noise(calibrated))},
         "steps_found": conv["steps"], "step_durations_s": conv["step_durations_s"],
         "model": {"total_mass_kg": model.total_mass, "masses_kg": {b.name: b.mass for b in model.bodies},
                   "segment_lengths_m": segments},
@@ -540,6 +541,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--sex", choices=("male", "female"), default="male", help="de Leva table (default male)")
     c.add_argument("--dt", type=float, default=1 / 24, help="resampling interval [s] (default 1/24)")
     c.add_argument("--cutoff", type=float, default=2.0, help="Butterworth low-pass of joint rotations [Hz] (default 2)")
+    c.add_argument("--no-denoise", action="store_true",
+                   help="skip the noise-adaptive filter of joint rotations (warpgait.capture.denoise); only the low-pass")
     c.add_argument("--stance", help="stance override JSON {\"left\": [[t0, t1], ...], \"right\": [...]} [s]")
     c.add_argument("--iterations", type=int, default=6,
                    help="iterative-learning iterations moving the walk's targets toward the capture (default 6)")

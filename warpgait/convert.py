@@ -174,7 +174,7 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     step_time = (capture.time[steps[-1][2]] - capture.time[steps[0][1]]) / len(steps)
     template.name = f"converted:{capture.source}"
     # filtered segment-wise poses for all frames, and whole-skeleton IK at the frames around each step onset
-    qpos_seg = capture_qpos(capture, model, cutoff=cutoff, ik=False)
+    qpos_seg = capture_qpos(capture, model, cutoff=cutoff, ik=False, denoise=False)
     qpos_ik = qpos_seg.copy()
     onset_frames = sorted({f for _, a, _ in steps for f in (a - 1, a, a + 1) if 0 <= f < capture.num_frames})
     qpos_ik[onset_frames] = fit_frames(model, capture.positions[onset_frames], capture.tracking[onset_frames],
