@@ -25,9 +25,12 @@ the first result replaced by it (an IK frame caught in a wrong solution must not
 
 Where a coordinate's movement stands far above the noise (hip and knee flexion) G ≈ 1 below 6 Hz and the filter
 changes little of what the 2 Hz low-pass keeps; where there is little to see (a straight limb's twist) it returns
-what the capture does show: its mean and whichever slow changes stand out of the noise. Rotations (ball joints
-and the root's orientation) are filtered as rotation vectors about their mean rotation in the child frame, the
-tangent coordinates the IK solves for. Positions (the root's) are left to the low-pass.
+what the capture does show: its mean and whichever slow changes stand out of the noise. Ball joints are filtered
+as rotation vectors about their mean rotation in the child frame, the tangent coordinates the IK solves for.
+The root (the pelvis's position and orientation in the world) is left to the low-pass: it is no joint angle,
+and shrinking its weak sway and heading wobble toward the mean biased what identification reads from it (a
+twin fit's initial state and the sway a heavier trunk would damp: one vest came out −59 % with it, +10 %
+without; README, Identification).
 
 Measured on synthetic Kinect captures of the canonical walk (1.5 cm noise, 3 cm at ankles and feet, 8 seeds):
 joint-angle RMS error over all components the landmarks determine 2.75° → 1.43° (IK + 2 Hz low-pass without /
@@ -86,11 +89,15 @@ def wiener_smooth(x: np.ndarray, fs: float, shape: np.ndarray | None = None, ban
 
 
 def _predict(x: np.ndarray, n: int, order: int) -> np.ndarray:
-    """``n`` samples continuing ``x`` by a least-squares autoregressive model of ``order`` fitted to it."""
+    """``n`` samples continuing the mean-free ``x`` by a least-squares autoregressive model of ``order`` fitted to
+    it (its poles moved to radius 0.995 where the fit is unstable)."""
     if order < 1 or len(x) <= 2 * order:
         return np.full(n, x[-1])
     X = np.stack([x[k:len(x) - order + k] for k in range(order)], axis=1)
     coef, *_ = np.linalg.lstsq(X, x[order:], rcond=None)
+    radius = float(np.abs(np.roots(np.concatenate([[1.0], -coef[::-1]]))).max())
+    if radius >= 1.0:  # an unstable fit grows without bound: pull its poles inside the unit circle (r → 0.995)
+        coef = coef * (0.995 / radius) ** (order - np.arange(order))
     buf = list(x[-order:])
     out = np.empty(n)
     for i in range(n):
@@ -113,25 +120,25 @@ def robust_wiener_smooth(x: np.ndarray, fs: float, shape: np.ndarray | None = No
     return wiener_smooth(np.where(bad, first, x), fs, shape, **kw)
 
 
-def _rotation_columns(model: Model):
-    """(q start, kind) of every rotation in qpos: kind 'quat' for ball / free orientation, 'angles' for hinge and
-    universal coordinates; with their qpos width."""
+def _joint_columns(model: Model):
+    """(q start, kind, qpos width) of every joint's coordinates in qpos: kind 'quat' for ball joints, 'angles' for
+    hinge and universal ones; the root (free joint) is not a joint angle and is skipped."""
     qs = model.q_starts()
     for i, b in enumerate(model.bodies):
         j = b.joint
         if j.type == "free":
-            yield qs[i] + 3, "quat", 4
-        elif j.type == "ball":
+            continue
+        if j.type == "ball":
             yield qs[i], "quat", 4
         else:
             yield qs[i], "angles", j.nv
 
 
 def denoise_qpos(model: Model, qpos: np.ndarray, fs: float, shape: np.ndarray | None = None, **kw) -> np.ndarray:
-    """(F, nq) MuJoCo-layout ``qpos`` with every rotation coordinate passed through :func:`wiener_smooth`
-    (``kw``: its options); the root position is unchanged."""
+    """(F, nq) MuJoCo-layout ``qpos`` with every joint coordinate passed through :func:`robust_wiener_smooth`
+    (``kw``: its options); the root (position and orientation) is unchanged."""
     out = np.array(qpos, float)
-    for start, kind, width in _rotation_columns(model):
+    for start, kind, width in _joint_columns(model):
         sl = slice(start, start + width)
         if kind == "angles":
             x = np.unwrap(out[:, sl], axis=0)

@@ -57,16 +57,23 @@ def interpolation_matrix(source_time: np.ndarray, time: np.ndarray) -> np.ndarra
     return A
 
 
-def noise_shape(capture: Capture) -> np.ndarray:
+def noise_shape(capture: Capture, window: int = 1024) -> np.ndarray:
     """(F,) variance of each orthonormal DCT-II coefficient of the capture's noise per unit variance of white
     noise at its source frames: all ones unless :func:`~warpgait.capture.clean.clean` resampled it
-    (``capture.source_time``)."""
+    (``capture.source_time``). Exact for captures up to ``window`` frames; longer ones use the first ``window``
+    frames' spectrum (the resampling pattern repeats), read at their own frequencies."""
     F = capture.num_frames
     if capture.source_time is None:
         return np.ones(F)
-    A = interpolation_matrix(np.asarray(capture.source_time, float), np.asarray(capture.time, float))
-    DA = dct(A, axis=0, norm="ortho")
-    return np.maximum(np.sum(DA ** 2, axis=1), 1e-6)
+    time = np.asarray(capture.time, float)
+    source = np.asarray(capture.source_time, float)
+    n = min(F, window)
+    keep = source <= time[n - 1] + 2.0 * float(np.median(np.diff(source)))
+    DA = dct(interpolation_matrix(source[keep], time[:n]), axis=0, norm="ortho")
+    shape = np.maximum(np.sum(DA ** 2, axis=1), 1e-6)
+    if n == F:
+        return shape
+    return np.interp(np.arange(F) / F, np.arange(n) / n, shape)
 
 
 def frequencies(n: int, fs: float) -> np.ndarray:
@@ -112,8 +119,13 @@ def landmark_noise(capture: Capture, band: float = MOVEMENT_BAND_HZ) -> np.ndarr
 
 def frame_noise_variance(capture: Capture, sigma: np.ndarray) -> np.ndarray:
     """Mean per-frame noise variance of the capture's samples for per-source-frame standard deviations
-    ``sigma`` (resampling by interpolation averages source frames and lowers it)."""
-    return np.asarray(sigma, float) ** 2 * float(np.mean(noise_shape(capture)))
+    ``sigma`` (resampling by interpolation averages source frames and lowers it: by (1 − u)² + u² at a frame a
+    fraction u of the way between two source frames)."""
+    factor = 1.0
+    if capture.source_time is not None:
+        A = interpolation_matrix(np.asarray(capture.source_time, float), np.asarray(capture.time, float))
+        factor = float(np.mean(np.sum(A ** 2, axis=1)))
+    return np.asarray(sigma, float) ** 2 * factor
 
 
 def segment_length(capture: Capture, a: str, b: str, noise: np.ndarray | None = None) -> tuple:
