@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .noise import landmark_noise, segment_length
+from .noise import landmark_noise, sample_rate, segment_length
 from .recording import Capture, CaptureError
 
 #: ankle joint height above the sole as a fraction of stature (Drillis & Contini; the standard model's value)
@@ -67,10 +67,13 @@ def _steady(capture: Capture, x: np.ndarray) -> np.ndarray:
     floor is read from foot heights, and per-frame noise would move a low percentile of them down."""
     from .motion import lowpass
 
-    dt = np.diff(capture.time)
-    if len(x) < 16 or not np.all(np.isfinite(x)) or not np.all(dt > 0) or np.ptp(dt) > 0.01 * np.median(dt):
+    try:
+        fs = sample_rate(capture)
+    except CaptureError:
         return x
-    return lowpass(x, 1.0 / float(np.median(dt)), 2.0)
+    if len(x) < 16 or not np.all(np.isfinite(x)):
+        return x
+    return lowpass(x, fs, 2.0)
 
 
 def measured_stature(capture: Capture) -> float:
