@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .noise import landmark_noise, sample_rate, segment_length
+from .noise import measured_noise, sample_rate, segment_length
 from .recording import Capture, CaptureError
 
 #: ankle joint height above the sole as a fraction of stature (Drillis & Contini; the standard model's value)
@@ -79,10 +79,7 @@ def _steady(capture: Capture, x: np.ndarray) -> np.ndarray:
 def measured_stature(capture: Capture) -> float:
     """Stature [capture units] from posture-independent segment lengths (see the module docstring), each a
     noise-corrected median distance (:func:`warpgait.capture.noise.segment_length`)."""
-    try:
-        noise = landmark_noise(capture)
-    except CaptureError:
-        noise = np.full(len(capture.joint_names), np.nan)
+    noise = measured_noise(capture)
 
     def seg(a, b):
         length, d = segment_length(capture, a, b, noise)

@@ -198,12 +198,9 @@ def ik_prior(model: Model) -> np.ndarray:
 def capture_noise(capture: Capture) -> np.ndarray:
     """(25,) landmark noise SD [m] used to weigh the IK (:func:`warpgait.capture.noise.landmark_noise`, clipped
     to :data:`NOISE_RANGE_M`; landmarks it cannot measure take the median)."""
-    from .noise import landmark_noise
+    from .noise import measured_noise
 
-    try:
-        sigma = landmark_noise(capture)
-    except CaptureError:
-        return np.full(len(capture.joint_names), 0.01)
+    sigma = measured_noise(capture)
     med = np.nanmedian(sigma) if np.isfinite(sigma).any() else 0.01
     return np.clip(np.where(np.isfinite(sigma), sigma, med), *NOISE_RANGE_M)
 

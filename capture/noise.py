@@ -45,13 +45,19 @@ def sample_rate(capture: Capture) -> float:
     return 1.0 / med
 
 
-def interpolation_matrix(source_time: np.ndarray, time: np.ndarray) -> np.ndarray:
-    """(F, S) matrix of linear interpolation (``np.interp``) from samples at ``source_time`` to ``time``."""
+def _interpolation_weights(source_time: np.ndarray, time: np.ndarray) -> tuple:
+    """(lo, hi, u): each of ``time`` is (1 − u)·source[lo] + u·source[hi] under ``np.interp``."""
     S = len(source_time)
     hi = np.clip(np.searchsorted(source_time, time, side="right"), 1, S - 1)
     lo = hi - 1
     u = np.clip((time - source_time[lo]) / (source_time[hi] - source_time[lo]), 0.0, 1.0)
-    A = np.zeros((len(time), S))
+    return lo, hi, u
+
+
+def interpolation_matrix(source_time: np.ndarray, time: np.ndarray) -> np.ndarray:
+    """(F, S) matrix of linear interpolation (``np.interp``) from samples at ``source_time`` to ``time``."""
+    lo, hi, u = _interpolation_weights(source_time, time)
+    A = np.zeros((len(time), len(source_time)))
     A[np.arange(len(time)), lo] = 1.0 - u
     A[np.arange(len(time)), hi] += u
     return A
@@ -117,14 +123,23 @@ def landmark_noise(capture: Capture, band: float = MOVEMENT_BAND_HZ) -> np.ndarr
     return out
 
 
+def measured_noise(capture: Capture) -> np.ndarray:
+    """:func:`landmark_noise`, or all NaN where the capture cannot be measured (too short, not uniformly
+    sampled): callers then go without the noise correction."""
+    try:
+        return landmark_noise(capture)
+    except CaptureError:
+        return np.full(len(capture.joint_names), np.nan)
+
+
 def frame_noise_variance(capture: Capture, sigma: np.ndarray) -> np.ndarray:
     """Mean per-frame noise variance of the capture's samples for per-source-frame standard deviations
     ``sigma`` (resampling by interpolation averages source frames and lowers it: by (1 − u)² + u² at a frame a
     fraction u of the way between two source frames)."""
     factor = 1.0
     if capture.source_time is not None:
-        A = interpolation_matrix(np.asarray(capture.source_time, float), np.asarray(capture.time, float))
-        factor = float(np.mean(np.sum(A ** 2, axis=1)))
+        _, _, u = _interpolation_weights(np.asarray(capture.source_time, float), np.asarray(capture.time, float))
+        factor = float(np.mean((1.0 - u) ** 2 + u ** 2))
     return np.asarray(sigma, float) ** 2 * factor
 
 
@@ -138,10 +153,7 @@ def segment_length(capture: Capture, a: str, b: str, noise: np.ndarray | None = 
         return float("nan"), d
     med = float(np.median(d))
     if noise is None:
-        try:
-            noise = landmark_noise(capture)
-        except CaptureError:
-            return med, d
+        noise = measured_noise(capture)
     names = capture.joint_names
     s2 = float(np.sum(frame_noise_variance(capture, noise[[names.index(a), names.index(b)]])))
     if not np.isfinite(s2):

@@ -13,7 +13,7 @@ import numpy as np
 
 from ..model import Model
 from ..standard import standard_human
-from .noise import landmark_noise, segment_length
+from .noise import measured_noise, segment_length
 from .recording import Capture, CaptureError
 
 #: segment → (proximal, distal) Kinect joints, one pair per side ('{s}' = Left/Right)
@@ -37,10 +37,7 @@ def measure_segments(capture: Capture) -> dict:
     (:func:`warpgait.capture.noise.segment_length`)."""
     if capture.frame != "character":
         raise CaptureError(f"{capture.source}: measure segments on a calibrated capture (frame 'character')")
-    try:
-        noise = landmark_noise(capture)
-    except CaptureError:
-        noise = np.full(len(capture.joint_names), np.nan)  # too short or not uniform: uncorrected medians
+    noise = measured_noise(capture)
     out = {}
 
     def length(a, b, seg):
