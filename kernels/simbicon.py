@@ -4,7 +4,8 @@ Semantics: :mod:`warpgait.controller`."""
 
 import warp as wp
 
-from .spatial import ONE, ZERO, ang, lin, quat_mul, quat_to_mat, quat_to_rotvec, rot_to_quat
+from .spatial import (ONE, ZERO, ang, heading_of, lin, quat_mul, quat_to_mat, quat_to_rotvec, rot_to_quat, rot_y,
+                      wrap_angle)
 from .types import (JOINT_BALL, JOINT_HINGE, TERM_BODY_CONTACT, TERM_FALL, TERM_HEADING, TERM_LEG_CROSSING,
                     TERM_NONFINITE, ControllerArrays, ControllerState, ModelArrays, Options, Scratch, StateArrays,
                     mat33, real, vec3, vec4)
@@ -48,25 +49,6 @@ def catmull_rom(phase: wp.array(dtype=real), value: wp.array2d(dtype=real), w: i
 def quat_axis_angle(axis: vec3, angle: real) -> vec4:
     s = wp.sin(real(0.5) * angle)
     return vec4(wp.cos(real(0.5) * angle), s * axis[0], s * axis[1], s * axis[2])
-
-
-@wp.func
-def rot_y(angle: real) -> mat33:
-    c = wp.cos(angle)
-    s = wp.sin(angle)
-    return mat33(c, ZERO, s, ZERO, ONE, ZERO, -s, ZERO, c)
-
-
-@wp.func
-def heading_of(R: mat33) -> real:
-    """Heading [rad] about +Y of a body whose forward axis is +Z (0 = facing world +Z)."""
-    return wp.atan2(R[0, 2], R[2, 2])
-
-
-@wp.func
-def wrap_angle(a: real) -> real:
-    pi = real(3.141592653589793)
-    return a - real(2.0) * pi * wp.floor((a + pi) / (real(2.0) * pi))
 
 
 @wp.func

@@ -210,3 +210,24 @@ def rot_to_quat(R: mat33) -> vec4:
     if q[0] < ZERO:
         q = -q
     return q
+
+
+@wp.func
+def rot_y(angle: real) -> mat33:
+    """Rotation about +Y by ``angle`` [rad]."""
+    c = wp.cos(angle)
+    s = wp.sin(angle)
+    return mat33(c, ZERO, s, ZERO, ONE, ZERO, -s, ZERO, c)
+
+
+@wp.func
+def heading_of(R: mat33) -> real:
+    """Heading [rad] about +Y of a body whose forward axis is +Z (0 = facing world +Z)."""
+    return wp.atan2(R[0, 2], R[2, 2])
+
+
+@wp.func
+def wrap_angle(a: real) -> real:
+    """``a`` wrapped into [−π, π) [rad]."""
+    pi = real(3.141592653589793)
+    return a - TWO * pi * wp.floor((a + pi) / (TWO * pi))

@@ -2,17 +2,26 @@
 
     Ē = Σ_m W_m · { ∫₀^tmax 1 − exp(−c_m ‖E_m(t)‖) dt }_{H_m},   {x}_H = max(0, x − H)
 
-over the nine terms ``pos, vel, head, local, angvel, end, effort, slide, skip`` (error norms and units in
-:mod:`warpgait.kernels.loss`), integrated with the trapezoid rule over the recorded frames up to the target's
-duration tmax; the threshold H [s] applies after integration (an integral below H costs nothing). A world whose
-controller terminated (a fall) before tmax costs ``fall_loss`` (100) and nothing else.
+over the nine terms ``pos, vel, head, local, angvel, end, effort, slide, skip``, integrated with the trapezoid rule
+over the recorded frames up to the target's duration tmax; the threshold H [s] applies after integration (an
+integral below H costs nothing). A fallen world costs ``fall_loss`` (100) and nothing else.
 
-The report's Table 1 (its W, H and c) is not available to this project; the defaults below were chosen by
-warpgait so that each term saturates (1 − e⁻¹) at a clearly wrong error — 10 cm of pelvis position, 0.5 m/s,
-0.2 rad of heading, 0.5 rad of joint angles over all joints, 5 rad/s, 20 cm of end effectors, 500 N·m, 0.5 m/s of
-foot sliding, one frame of wrong stance — with effort weighted low (it has no target). They are configurable
-per term in a TOML ``[loss]`` table (see :meth:`LossConfig.from_dict`). All terms are computed on the device for
-every world at once (:class:`DeviceLoss`).
+Two presets (``[loss] preset = ...``), each a complete set of error measures, W, H, c and end effectors (their
+definitions in :mod:`warpgait.kernels.loss`):
+
+* ``"report"`` — the report's own terms (eqs. 16–24) and its Table 1; fall = COM below 0.1 × its initial height
+  (eq. 13) or a world the controller terminated. Where the report is ambiguous, its literal reading is the
+  default and the alternative an option: ``sum_norms = false`` takes the norm of each sum of difference vectors
+  (eqs. 19–23 as written; terms can cancel), ``true`` sums their norms; ``target_com = "start"`` computes the
+  target's COM with the start model's masses (the capture has none), ``"candidate"`` with each candidate's.
+* ``"warpgait"`` — the measures and constants warpgait used before the report's Table 1 was available: pelvis
+  position/velocity/heading, joint-rotation angles, end effectors incl. the head, effort, contact-point sliding,
+  stance-side mismatch; each term saturates (1 − e⁻¹) at a clearly wrong error (10 cm of pelvis, 0.5 m/s,
+  0.2 rad of heading, 0.5 rad of joint angles, 5 rad/s, 20 cm of end effectors, 500 N·m, 0.5 m/s of foot
+  sliding, one frame of wrong stance).
+
+Every W, H, c is configurable per term on top of the preset (see :meth:`LossConfig.from_dict`). All terms are
+computed on the device for every world at once (:class:`DeviceLoss`).
 """
 
 from __future__ import annotations
@@ -29,6 +38,17 @@ from .model import Model, matrix_to_quat
 TERMS = ("pos", "vel", "head", "local", "angvel", "end", "effort", "slide", "skip")
 TERM_UNITS = {"pos": "m", "vel": "m/s", "head": "rad", "local": "rad", "angvel": "rad/s", "end": "m",
               "effort": "N·m", "slide": "m/s", "skip": "1"}
+REPORT_TERM_UNITS = dict(TERM_UNITS, local="m", effort="N·m/kg")
+PRESETS = ("warpgait", "report")
+#: the report's Table 1
+REPORT_WEIGHT = {"pos": 10.0, "vel": 10.0, "head": 50.0, "local": 10.0, "angvel": 10.0, "end": 15.0, "effort": 1.0,
+                 "slide": 30.0, "skip": 20.0}
+REPORT_THRESHOLD = {"pos": 0.1, "vel": 0.2, "head": 0.35, "local": 0.2, "angvel": 0.3, "end": 0.2, "effort": 0.0,
+                    "slide": 0.1, "skip": 0.0}
+REPORT_SCALE = {"pos": 2.0, "vel": 5.0, "head": 1.5, "local": 10.0, "angvel": 15.0, "end": 10.0, "effort": 0.5,
+                "slide": 15.0, "skip": 40.0}
+REPORT_END_BODIES = ("foot_l", "foot_r", "hand_l", "hand_r")
+FEET = ("foot_l", "foot_r")
 DEFAULT_WEIGHT = {"pos": 1.0, "vel": 1.0, "head": 1.0, "local": 2.0, "angvel": 1.0, "end": 2.0, "effort": 0.1,
                   "slide": 0.5, "skip": 1.0}
 DEFAULT_SCALE = {"pos": 10.0, "vel": 2.0, "head": 5.0, "local": 2.0, "angvel": 0.2, "end": 5.0, "effort": 0.002,
@@ -39,28 +59,65 @@ DEFAULT_END_BODIES = ("head", "hand_l", "hand_r", "foot_l", "foot_r")
 
 @dataclass
 class LossConfig:
-    """Weights W (dimensionless), thresholds H [s] and scales c [1/unit] per term; end-effector bodies; fall loss."""
+    """Weights W (dimensionless), thresholds H [s] and scales c [1/unit] per term; end-effector bodies; fall loss;
+    the preset (the error measures' definitions) and, for ``"report"``, its two readings (module docstring)."""
 
     weight: dict = field(default_factory=lambda: dict(DEFAULT_WEIGHT))
     threshold: dict = field(default_factory=lambda: dict(DEFAULT_THRESHOLD))
     scale: dict = field(default_factory=lambda: dict(DEFAULT_SCALE))
     end_bodies: tuple = DEFAULT_END_BODIES
     fall_loss: float = 100.0
+    preset: str = "warpgait"
+    sum_norms: bool = False
+    target_com: str = "start"
+
+    @staticmethod
+    def report(**kw) -> "LossConfig":
+        """The report's loss (Table 1, its term definitions)."""
+        return LossConfig(weight=dict(REPORT_WEIGHT), threshold=dict(REPORT_THRESHOLD), scale=dict(REPORT_SCALE),
+                          end_bodies=REPORT_END_BODIES, preset="report", **kw)
+
+    @staticmethod
+    def named(preset: str) -> "LossConfig":
+        if preset == "report":
+            return LossConfig.report()
+        if preset == "warpgait":
+            return LossConfig()
+        raise OptionError(f"[loss].preset: expected one of {', '.join(PRESETS)}, got {preset!r}")
+
+    @property
+    def units(self) -> dict:
+        return REPORT_TERM_UNITS if self.preset == "report" else TERM_UNITS
 
     def to_dict(self) -> dict:
-        return {"fall_loss": self.fall_loss, "end_bodies": list(self.end_bodies),
+        return {"preset": self.preset, "sum_norms": self.sum_norms, "target_com": self.target_com,
+                "fall_loss": self.fall_loss, "end_bodies": list(self.end_bodies),
                 **{t: {"W": self.weight[t], "H": self.threshold[t], "c": self.scale[t]} for t in TERMS}}
 
     @staticmethod
     def from_dict(d: dict, where: str = "[loss]") -> "LossConfig":
-        """``{"pos": {"W": 1, "H": 0, "c": 10}, ..., "end_bodies": [...], "fall_loss": 100}``; missing entries keep
-        their defaults; unknown names and non-finite or negative values raise :class:`OptionError`."""
-        cfg = LossConfig()
+        """``{"preset": "report", "pos": {"W": 1, "H": 0, "c": 10}, ..., "end_bodies": [...], "fall_loss": 100}``:
+        the preset's values (default ``"warpgait"``), then each given entry on top; unknown names and non-finite or
+        negative values raise :class:`OptionError`."""
         if not isinstance(d, dict):
             raise OptionError(f"{where}: expected a table")
+        preset = d.get("preset", "warpgait")
+        if not isinstance(preset, str) or preset not in PRESETS:
+            raise OptionError(f"{where}.preset: expected one of {', '.join(PRESETS)}, got {preset!r}")
+        cfg = LossConfig.named(preset)
         for key, value in d.items():
+            if key == "preset":
+                continue
             if key == "fall_loss":
                 cfg.fall_loss = _nonneg(value, f"{where}.fall_loss")
+            elif key == "sum_norms":
+                if not isinstance(value, bool):
+                    raise OptionError(f"{where}.sum_norms: expected true or false, got {value!r}")
+                cfg.sum_norms = value
+            elif key == "target_com":
+                if value not in ("start", "candidate"):
+                    raise OptionError(f"{where}.target_com: expected \"start\" or \"candidate\", got {value!r}")
+                cfg.target_com = value
             elif key == "end_bodies":
                 if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
                     raise OptionError(f"{where}.end_bodies: expected a list of body names")
@@ -74,7 +131,8 @@ class LossConfig:
                         raise OptionError(f"{where}.{key}.{k}: unknown field (expected W, H or c)")
                     target[key] = _nonneg(v, f"{where}.{key}.{k}")
             else:
-                raise OptionError(f"{where}.{key}: unknown loss term (terms: {', '.join(TERMS)})")
+                raise OptionError(f"{where}.{key}: unknown option (terms: {', '.join(TERMS)}; options: preset, "
+                                  "sum_norms, target_com, end_bodies, fall_loss)")
         return cfg
 
 
@@ -241,15 +299,34 @@ def stance_side(time: np.ndarray, stance: dict) -> np.ndarray:
     return out
 
 
+def body_com_trajectory(model: Model, body_pos: np.ndarray, body_quat: np.ndarray) -> np.ndarray:
+    """Whole-body COM (F, 3) [m] of body poses (F, B, 3), (F, B, 4) with ``model``'s masses and COMs (depth-first
+    body order)."""
+    from .model import quat_to_matrix
+
+    model = model.in_dfs_order()
+    mass = np.array([b.mass for b in model.bodies])
+    com = np.array([b.com for b in model.bodies])
+    q = np.asarray(body_quat, float).reshape(-1, 4)
+    R = np.array([quat_to_matrix(x) for x in q]).reshape(body_quat.shape[:-1] + (3, 3))
+    p = np.asarray(body_pos, float) + np.einsum("fbij,bj->fbi", R, com)
+    return np.einsum("fbi,b->fi", p, mass) / mass.sum()
+
+
 class DeviceLoss:
     """The loss of a batch, evaluated on the engine's device from its recorded frames.
 
     ``targets``: one :class:`Target` per world (on the recording grid: ``dt`` = record_dt). The target arrays are
     uploaded once; :meth:`__call__` takes the :class:`~warpgait.kernels.step.RecordArrays` of
     :meth:`Engine.simulate_on_device` and returns ``(total (W,), terms (W, 9), fell (W,) bool)``.
+
+    ``reference_model``: the masses the target's COM is computed with (report preset, ``target_com = "start"``;
+    default the engine's first model). ``frame_weights`` (W, F): multiplies each frame's share of the time
+    integrals (default 1; a bootstrap over gait cycles reweights frames, see :mod:`warpgait.uncertainty`).
     """
 
-    def __init__(self, engine, targets, config: LossConfig, record_dt: float):
+    def __init__(self, engine, targets, config: LossConfig, record_dt: float, reference_model=None,
+                 frame_weights=None):
         import warp as wp
 
         from .kernels import loss as K
@@ -280,6 +357,17 @@ class DeviceLoss:
         ta.body_quat = wp.array(quat, dtype=vec4, device=dev)
         ta.stance = wp.array(stance, dtype=wp.int32, device=dev)
         ta.frames = wp.array(self.frames, dtype=wp.int32, device=dev)
+        ref = (reference_model or engine.model).in_dfs_order()
+        if ref.body_names != names:
+            raise OptionError("DeviceLoss: reference_model has other bodies than the engine's model")
+        com = np.zeros((W, F, 3))
+        for w, t in enumerate(targets):
+            com[w, :t.num_frames] = body_com_trajectory(ref, t.body_pos, t.body_quat)
+        ta.com_pos = wp.array(com, dtype=vec3, device=dev)
+        fw = np.ones((W, F)) if frame_weights is None else np.asarray(frame_weights, float)
+        if fw.shape != (W, F) or not np.all(np.isfinite(fw)) or np.any(fw < 0):
+            raise OptionError(f"frame_weights: expected finite weights >= 0 of shape ({W}, {F}), got {fw.shape}")
+        ta.frame_weight = wp.array(fw, dtype=real, device=dev)
         self.target_arrays = ta
         for b in config.end_bodies:
             if b not in names:
@@ -289,8 +377,15 @@ class DeviceLoss:
         lp.threshold = wp.array([config.threshold[t] for t in TERMS], dtype=real, device=dev)
         lp.scale = wp.array([config.scale[t] for t in TERMS], dtype=real, device=dev)
         lp.end_bodies = wp.array([names.index(b) for b in config.end_bodies], dtype=wp.int32, device=dev)
+        feet = [names.index(b) for b in FEET if b in names]
+        if config.preset == "report" and len(feet) != 2:
+            raise OptionError(f"[loss].preset = \"report\": the model needs bodies {' and '.join(FEET)} (slide, skip)")
+        lp.feet = wp.array(feet if len(feet) == 2 else [0, 0], dtype=wp.int32, device=dev)
         lp.record_dt = float(record_dt)
         lp.fall_loss = float(config.fall_loss)
+        lp.form = K.FORM_REPORT if config.preset == "report" else K.FORM_WARPGAIT
+        lp.sum_norms = 1 if config.sum_norms else 0
+        lp.target_com = 1 if config.target_com == "candidate" else 0
         self.params = lp
         self.num_frames = F
         self.integral = wp.zeros((W, len(TERMS)), dtype=real, device=dev)
@@ -318,4 +413,4 @@ class DeviceLoss:
         return self.total.numpy().copy(), self.terms.numpy().copy(), self.fell.numpy().astype(bool)
 
 
-__all__ = ["TERMS", "TERM_UNITS", "LossConfig", "Target", "DeviceLoss", "stance_side"]
+__all__ = ["TERMS", "TERM_UNITS", "PRESETS", "LossConfig", "Target", "DeviceLoss", "body_com_trajectory", "stance_side"]

@@ -78,20 +78,30 @@ class BodyEvaluator:
     """Loss of parameter vectors (N, dim) of :class:`~warpgait.params.BodyParameters` on one problem.
 
     Args:
-        params: the parameterization (its ``model`` is the start model; depth-first body order).
+        params: the parameterization (its ``model`` is the start model; depth-first body order): anything with
+            ``engine_inertials(X)``, and optionally ``initial_state(X) -> (qpos (N, nq), qvel (N, nv))`` (else every
+            world starts from the target's state).
         controller: the controller every candidate walks with.
         target: the motion to match (its initial state starts every world).
         options: :class:`~warpgait.engine.SimOptions`; ``record_dt``: loss frame spacing [s] (the target is
             resampled onto it); ``duration``: seconds of the target to use (default all).
+        frame_weights: (R, F) loss frame weights of R replicas (a bootstrap): a batch of n = R·k candidates is R
+            blocks of k, block r scored with row r (see :mod:`warpgait.uncertainty`); default none (weights 1).
     """
 
     def __init__(self, params: BodyParameters, controller, target: Target, options=None,
                  loss: LossConfig | None = None, record_dt: float = 1.0 / 24.0, duration: float | None = None,
-                 device=None):
+                 device=None, frame_weights=None):
         self.params, self.controller, self.options = params, controller, options
         self.loss_config = loss or LossConfig()
         self.record_dt, self.device = record_dt, device
         self.target = target.resampled(record_dt, duration)
+        self.frame_weights = None
+        if frame_weights is not None:
+            fw = np.atleast_2d(np.asarray(frame_weights, float))
+            if fw.shape[1] < self.target.num_frames:
+                raise OptionError(f"frame_weights: {fw.shape[1]} frames, the target has {self.target.num_frames}")
+            self.frame_weights = fw[:, :self.target.num_frames]
         self._engines = {}
         self.evaluations = 0
         self.simulated_seconds = 0.0
@@ -102,14 +112,22 @@ class BodyEvaluator:
             from .engine import Engine
 
             eng = Engine(self.params.model, self.options, device=self.device, worlds=n, controller=self.controller)
-            self._engines[n] = (eng, DeviceLoss(eng, [self.target] * n, self.loss_config, self.record_dt))
+            fw = None
+            if self.frame_weights is not None:
+                R = len(self.frame_weights)
+                if n % R:
+                    raise OptionError(f"a batch of {n} candidates is not {R} equal replica blocks")
+                fw = np.repeat(self.frame_weights, n // R, axis=0)
+            self._engines[n] = (eng, DeviceLoss(eng, [self.target] * n, self.loss_config, self.record_dt,
+                                                reference_model=self.params.model, frame_weights=fw))
         return self._engines[n]
 
     def __call__(self, X, record: bool = False) -> Evaluation:
         X = np.atleast_2d(np.asarray(X, float))
         eng, dl = self.engine(len(X))
         eng.set_inertial(*self.params.engine_inertials(X))
-        eng.reset(self.target.qpos0, self.target.qvel0)
+        init = getattr(self.params, "initial_state", None)
+        eng.reset(*(init(X) if init is not None else (self.target.qpos0, self.target.qvel0)))
         eng.set_controller_state(stance=self.target.start_stance, phase=0.0)
         rec = eng.simulate_on_device(dl.seconds, self.record_dt)
         total, terms, fell = dl(rec)
