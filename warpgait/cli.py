@@ -411,8 +411,8 @@ def cmd_bench(args) -> int:
 
 def cmd_optimize(args) -> int:
     from .identify import IdentifyConfig
-    from .pipeline import (SAMPLE_HEALTHY, SAMPLE_PATHOLOGICAL, SAMPLE_PERSON, SAMPLE_TRUTH, load_config_file,
-                           run_optimize, sample_config)
+    from .pipeline import (SAMPLE_HEALTHY, SAMPLE_PATHOLOGICAL, SAMPLE_PERSON, SAMPLE_TRUTH, SAMPLE_WEIGHED,
+                           load_config_file, run_optimize, sample_config)
 
     if args.resume:
         s = run_optimize(None, None, 0, 0, resume=args.resume, progress=not args.no_progress)
@@ -425,6 +425,7 @@ def cmd_optimize(args) -> int:
             height, mass, sex = SAMPLE_PERSON["height"], SAMPLE_PERSON["mass"], SAMPLE_PERSON["sex"]
             cfg_dict = sample_config()
             args.controller = args.controller or "walk"
+            args.weighed = args.weighed or f"{SAMPLE_WEIGHED['healthy']},{SAMPLE_WEIGHED['pathological']}"
             print(f"warpgait optimize: no captures given: running the bundled sample pair ({healthy.name}, "
                   f"{patho.name}: the canonical walk of the standard {height} m, {mass} kg model through synthetic "
                   f"Kinect, without and with {SAMPLE_TRUTH}) with the canonical controller and a reduced "
@@ -461,17 +462,43 @@ def cmd_optimize(args) -> int:
             cfg_dict["horizons"] = parse_seconds_list(args.horizons, "--horizons")
         if args.calibrate:
             cfg_dict["calibrate"] = [c.strip() for c in args.calibrate.split(",") if c.strip()]
+        for key, value in (("change", args.change), ("bootstrap", args.bootstrap)):
+            if value is not None:
+                cfg_dict[key] = value
+        if args.preset:
+            cfg_dict["loss"] = dict(cfg_dict.get("loss", {}), preset=args.preset)
         cfg = IdentifyConfig.from_dict(cfg_dict, str(args.config) if args.config else "options")
         s = run_optimize(healthy, patho, height, mass, sex, cfg, out=args.out, controller=args.controller,
-                         mode=args.mode, progress=not args.no_progress)
+                         mode=args.mode, progress=not args.no_progress, weighed=parse_weighed(args.weighed, args.mode))
     top = max(s["difference"], key=lambda r: abs(r["dmass_kg"]))
     if not args.resume and args.healthy is None and args.pathological is None:
         row = next(r for r in s["difference"] if r["body"] == "shank_r")
-        print(f"the sample's truth: {SAMPLE_TRUTH}; fitted Δ shank_r {row['dmass_kg']:+.2f} kg (see the README on "
-              "identification through noisy captures)")
-    print(f"largest change: {top['body']} {top['dmass_kg']:+.2f} kg; " + ", ".join(
+        sd = "" if row.get("dmass_sd_kg") is None else f" ± {row['dmass_sd_kg']:.2f}"
+        print(f"the sample's truth: {SAMPLE_TRUTH}; fitted Δ shank_r {row['dmass_kg']:+.2f}{sd} kg")
+    sd = "" if top.get("dmass_sd_kg") is None else f" ± {top['dmass_sd_kg']:.2f} (1 SD)"
+    print(f"largest change: {top['body']} {top['dmass_kg']:+.2f}{sd} kg; " + ", ".join(
         f"{k} fit loss {f['loss']:.4g}" for k, f in s["fits"].items()) + f"; wrote {s['run_folder']}/")
     return 0
+
+
+def parse_weighed(text: str | None, mode: str = "two-capture") -> dict | None:
+    """``--weighed HEALTHY,PATHOLOGICAL`` (kg; either may be empty) → {"healthy": kg, "pathological": kg}; in
+    single-capture mode one number is the pathological capture's."""
+    if not text:
+        return None
+    parts = [p.strip() for p in str(text).split(",")]
+    if mode == "single-capture" and len(parts) == 1:
+        parts = ["", parts[0]]
+    if len(parts) != 2:
+        raise OptionError(f"--weighed: expected HEALTHY_KG,PATHOLOGICAL_KG, got {text!r}")
+    out = {}
+    for key, p in zip(("healthy", "pathological"), parts):
+        if p:
+            try:
+                out[key] = float(p)
+            except ValueError:
+                raise OptionError(f"--weighed: {key} mass {p!r} is not a number") from None
+    return out or None
 
 
 def _merge(a: dict, b: dict) -> dict:
@@ -598,6 +625,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="fit over these shorter stretches of the walk [s] first (horizon continuation, e.g. 2)")
     o.add_argument("--calibrate", metavar="PARAMS",
                    help="comma-separated controller adjustments fitted on the healthy walk first (e.g. cd,cv,duration)")
+    o.add_argument("--weighed", metavar="HEALTHY_KG,PATHOLOGICAL_KG",
+                   help="the person's weighed total mass for each capture (the person; the person + hung weights): "
+                        "each fit's segment masses then sum to it exactly (either may be left empty)")
+    o.add_argument("--change", choices=("sparse", "free"),
+                   help="how the pathological walk is explained: sparse (default: single-segment hypotheses, then "
+                        "point masses on the top segments, bootstrap uncertainty) or free (every segment refitted, "
+                        "the report's form)")
+    o.add_argument("--bootstrap", type=int, help="step-bootstrap replicas of the change fit (default 8; 0: none)")
+    o.add_argument("--preset", choices=("report", "warpgait"), help="loss preset (see the README)")
     o.add_argument("--device", help="Warp device (cpu, cuda:0)")
     o.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run")
     o.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -18,6 +18,18 @@ Stages (each checkpointed under the run folder's ``checkpoints/``):
 
 Modes: ``two-capture`` (the controller comes from the healthy capture and walks both), ``single-capture`` (the
 report's: the pathological capture is converted and fitted alone; Δ against the start model).
+
+:func:`identify_pair` is the method (the README's "Identification"), per capture:
+
+* the capture's *initial state* is fitted (:mod:`warpgait.initial_state`: root heading, height, linear and
+  angular velocity): for the healthy capture first, over its first ``initial_state_seconds`` with the start
+  model; for the pathological one jointly with the change (sparse) or first with the healthy fit (free);
+* the *healthy* body: all segment masses (and inertias unless ``mass_only``) in the report's bounds without the
+  added-weight allowance (nothing is hung on a healthy walker), summing to the weighed mass when it is given;
+* the *change*: ``change = "sparse"`` (default) — the healthy fit plus point masses on the few segments that the
+  single-segment hypotheses rank highest, Δ ± SD by a step bootstrap (:mod:`warpgait.change`); ``"free"`` — the
+  report's form, every segment refitted from the start model (within its bounds + allowance, summing to the
+  weighed pathological mass when given), Δ = the difference of the two fits (uncertainty: the CMA-ES spread).
 """
 
 from __future__ import annotations
@@ -49,6 +61,16 @@ class IdentifyConfig:
     horizon_sigma: float = 0.3  # step size of each later horizon's CMA-ES run, relative to cma.sigma0
     calibrate: tuple = ()  # controller adjustments fitted in stage 0 (two-capture mode)
     calibrate_generations: int = 30
+    initial_state: bool = True  # fit each capture's initial state (nuisance parameters) before its body
+    initial_state_seconds: float = 1.5  # horizon of that fit [s]
+    initial_state_generations: int = 30
+    change: str = "sparse"  # "sparse" (hypotheses + point masses + bootstrap) or "free" (the report's form)
+    change_top: int = 3  # segments kept from the hypothesis ranking
+    change_generations: int = 40
+    change_popsize: int | None = None  # None: pycma's default for 2·change_top parameters
+    change_sigma0: float = 0.2
+    bootstrap: int = 8  # step-bootstrap replicas of the change fit (0: no uncertainty)
+    healthy_allowance: bool = False  # let the healthy fit use the added-weight allowance (the report's bounds)
     device: str | None = None
     cma: CMAConfig = field(default_factory=CMAConfig)
     parameters: ParameterSpec = field(default_factory=ParameterSpec)
@@ -58,6 +80,11 @@ class IdentifyConfig:
         return {"dt": self.dt, "record_dt": self.record_dt, "duration": self.duration, "cutoff": self.cutoff,
                 "staged": self.staged, "horizons": list(self.horizons), "horizon_sigma": self.horizon_sigma,
                 "calibrate": list(self.calibrate), "calibrate_generations": self.calibrate_generations,
+                "initial_state": self.initial_state, "initial_state_seconds": self.initial_state_seconds,
+                "initial_state_generations": self.initial_state_generations, "change": self.change,
+                "change_top": self.change_top, "change_generations": self.change_generations,
+                "change_popsize": self.change_popsize, "change_sigma0": self.change_sigma0,
+                "bootstrap": self.bootstrap, "healthy_allowance": self.healthy_allowance,
                 "device": self.device, "cma": self.cma.to_dict(), "parameters": self.parameters.to_dict(),
                 "loss": self.loss.to_dict()}
 
@@ -100,8 +127,26 @@ class IdentifyConfig:
                     raise OptionError(f"{where}.calibrate: unknown controller parameter(s) {', '.join(bad)} "
                                       f"(known: {', '.join(ADJUSTMENT_NAMES)})")
                 c.calibrate = tuple(v)
-            elif k == "calibrate_generations":
-                c.calibrate_generations = int(v)
+            elif k in ("calibrate_generations", "initial_state_generations", "change_generations", "change_top",
+                       "bootstrap", "change_popsize"):
+                if k == "change_popsize" and v is None:
+                    continue
+                low = {"bootstrap": 0, "change_popsize": 2}.get(k, 1)
+                if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                    raise OptionError(f"{where}.{k}: expected a whole number >= {low}, got {v!r}")
+                setattr(c, k, v)
+            elif k in ("initial_state_seconds", "change_sigma0"):
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
+                    raise OptionError(f"{where}.{k}: expected a number > 0, got {v!r}")
+                setattr(c, k, float(v))
+            elif k in ("initial_state", "healthy_allowance"):
+                if not isinstance(v, bool):
+                    raise OptionError(f"{where}.{k}: expected true or false, got {v!r}")
+                setattr(c, k, v)
+            elif k == "change":
+                if v not in ("sparse", "free"):
+                    raise OptionError(f"{where}.change: expected \"sparse\" or \"free\", got {v!r}")
+                c.change = v
             elif k == "device":
                 c.device = v
             else:
@@ -154,16 +199,17 @@ def _stages(spec: ParameterSpec, staged: bool) -> list:
 
 
 def fit_body(label: str, start_model, controller, target: Target, cfg: IdentifyConfig, checkpoint_dir=None,
-             progress: bool = True) -> BodyFit:
+             progress: bool = True, total_mass: float | None = None, spec: ParameterSpec | None = None) -> BodyFit:
     """Fit ``start_model``'s masses and inertias to ``target`` with CMA-ES (one batched simulation per generation).
-    In a staged fit the second stage fits the inertias of the first stage's model, its masses fixed."""
+    In a staged fit the second stage fits the inertias of the first stage's model, its masses fixed.
+    ``total_mass``: the weighed mass every candidate sums to; ``spec``: parameters (default ``cfg.parameters``)."""
     from pathlib import Path
 
     model = start_model
     history, evaluations, wall = [], 0, 0.0
     schedule = cfg.horizon_schedule()
-    for spec, suffix, parameterization in _stages(cfg.parameters, cfg.staged):
-        P = parameterization(model, spec)
+    for spec_k, suffix, parameterization in _stages(spec or cfg.parameters, cfg.staged):
+        P = parameterization(model, spec_k, total_mass=total_mass if parameterization is BodyParameters else None)
         x = P.x0
         for seconds, sigma0 in schedule:
             ev = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt, seconds,
@@ -189,7 +235,7 @@ def fit_body(label: str, start_model, controller, target: Target, cfg: IdentifyC
 class _InertiaOnly(BodyParameters):
     """Stage 2 of a staged fit: masses fixed at the model's, inertias fitted."""
 
-    def __init__(self, model, spec):
+    def __init__(self, model, spec, total_mass=None):
         super().__init__(model, replace(spec, mass_cv=1e-9, allowance={}, mass_bounds={}))
         keep = [s for s, (g, k) in enumerate(self.slots) if k > 0]
         self.slots = [self.slots[s] for s in keep]
@@ -313,5 +359,87 @@ def model_difference(healthy, pathological, sd_h=None, sd_p=None, names_h=None) 
     return rows
 
 
+# ---- the method: initial states, healthy fit, change -------------------------------------------
+
+def healthy_spec(cfg: IdentifyConfig) -> ParameterSpec:
+    """The healthy fit's parameters: ``cfg.parameters`` without the added-weight allowance (unless
+    ``healthy_allowance``)."""
+    return cfg.parameters if cfg.healthy_allowance else replace(cfg.parameters, allowance={})
+
+
+def _with_initial_state(label, model, controller, target, cfg, checkpoint_dir, progress, log):
+    from pathlib import Path
+
+    from .initial_state import fit_initial_state
+
+    if not cfg.initial_state:
+        return target, None
+    ck = Path(checkpoint_dir) / f"{label}-initial-state.pkl" if checkpoint_dir else None
+    fit = fit_initial_state(model, controller, target, cfg, cfg.initial_state_seconds, checkpoint=ck,
+                            progress=progress, label=f"{label}-initial-state")
+    log(f"{label}: initial state fitted (loss over {fit.seconds:g} s {fit.loss_before:.4g} -> {fit.loss_after:.4g}; "
+        f"sideways drift {fit.drift_before['difference_mps']:+.4f} -> {fit.drift_after['difference_mps']:+.4f} m/s "
+        "against the target)")
+    return fit.target, fit
+
+
+def identify_pair(start, controller, targets: dict, cfg: IdentifyConfig, weighed: dict | None = None,
+                  checkpoint_dir=None, progress: bool = True, log=print, healthy: "BodyFit | None" = None) -> dict:
+    """The identification method (module docstring) on ``targets`` {"healthy": Target (optional),
+    "pathological": Target}; ``weighed``: {"healthy": kg, "pathological": kg} (either may be missing).
+
+    Returns {"fits": {key: BodyFit | ChangeFit}, "initial_states": {key: InitialStateFit | None}, "difference":
+    rows per body (``model_difference`` keys plus ``dmass_sd_kg`` from the bootstrap, ``distinguishable``)}.
+    ``healthy``: an earlier healthy fit to reuse (its target is then not needed)."""
+    from .change import fit_change
+
+    weighed = weighed or {}
+    fits, states = {}, {}
+    base = start
+    if healthy is not None:
+        fits["healthy"], states["healthy"] = healthy, None
+        base = healthy.model
+    elif "healthy" in targets:
+        tgt, states["healthy"] = _with_initial_state("healthy", start, controller, targets["healthy"], cfg,
+                                                     checkpoint_dir, progress, log)
+        fits["healthy"] = fit_body("healthy", start, controller, tgt, cfg, checkpoint_dir, progress,
+                                   total_mass=weighed.get("healthy"), spec=healthy_spec(cfg))
+        base = fits["healthy"].model
+    tgt = targets["pathological"]
+    if cfg.change != "sparse":  # the sparse change fit fits the initial state jointly with the added masses
+        tgt, states["pathological"] = _with_initial_state("pathological", base, controller, tgt, cfg,
+                                                          checkpoint_dir, progress, log)
+    if cfg.change == "sparse":
+        added = None
+        if "pathological" in weighed:
+            ref = weighed.get("healthy", base.total_mass)
+            added = weighed["pathological"] - ref
+            if not added > 0:
+                raise OptionError(f"--weighed: the pathological mass ({weighed['pathological']} kg) must exceed the "
+                                  f"healthy one ({ref} kg) for the sparse change fit (change = \"free\" fits any)")
+        ch = fit_change("pathological", base, controller, tgt, cfg, total_added=added,
+                        checkpoint_dir=checkpoint_dir, progress=progress)
+        fits["pathological"] = ch
+        rows = model_difference(base, ch.model)
+        for r in rows:
+            r["dmass_sd_kg"] = None if ch.sd is None else ch.sd[r["body"]]
+            r["distinguishable"] = None if ch.distinguishable is None else ch.distinguishable[r["body"]]
+            r["position_fraction"] = ch.position.get(r["body"])
+        uncertainty = (f"SD over {cfg.bootstrap} step-bootstrap replicas of the change fit (the healthy fit held "
+                       "fixed); distinguishable: |dmass| > 2 SD") if ch.sd is not None else "none (bootstrap = 0)"
+    else:
+        fits["pathological"] = fit_body("pathological", start, controller, tgt, cfg, checkpoint_dir, progress,
+                                        total_mass=weighed.get("pathological"))
+        ref = fits.get("healthy")
+        p = fits["pathological"]
+        rows = model_difference(base, p.model, None if ref is None else ref.sd, p.sd, p.parameter_names)
+        for r in rows:
+            r["cma_spread_kg"] = r.pop("dmass_sd_kg")
+            r["dmass_sd_kg"] = None
+            r["distinguishable"] = None
+        uncertainty = "none: cma_spread_kg is the final CMA-ES distribution's spread, not the result's uncertainty"
+    return {"fits": fits, "initial_states": states, "difference": rows, "uncertainty": uncertainty}
+
+
 __all__ = ["IdentifyConfig", "BodyFit", "fit_body", "prepare_capture", "capture_target", "calibrate_controller",
-           "model_difference"]
+           "model_difference", "identify_pair", "healthy_spec"]

@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import pickle
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -212,3 +212,82 @@ def minimize(evaluate, x0, config: CMAConfig | None = None, checkpoint: str | Pa
         if bar is not None:
             bar.close()
     return CMAResult(st.x_best, st.f_best, st.history, st.evaluations, st.run, st.wall_s, st.stop, st.sd_best)
+
+
+def minimize_replicas(evaluate, x0, replicas: int, config: CMAConfig | None = None, checkpoint=None,
+                      progress: bool = True, label: str = "replicas") -> list:
+    """``replicas`` independent CMA-ES runs in lockstep: every generation, all replicas' candidates are evaluated in
+    one call ``evaluate(X (replicas·λ, n)) -> losses``, replica r owning rows [r·λ, (r+1)·λ) — what a bootstrap
+    needs (each replica scores against its own resampled loss, see :class:`~warpgait.population.BodyEvaluator`'s
+    ``frame_weights``). Replica r uses seed ``seed + r``; no restarts; a replica that meets pycma's stopping
+    criteria keeps its block filled with its best point (results discarded) until all are done or
+    ``generations`` is reached. Checkpointed after every generation like :func:`minimize`. Returns one
+    :class:`CMAResult` per replica."""
+    cfg = replace(config or CMAConfig(), restarts=0)
+    x0 = np.clip(np.asarray(x0, float), 0.0, 1.0)
+    path = Path(checkpoint) if checkpoint else None
+    states = None
+    if path is not None and path.exists():
+        try:
+            states = pickle.loads(path.read_bytes())
+        except Exception as e:  # noqa: BLE001 - any unpickling problem is a damaged checkpoint
+            raise WarpgaitError(f"{path}: cannot read the checkpoint ({e}); delete it to start this stage afresh") from None
+        if (not isinstance(states, list) or len(states) != replicas or states[0].cfg.popsize != cfg.popsize
+                or states[0].cfg.generations != cfg.generations or not np.allclose(states[0].x0, x0)):
+            raise WarpgaitError(f"{path}: the checkpoint was made with other settings; start a new run folder")
+    if states is None:
+        states = [_State(x0, replace(cfg, seed=cfg.seed + r), len(x0)) for r in range(replicas)]
+    bar = None
+    if progress and not all(st.done for st in states):
+        from tqdm import tqdm
+
+        bar = tqdm(total=cfg.generations, initial=states[0].generation, desc=label, unit="gen", dynamic_ncols=True)
+    try:
+        if not math.isfinite(states[0].f_best) and not states[0].history:
+            f0 = np.asarray(evaluate(np.repeat(x0[None], replicas, axis=0)), float)
+            for r, st in enumerate(states):
+                st.f_best, st.evaluations = float(f0[r]), 1
+            if path is not None:
+                atomic_write_bytes(path, pickle.dumps(states))
+        while not all(st.done for st in states):
+            t0 = time.perf_counter()
+            blocks = []
+            for st in states:
+                if st.es is None and not st.done:
+                    st.new_run()
+                blocks.append(np.asarray(st.es.ask()) if not st.done else None)
+            lam = max(len(b) for b in blocks if b is not None)
+            X = np.concatenate([b if b is not None else np.repeat(st.x_best[None], lam, axis=0)
+                                for b, st in zip(blocks, states)])
+            f = np.asarray(evaluate(X), float).reshape(replicas, lam)
+            dt = time.perf_counter() - t0
+            for r, (st, b) in enumerate(zip(states, blocks)):
+                if b is None:
+                    continue
+                st.es.tell(list(b), f[r].tolist())
+                k = int(np.argmin(f[r]))
+                if f[r, k] < st.f_best:
+                    st.f_best, st.x_best = float(f[r, k]), b[k].copy()
+                    st.sd_best = st.es.sigma * np.sqrt(np.diag(st.es.C)) if hasattr(st.es, "C") else None
+                st.evaluations += len(b)
+                st.generation += 1
+                st.wall_s += dt / replicas
+                st.history.append({"run": 0, "generation": st.generation, "popsize": len(b),
+                                   "evaluations": st.evaluations, "best": float(f[r, k]),
+                                   "median": float(np.median(f[r])), "best_so_far": st.f_best,
+                                   "sigma": float(st.es.sigma), "wall_s": dt / replicas,
+                                   "fell": int(np.sum(f[r] >= 100.0))})
+                stop = dict(st.es.stop())
+                if stop or st.generation >= cfg.generations:
+                    st.stop["run 0"] = {k2: str(v) for k2, v in stop.items()} or {"generations": cfg.generations}
+                    st.done, st.es = True, None
+            if path is not None:
+                atomic_write_bytes(path, pickle.dumps(states))
+            if bar is not None:
+                bar.set_postfix(best=f"{min(st.f_best for st in states):.4g}", refresh=False)
+                bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    return [CMAResult(st.x_best, st.f_best, st.history, st.evaluations, 1, st.wall_s, st.stop, st.sd_best)
+            for st in states]

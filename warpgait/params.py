@@ -5,13 +5,29 @@ Bounds (defaults as in the report):
 
 * mass: [x0 − x0·2σ/(3x̄), x0 + x0·2σ/(3x̄) + w] with σ/x̄ = ``mass_cv`` (0.1: de Leva's tables give no spread;
   population studies of segment masses report coefficients of variation of about 10 %) and w the largest weight
-  the experiment may hang on the body — 9.5 kg on the trunk, 2.3 kg on each shank and foot, 1.5 kg on each forearm
-  and hand, else 0 (:data:`DEFAULT_ALLOWANCE`);
-* inertia: each principal moment in x0 · (1 ± ``inertia_fraction``) (0.1); principal axes and COMs stay.
+  the experiment may hang on the body — 9.5 kg on the trunk, 2.3 kg on each shank (ankle weights), 1.5 kg on each
+  forearm (wrist weights), else 0 (:data:`DEFAULT_ALLOWANCE`);
+* inertia: each of the three principal moments varies within ±``inertia_fraction`` (0.1) of the start's, *scaled
+  with the body's mass* (a heavier segment of the same shape: the bounds move with the mass). The three
+  parameters act on the principal second moments of the mass distribution, S_x = ∫x² dm etc. (I_x = S_y + S_z,
+  …): S_k = S0_k · (m / m0) · (1 + f·(2x_k − 1)). Any S ≥ 0 is a physical body, so every parameter vector inside
+  the bounds gives principal inertias that satisfy the triangle inequality (independent ±10 % on the moments
+  themselves would not: a slender segment's I1 ≈ I2 ≫ I3 breaks I1 ≤ I2 + I3 at I1 + 10 %, I2 − 10 %).
+  Principal axes and COMs stay. With ``mass_only`` the inertias follow the masses (S = S0 · m / m0).
 
-Options: ``mass_only`` (inertias fixed at x0), ``symmetric`` (each ``_l``/``_r`` pair shares its parameters),
-``bodies`` (a subset; the others stay at x0). A parameter vector ``x`` (n,) in [0, 1] maps to per-body masses
-(B,) [kg] and principal inertias (B, 3) [kg·m²] of the model's bodies; :meth:`BodyParameters.x_of` inverts it.
+``total_mass`` (the person's weighed mass, optional): the masses are reparameterized to sum to it exactly — the raw
+masses of x are shifted by a common fraction t of their ranges, m_i = clip(raw_i + t·(hi_i − lo_i), lo_i, hi_i),
+with t solved (monotone, bisection to 1e-13 kg) so that Σ m_i = total_mass; every candidate CMA-ES samples then has
+the weighed mass, nothing is traded against a penalty.
+
+Options: ``mass_only``, ``symmetric`` (each ``_l``/``_r`` pair shares its parameters), ``bodies`` (a subset; the
+others stay at x0), ``allowance`` (the added-weight headroom, default the experiment's; a healthy fit passes {}).
+A parameter vector ``x`` (n,) in [0, 1] maps to per-body masses (B,) [kg] and principal inertias (B, 3) [kg·m²] of
+the model's bodies; :meth:`BodyParameters.x_of` inverts it.
+
+:class:`AddedMassParameters` is the other form: a base model plus point masses, each with its mass and its position
+along its segment's long axis (what a hung weight is: it moves the segment's COM and adds inertia about it by the
+parallel-axis theorem, which the report's form, COMs fixed and inertias ±10 %, cannot represent).
 """
 
 from __future__ import annotations
@@ -23,9 +39,10 @@ import numpy as np
 from .errors import OptionError
 from .model import Model
 
-#: largest added weight [kg] per body (the experiment's vest, ankle and wrist weights)
-DEFAULT_ALLOWANCE = {"trunk": 9.5, "shank_l": 2.3, "shank_r": 2.3, "foot_l": 2.3, "foot_r": 2.3,
-                     "forearm_l": 1.5, "forearm_r": 1.5, "hand_l": 1.5, "hand_r": 1.5}
+#: largest added weight [kg] per body: the report's w — 9.5 kg for the trunk (vest), 2.3 kg for the ankles and 1.5 kg
+#: for the wrists, i.e. the segments that end there (a weight strapped at an ankle or wrist is on the shank or
+#: forearm: a mass at a joint moves the body exactly as the same mass just beyond it does)
+DEFAULT_ALLOWANCE = {"trunk": 9.5, "shank_l": 2.3, "shank_r": 2.3, "forearm_l": 1.5, "forearm_r": 1.5}
 
 
 @dataclass
@@ -88,6 +105,19 @@ class ParameterSpec:
         return spec
 
 
+def second_moments(inertia: np.ndarray) -> np.ndarray:
+    """Principal second moments of the mass distribution (…, 3) [kg·m²], S_x = (I_y + I_z − I_x) / 2 etc., of
+    principal moments of inertia (…, 3). S ≥ 0 componentwise ⇔ the moments satisfy the triangle inequality."""
+    inertia = np.asarray(inertia, float)
+    return 0.5 * (inertia.sum(-1, keepdims=True) - 2.0 * inertia)
+
+
+def principal_from_moments(moments: np.ndarray) -> np.ndarray:
+    """Principal moments of inertia (…, 3) of second moments (…, 3): I_x = S_y + S_z etc."""
+    moments = np.asarray(moments, float)
+    return moments.sum(-1, keepdims=True) - moments
+
+
 def _mirror(name: str) -> str | None:
     if name.endswith("_l"):
         return name[:-2] + "_r"
@@ -99,7 +129,7 @@ def _mirror(name: str) -> str | None:
 class BodyParameters:
     """The map between normalized parameter vectors and the inertial parameters of ``model``'s bodies."""
 
-    def __init__(self, model: Model, spec: ParameterSpec | None = None):
+    def __init__(self, model: Model, spec: ParameterSpec | None = None, total_mass: float | None = None):
         self.model = model
         self.spec = spec = spec or ParameterSpec()
         names = model.body_names
@@ -119,8 +149,9 @@ class BodyParameters:
                 raise OptionError(f"mass_bounds.{b}: [{lo}, {hi}] kg does not contain the start model's "
                                   f"{self.mass0[i]:.3f} kg")
             self.mass_lower[i], self.mass_upper[i] = lo, hi
-        self.inertia_lower = self.inertia0 * (1 - spec.inertia_fraction)
+        self.inertia_lower = self.inertia0 * (1 - spec.inertia_fraction)  # at the start mass (describe())
         self.inertia_upper = self.inertia0 * (1 + spec.inertia_fraction)
+        self.moment0 = second_moments(self.inertia0)
         if np.any(self.mass_upper <= self.mass_lower) or np.any(self.mass_lower <= 0):
             raise OptionError("parameter bounds: every mass range must be non-empty and positive "
                               f"(mass_cv = {cv}); got lower {self.mass_lower.round(3).tolist()}")
@@ -136,6 +167,15 @@ class BodyParameters:
             seen.update(g)
             groups.append(tuple(names.index(x) for x in g))
         self.groups = groups
+        self.total_mass = None
+        if total_mass is not None:
+            fitted = sorted({i for g in groups for i in g})
+            fixed = self.mass0.sum() - self.mass0[fitted].sum()
+            lo, hi = self.mass_lower[fitted].sum() + fixed, self.mass_upper[fitted].sum() + fixed
+            if not (isinstance(total_mass, (int, float)) and np.isfinite(total_mass)) or not lo <= total_mass <= hi:
+                raise OptionError(f"weighed total mass {total_mass!r} kg cannot be reached within the mass bounds of "
+                                  f"the fitted segments ({lo:.2f}–{hi:.2f} kg)")
+            self.total_mass = float(total_mass)
         kinds = ("mass",) if spec.mass_only else ("mass", "I1", "I2", "I3")
         # one parameter per (group, kind); entry k of self.slots: (group index, kind index 0 = mass, 1..3 = I_k)
         self.slots = [(g, k) for g in range(len(groups)) for k in range(len(kinds))]
@@ -160,33 +200,69 @@ class BodyParameters:
 
     def physical(self, X) -> tuple:
         """Masses (N, B) [kg] and principal inertias (N, B, 3) [kg·m²] of parameter vectors X (N, dim), clipped
-        to [0, 1]; unfitted values stay at the start model's."""
+        to [0, 1]; unfitted values stay at the start model's (module docstring: mass sum, inertia scaling)."""
         X = np.clip(np.atleast_2d(np.asarray(X, float)), 0.0, 1.0)
         if X.shape[1] != self.dim:
             raise OptionError(f"parameter vector of length {X.shape[1]}, expected {self.dim}")
         N = len(X)
         mass = np.broadcast_to(self.mass0, (N, len(self.mass0))).copy()
-        inertia = np.broadcast_to(self.inertia0, (N,) + self.inertia0.shape).copy()
+        factor = np.ones((N,) + self.inertia0.shape)  # (1 + f (2x − 1)) per second moment
+        f = self.spec.inertia_fraction
         for s, (g, k) in enumerate(self.slots):
-            lo, hi = self._lohi(g, k)
-            v = lo + X[:, s] * (hi - lo)
             for i in self.groups[g]:
                 if k == 0:
-                    mass[:, i] = v
+                    mass[:, i] = self.mass_lower[i] + X[:, s] * (self.mass_upper[i] - self.mass_lower[i])
                 else:
-                    inertia[:, i, k - 1] = v
-        return mass, inertia
+                    factor[:, i, k - 1] = 1.0 + f * (2.0 * X[:, s] - 1.0)
+        if self.total_mass is not None:
+            mass = self._with_total_mass(mass)
+        moments = self.moment0[None] * (mass / self.mass0)[..., None] * factor
+        return mass, principal_from_moments(moments)
+
+    def _with_total_mass(self, mass: np.ndarray) -> np.ndarray:
+        """Shift the fitted masses by t·(upper − lower), clipped to the bounds, with t such that each row sums to
+        ``total_mass`` (Σ is continuous and non-decreasing in t; bisection)."""
+        fitted = np.array(sorted({i for g in self.groups for i in g}))
+        lo, hi = self.mass_lower[fitted], self.mass_upper[fitted]
+        span = hi - lo
+        target = self.total_mass - (self.mass0.sum() - self.mass0[fitted].sum())
+        raw = mass[:, fitted]
+        a = np.full(len(mass), -1.0)
+        b = np.full(len(mass), 1.0)
+        for _ in range(200):
+            t = 0.5 * (a + b)
+            s = np.clip(raw + t[:, None] * span, lo, hi).sum(1)
+            low = s < target
+            a = np.where(low, t, a)
+            b = np.where(low, b, t)
+            if np.all(b - a < 1e-15):
+                break
+        out = mass.copy()
+        shifted = np.clip(raw + (0.5 * (a + b))[:, None] * span, lo, hi)
+        # the last ulp: spread the remaining residual over the segments that are not at a bound
+        resid = target - shifted.sum(1)
+        free = (shifted > lo + 1e-12) & (shifted < hi - 1e-12)
+        n_free = np.maximum(free.sum(1), 1)
+        shifted = shifted + free * (resid / n_free)[:, None]
+        out[:, fitted] = shifted
+        return out
 
     def x_of(self, mass=None, inertia=None) -> np.ndarray:
         """The normalized vector of given masses (B,) and principal inertias (B, 3) (default the start model's)."""
         mass = self.mass0 if mass is None else np.asarray(mass, float)
         inertia = self.inertia0 if inertia is None else np.asarray(inertia, float)
         x = np.empty(self.dim)
+        moments = second_moments(inertia)
+        f = self.spec.inertia_fraction
         for s, (g, k) in enumerate(self.slots):
-            lo, hi = self._lohi(g, k)
             i = self.groups[g][0]
-            v = mass[i] if k == 0 else inertia[i, k - 1]
-            x[s] = (v - lo) / (hi - lo)
+            if k == 0:
+                lo, hi = self._lohi(g, k)
+                x[s] = (mass[i] - lo) / (hi - lo)
+            else:
+                ref = self.moment0[i, k - 1] * mass[i] / self.mass0[i]
+                x[s] = 0.5 if ref <= 1e-15 * max(self.moment0[i].sum(), 1e-300) or f == 0 else \
+                    0.5 + (moments[i, k - 1] / ref - 1.0) / (2.0 * f)
         return x
 
     @property
@@ -224,3 +300,190 @@ class BodyParameters:
             out.append({"name": self.names[s], "lower": float(lo), "upper": float(hi),
                         "start": float(lo + x0[s] * (hi - lo)), "unit": "kg" if k == 0 else "kg·m²"})
         return out
+
+
+def segment_end(model: Model, i: int) -> np.ndarray:
+    """The distal end of body ``i``'s long axis in its body frame [m]: the child joint whose direction from the
+    body origin (its own joint) lines up best with the COM, or, for a body without children (hand, foot, head),
+    twice the COM (a uniform segment's far end)."""
+    b = model.bodies[i]
+    com = np.asarray(b.com, float)
+    best, score = None, -np.inf
+    for c in model.bodies:
+        if c.parent == b.name:
+            p = np.asarray(c.joint.pos_parent, float)
+            n = np.linalg.norm(p)
+            if n > 1e-9:
+                s = float(np.dot(p, com)) / n if np.linalg.norm(com) > 1e-9 else n
+                if s > score:
+                    best, score = p, s
+    return best.copy() if best is not None else 2.0 * com
+
+
+def add_point_masses(mass, com, inertia, dm, pos):
+    """Rigidly add point masses: base ``mass`` (B,), ``com`` (B, 3), ``inertia`` (B, 3, 3) about the COM (body
+    frames); ``dm`` (N, B) [kg] at ``pos`` (N, B, 3) [m, body frame]. Returns (N, B), (N, B, 3), (N, B, 3, 3): the
+    new mass, COM and inertia about the new COM (parallel-axis theorem)."""
+    dm = np.asarray(dm, float)
+    m_new = mass[None] + dm
+    com_new = (mass[None, :, None] * com[None] + dm[..., None] * pos) / m_new[..., None]
+
+    def shifted(m, d):
+        dd = np.einsum("nbi,nbi->nb", d, d)
+        return m[..., None, None] * (dd[..., None, None] * np.eye(3) - np.einsum("nbi,nbj->nbij", d, d))
+
+    I = inertia[None] + shifted(np.broadcast_to(mass, dm.shape), com[None] - com_new) + shifted(dm, pos - com_new)
+    return m_new, com_new, I
+
+
+#: lowest position of an added mass along its segment (fraction from the joint; see AddedMassParameters)
+POSITION_MIN = 0.1
+
+
+class AddedMassParameters:
+    """A base model (e.g. the healthy fit) plus one point mass per body in ``bodies``: its mass Δm and its position
+    s ∈ [:data:`POSITION_MIN`, 1] along the segment's long axis, from the body's joint (0) to :func:`segment_end`
+    (1). A mass at a joint moves the body exactly as the same mass at the parent's far end does, so positions
+    start a little past the joint: a weight at a joint is attributed to the proximal segment (an ankle weight to
+    the shank, a wrist weight to the forearm), never to the foot or hand beyond it.
+
+    Without ``total_added`` each Δm ranges over [0, allowance[body]] [kg]. With it (the weighed mass difference,
+    pathological − healthy) the Δm are shares of it: Δm_b = total_added · x_b / Σ x (all zero: equal shares), so
+    every candidate adds exactly the weighed difference. ``positions=False`` keeps each mass at the body's COM.
+    Names: ``BODY:dm``, ``BODY:pos``.
+    """
+
+    def __init__(self, base: Model, bodies, allowance: dict | None = None, total_added: float | None = None,
+                 positions: bool = True):
+        self.model = base
+        names = base.body_names
+        self.bodies = list(bodies)
+        if not self.bodies:
+            raise OptionError("added-mass parameters: no bodies given")
+        for b in self.bodies:
+            if b not in names:
+                raise OptionError(f"unknown body {b!r} (bodies: {', '.join(names)})")
+        self.index = [names.index(b) for b in self.bodies]
+        allowance = DEFAULT_ALLOWANCE if allowance is None else allowance
+        self.allowance = np.array([float(allowance.get(b, 0.0)) for b in self.bodies])
+        if total_added is None and np.any(self.allowance <= 0):
+            bad = [b for b, a in zip(self.bodies, self.allowance) if a <= 0]
+            raise OptionError(f"added-mass parameters: no allowance for {', '.join(bad)} (give [parameters].allowance "
+                              "or the weighed masses)")
+        if total_added is not None and not (np.isfinite(total_added) and total_added > 0):
+            raise OptionError(f"weighed mass difference must be > 0 kg, got {total_added!r}")
+        self.total_added = None if total_added is None else float(total_added)
+        self.positions = positions
+        self.mass0 = np.array([b.mass for b in base.bodies])
+        self.com0 = np.array([np.asarray(b.com, float) for b in base.bodies])
+        self.inertia_mat0 = np.array([b.inertia_matrix() for b in base.bodies])
+        self.ends = np.array([segment_end(base, i) for i in self.index])
+        self.names = [f"{b}:dm" for b in self.bodies] + ([f"{b}:pos" for b in self.bodies] if positions else [])
+        # start: no added mass (or equal shares of the weighed difference), each mass at its segment's COM
+        k = len(self.bodies)
+        along = np.array([np.dot(self.com0[i], e) / max(np.dot(e, e), 1e-12) for i, e in zip(self.index, self.ends)])
+        self._x0 = np.concatenate([np.full(k, 0.5 if self.total_added else 0.0),
+                                   np.clip((along - POSITION_MIN) / (1 - POSITION_MIN), 0.0, 1.0) if positions else []])
+
+    @property
+    def dim(self) -> int:
+        return len(self.names)
+
+    @property
+    def x0(self) -> np.ndarray:
+        return self._x0.copy()
+
+    def added(self, X) -> tuple:
+        """(Δm (N, k) [kg], positions (N, k, 3) [m, body frames]) of parameter vectors X (N, dim)."""
+        X = np.clip(np.atleast_2d(np.asarray(X, float)), 0.0, 1.0)
+        if X.shape[1] != self.dim:
+            raise OptionError(f"parameter vector of length {X.shape[1]}, expected {self.dim}")
+        k = len(self.bodies)
+        share = X[:, :k]
+        if self.total_added is None:
+            dm = share * self.allowance
+        else:
+            tot = share.sum(1, keepdims=True)
+            dm = self.total_added * np.where(tot > 1e-12, share / np.maximum(tot, 1e-300), 1.0 / k)
+        if self.positions:
+            pos = (POSITION_MIN + (1 - POSITION_MIN) * X[:, k:, None]) * self.ends[None]
+        else:
+            pos = np.broadcast_to(self.com0[self.index][None], (len(X), k, 3)).copy()
+        return dm, pos
+
+    def engine_inertials(self, X) -> tuple:
+        dm_k, pos_k = self.added(X)
+        N, B = len(dm_k), len(self.mass0)
+        dm = np.zeros((N, B))
+        pos = np.broadcast_to(self.com0, (N, B, 3)).copy()
+        dm[:, self.index] = dm_k
+        pos[:, self.index] = pos_k
+        return add_point_masses(self.mass0, self.com0, self.inertia_mat0, dm, pos)
+
+    def physical(self, X) -> tuple:
+        """Masses (N, B) [kg] and principal inertias (N, B, 3) [kg·m²] (eigenvalues about the new COMs)."""
+        mass, _com, I = self.engine_inertials(X)
+        return mass, np.linalg.eigvalsh(I)
+
+    def models(self, X) -> list:
+        out = []
+        dm, pos = self.added(X)
+        for n in range(len(dm)):
+            m = self.model
+            for j, b in enumerate(self.bodies):
+                if dm[n, j] > 1e-12:
+                    m = m.with_added_mass(b, float(dm[n, j]), pos[n, j])
+            out.append(m.copy() if m is self.model else m)
+        return out
+
+    def describe(self) -> list:
+        x0 = self.x0
+        out = []
+        for s, name in enumerate(self.names):
+            j = s % len(self.bodies)
+            if s < len(self.bodies):
+                hi = self.total_added if self.total_added else self.allowance[j]
+                start = float(self.added(x0[None])[0][0, j])
+                out.append({"name": name, "lower": 0.0, "upper": float(hi), "start": start, "unit": "kg"})
+            else:
+                out.append({"name": name, "lower": POSITION_MIN, "upper": 1.0,
+                            "start": float(POSITION_MIN + (1 - POSITION_MIN) * x0[s]),
+                            "unit": "fraction of the segment from its joint"})
+        return out
+
+
+class CombinedParameters:
+    """A body parameterization and an initial-state parameterization fitted as one vector [body | state]:
+    ``engine_inertials`` and ``models`` from the first part, ``initial_state`` from the second."""
+
+    def __init__(self, body, state):
+        self.body, self.state = body, state
+        self.model = body.model
+        self.names = list(body.names) + [f"initial:{n}" for n in state.names]
+        self.split = body.dim
+
+    @property
+    def dim(self) -> int:
+        return self.body.dim + self.state.dim
+
+    @property
+    def x0(self) -> np.ndarray:
+        return np.concatenate([self.body.x0, self.state.x0])
+
+    def parts(self, X) -> tuple:
+        X = np.atleast_2d(np.asarray(X, float))
+        if X.shape[1] != self.dim:
+            raise OptionError(f"parameter vector of length {X.shape[1]}, expected {self.dim}")
+        return X[:, :self.split], X[:, self.split:]
+
+    def engine_inertials(self, X):
+        return self.body.engine_inertials(self.parts(X)[0])
+
+    def initial_state(self, X):
+        return self.state.initial_state(self.parts(X)[1])
+
+    def models(self, X):
+        return self.body.models(self.parts(X)[0])
+
+    def describe(self) -> list:
+        return self.body.describe() + [dict(d, name=f"initial:{d['name']}") for d in self.state.describe()]

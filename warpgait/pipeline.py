@@ -30,8 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import OptionError, WarpgaitError
-from .identify import (IdentifyConfig, calibrate_controller, capture_target, fit_body, model_difference,
-                       prepare_capture)
+from .identify import IdentifyConfig, calibrate_controller, capture_target, identify_pair, prepare_capture
 from .runfolder import atomic_write_json, atomic_write_text
 
 SAMPLE_DIR = Path(__file__).resolve().parent / "data"
@@ -40,14 +39,15 @@ SAMPLE_PATHOLOGICAL = SAMPLE_DIR / "sample_weighted.csv"
 #: the bundled sample pair's person and hidden truth (see warpgait/sample.py)
 SAMPLE_PERSON = {"height": 1.75, "mass": 70.0, "sex": "male"}
 SAMPLE_TRUTH = "+2.3 kg on the right shank (shank_r)"
-#: the segments the experiment hangs weights on (vest, ankle and wrist weights): the sample fits only these
-SAMPLE_CANDIDATES = ("trunk", "shank_l", "shank_r", "forearm_l", "forearm_r")
+#: the weighed masses of the sample pair's person [kg]: healthy, and with the hung weight
+SAMPLE_WEIGHED = {"healthy": 70.0, "pathological": 72.3}
 
 
 def sample_config() -> dict:
-    """The reduced configuration of the embedded default run (≤ 10 minutes on 2 CPU cores)."""
+    """The configuration of the embedded default run (≤ 10 minutes on 2 CPU cores): all 15 segment masses of the
+    healthy fit, the sparse change fit with its bootstrap, the initial states fitted."""
     return {"duration": 4.0, "dt": 1.0 / 1200.0, "cma": {"popsize": 16, "generations": 60, "seed": 1, "sigma0": 0.1},
-            "parameters": {"mass_only": True, "bodies": list(SAMPLE_CANDIDATES)}}
+            "parameters": {"mass_only": True}}
 
 
 def versions() -> dict:
@@ -100,8 +100,10 @@ def _controller_source(spec: str | None, healthy_cap):
 
 def run_optimize(healthy, pathological, height: float, mass: float, sex: str = "male",
                  cfg: IdentifyConfig | None = None, out=None, resume=None, controller: str | None = None,
-                 mode: str = "two-capture", progress: bool = True, log=print) -> dict:
-    """The whole pipeline (see the module docstring); returns the summary dict."""
+                 mode: str = "two-capture", progress: bool = True, log=print, weighed: dict | None = None) -> dict:
+    """The whole pipeline (see the module docstring); returns the summary dict. ``weighed``: the person's weighed
+    total masses [kg], ``{"healthy": …, "pathological": …}`` (either optional): each fit's segment masses then sum
+    to it (:func:`~warpgait.identify.identify_pair`)."""
     from .controller import Controller
     from .export.usd import add_character, export_model_usd, new_stage, save_stage
     from .loss import Target
@@ -119,6 +121,7 @@ def run_optimize(healthy, pathological, height: float, mass: float, sex: str = "
         healthy, pathological = inputs["healthy"], inputs["pathological"]
         height, mass, sex, controller, mode = (inputs["height_m"], inputs["mass_kg"], inputs["sex"],
                                                inputs["controller"], inputs["mode"])
+        weighed = inputs.get("weighed_kg")
         log(f"resuming {run}")
     else:
         cfg = cfg or IdentifyConfig()
@@ -135,9 +138,10 @@ def run_optimize(healthy, pathological, height: float, mass: float, sex: str = "
         from .standard import standard_human
 
         BodyParameters(standard_human(height, mass, sex), cfg.parameters)  # bad bounds / names fail before work
+        weighed = _check_weighed(weighed, mass)
         run = new_run_folder("optimize", out)
         inputs = {"healthy": str(healthy) if healthy else None, "pathological": str(pathological), "height_m": height,
-                  "mass_kg": mass, "sex": sex, "controller": controller, "mode": mode}
+                  "mass_kg": mass, "sex": sex, "controller": controller, "mode": mode, "weighed_kg": weighed}
         atomic_write_json(run / "inputs.json", inputs)
         atomic_write_text(run / "config.toml", _toml(cfg.to_dict()))
         atomic_write_json(run / "versions.json", {**versions(), "cma_seed": cfg.cma.seed})
@@ -184,21 +188,12 @@ def run_optimize(healthy, pathological, height: float, mass: float, sex: str = "
                                          progress)
         calib = {"parameters": list(cfg.calibrate), "loss": res.f_best, "evaluations": res.evaluations}
 
-    # ---- stage 1: body fits ----
-    fits = {}
-    order = ("healthy", "pathological") if mode == "two-capture" else ("pathological",)
-    for key in order:
-        fits[key] = fit_body(key, start, ctrl, targets[key], cfg, ck, progress=progress)
-        fits[key].model.save_json(run / f"fit_{key}.json")
-        export_model_usd(fits[key].model, run / f"fit_{key}.usda", name=f"fit_{key}")
-    ref = fits.get("healthy")
-    if ref is None:  # single-capture: Δ against the start model
-        from .identify import BodyFit
-
-        ref = BodyFit("start", start, None, float("nan"), {}, [], 0, 0.0, None, fits["pathological"].parameter_names)
-    diff = model_difference(ref.model, fits["pathological"].model, ref.sd if ref.sd is not None else
-                            np.zeros(len(fits["pathological"].parameter_names)), fits["pathological"].sd,
-                            fits["pathological"].parameter_names)
+    # ---- stage 1: initial states, healthy fit, change ----
+    result = identify_pair(start, ctrl, targets, cfg, weighed=weighed, checkpoint_dir=ck, progress=progress, log=log)
+    fits, diff = result["fits"], result["difference"]
+    for key, fit in fits.items():
+        fit.model.save_json(run / f"fit_{key}.json")
+        export_model_usd(fit.model, run / f"fit_{key}.usda", name=f"fit_{key}")
     _write_difference_csv(run / "difference.csv", diff)
 
     # ---- best simulated motions, plots, USD ----
@@ -212,17 +207,27 @@ def run_optimize(healthy, pathological, height: float, mass: float, sex: str = "
         save_stage(stage, run / f"compare_{key}.usda")
     plot_loss({k: f.history for k, f in fits.items()}, run / "loss.png")
     plot_dmass(diff, run / "dmass.png")
+    from .initial_state import sideways_drift
+
+    change = fits["pathological"]
     summary = {
         "command": "optimize", "mode": mode, "inputs": inputs, "config": cfg.to_dict(), "controller": ctrl_info,
         "controller_calibration": calib,
         "fits": {k: {"loss": f.loss, "terms": f.terms, "fell": f.fell, "evaluations": f.evaluations,
                      "wall_s": f.wall_s, "generations": len(f.history),
                      "masses_kg": {b.name: b.mass for b in f.model.bodies},
+                     "total_mass_kg": f.model.total_mass,
                      "inertias_kgm2": {b.name: b.inertia.tolist() for b in f.model.bodies}} for k, f in fits.items()},
+        "initial_states": {k: (v.to_dict() if v is not None else None) for k, v in result["initial_states"].items()},
+        "change": None if not hasattr(change, "selected") else {
+            "method": "sparse: single-segment hypotheses ranked in one batch, the top segments fitted jointly as "
+                      "point masses (mass, position along the segment) with the initial state",
+            "hypotheses": change.hypotheses, "selected": change.selected, "position_fraction": change.position,
+            "initial_state": change.initial_state},
+        "sideways_drift": {k: sideways_drift(f.recording, f.target) for k, f in fits.items()},
         "difference": diff,
         "largest_dmass_body": max(diff, key=lambda r: abs(r["dmass_kg"]))["body"],
-        "uncertainty": "1-sigma of each fit's final CMA-ES distribution (sigma*sqrt(diag C)), physical units, "
-                       "combined in quadrature",
+        "uncertainty": result["uncertainty"],
         "versions": versions(), "wall_time_s": time.perf_counter() - t_start, "run_folder": str(run),
     }
     atomic_write_json(run / "summary.json", summary)
@@ -230,10 +235,29 @@ def run_optimize(healthy, pathological, height: float, mass: float, sex: str = "
     return summary
 
 
+def _check_weighed(weighed, mass: float) -> dict | None:
+    """Validate ``--weighed`` masses (kg, finite, within 10–400 kg)."""
+    if not weighed:
+        return None
+    out = {}
+    for k, v in weighed.items():
+        if k not in ("healthy", "pathological"):
+            raise OptionError(f"--weighed: unknown capture {k!r} (healthy, pathological)")
+        if v is None:
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (10.0 < v < 400.0):
+            raise OptionError(f"--weighed: {k} mass {v!r} kg is outside 10–400 kg")
+        out[k] = float(v)
+    return out or None
+
+
 def _write_difference_csv(path, rows) -> None:
-    lines = ["body,mass_healthy_kg,mass_pathological_kg,dmass_kg,dmass_sd_kg,dI1_kgm2,dI2_kgm2,dI3_kgm2"]
+    lines = ["body,mass_healthy_kg,mass_pathological_kg,dmass_kg,dmass_sd_kg,distinguishable,position_fraction,"
+             "dI1_kgm2,dI2_kgm2,dI3_kgm2"]
     for r in rows:
-        sd = "" if r["dmass_sd_kg"] is None else f"{r['dmass_sd_kg']:.6g}"
+        sd = "" if r.get("dmass_sd_kg") is None else f"{r['dmass_sd_kg']:.6g}"
+        dist = "" if r.get("distinguishable") is None else str(bool(r["distinguishable"])).lower()
+        pos = "" if r.get("position_fraction") is None else f"{r['position_fraction']:.4g}"
         lines.append(f"{r['body']},{r['mass_healthy_kg']:.6g},{r['mass_pathological_kg']:.6g},{r['dmass_kg']:.6g},"
-                     f"{sd}," + ",".join(f"{v:.6g}" for v in r["dinertia_kgm2"]))
+                     f"{sd},{dist},{pos}," + ",".join(f"{v:.6g}" for v in r["dinertia_kgm2"]))
     atomic_write_text(path, "\n".join(lines) + "\n")

@@ -114,18 +114,30 @@ def markdown_report(summary: dict, path) -> Path:
             lines.append(f"- {key} fit: loss {f['loss']:.4g} ({status}), {f['evaluations']} evaluations, "
                          f"{f['wall_s']:.1f} s")
     lines += ["", "## Δ per segment (pathological − healthy)", "",
-              "| body | mass healthy [kg] | mass pathological [kg] | Δmass [kg] | ± 1σ [kg] | ΔI₁ ΔI₂ ΔI₃ [kg·m²] |",
-              "|---|---:|---:|---:|---:|---|"]
+              "| body | mass healthy [kg] | mass pathological [kg] | Δmass [kg] | ± 1 SD [kg] | ≠ 0? | "
+              "position on segment | ΔI₁ ΔI₂ ΔI₃ [kg·m²] |", "|---|---:|---:|---:|---:|---|---:|---|"]
     for r in summary.get("difference", []):
-        sd = "" if r["dmass_sd_kg"] is None else f"{r['dmass_sd_kg']:.3f}"
+        sd = "" if r.get("dmass_sd_kg") is None else f"{r['dmass_sd_kg']:.3f}"
+        dist = "" if r.get("distinguishable") is None else ("yes" if r["distinguishable"] else "no")
+        pos = "" if r.get("position_fraction") is None else f"{r['position_fraction']:.2f}"
         di = " ".join(f"{v:+.4f}" for v in r["dinertia_kgm2"])
         lines.append(f"| {r['body']} | {r['mass_healthy_kg']:.3f} | {r['mass_pathological_kg']:.3f} | "
-                     f"{r['dmass_kg']:+.3f} | {sd} | {di} |")
+                     f"{r['dmass_kg']:+.3f} | {sd} | {dist} | {pos} | {di} |")
     top = max(summary.get("difference", []), key=lambda r: abs(r["dmass_kg"]), default=None)
     if top:
         lines += ["", f"Largest change: **{top['body']}**, {top['dmass_kg']:+.2f} kg."]
-    lines += ["", "Uncertainty: 1σ of each fit's final CMA-ES search distribution (σ·√diag C, physical units), "
-              "combined in quadrature over the two fits — a measure of how well the loss pins the parameter, not a "
-              "confidence interval.", "", "Plots: `loss.png`, `dmass.png`, `angles_healthy.png`, "
-              "`angles_pathological.png`. USD: `compare_healthy.usda`, `compare_pathological.usda`.", ""]
+    ch = summary.get("change")
+    if ch:
+        lines += ["", f"Change search: {ch['method']}. Segments kept: {', '.join(ch['selected'])}. Best single-segment "
+                  "hypotheses (loss removed against no change):", ""]
+        for h in [h for h in ch["hypotheses"] if h["body"]][:6]:
+            lines.append(f"- {h['body']} at {h['position']:.2f} of its length, {h['kg']:.2f} kg: loss {h['loss']:.4g} "
+                         f"({h['loss_removed']:+.4g})")
+    drift = summary.get("sideways_drift")
+    if drift:
+        lines += ["", "Sideways drift of the best simulated walk against its capture [m/s]: " + ", ".join(
+            f"{k} {d['difference_mps']:+.4f}" for k, d in drift.items())]
+    lines += ["", f"Uncertainty: {summary.get('uncertainty', '')}.", "", "Plots: `loss.png`, `dmass.png`, "
+              "`angles_healthy.png`, `angles_pathological.png`. USD: `compare_healthy.usda`, "
+              "`compare_pathological.usda`.", ""]
     return atomic_write_text(path, "\n".join(lines))

@@ -28,6 +28,10 @@ from .identify import IdentifyConfig, fit_body
 from .loss import Target
 
 
+#: seconds of synthetic capture before a twin target starts when it starts from the capture's own state
+CAPTURE_LEAD = 0.5
+
+
 def truth_model(start, add_mass):
     """The start model with weights [(body, kg, pos | None)] rigidly added."""
     m = start
@@ -39,8 +43,12 @@ def truth_model(start, add_mass):
 
 
 def make_target(start, truth, controller, q0, v0, cfg: IdentifyConfig, noise_cm: float = 0.0, seed: int = 0,
-                height: float = 1.75, workdir: Path | None = None) -> Target:
-    """The truth's walk as a target (exact, or routed through synthetic Kinect + the capture pipeline)."""
+                height: float = 1.75, workdir: Path | None = None, initial: str = "truth") -> Target:
+    """The truth's walk as a target (exact, or routed through synthetic Kinect + the capture pipeline). With
+    noise, ``initial = "capture"`` starts the target :data:`CAPTURE_LEAD` s into the capture, from the state the
+    capture pipeline estimates there (central differences, as ``warpgait optimize`` does at a foot contact:
+    :func:`warpgait.convert.initial_state`), mapped into the simulation frame by the same registration;
+    ``"truth"`` starts at the capture's first frame from the truth's exact state."""
     from .engine import Engine
 
     seconds = cfg.duration or 4.0
@@ -56,7 +64,10 @@ def make_target(start, truth, controller, q0, v0, cfg: IdentifyConfig, noise_cm:
     from .identify import prepare_capture
     from .loss import stance_side
 
-    hi = eng.simulate(seconds + 0.5, record_dt=cfg.dt * max(1, round(1 / 120 / cfg.dt)))
+    if initial not in ("truth", "capture"):
+        raise OptionError(f"--initial: expected 'truth' or 'capture', got {initial!r}")
+    lead = CAPTURE_LEAD if initial == "capture" else 0.0
+    hi = eng.simulate(lead + seconds + 0.5, record_dt=cfg.dt * max(1, round(1 / 120 / cfg.dt)))
     cap = synthetic_kinect(truth, hi.time[0], hi.body_pos[0], hi.body_quat[0], noise=noise_cm / 100.0, seed=seed)
     with tempfile.TemporaryDirectory(dir=workdir) as d:
         path = write_warpgait_csv(cap, Path(d) / f"twin_seed{seed}.csv")
@@ -65,11 +76,20 @@ def make_target(start, truth, controller, q0, v0, cfg: IdentifyConfig, noise_cm:
     if offset > 1e-9:
         raise WarpgaitError(f"synthetic capture (seed {seed}): the cleaned capture starts at {offset} s, not 0")
     side = stance_side(pc.calibrated.time, pc.stance)
-    tgt = Target.from_qpos(start, pc.calibrated.time, pc.qpos, side, q0, v0, name=f"kinect{noise_cm:g}cm")
+    k = int(round(lead / cfg.record_dt))
+    if initial == "capture":
+        from .convert import initial_state
+
+        q0c, v0c = initial_state(start, pc.calibrated.time, pc.qpos, k)
+    else:
+        q0c, v0c = q0, v0
+    tgt = Target.from_qpos(start, pc.calibrated.time[k:], pc.qpos[k:], side[k:], q0c, v0c,
+                           name=f"kinect{noise_cm:g}cm")
     tgt = tgt.resampled(cfg.record_dt, seconds)
     tgt = tgt.aligned_to(calibrated_to_world(tgt.body_pos[:, 0], pc.calibration, cap.report["world_to_camera"]))
-    tgt.qpos0, tgt.qvel0 = np.asarray(q0, float), np.asarray(v0, float)
-    tgt.start_stance = int(hi.stance[0, 0])
+    if initial == "truth":
+        tgt.qpos0, tgt.qvel0 = np.asarray(q0, float), np.asarray(v0, float)
+    tgt.start_stance = int(hi.stance[0, int(np.argmin(np.abs(hi.time[0] - lead)))])
     return tgt
 
 
@@ -84,13 +104,17 @@ def calibrated_to_world(points: np.ndarray, calibration, world_to_camera: dict) 
 
 def run_twin(add_mass, noise_cm: float = 0.0, seeds: int = 1, cfg: IdentifyConfig | None = None,
              height: float = 1.75, mass: float = 70.0, progress: bool = True, log=print,
-             reference: str = "start", healthy_fits: dict | None = None) -> dict:
-    """Fit the standard model to the truth's walk for ``seeds`` seeds; per segment the recovered added mass
-    against ``reference`` (``"start"`` or ``"healthy"``, see the module docstring). ``healthy_fits``: a dict
-    reused across calls with the same settings (seed → the healthy fit's added masses), so experiments over
-    several weight cases fit each healthy walk once."""
+             reference: str = "start", healthy_fits: dict | None = None, weighed: bool = True,
+             initial: str = "truth", seed0: int = 0) -> dict:
+    """Recover the truth's added masses with the identification method (:func:`~warpgait.identify.identify_pair`)
+    for ``seeds`` seeds: per segment the recovered Δmass against ``reference`` — ``"healthy"``: the unweighted
+    model's own walk (with its own noise) is fitted first and the weighted walk is explained from that fit, as
+    ``warpgait optimize`` does; ``"start"``: the weighted walk alone, from the standard model. ``weighed``: pass
+    the weighed masses (start mass; start + Σ added). ``healthy_fits``: a dict reused across calls with the same
+    settings (seed → the healthy BodyFit), so experiments over several weight cases fit each healthy walk once."""
     if reference not in ("start", "healthy"):
         raise OptionError(f"--reference: expected 'start' or 'healthy', got {reference!r}")
+    from .identify import identify_pair
     from .standard import standard_human
     from .walks import canonical_walk, walk_initial_state
 
@@ -103,40 +127,51 @@ def run_twin(add_mass, noise_cm: float = 0.0, seeds: int = 1, cfg: IdentifyConfi
     true_add = {n: truth.body(n).mass - start.body(n).mass for n in names}
     rows = []
     t0 = time.perf_counter()
-    for s in range(seeds):
-        target = make_target(start, truth, controller, q0, v0, cfg, noise_cm, seed=100 + s, height=height)
+    for s in range(seed0, seed0 + seeds):
+        target = make_target(start, truth, controller, q0, v0, cfg, noise_cm, seed=100 + s, height=height,
+                             initial=initial)
         c = replace(cfg, cma=replace(cfg.cma, seed=cfg.cma.seed + s))
         t1 = time.perf_counter()
-        fit = fit_body(f"seed{s}", start, controller, target, c, progress=progress)
-        vs_start = {n: fit.model.body(n).mass - start.body(n).mass for n in names}
+        targets = {"pathological": target}
         healthy = None
-        h_evals = 0
-        if reference == "healthy" and healthy_fits is not None and s in healthy_fits:
-            healthy = healthy_fits[s]
-        elif reference == "healthy":
-            h_target = make_target(start, start, controller, q0, v0, cfg, noise_cm, seed=200 + s, height=height)
-            h_fit = fit_body(f"seed{s}-healthy", start, controller, h_target, c, progress=progress)
-            healthy = {n: h_fit.model.body(n).mass - start.body(n).mass for n in names}
-            h_evals = h_fit.evaluations
-            if healthy_fits is not None:
-                healthy_fits[s] = healthy
-        rec = vs_start if healthy is None else {n: vs_start[n] - healthy[n] for n in names}
+        if reference == "healthy":
+            if healthy_fits is not None and s in healthy_fits:
+                healthy = healthy_fits[s]
+            else:
+                targets["healthy"] = make_target(start, start, controller, q0, v0, cfg, noise_cm, seed=200 + s,
+                                                 height=height, initial=initial)
+        w = {"healthy": start.total_mass, "pathological": truth.total_mass} if weighed else None
+        out = identify_pair(start, controller, targets, c, weighed=w, progress=progress, log=log, healthy=healthy)
+        if reference == "healthy" and healthy is None and healthy_fits is not None:
+            healthy_fits[s] = out["fits"]["healthy"]
+        h_model = (healthy or out["fits"].get("healthy"))
+        diff = {r["body"]: r for r in out["difference"]}
+        rec = {n: diff[n]["dmass_kg"] for n in names}
+        sd = {n: diff[n]["dmass_sd_kg"] for n in names}
         largest = max(rec, key=lambda n: abs(rec[n]))
         weighted = [n for n in names if true_add[n] > 0]
         rel = {n: (rec[n] - true_add[n]) / true_add[n] for n in weighted}
-        rows.append({"seed": s, "recovered_kg": rec, "fit_minus_start_kg": vs_start,
-                     "healthy_fit_minus_start_kg": healthy, "loss": fit.loss, "fell": fit.fell,
-                     "evaluations": fit.evaluations + h_evals,
-                     "wall_s": time.perf_counter() - t1,
-                     "largest_body": largest, "relative_error": rel,
-                     "largest_on_weighted": largest in weighted})
-        log(f"seed {s}: " + ", ".join(f"{n} {rec[n]:+.3f} kg (truth {true_add[n]:+.2f}, {100 * rel[n]:+.1f} %)"
-                                      for n in weighted) + f"; largest Δ on {largest}; loss {fit.loss:.4g}; "
-            f"{rows[-1]['evaluations']} evaluations, {rows[-1]['wall_s']:.0f} s"
-            + ("" if healthy is None else "; healthy fit − start: " + ", ".join(
-                f"{n} {healthy[n]:+.2f}" for n in names if abs(healthy[n]) >= 0.05)))
+        covered = {n: (None if sd[n] is None else bool(abs(rec[n] - true_add[n]) <= 2 * sd[n] + 1e-9)) for n in names}
+        fit = out["fits"]["pathological"]
+        rows.append({"seed": s, "recovered_kg": rec, "sd_kg": sd, "truth_within_2sd": covered,
+                     "distinguishable": {n: diff[n]["distinguishable"] for n in names},
+                     "healthy_fit_minus_start_kg": None if h_model is None else
+                     {n: h_model.model.body(n).mass - start.body(n).mass for n in names},
+                     "selected": getattr(fit, "selected", None), "position": getattr(fit, "position", None),
+                     "loss": fit.loss, "fell": fit.fell, "evaluations": fit.evaluations
+                     + (0 if healthy is not None or h_model is None else h_model.evaluations),
+                     "wall_s": time.perf_counter() - t1, "largest_body": largest, "relative_error": rel,
+                     "largest_on_weighted": largest in weighted,
+                     "initial_states": {k: (v.to_dict() if v is not None else None)
+                                        for k, v in out["initial_states"].items()}})
+        log(f"seed {s}: " + ", ".join(f"{n} {rec[n]:+.3f}" + (f" ± {sd[n]:.3f}" if sd[n] is not None else "")
+                                      + f" kg (truth {true_add[n]:+.2f}, {100 * rel[n]:+.1f} %)" for n in weighted)
+            + f"; largest Δ on {largest}; loss {fit.loss:.4g}; {rows[-1]['evaluations']} evaluations, "
+            f"{rows[-1]['wall_s']:.0f} s; other |Δ| max "
+            f"{max([abs(rec[n]) for n in names if n not in weighted] + [0.0]):.3f} kg")
     return {"add_mass": [{"body": b, "kg": kg, "pos": None if p is None else list(p)} for b, kg, p in add_mass],
-            "noise_cm": noise_cm, "seeds": seeds, "reference": reference, "truth_added_kg": {n: v for n, v in true_add.items() if v},
+            "noise_cm": noise_cm, "seeds": seeds, "seed0": seed0, "reference": reference, "weighed": weighed,
+            "initial": initial, "truth_added_kg": {n: v for n, v in true_add.items() if v},
             "runs": rows, "config": cfg.to_dict(), "wall_s": time.perf_counter() - t0,
             "evaluations": sum(r["evaluations"] for r in rows)}
 
@@ -184,23 +219,46 @@ def main(argv=None) -> int:
                    help="recovered mass = fit − the standard model ('start'), or fit − the fit of the unweighted "
                         "model's own walk through the same pipeline ('healthy', what `warpgait optimize` reports); "
                         "default: healthy with --noise, else start")
+    p.add_argument("--preset", choices=("report", "warpgait"), default=None,
+                   help="loss preset (default the identification default, see the README)")
+    p.add_argument("--change", choices=("sparse", "free"), default="sparse",
+                   help="how the weighted walk is explained: hypotheses + point masses (sparse, default) or every "
+                        "segment refitted in the report's form (free)")
+    p.add_argument("--bootstrap", type=int, default=8, help="step-bootstrap replicas of the change fit (default 8)")
+    p.add_argument("--top", type=int, default=3, help="segments kept from the hypothesis ranking (default 3)")
+    p.add_argument("--change-generations", type=int, default=40)
+    p.add_argument("--no-weighed", action="store_true", help="do not give the fits the weighed total masses")
+    p.add_argument("--initial", choices=("truth", "capture"), default=None,
+                   help="with --noise: start from the truth's exact state or the one the capture pipeline estimates "
+                        "(default capture)")
+    p.add_argument("--no-initial-fit", action="store_true", help="do not fit the initial state")
+    p.add_argument("--seed0", type=int, default=0, help="first seed (default 0)")
     p.add_argument("--device", default=None)
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--out", help="run folder (default: a new folder under usd_out/)")
     args = p.parse_args(argv)
     adds = [parse_add_mass(a) for a in args.add_mass]
     horizons = tuple(parse_seconds_list(args.horizons, "--horizons")) if args.horizons else ()
+    from .loss import LossConfig
+
     cfg = IdentifyConfig(dt=args.dt, duration=args.duration, device=args.device, cutoff=args.cutoff, horizons=horizons,
                          cma=CMAConfig(popsize=args.popsize, generations=args.generations, sigma0=args.sigma0),
                          parameters=ParameterSpec(bodies=tuple(args.bodies.split(",")) if args.bodies else None,
-                                                  mass_only=args.mass_only))
+                                                  mass_only=args.mass_only),
+                         change=args.change, bootstrap=args.bootstrap, change_top=args.top,
+                         change_generations=args.change_generations, initial_state=not args.no_initial_fit)
+    if args.preset:
+        cfg.loss = LossConfig.named(args.preset)
+    if args.bootstrap < 0 or args.top < 1 or args.change_generations < 1:
+        raise OptionError("--bootstrap must be >= 0, --top and --change-generations >= 1")
     IdentifyConfig.from_dict({"dt": cfg.dt, "record_dt": cfg.record_dt, "duration": cfg.duration,
                               "horizons": list(horizons)})  # validates the step ratio and the horizons
     if args.seeds < 1:
         raise OptionError("--seeds: must be >= 1")
     reference = args.reference or ("healthy" if args.noise > 0 else "start")
     res = run_twin(adds, args.noise, args.seeds, cfg, progress=not args.no_progress,
-                   log=lambda *a: print(*a, flush=True), reference=reference)
+                   log=lambda *a: print(*a, flush=True), reference=reference, weighed=not args.no_weighed,
+                   initial=args.initial or ("capture" if args.noise > 0 else "truth"), seed0=args.seed0)
     print_table(res)
     run = new_run_folder("identify", args.out)
     atomic_write_json(run / "summary.json", {"command": "bench identify", **res})

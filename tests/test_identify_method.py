@@ -1,0 +1,184 @@
+"""The identification method: weighed-mass reparameterization, physical candidates, fitted initial states, the sparse
+change search and its bootstrap uncertainty, on CI-sized twins."""
+
+import numpy as np
+import pytest
+
+from warpgait.errors import OptionError
+
+DT = 1 / 1200
+RD = 1 / 24
+
+
+@pytest.fixture(scope="module")
+def walk():
+    from warpgait import standard_human
+    from warpgait.engine import SimOptions
+    from warpgait.walks import canonical_walk, walk_initial_state
+
+    model = standard_human(1.75, 70.0)
+    c = canonical_walk()
+    q0, v0 = walk_initial_state(model, c, options=SimOptions(dt=DT))
+    return model, c, q0, v0
+
+
+def _physical(I):
+    I = np.asarray(I)
+    return bool(np.all(I > 0) and np.all(I[..., 0] <= I[..., 1] + I[..., 2] + 1e-15)
+                and np.all(I[..., 1] <= I[..., 0] + I[..., 2] + 1e-15)
+                and np.all(I[..., 2] <= I[..., 0] + I[..., 1] + 1e-15))
+
+
+def test_weighed_mass_reparameterization_is_exact(walk):
+    from warpgait.params import BodyParameters, ParameterSpec
+
+    model = walk[0]
+    rng = np.random.default_rng(3)
+    for spec, total in ((ParameterSpec(mass_only=True, allowance={}), 70.0),
+                        (ParameterSpec(), 72.3), (ParameterSpec(bodies=("trunk", "shank_r")), 71.0)):
+        P = BodyParameters(model, spec, total_mass=total)
+        X = np.concatenate([rng.random((200, P.dim)), np.zeros((1, P.dim)), np.ones((1, P.dim))])
+        mass, inertia = P.physical(X)
+        np.testing.assert_allclose(mass.sum(1), total, rtol=0, atol=1e-11)
+        assert np.all(mass >= P.mass_lower - 1e-12) and np.all(mass <= P.mass_upper + 1e-12)
+        assert _physical(inertia)
+    # the start point is a fixed point when the weighed mass is the start model's
+    P = BodyParameters(model, ParameterSpec(mass_only=True, allowance={}), total_mass=model.total_mass)
+    np.testing.assert_allclose(P.physical(P.x0)[0][0], P.mass0, atol=1e-12)
+    with pytest.raises(OptionError, match="cannot be reached"):
+        BodyParameters(model, ParameterSpec(mass_only=True, allowance={}), total_mass=90.0)
+
+
+def test_every_candidate_is_a_physical_body(walk):
+    """Principal inertias inside the bounds keep the triangle inequality for every parameter vector (the report's
+    independent ±10 % on each moment would break it on slender segments), inertia bounds move with the mass, and
+    a fitted model reloads."""
+    import tempfile
+    from pathlib import Path
+
+    from warpgait.model import Model
+    from warpgait.params import AddedMassParameters, BodyParameters
+
+    model = walk[0]
+    P = BodyParameters(model)
+    corners = np.array(np.meshgrid(*[[0.0, 1.0]] * 3)).reshape(3, -1).T  # the 8 corners of each body's MOI box
+    X = np.tile(P.x0, (8, 1))
+    for g in range(len(P.groups)):
+        cols = [s for s, (gg, k) in enumerate(P.slots) if gg == g and k > 0]
+        X[:, cols] = corners
+    for x in (X, np.random.default_rng(0).random((500, P.dim))):
+        mass, inertia = P.physical(x)
+        assert _physical(inertia)
+    # slender-segment counterexample of independent moments: I1 + 10 % > I2 − 10 % + I3 − 10 %
+    I0 = model.body("forearm_r").inertia
+    assert 1.1 * I0[2] > 0.9 * I0[1] + 0.9 * I0[0]
+    # inertia follows the mass: doubling a segment's mass range end doubles its moments at x = 0.5
+    i = model.index("trunk")
+    x = P.x0.copy()
+    x[P.names.index("trunk:mass")] = 1.0
+    mass, inertia = P.physical(x)
+    np.testing.assert_allclose(inertia[0, i] / model.body("trunk").inertia, mass[0, i] / model.body("trunk").mass,
+                               rtol=1e-9)
+    A = AddedMassParameters(model, ["trunk", "shank_r", "forearm_l"], total_added=5.0)
+    Xa = np.random.default_rng(1).random((300, A.dim))
+    mass, inertia = A.physical(Xa)
+    np.testing.assert_allclose(mass.sum(1), model.total_mass + 5.0, atol=1e-11)
+    assert _physical(inertia)
+    with tempfile.TemporaryDirectory() as d:
+        for m in P.models(X[:2]) + A.models(Xa[:2]):
+            path = Path(d) / "m.json"
+            m.save_json(path)
+            back = Model.load_json(path)
+            np.testing.assert_allclose([b.mass for b in back.bodies], [b.mass for b in m.bodies], rtol=1e-12)
+
+
+def test_added_mass_is_the_hung_weight(walk):
+    """A point mass at a body-frame position through AddedMassParameters equals Model.with_added_mass (mass, COM,
+    inertia about the new COM), and a weight at a joint is attributed to the proximal segment."""
+    from warpgait.params import POSITION_MIN, AddedMassParameters, segment_end
+
+    model = walk[0]
+    A = AddedMassParameters(model, ["shank_r"], allowance={"shank_r": 2.3})
+    mass, com, I = A.engine_inertials(np.array([[1.0, 1.0]]))
+    end = segment_end(model, model.index("shank_r"))
+    np.testing.assert_allclose(end, model.body("foot_r").joint.pos_parent)
+    ref = model.with_added_mass("shank_r", 2.3, end).body("shank_r")
+    i = model.index("shank_r")
+    assert mass[0, i] == pytest.approx(ref.mass)
+    np.testing.assert_allclose(com[0, i], ref.com, atol=1e-14)
+    np.testing.assert_allclose(I[0, i], ref.inertia_matrix(), atol=1e-14)
+    assert A.describe()[1]["lower"] == POSITION_MIN
+
+
+def test_initial_state_stage_removes_a_planted_heading_error(walk):
+    """The truth's own walk as the target, started with the pelvis turned by 0.08 rad (the velocity turned with
+    it): the fit of the initial state takes most of the planted yaw back and removes the sideways drift."""
+    from warpgait.identify import IdentifyConfig
+    from warpgait.initial_state import InitialStateParameters, fit_initial_state
+    from warpgait.loss import LossConfig, Target
+    from warpgait.engine import Engine, SimOptions
+    from warpgait.optimize import CMAConfig
+
+    model, c, q0, v0 = walk
+    eng = Engine(model, SimOptions(dt=DT), controller=c)
+    eng.reset(q0, v0)
+    tgt = Target.from_recording(eng.simulate(2.5, RD))
+    P = InitialStateParameters(model, q0, v0)
+    x = P.x0.copy()
+    x[0] = 0.5 + 0.08 / (2 * P.half[0])
+    qb, vb = P.initial_state(x[None])
+    bad = Target(tgt.time, tgt.body_pos, tgt.body_quat, tgt.stance, qb[0], vb[0], start_stance=tgt.start_stance)
+    cfg = IdentifyConfig(duration=2.5, loss=LossConfig.report(), initial_state_generations=25,
+                         cma=CMAConfig(seed=2))
+    fit = fit_initial_state(model, c, bad, cfg, seconds=1.5, progress=False)
+    assert fit.loss_after < fit.loss_before
+    assert abs(fit.offsets["yaw"] + 0.08) < 0.03  # the correction undoes the planted heading
+    assert abs(fit.drift_after["difference_mps"]) < 0.5 * abs(fit.drift_before["difference_mps"])
+
+
+def test_step_bootstrap_weights():
+    from warpgait.uncertainty import replica_summary, step_bootstrap_weights, step_segments
+
+    stance = np.array([0] * 5 + [1] * 6 + [0] * 4 + [1] * 5)
+    seg = step_segments(stance)
+    assert seg.tolist() == [0] * 5 + [1] * 6 + [2] * 4 + [3] * 5
+    W = step_bootstrap_weights(stance, 50, seed=1)
+    assert np.all(W[0] == 1) and W.shape == (50, 20)
+    for w in W[1:]:  # constant over each step, counts summing to the number of steps
+        assert sum(w[seg == k][0] for k in range(4)) == 4
+        assert all(np.ptp(w[seg == k]) == 0 for k in range(4))
+    rows = replica_summary(np.array([[1.0, 0.1], [1.1, 0.3], [0.9, -0.2], [1.0, 0.0]]), ["a", "b"])
+    assert rows[0]["distinguishable"] and not rows[1]["distinguishable"]
+    with pytest.raises(OptionError):
+        step_bootstrap_weights(np.zeros(10, int), 3)
+
+
+@pytest.mark.slow
+def test_sparse_change_finds_the_weight_and_covers_it(walk):
+    """A small noise-free twin: +2.3 kg at the right ankle (the shank's far end, off its COM), weighed. The
+    hypotheses rank shank_r first; the joint fit puts the weight on shank_r within ±25 % near the ankle; every
+    other segment stays within 0.4 kg; the bootstrap's 2 SD covers the truth or the value is within 10 %."""
+    from warpgait.identify import IdentifyConfig, identify_pair
+    from warpgait.loss import LossConfig
+    from warpgait.optimize import CMAConfig
+    from warpgait.params import ParameterSpec
+    from warpgait.twin import make_target, truth_model
+
+    model, c, q0, v0 = walk
+    cfg = IdentifyConfig(duration=2.5, loss=LossConfig.report(), cma=CMAConfig(popsize=10, generations=12, seed=1),
+                         parameters=ParameterSpec(mass_only=True), initial_state=False, change_generations=14,
+                         bootstrap=4, change_top=2)
+    truth = truth_model(model, [("shank_r", 2.3, model.body("foot_r").joint.pos_parent)])
+    tgt = make_target(model, truth, c, q0, v0, cfg)
+    out = identify_pair(model, c, {"pathological": tgt}, cfg, weighed={"pathological": truth.total_mass},
+                        progress=False)
+    ch = out["fits"]["pathological"]
+    assert ch.hypotheses[0]["body"] == "shank_r"
+    d = {r["body"]: r for r in out["difference"]}
+    assert d["shank_r"]["dmass_kg"] == pytest.approx(2.3, rel=0.25)
+    assert max(abs(r["dmass_kg"]) for b, r in d.items() if b != "shank_r") <= 0.4
+    assert ch.position["shank_r"] > 0.6
+    sd = d["shank_r"]["dmass_sd_kg"]
+    assert sd is not None and np.isfinite(sd)
+    assert abs(d["shank_r"]["dmass_kg"] - 2.3) <= max(2 * sd, 0.23)
+    assert sum(r["mass_pathological_kg"] for r in d.values()) == pytest.approx(truth.total_mass, abs=1e-9)

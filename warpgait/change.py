@@ -1,0 +1,202 @@
+"""Where did the body change? A sparse search for hung weights, from the healthy fit to the pathological walk.
+
+Fitting all segment masses freely to a noisy pathological capture invents changes (noise is explained with mass
+moved between segments). Here the pathological body is the healthy fit plus point masses on a few segments
+(:class:`~warpgait.params.AddedMassParameters`: each a mass and a position along its segment, so a weight hung at
+the ankle, off the shank's COM, is represented with its COM shift and parallel-axis inertia):
+
+1. **hypotheses** (:func:`rank_hypotheses`): every candidate segment (those with an allowance: where weights can
+   hang) × a few positions along it, each carrying the whole weighed difference (or, without weighed masses, the
+   segment's allowance), plus the null hypothesis — all in one batch; ranked by the loss each removes;
+2. **joint fit** (:func:`fit_change`): the masses and positions of the top ``top`` segments by CMA-ES (with the
+   weighed difference the masses are shares of it: their sum is exact), every other segment stays the healthy
+   fit's — no segment outside the hypotheses can change;
+   and, with ``initial_state``, the capture's initial state fitted jointly with them (it is first fitted with the
+   healthy model alone, over ``initial_state_seconds``, to give the hypotheses a walking start; alone it would
+   absorb part of the weight's effect on the first steps, so the joint fit refits it);
+3. **uncertainty**: the joint fit repeated on ``replicas`` step-bootstrap reweightings of the loss, in the same
+   batch per generation (:mod:`warpgait.uncertainty`); Δ ± SD per segment, distinguishable from zero when
+   |Δ| > 2 SD.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .errors import OptionError
+from .loss import Target
+from .params import DEFAULT_ALLOWANCE, AddedMassParameters, CombinedParameters, add_point_masses, segment_end
+
+#: positions probed along each candidate segment (fraction from its joint to its far end)
+HYPOTHESIS_POSITIONS = (0.25, 0.6, 0.95)
+
+
+class _Hypotheses:
+    """A fixed list of single-segment added masses as a 'parameterization' whose parameter is the row index."""
+
+    def __init__(self, base, rows):
+        self.model = base
+        B = len(base.bodies)
+        self.mass0 = np.array([b.mass for b in base.bodies])
+        self.com0 = np.array([np.asarray(b.com, float) for b in base.bodies])
+        self.I0 = np.array([b.inertia_matrix() for b in base.bodies])
+        dm = np.zeros((len(rows), B))
+        pos = np.broadcast_to(self.com0, (len(rows), B, 3)).copy()
+        for n, r in enumerate(rows):
+            if r["body"] is not None:
+                i = base.index(r["body"])
+                dm[n, i] = r["kg"]
+                pos[n, i] = r["point"]
+        self.arrays = add_point_masses(self.mass0, self.com0, self.I0, dm, pos)
+
+    def engine_inertials(self, X):
+        idx = np.asarray(X, float).reshape(-1).astype(int)
+        return tuple(a[idx] for a in self.arrays)
+
+
+def hypothesis_rows(base, candidates, total_added: float | None, allowance: dict,
+                    positions=HYPOTHESIS_POSITIONS) -> list:
+    """The null hypothesis and one row per (candidate segment, position): body, kg, position fraction, point
+    (body frame)."""
+    rows = [{"body": None, "kg": 0.0, "position": None, "point": None}]
+    for b in candidates:
+        kg = total_added if total_added else allowance.get(b, 0.0)
+        if kg <= 0:
+            continue
+        end = segment_end(base, base.index(b))
+        for s in positions:
+            rows.append({"body": b, "kg": float(kg), "position": float(s), "point": s * end})
+    return rows
+
+
+def rank_hypotheses(base, controller, target: Target, cfg, candidates, total_added: float | None = None,
+                    allowance: dict | None = None) -> list:
+    """Loss of every single-segment hypothesis (one batch); rows sorted by loss, each with ``loss_removed``
+    (null − its loss)."""
+    from .population import BodyEvaluator
+
+    rows = hypothesis_rows(base, candidates, total_added, DEFAULT_ALLOWANCE if allowance is None else allowance)
+    if len(rows) < 2:
+        raise OptionError("hypotheses: no candidate segment can carry a weight (no allowance, no weighed masses)")
+    P = _Hypotheses(base, rows)
+    ev = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt, cfg.duration,
+                       device=cfg.device)
+    loss = ev(np.arange(len(rows), dtype=float)[:, None]).loss
+    null = float(loss[0])
+    out = []
+    for r, l in zip(rows, loss):
+        out.append({"body": r["body"], "kg": r["kg"], "position": r["position"], "loss": float(l),
+                    "loss_removed": null - float(l)})
+    return sorted(out, key=lambda r: r["loss"])
+
+
+def top_segments(ranked: list, k: int) -> list:
+    """The first ``k`` distinct segments of a ranking (the null hypothesis skipped)."""
+    out = []
+    for r in ranked:
+        if r["body"] is not None and r["body"] not in out:
+            out.append(r["body"])
+        if len(out) == k:
+            break
+    return out
+
+
+@dataclass
+class ChangeFit:
+    """The pathological model as healthy fit + point masses, with bootstrap uncertainty.
+
+    ``added``: per body name Δm [kg] (0 for segments outside the hypotheses); ``sd``: bootstrap SD [kg] (None with
+    one replica); ``position``: fitted fraction along each selected segment; ``replica_added`` (R, B)."""
+
+    label: str
+    model: object
+    base: object
+    hypotheses: list
+    selected: list
+    added: dict
+    sd: dict | None
+    distinguishable: dict | None
+    position: dict
+    loss: float
+    terms: dict
+    history: list
+    evaluations: int
+    wall_s: float
+    replica_added: np.ndarray
+    fell: bool = False
+    recording: object = None
+    target: Target | None = None
+    x: np.ndarray | None = None
+    parameter_names: list = field(default_factory=list)
+    initial_state: dict | None = None  # fitted initial-state offsets (InitialStateParameters units)
+
+
+def fit_change(label: str, base, controller, target: Target, cfg, candidates=None, total_added: float | None = None,
+               checkpoint_dir=None, progress: bool = True) -> ChangeFit:
+    """Steps 1–3 of the module docstring. ``cfg``: :class:`~warpgait.identify.IdentifyConfig` (``change_top``,
+    ``bootstrap``, ``change_generations``, ``change_popsize``, its loss and simulation options)."""
+    from pathlib import Path
+
+    from .optimize import minimize_replicas
+    from .population import BodyEvaluator
+    from .uncertainty import replica_summary, step_bootstrap_weights
+
+    allowance = cfg.parameters.allowance
+    names = base.body_names
+    candidates = list(candidates) if candidates else [b for b in names if allowance.get(b, 0.0) > 0]
+    state_fit = None
+    if cfg.initial_state:  # a walking start for the hypotheses; refitted jointly with the change below
+        from .initial_state import fit_initial_state
+
+        state_fit = fit_initial_state(base, controller, target, cfg, cfg.initial_state_seconds,
+                                      checkpoint=Path(checkpoint_dir) / f"{label}-initial-state.pkl"
+                                      if checkpoint_dir else None, progress=progress,
+                                      label=f"{label}-initial-state", measure_drift=False)
+        target = state_fit.target
+    ranked = rank_hypotheses(base, controller, target, cfg, candidates, total_added, allowance)
+    selected = top_segments(ranked, cfg.change_top)
+    A = AddedMassParameters(base, selected, allowance, total_added=total_added, positions=True)
+    P = A
+    if cfg.initial_state:
+        from .initial_state import InitialStateParameters
+
+        P = CombinedParameters(A, InitialStateParameters(base, target.qpos0, target.qvel0))
+    tgt = target.resampled(cfg.record_dt, cfg.duration)
+    R = max(1, cfg.bootstrap + 1)
+    weights = step_bootstrap_weights(tgt.stance, R, seed=cfg.cma.seed)
+    ev = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt, cfg.duration,
+                       device=cfg.device, frame_weights=weights)
+    cma = replace(cfg.cma, popsize=cfg.change_popsize, generations=cfg.change_generations, sigma0=cfg.change_sigma0)
+    ck = Path(checkpoint_dir) / f"{label}-change.pkl" if checkpoint_dir else None
+    results = minimize_replicas(lambda X: ev(X).loss, P.x0, R, cma, checkpoint=ck, progress=progress,
+                                label=f"{label}-change")
+    body_x = [r.x_best[:A.dim] for r in results]
+    dm = np.array([A.added(x[None])[0][0] for x in body_x])  # (R, k)
+    full = np.zeros((R, len(names)))
+    for j, b in enumerate(selected):
+        full[:, names.index(b)] = dm[:, j]
+    summary = {row["name"]: row for row in replica_summary(full, names)} if R > 2 else None
+    best = results[0]
+    plain = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt, cfg.duration,
+                          device=cfg.device)
+    ev_best = plain(best.x_best[None], record=True)
+    model = P.models(best.x_best[None])[0]
+    model.name = label
+    pos = A.added(body_x[0][None])[1][0]
+    position = {b: float(np.dot(pos[j], A.ends[j]) / np.dot(A.ends[j], A.ends[j])) for j, b in enumerate(selected)}
+    initial = None
+    if P is not A:
+        joint = P.state.offsets(best.x_best[None, A.dim:])[0]
+        initial = {"prefit": state_fit.offsets, "joint_offsets_from_prefit": dict(zip(P.state.names, joint.tolist()))}
+    history = [dict(h, stage=f"{label}-change") for h in best.history]
+    return ChangeFit(label, model, base, ranked, selected, dict(zip(names, full[0].tolist())),
+                     {n: summary[n]["sd"] for n in names} if summary else None,
+                     {n: summary[n]["distinguishable"] for n in names} if summary else None,
+                     position, float(ev_best.loss[0]), ev_best.term_dict(0), history,
+                     sum(r.evaluations for r in results) + len(ranked), sum(r.wall_s for r in results), full,
+                     bool(ev_best.fell[0]), ev_best.recording, plain.target, best.x_best, P.names, initial)
+
+
+__all__ = ["rank_hypotheses", "hypothesis_rows", "top_segments", "fit_change", "ChangeFit", "HYPOTHESIS_POSITIONS"]
