@@ -87,7 +87,7 @@ def main():
     W = len(probs) * lam
     eng = Engine(start, SimOptions(dt=args.dt), device=args.device, worlds=W, controller=canonical_walk())
     targets = [pr["target"] for pr in probs for _ in range(lam)]
-    dl = DeviceLoss(eng, targets, LossConfig(), 1.0 / 24.0)
+    dl = DeviceLoss(eng, targets, LossConfig.warpgait(), 1.0 / 24.0)
     t_begin = time.perf_counter()
 
     def run(X):

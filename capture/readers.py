@@ -184,6 +184,9 @@ def write_warpgait_csv(capture: Capture, path) -> Path:
         rows.append(",".join(cells))
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)  # as open() would create it (mkstemp makes it 0600)
     with os.fdopen(fd, "w") as f:
         f.write("\n".join(rows) + "\n")
     os.replace(tmp, path)

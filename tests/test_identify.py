@@ -40,7 +40,7 @@ def _simulate(models, c, q0, v0, seconds, loss_targets=None, cfg=None):
     rec = Recording.from_device(dev, eng.model, record_dt=RD, dt=DT)
     out = None
     if loss_targets is not None:
-        out = DeviceLoss(eng, loss_targets, cfg or LossConfig(), RD)(dev)
+        out = DeviceLoss(eng, loss_targets, cfg or LossConfig.warpgait(), RD)(dev)
     return eng, rec, out
 
 
@@ -120,7 +120,7 @@ def test_loss_terms_match_numpy_reference_and_hand_values(walk):
     shifted = Target(tgt.time, tgt.body_pos + np.array([0.1, 0.0, 0.0]), tgt.body_quat, tgt.stance.copy(),
                      tgt.qpos0, tgt.qvel0)
     shifted.stance[10:15] = 1 - shifted.stance[10:15]
-    cfg = LossConfig()
+    cfg = LossConfig.warpgait()
     _, rec, (total, terms, fell) = _simulate([model, model.with_added_mass("shank_r", 2.3)], c, q0, v0, 2.0,
                                              [tgt, shifted], cfg)
     assert not fell.any()
@@ -148,7 +148,7 @@ def test_threshold_and_fall_rules(walk):
     shifted = Target(tgt.time, tgt.body_pos + np.array([0.1, 0.0, 0.0]), tgt.body_quat, tgt.stance, q0, v0)
     x = tgt.duration * (1 - np.exp(-10.0 * 0.1))  # the pos integral
     for H, expect in ((0.5 * x, 0.5 * x), (2 * x, 0.0)):
-        cfg = LossConfig.from_dict({"pos": {"W": 3.0, "H": H}})
+        cfg = LossConfig.from_dict({"preset": "warpgait", "pos": {"W": 3.0, "H": H}})
         _, _, (total, terms, _) = _simulate(model, c, q0, v0, 2.0, [shifted], cfg)
         assert terms[0, 0] == pytest.approx(3.0 * expect, rel=1e-9, abs=1e-12)
     # a fall: a 2000 N shove topples the walker; its loss is fall_loss and its terms are zero
@@ -157,7 +157,7 @@ def test_threshold_and_fall_rules(walk):
     from warpgait.engine import Push
 
     dev = eng.simulate_on_device(2.0, RD, pushes=[Push(0.3, "trunk", (2000.0, 0.0, 0.0), 0.3, worlds=(1,))])
-    total, terms, fell = DeviceLoss(eng, [tgt, tgt], LossConfig(), RD)(dev)
+    total, terms, fell = DeviceLoss(eng, [tgt, tgt], LossConfig.warpgait(), RD)(dev)
     assert fell.tolist() == [False, True]
     assert total[1] == 100.0 and not terms[1].any() and total[0] < 100.0
 
@@ -215,15 +215,17 @@ def test_cma_resume_equals_uninterrupted(tmp_path):
 
 
 def test_reduced_twin_recovers_an_ankle_weight():
-    """Mass-only over three bodies, 3 s of walk, dt 1/1200, σ0 0.1: +2.3 kg on the right shank within ±15 %."""
+    """The free (report's) form, mass-only over three bodies, 3 s of walk, dt 1/1200, σ0 0.1, not weighed: +2.3 kg
+    on the right shank within ±15 %."""
     from warpgait.identify import IdentifyConfig
     from warpgait.optimize import CMAConfig
     from warpgait.params import ParameterSpec
     from warpgait.twin import run_twin
 
     cfg = IdentifyConfig(dt=DT, duration=3.0, cma=CMAConfig(popsize=10, generations=25, seed=1, sigma0=0.1),
-                         parameters=ParameterSpec(bodies=("shank_r", "shank_l", "trunk"), mass_only=True))
-    res = run_twin([("shank_r", 2.3, None)], 0.0, 1, cfg, progress=False, log=lambda *_: None)
+                         parameters=ParameterSpec(bodies=("shank_r", "shank_l", "trunk"), mass_only=True),
+                         change="free", initial_state=False)
+    res = run_twin([("shank_r", 2.3, None)], 0.0, 1, cfg, progress=False, log=lambda *_: None, weighed=False)
     run = res["runs"][0]
     print(run["recovered_kg"])
     assert abs(run["recovered_kg"]["shank_r"] - 2.3) <= 0.15 * 2.3
@@ -348,7 +350,8 @@ def test_optimize_bad_inputs_one_line(tmp_path):
 
 def test_bench_identify_cli(tmp_path):
     r = _cli("bench", "identify", "--add-mass", "shank_r=2.3", "--mass-only", "--bodies", "shank_r,trunk",
-             "--popsize", "6", "--generations", "3", "--duration", "1.5", "--no-progress", "--out", str(tmp_path))
+             "--popsize", "6", "--generations", "3", "--duration", "1.5", "--no-progress", "--out", str(tmp_path),
+             "--change", "free", "--no-initial-fit", "--no-weighed")
     assert r.returncode == 0, r.stderr
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["truth_added_kg"] == {"shank_r": pytest.approx(2.3)}
@@ -356,46 +359,73 @@ def test_bench_identify_cli(tmp_path):
     assert "shank_r" in r.stdout and "2.300" in r.stdout
 
 
+#: a tiny configuration of every stage of the method (initial states, healthy fit, hypotheses, change, bootstrap)
+TINY = """duration = 1.5
+initial_state_generations = 2
+hypothesis_state_generations = 2
+hypothesis_state_popsize = 4
+change_generations = 2
+change_popsize = 4
+bootstrap = 2
+[cma]
+popsize = 4
+generations = 3
+[parameters]
+mass_only = true
+bodies = ["shank_r", "trunk"]
+"""
+
+
 def test_optimize_end_to_end_and_resume(tmp_path, monkeypatch):
-    """`warpgait optimize` on the bundled pair (tiny configuration) writes every output; the same run killed in
-    its second fit (Ctrl-C inside a generation) and resumed gives exactly the uninterrupted result."""
+    """`warpgait optimize` on the bundled pair (tiny configuration, weighed masses) writes every output; the same
+    run killed late in the change fit (Ctrl-C inside a generation) and resumed gives exactly the uninterrupted
+    result."""
     from warpgait import population
     from warpgait.pipeline import SAMPLE_HEALTHY, SAMPLE_PATHOLOGICAL, run_optimize
 
+    (tmp_path / "tiny.toml").write_text(TINY)
     out = tmp_path / "run"
     args = ["optimize", str(SAMPLE_HEALTHY), str(SAMPLE_PATHOLOGICAL), "--height", "1.75", "--mass", "70",
-            "--controller", "walk", "--mass-only", "--bodies", "shank_r,trunk", "--popsize", "4", "--generations", "3",
-            "--duration", "1.5", "--no-progress", "--out", str(out)]
+            "--controller", "walk", "--config", str(tmp_path / "tiny.toml"), "--weighed", "70,72.3", "--no-progress",
+            "--out", str(out)]
     r = _cli(*args, timeout=900)
     assert r.returncode == 0, r.stderr
     s = json.loads((out / "summary.json").read_text())
     for f in ("config.toml", "versions.json", "inputs.json", "fit_healthy.json", "fit_pathological.usda",
               "difference.csv", "loss.png", "dmass.png", "angles_healthy.png", "compare_pathological.usda",
-              "report.md", "checkpoints/healthy.pkl"):
+              "report.md", "checkpoints/healthy.pkl", "checkpoints/pathological-change.pkl"):
         assert (out / f).stat().st_size > 0, f
     assert {r["body"] for r in s["difference"]} >= {"shank_r", "trunk"} and s["fits"]["healthy"]["generations"] == 3
+    assert s["fits"]["healthy"]["total_mass_kg"] == pytest.approx(70.0, abs=1e-9)
+    assert s["fits"]["pathological"]["total_mass_kg"] == pytest.approx(72.3, abs=1e-9)
+    assert s["initial_states"]["healthy"]["drift_after"] is not None and s["change"]["selected"]
 
-    # the same run, interrupted in the pathological fit's second generation, then resumed
+    # the same run in process, counting the batched evaluations, then interrupted two before the end, resumed
     from warpgait.identify import IdentifyConfig
     from warpgait.pipeline import load_config_file
 
     cfg = IdentifyConfig.from_dict(load_config_file(out / "config.toml"))
-    calls = {"n": 0}
+    calls = {"n": 0, "stop": None}
     real_call = population.BodyEvaluator.__call__
 
-    def flaky(self, X, record=False):
+    def counted(self, X, record=False):
         calls["n"] += 1
-        if calls["n"] == 8:  # healthy: start point, 3 generations, best re-evaluation; pathological: start, 1 gen
+        if calls["n"] == calls["stop"]:
             raise KeyboardInterrupt
         return real_call(self, X, record)
 
-    monkeypatch.setattr(population.BodyEvaluator, "__call__", flaky)
+    monkeypatch.setattr(population.BodyEvaluator, "__call__", counted)
+    whole = run_optimize(SAMPLE_HEALTHY, SAMPLE_PATHOLOGICAL, 1.75, 70.0, cfg=cfg, out=tmp_path / "whole",
+                         controller="walk", progress=False, log=lambda *_: None,
+                         weighed={"healthy": 70.0, "pathological": 72.3})
+    assert whole["difference"] == s["difference"]
+    calls["stop"], calls["n"] = calls["n"] - 2, 0  # the change fit's first generation
     cut = tmp_path / "cut"
     with pytest.raises(KeyboardInterrupt):
         run_optimize(SAMPLE_HEALTHY, SAMPLE_PATHOLOGICAL, 1.75, 70.0, cfg=cfg, out=cut, controller="walk",
-                     progress=False, log=lambda *_: None)
-    assert (cut / "fit_healthy.json").is_file() and not (cut / "summary.json").exists()
-    monkeypatch.setattr(population.BodyEvaluator, "__call__", real_call)
+                     progress=False, log=lambda *_: None, weighed={"healthy": 70.0, "pathological": 72.3})
+    assert (cut / "checkpoints" / "pathological-change.pkl").is_file() and not (cut / "summary.json").exists()
+    calls["stop"] = None
     s2 = run_optimize(None, None, 0, 0, resume=cut, progress=False, log=lambda *_: None)
     assert s2["difference"] == s["difference"]
     assert (cut / "difference.csv").read_text() == (out / "difference.csv").read_text()
@@ -421,9 +451,11 @@ def test_controller_calibration_and_single_capture_mode(tmp_path, walk):
     after = evaluate([(model, ctrl, tgt)], SimOptions(dt=DT)).loss[0]
     assert after <= before + 1e-12 and res.evaluations == 13
     cfg = IdentifyConfig(duration=1.5, cma=CMAConfig(popsize=4, generations=2),
-                         parameters=ParameterSpec(bodies=("shank_r",), mass_only=True))
+                         parameters=ParameterSpec(bodies=("shank_r",), mass_only=True), initial_state_generations=2,
+                         hypothesis_state_generations=2, hypothesis_state_popsize=4, change_generations=2,
+                         change_popsize=4, bootstrap=2)
     s = run_optimize(None, SAMPLE_PATHOLOGICAL, 1.75, 70.0, cfg=cfg, out=tmp_path / "single", controller="walk",
-                     mode="single-capture", progress=False, log=lambda *_: None)
+                     mode="single-capture", progress=False, log=lambda *_: None, weighed={"pathological": 72.3})
     assert s["mode"] == "single-capture" and list(s["fits"]) == ["pathological"]
     row = next(r for r in s["difference"] if r["body"] == "shank_r")
     assert row["mass_healthy_kg"] == pytest.approx(model.body("shank_r").mass, rel=0.02)  # the start model

@@ -201,8 +201,8 @@ def test_report_hand_computed_values(walk, two_worlds):
 
 
 def test_report_skip_and_fall(walk):
-    """Lifted 1 m into the air the character touches nothing: skip = W·T(1 − e^(−40)); dropped 0.95 m into the
-    floor (COM below 0.1 × start), it has fallen: loss 100, no terms."""
+    """Lifted 1 m into the air the character touches nothing: skip = W·T(1 − e^(−40)); thrown down without a
+    floor (COM below 0.1 × start), it has fallen: the fall loss, no terms."""
     from warpgait.engine import Engine, SimOptions
     from warpgait.standard import standing_qpos
 
@@ -231,7 +231,11 @@ def test_report_skip_and_fall(walk):
     tgt2 = Target.from_recording(rec2, 0)
     total2, terms2, fell2 = _device_loss(eng2, dev2, [tgt2, tgt2], LossConfig.report(), reference_model=model)
     assert fell2.tolist() == [False, True]
-    assert total2[1] == 100.0 and not terms2[1].any() and total2[0] < 100.0
+    cfg = LossConfig.report()
+    worst = 100.0 + sum(cfg.weight[t] * max(tgt2.duration - cfg.threshold[t], 0.0) for t in TERMS)
+    assert cfg.fall_value(tgt2.duration) == pytest.approx(worst)  # above any loss of a walk that stays up
+    assert total2[1] == pytest.approx(worst) and not terms2[1].any() and total2[0] < worst
+    assert LossConfig.report(fall_loss=100.0).fall_value(4.0) == 100.0
 
 
 def test_report_preset_from_toml_table():
@@ -241,7 +245,8 @@ def test_report_preset_from_toml_table():
         cfg.threshold["head"] == REPORT_THRESHOLD["head"]
     assert cfg.scale == REPORT_SCALE and cfg.end_bodies == ("foot_l", "foot_r", "hand_l", "hand_r")
     assert LossConfig.from_dict(cfg.to_dict()) == cfg
-    assert LossConfig.from_dict({}).preset == "warpgait"
+    assert LossConfig.from_dict({}) == LossConfig() and LossConfig().preset == "report" and LossConfig().sum_norms
+    assert LossConfig.from_dict({"preset": "warpgait"}).scale["pos"] == 10.0
     for bad, field in (({"preset": "x"}, "preset"), ({"preset": "report", "target_com": "y"}, "target_com"),
                        ({"sum_norms": 1}, "sum_norms")):
         with pytest.raises(OptionError, match=field):

@@ -7,13 +7,14 @@ the ankle, off the shank's COM, is represented with its COM shift and parallel-a
 
 1. **hypotheses** (:func:`rank_hypotheses`): every candidate segment (those with an allowance: where weights can
    hang) × a few positions along it, each carrying the whole weighed difference (or, without weighed masses, the
-   segment's allowance), plus the null hypothesis — all in one batch; ranked by the loss each removes;
+   segment's allowance), plus the null hypothesis — each with its own fitted initial state, all in one batch per
+   generation; ranked by the loss over the whole duration;
 2. **joint fit** (:func:`fit_change`): the masses and positions of the top ``top`` segments by CMA-ES (with the
    weighed difference the masses are shares of it: their sum is exact), every other segment stays the healthy
    fit's — no segment outside the hypotheses can change;
-   and, with ``initial_state``, the capture's initial state fitted jointly with them (it is first fitted with the
-   healthy model alone, over ``initial_state_seconds``, to give the hypotheses a walking start; alone it would
-   absorb part of the weight's effect on the first steps, so the joint fit refits it);
+   and, with ``initial_state``, the capture's initial state fitted jointly with them, starting from the best
+   hypothesis (whose own initial state was fitted in the ranking: a state fitted for the unchanged body would
+   absorb part of the weight's effect on the first steps and favour "no change");
 3. **uncertainty**: the joint fit repeated on ``replicas`` step-bootstrap reweightings of the loss, in the same
    batch per generation (:mod:`warpgait.uncertainty`); Δ ± SD per segment, distinguishable from zero when
    |Δ| > 2 SD.
@@ -27,17 +28,24 @@ import numpy as np
 
 from .errors import OptionError
 from .loss import Target
-from .params import DEFAULT_ALLOWANCE, AddedMassParameters, CombinedParameters, add_point_masses, segment_end
+from .params import (DEFAULT_ALLOWANCE, POSITION_MIN, AddedMassParameters, CombinedParameters, add_point_masses,
+                     segment_end)
 
 #: positions probed along each candidate segment (fraction from its joint to its far end)
 HYPOTHESIS_POSITIONS = (0.25, 0.6, 0.95)
 
 
 class _Hypotheses:
-    """A fixed list of single-segment added masses as a 'parameterization' whose parameter is the row index."""
+    """A fixed list of single-segment added masses as a 'parameterization': row n of a batch of ``block · len(rows)``
+    candidates carries hypothesis ``n // block``; with ``state`` (an InitialStateParameters) the rows' parameters
+    are initial-state vectors, else ignored."""
 
-    def __init__(self, base, rows):
+    def __init__(self, base, rows, state=None):
         self.model = base
+        self.state = state
+        if state is None:
+            self.initial_state = None  # every world starts from the target's state (BodyEvaluator)
+        self.block = 1
         B = len(base.bodies)
         self.mass0 = np.array([b.mass for b in base.bodies])
         self.com0 = np.array([np.asarray(b.com, float) for b in base.bodies])
@@ -52,8 +60,11 @@ class _Hypotheses:
         self.arrays = add_point_masses(self.mass0, self.com0, self.I0, dm, pos)
 
     def engine_inertials(self, X):
-        idx = np.asarray(X, float).reshape(-1).astype(int)
+        idx = np.arange(len(np.atleast_2d(X))) // self.block
         return tuple(a[idx] for a in self.arrays)
+
+    def initial_state(self, X):
+        return self.state.initial_state(X)
 
 
 def hypothesis_rows(base, candidates, total_added: float | None, allowance: dict,
@@ -72,23 +83,49 @@ def hypothesis_rows(base, candidates, total_added: float | None, allowance: dict
 
 
 def rank_hypotheses(base, controller, target: Target, cfg, candidates, total_added: float | None = None,
-                    allowance: dict | None = None) -> list:
-    """Loss of every single-segment hypothesis (one batch); rows sorted by loss, each with ``loss_removed``
-    (null − its loss)."""
+                    allowance: dict | None = None, progress: bool = False, checkpoint=None) -> list:
+    """Loss of every single-segment hypothesis over the whole duration; rows sorted by loss, each with
+    ``loss_removed`` (null − its loss). With ``cfg.initial_state`` each hypothesis first gets its own initial
+    state (CMA-ES over the first ``initial_state_seconds``, every hypothesis a replica of one lockstep batch) — a
+    state fitted for the unchanged body alone would favour the null hypothesis — and ``state_x`` holds it."""
+    from .optimize import minimize_replicas
     from .population import BodyEvaluator
 
     rows = hypothesis_rows(base, candidates, total_added, DEFAULT_ALLOWANCE if allowance is None else allowance)
     if len(rows) < 2:
         raise OptionError("hypotheses: no candidate segment can carry a weight (no allowance, no weighed masses)")
-    P = _Hypotheses(base, rows)
-    ev = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt, cfg.duration,
-                       device=cfg.device)
-    loss = ev(np.arange(len(rows), dtype=float)[:, None]).loss
+    state = None
+    X = np.zeros((len(rows), 1))
+    if cfg.initial_state:
+        from .initial_state import InitialStateParameters
+
+        state = InitialStateParameters(base, target.qpos0, target.qvel0)
+        P = _Hypotheses(base, rows, state)
+        ev = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt,
+                           min(cfg.initial_state_seconds, target.duration), device=cfg.device)
+        cma = replace(cfg.cma, sigma0=0.15, generations=cfg.hypothesis_state_generations, restarts=0,
+                      popsize=cfg.hypothesis_state_popsize)
+        lam = cma.popsize
+
+        def evaluate(Xs):
+            P.block = len(Xs) // len(rows)
+            return ev(Xs).loss
+
+        res = minimize_replicas(evaluate, state.x0, len(rows), cma, checkpoint=checkpoint, progress=progress,
+                                label="hypotheses")
+        del lam
+        X = np.array([r.x_best for r in res])
+    else:
+        P = _Hypotheses(base, rows)
+    P.block = 1
+    full = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt, cfg.duration,
+                         device=cfg.device)
+    loss = full(X).loss
     null = float(loss[0])
     out = []
-    for r, l in zip(rows, loss):
+    for r, l, x in zip(rows, loss, X):
         out.append({"body": r["body"], "kg": r["kg"], "position": r["position"], "loss": float(l),
-                    "loss_removed": null - float(l)})
+                    "loss_removed": null - float(l), "state_x": x.tolist() if state is not None else None})
     return sorted(out, key=lambda r: r["loss"])
 
 
@@ -145,24 +182,27 @@ def fit_change(label: str, base, controller, target: Target, cfg, candidates=Non
 
     allowance = cfg.parameters.allowance
     names = base.body_names
-    candidates = list(candidates) if candidates else [b for b in names if allowance.get(b, 0.0) > 0]
-    state_fit = None
-    if cfg.initial_state:  # a walking start for the hypotheses; refitted jointly with the change below
-        from .initial_state import fit_initial_state
-
-        state_fit = fit_initial_state(base, controller, target, cfg, cfg.initial_state_seconds,
-                                      checkpoint=Path(checkpoint_dir) / f"{label}-initial-state.pkl"
-                                      if checkpoint_dir else None, progress=progress,
-                                      label=f"{label}-initial-state", measure_drift=False)
-        target = state_fit.target
-    ranked = rank_hypotheses(base, controller, target, cfg, candidates, total_added, allowance)
+    if not candidates:  # the segments that may carry a weight, within [parameters].bodies when it is given
+        chosen = cfg.parameters.bodies or names
+        candidates = [b for b in names if b in chosen and allowance.get(b, 0.0) > 0]
+    ck_h = Path(checkpoint_dir) / f"{label}-hypotheses.pkl" if checkpoint_dir else None
+    ranked = rank_hypotheses(base, controller, target, cfg, candidates, total_added, allowance, progress, ck_h)
     selected = top_segments(ranked, cfg.change_top)
     A = AddedMassParameters(base, selected, allowance, total_added=total_added, positions=True)
+    top = next(r for r in ranked if r["body"] == selected[0])
+    x0 = A.x0
+    k = len(selected)
+    x0[:k] = 0.0
+    x0[0] = 1.0 if total_added else min(1.0, top["kg"] / max(A.allowance[0], 1e-12))
+    x0[k] = np.clip((top["position"] - POSITION_MIN) / (1 - POSITION_MIN), 0.0, 1.0)
     P = A
+    state_x = None
     if cfg.initial_state:
         from .initial_state import InitialStateParameters
 
         P = CombinedParameters(A, InitialStateParameters(base, target.qpos0, target.qvel0))
+        state_x = np.asarray(top["state_x"], float)
+        x0 = np.concatenate([x0, state_x])
     tgt = target.resampled(cfg.record_dt, cfg.duration)
     R = max(1, cfg.bootstrap + 1)
     weights = step_bootstrap_weights(tgt.stance, R, seed=cfg.cma.seed)
@@ -170,7 +210,7 @@ def fit_change(label: str, base, controller, target: Target, cfg, candidates=Non
                        device=cfg.device, frame_weights=weights)
     cma = replace(cfg.cma, popsize=cfg.change_popsize, generations=cfg.change_generations, sigma0=cfg.change_sigma0)
     ck = Path(checkpoint_dir) / f"{label}-change.pkl" if checkpoint_dir else None
-    results = minimize_replicas(lambda X: ev(X).loss, P.x0, R, cma, checkpoint=ck, progress=progress,
+    results = minimize_replicas(lambda X: ev(X).loss, x0, R, cma, checkpoint=ck, progress=progress,
                                 label=f"{label}-change")
     body_x = [r.x_best[:A.dim] for r in results]
     dm = np.array([A.added(x[None])[0][0] for x in body_x])  # (R, k)
@@ -188,8 +228,8 @@ def fit_change(label: str, base, controller, target: Target, cfg, candidates=Non
     position = {b: float(np.dot(pos[j], A.ends[j]) / np.dot(A.ends[j], A.ends[j])) for j, b in enumerate(selected)}
     initial = None
     if P is not A:
-        joint = P.state.offsets(best.x_best[None, A.dim:])[0]
-        initial = {"prefit": state_fit.offsets, "joint_offsets_from_prefit": dict(zip(P.state.names, joint.tolist()))}
+        initial = {"best_hypothesis": dict(zip(P.state.names, P.state.offsets(state_x[None])[0].tolist())),
+                   "joint_fit": dict(zip(P.state.names, P.state.offsets(best.x_best[None, A.dim:])[0].tolist()))}
     history = [dict(h, stage=f"{label}-change") for h in best.history]
     return ChangeFit(label, model, base, ranked, selected, dict(zip(names, full[0].tolist())),
                      {n: summary[n]["sd"] for n in names} if summary else None,

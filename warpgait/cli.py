@@ -633,7 +633,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "point masses on the top segments, bootstrap uncertainty) or free (every segment refitted, "
                         "the report's form)")
     o.add_argument("--bootstrap", type=int, help="step-bootstrap replicas of the change fit (default 8; 0: none)")
-    o.add_argument("--preset", choices=("report", "warpgait"), help="loss preset (see the README)")
+    o.add_argument("--preset", choices=("report", "warpgait"), help="loss preset: report (the report's literal terms) or warpgait; default: the report's terms with "
+                        "sums of norms (see docs/identification.md)")
     o.add_argument("--device", help="Warp device (cpu, cuda:0)")
     o.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run")
     o.add_argument("--no-progress", action="store_true", help="no progress bar")

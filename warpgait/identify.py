@@ -64,6 +64,8 @@ class IdentifyConfig:
     initial_state: bool = True  # fit each capture's initial state (nuisance parameters) before its body
     initial_state_seconds: float = 1.5  # horizon of that fit [s]
     initial_state_generations: int = 30
+    hypothesis_state_generations: int = 15  # initial-state fit of each single-segment hypothesis
+    hypothesis_state_popsize: int = 8
     change: str = "sparse"  # "sparse" (hypotheses + point masses + bootstrap) or "free" (the report's form)
     change_top: int = 3  # segments kept from the hypothesis ranking
     change_generations: int = 40
@@ -71,6 +73,7 @@ class IdentifyConfig:
     change_sigma0: float = 0.2
     bootstrap: int = 8  # step-bootstrap replicas of the change fit (0: no uncertainty)
     healthy_allowance: bool = False  # let the healthy fit use the added-weight allowance (the report's bounds)
+    start_settle: float = 0.2  # a capture's target starts this long after its first left-foot contact [s]
     device: str | None = None
     cma: CMAConfig = field(default_factory=CMAConfig)
     parameters: ParameterSpec = field(default_factory=ParameterSpec)
@@ -81,10 +84,13 @@ class IdentifyConfig:
                 "staged": self.staged, "horizons": list(self.horizons), "horizon_sigma": self.horizon_sigma,
                 "calibrate": list(self.calibrate), "calibrate_generations": self.calibrate_generations,
                 "initial_state": self.initial_state, "initial_state_seconds": self.initial_state_seconds,
-                "initial_state_generations": self.initial_state_generations, "change": self.change,
+                "initial_state_generations": self.initial_state_generations,
+                "hypothesis_state_generations": self.hypothesis_state_generations,
+                "hypothesis_state_popsize": self.hypothesis_state_popsize, "change": self.change,
                 "change_top": self.change_top, "change_generations": self.change_generations,
                 "change_popsize": self.change_popsize, "change_sigma0": self.change_sigma0,
                 "bootstrap": self.bootstrap, "healthy_allowance": self.healthy_allowance,
+                "start_settle": self.start_settle,
                 "device": self.device, "cma": self.cma.to_dict(), "parameters": self.parameters.to_dict(),
                 "loss": self.loss.to_dict()}
 
@@ -128,13 +134,17 @@ class IdentifyConfig:
                                       f"(known: {', '.join(ADJUSTMENT_NAMES)})")
                 c.calibrate = tuple(v)
             elif k in ("calibrate_generations", "initial_state_generations", "change_generations", "change_top",
-                       "bootstrap", "change_popsize"):
+                       "bootstrap", "change_popsize", "hypothesis_state_generations", "hypothesis_state_popsize"):
                 if k == "change_popsize" and v is None:
                     continue
-                low = {"bootstrap": 0, "change_popsize": 2}.get(k, 1)
+                low = {"bootstrap": 0, "change_popsize": 2, "hypothesis_state_popsize": 2}.get(k, 1)
                 if isinstance(v, bool) or not isinstance(v, int) or v < low:
                     raise OptionError(f"{where}.{k}: expected a whole number >= {low}, got {v!r}")
                 setattr(c, k, v)
+            elif k == "start_settle":
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < 0.5:
+                    raise OptionError(f"{where}.start_settle: expected seconds in [0, 0.5), got {v!r}")
+                c.start_settle = float(v)
             elif k in ("initial_state_seconds", "change_sigma0"):
                 if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
                     raise OptionError(f"{where}.{k}: expected a number > 0, got {v!r}")
@@ -289,24 +299,52 @@ def prepare_capture(path, height: float, mass: float, sex: str = "male", model=N
     return PreparedCapture(str(path), calibrated, cal, model, segments, stance, qpos, report)
 
 
-def capture_target(cap: PreparedCapture, start_frame: int | None = None, name: str = "capture") -> Target:
-    """The capture from ``start_frame`` (default: the first left-foot contact) as a target, its initial state
-    from the capture (lowered onto the ground, central-difference velocities)."""
+def start_after_contact(time: np.ndarray, side: np.ndarray, settle: float, step_duration: float,
+                        earliest: float = 0.0, stance: int | None = 0) -> tuple:
+    """Where a target starts: ``settle`` seconds after the first foot contact at or after ``earliest`` [s] (of
+    the ``stance`` side, 0 left / 1 right, or either with None), and the controller's phase there
+    (settle / step_duration, at most 0.45: before a contact may end the step). A capture's initial velocities are
+    worst at a contact (measured on synthetic Kinect of the canonical walk: joint velocities 1.0–1.9 rad/s RMS
+    off within a frame of heel strike, 0.4–0.6 a few frames later), so the walk starts a little into the step.
+    Returns (frame, phase) or None when there is no such contact."""
+    onsets = [f for f in range(1, len(side)) if side[f] >= 0 and side[f] != side[f - 1] and time[f] >= earliest
+              and (stance is None or side[f] == stance)]
+    if not onsets:
+        return None
+    f0 = onsets[0]
+    f = int(np.searchsorted(time, time[f0] + settle - 1e-9))
+    f = min(f, len(time) - 2)
+    phase = float(min((time[f] - time[f0]) / max(step_duration, 1e-9), 0.45))
+    return f, phase
+
+
+def step_duration_of(controller) -> float:
+    """A controller's typical step [s]: the median duration of its FSM states."""
+    return float(np.median([st.duration for st in controller.states]))
+
+
+def capture_target(cap: PreparedCapture, start_frame: int | None = None, name: str = "capture",
+                   settle: float = 0.0, step_duration: float = 0.5) -> Target:
+    """The capture as a target, starting at ``start_frame`` or (default) ``settle`` seconds after the first
+    left-foot contact (:func:`start_after_contact`; its controller phase with it), its initial state from the
+    capture (lowered onto the ground, central-difference velocities)."""
     from .convert import initial_state
     from .loss import stance_side
 
     side = stance_side(cap.calibrated.time, cap.stance)
+    phase = 0.0
     if start_frame is None:
-        onsets = [f for f in range(1, len(side)) if side[f] == 0 and side[f - 1] != 0]
-        if not onsets:
+        found = start_after_contact(cap.calibrated.time, side, settle, step_duration)
+        if found is None:
             raise WarpgaitError(f"{cap.path}: no left-foot contact found to start from")
-        start_frame = onsets[0]
+        start_frame, phase = found
     q0, v0 = initial_state(cap.model, cap.calibrated.time, cap.qpos, start_frame)
     qpos = cap.qpos[start_frame:].copy()
     qpos[:, 1] += q0[1] - qpos[0, 1]  # the whole motion lowered as its initial state was (feet on the floor)
     t = Target.from_qpos(cap.model, cap.calibrated.time[start_frame:], qpos, side[start_frame:], q0, v0, name=name)
     t.meta.update(source=cap.path, start_frame=int(start_frame), start_time_s=float(cap.calibrated.time[start_frame]))
     t.start_stance = int(side[start_frame]) if side[start_frame] >= 0 else 0
+    t.start_phase = phase
     return t
 
 
@@ -332,7 +370,7 @@ def calibrate_controller(names, start_model, target: Target, cfg: IdentifyConfig
     def evaluate(X):
         eng = Engine(start_model, cfg.sim_options(), device=cfg.device, worlds=len(X), controller=controllers(X))
         eng.reset(tgt.qpos0, tgt.qvel0)
-        eng.set_controller_state(stance=tgt.start_stance, phase=0.0)
+        eng.set_controller_state(stance=tgt.start_stance, phase=tgt.start_phase)
         dl = DeviceLoss(eng, [tgt] * len(X), cfg.loss, cfg.record_dt)
         return dl(eng.simulate_on_device(dl.seconds, cfg.record_dt))[0]
 
@@ -344,8 +382,10 @@ def calibrate_controller(names, start_model, target: Target, cfg: IdentifyConfig
 # ---- differences ---------------------------------------------------------------------------------
 
 def model_difference(healthy, pathological, sd_h=None, sd_p=None, names_h=None) -> list:
-    """Per body: Δmass [kg] and Δ principal inertia [kg·m²] (pathological − healthy), with 1-σ uncertainties
-    combined from the two fits' final CMA distributions where given."""
+    """Per body: Δmass [kg], the COM shift [m, body frame] and Δ inertia [kg·m²] — the diagonal (xx, yy, zz) of the
+    difference of the inertia tensors about each model's COM in the body frame (principal moments would be
+    compared in whatever order each model's principal axes come in) — pathological − healthy, with 1-σ
+    uncertainties combined from the two fits' final CMA distributions where given."""
     rows = []
     sd_map = {}
     if sd_h is not None and sd_p is not None and names_h is not None:
@@ -355,7 +395,8 @@ def model_difference(healthy, pathological, sd_h=None, sd_p=None, names_h=None) 
         key = next((k for k in sd_map if bh.name in k.split(":")[0].split("+") and k.endswith(":mass")), None)
         rows.append({"body": bh.name, "mass_healthy_kg": bh.mass, "mass_pathological_kg": bp.mass,
                      "dmass_kg": bp.mass - bh.mass, "dmass_sd_kg": sd_map.get(key),
-                     "dinertia_kgm2": (bp.inertia - bh.inertia).tolist()})
+                     "dcom_m": (np.asarray(bp.com, float) - np.asarray(bh.com, float)).tolist(),
+                     "dinertia_kgm2": np.diag(bp.inertia_matrix() - bh.inertia_matrix()).tolist()})
     return rows
 
 
@@ -441,5 +482,6 @@ def identify_pair(start, controller, targets: dict, cfg: IdentifyConfig, weighed
     return {"fits": fits, "initial_states": states, "difference": rows, "uncertainty": uncertainty}
 
 
-__all__ = ["IdentifyConfig", "BodyFit", "fit_body", "prepare_capture", "capture_target", "calibrate_controller",
+__all__ = ["IdentifyConfig", "BodyFit", "fit_body", "prepare_capture", "capture_target", "start_after_contact",
+           "step_duration_of", "calibrate_controller",
            "model_difference", "identify_pair", "healthy_spec"]

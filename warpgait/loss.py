@@ -4,10 +4,15 @@
 
 over the nine terms ``pos, vel, head, local, angvel, end, effort, slide, skip``, integrated with the trapezoid rule
 over the recorded frames up to the target's duration tmax; the threshold H [s] applies after integration (an
-integral below H costs nothing). A fallen world costs ``fall_loss`` (100) and nothing else.
+integral below H costs nothing). A fallen world costs ``fall_loss`` and nothing else: the report's 100, or, with
+``fall_loss = "auto"`` (the report preset's default), 100 more than the largest loss a walk that stays up can
+score over the target's duration T, 100 + Σ_m W_m·max(T − H_m, 0) — the report calls the fall loss "very large",
+and with its Table 1 a 4 s walk that stays up can cost ~600, so a literal 100 would rank a fall above a poor walk
+and CMA-ES would learn to fall.
 
 Two presets (``[loss] preset = ...``), each a complete set of error measures, W, H, c and end effectors (their
-definitions in :mod:`warpgait.kernels.loss`):
+definitions in :mod:`warpgait.kernels.loss`); the default (no preset given, ``LossConfig()``) is the report's with
+``sum_norms = true``:
 
 * ``"report"`` — the report's own terms (eqs. 16–24) and its Table 1; fall = COM below 0.1 × its initial height
   (eq. 13) or a world the controller terminated. Where the report is ambiguous, its literal reading is the
@@ -60,29 +65,45 @@ DEFAULT_END_BODIES = ("head", "hand_l", "hand_r", "foot_l", "foot_r")
 @dataclass
 class LossConfig:
     """Weights W (dimensionless), thresholds H [s] and scales c [1/unit] per term; end-effector bodies; fall loss;
-    the preset (the error measures' definitions) and, for ``"report"``, its two readings (module docstring)."""
+    the preset (the error measures' definitions) and, for ``"report"``, its two readings (module docstring).
 
-    weight: dict = field(default_factory=lambda: dict(DEFAULT_WEIGHT))
-    threshold: dict = field(default_factory=lambda: dict(DEFAULT_THRESHOLD))
-    scale: dict = field(default_factory=lambda: dict(DEFAULT_SCALE))
-    end_bodies: tuple = DEFAULT_END_BODIES
-    fall_loss: float = 100.0
-    preset: str = "warpgait"
-    sum_norms: bool = False
+    The default (``LossConfig()``) is the identification's: the report's terms and Table 1 with sums of norms
+    (``sum_norms = True``) — measured better than the literal sums, whose left and right contributions cancel, and
+    than the warpgait preset on the noisy twins (docs/identification.md)."""
+
+    weight: dict = field(default_factory=lambda: dict(REPORT_WEIGHT))
+    threshold: dict = field(default_factory=lambda: dict(REPORT_THRESHOLD))
+    scale: dict = field(default_factory=lambda: dict(REPORT_SCALE))
+    end_bodies: tuple = REPORT_END_BODIES
+    fall_loss: float | str = "auto"  # [loss units] or "auto" (module docstring)
+    preset: str = "report"
+    sum_norms: bool = True
     target_com: str = "start"
 
     @staticmethod
     def report(**kw) -> "LossConfig":
-        """The report's loss (Table 1, its term definitions)."""
-        return LossConfig(weight=dict(REPORT_WEIGHT), threshold=dict(REPORT_THRESHOLD), scale=dict(REPORT_SCALE),
-                          end_bodies=REPORT_END_BODIES, preset="report", **kw)
+        """The report's loss (Table 1, its term definitions), literal unless ``sum_norms=True`` is passed."""
+        kw.setdefault("sum_norms", False)
+        return LossConfig(**kw)
+
+    @staticmethod
+    def warpgait(**kw) -> "LossConfig":
+        """warpgait's earlier measures and constants (module docstring)."""
+        return LossConfig(weight=dict(DEFAULT_WEIGHT), threshold=dict(DEFAULT_THRESHOLD), scale=dict(DEFAULT_SCALE),
+                          end_bodies=DEFAULT_END_BODIES, fall_loss=100.0, preset="warpgait", sum_norms=False, **kw)
+
+    def fall_value(self, duration: float) -> float:
+        """The loss of a fallen world for a target of ``duration`` [s]."""
+        if self.fall_loss == "auto":
+            return 100.0 + sum(self.weight[t] * max(duration - self.threshold[t], 0.0) for t in TERMS)
+        return float(self.fall_loss)
 
     @staticmethod
     def named(preset: str) -> "LossConfig":
         if preset == "report":
             return LossConfig.report()
         if preset == "warpgait":
-            return LossConfig()
+            return LossConfig.warpgait()
         raise OptionError(f"[loss].preset: expected one of {', '.join(PRESETS)}, got {preset!r}")
 
     @property
@@ -97,19 +118,19 @@ class LossConfig:
     @staticmethod
     def from_dict(d: dict, where: str = "[loss]") -> "LossConfig":
         """``{"preset": "report", "pos": {"W": 1, "H": 0, "c": 10}, ..., "end_bodies": [...], "fall_loss": 100}``:
-        the preset's values (default ``"warpgait"``), then each given entry on top; unknown names and non-finite or
-        negative values raise :class:`OptionError`."""
+        the preset's values (without ``preset``: the default, ``LossConfig()``), then each given entry on top;
+        unknown names and non-finite or negative values raise :class:`OptionError`."""
         if not isinstance(d, dict):
             raise OptionError(f"{where}: expected a table")
-        preset = d.get("preset", "warpgait")
-        if not isinstance(preset, str) or preset not in PRESETS:
+        preset = d.get("preset")
+        if preset is not None and (not isinstance(preset, str) or preset not in PRESETS):
             raise OptionError(f"{where}.preset: expected one of {', '.join(PRESETS)}, got {preset!r}")
-        cfg = LossConfig.named(preset)
+        cfg = LossConfig() if preset is None else LossConfig.named(preset)
         for key, value in d.items():
             if key == "preset":
                 continue
             if key == "fall_loss":
-                cfg.fall_loss = _nonneg(value, f"{where}.fall_loss")
+                cfg.fall_loss = "auto" if value == "auto" else _nonneg(value, f"{where}.fall_loss")
             elif key == "sum_norms":
                 if not isinstance(value, bool):
                     raise OptionError(f"{where}.sum_norms: expected true or false, got {value!r}")
@@ -153,7 +174,9 @@ class Target:
         stance: (F,) int, 0 left, 1 right, −1 unknown.
         qpos0, qvel0: initial state (nq,), (nv,) of the simulation.
         name: label for reports.
-        start_stance: the controller's stance side at t = 0 (0 left, 1 right; its phase starts at 0).
+        start_stance: the controller's stance side at t = 0 (0 left, 1 right).
+        start_phase: the controller's phase at t = 0 (0 = the step's first instant; a target that starts a little
+            after a foot contact starts its controller that far into the step).
     """
 
     time: np.ndarray
@@ -165,6 +188,7 @@ class Target:
     name: str = "target"
     meta: dict = field(default_factory=dict)
     start_stance: int = 0
+    start_phase: float = 0.0
 
     @property
     def num_frames(self) -> int:
@@ -216,7 +240,7 @@ class Target:
         quat /= np.linalg.norm(quat, axis=-1, keepdims=True)
         near = np.clip(np.round(np.interp(t, self.time, np.arange(len(self.time)))).astype(int), 0, len(self.time) - 1)
         return Target(t, pos, quat, self.stance[near].copy(), self.qpos0, self.qvel0, self.name, dict(self.meta),
-                      self.start_stance)
+                      self.start_stance, self.start_phase)
 
     def aligned_to(self, pelvis: np.ndarray) -> "Target":
         """This target moved rigidly onto a reference pelvis trajectory ``pelvis`` (F', 3) [m] sampled on the same
@@ -248,7 +272,7 @@ class Target:
         v0 = self.qvel0.copy()
         v0[:3] = Ry @ v0[:3]
         meta = dict(self.meta, aligned={"yaw_rad": float(-ang), "shift_m": [float(shift[0]), dy, float(shift[1])]})
-        return Target(self.time, pos, quat, self.stance, q0, v0, self.name, meta, self.start_stance)
+        return Target(self.time, pos, quat, self.stance, q0, v0, self.name, meta, self.start_stance, self.start_phase)
 
     def save_npz(self, path) -> Path:
         import json
@@ -257,6 +281,7 @@ class Target:
         return atomic_save_npz(path, time=self.time, body_pos=self.body_pos, body_quat=self.body_quat,
                                stance=self.stance, qpos0=self.qpos0, qvel0=self.qvel0,
                                meta=np.array(json.dumps({"name": self.name, "start_stance": self.start_stance,
+                                                         "start_phase": self.start_phase,
                                                          **self.meta})))
 
     @staticmethod
@@ -269,6 +294,7 @@ class Target:
                 meta = json.loads(str(z["meta"]))
                 return Target(z["time"], z["body_pos"], z["body_quat"], z["stance"], z["qpos0"], z["qvel0"],
                               name=meta.pop("name", path.stem), start_stance=int(meta.pop("start_stance", 0)),
+                              start_phase=float(meta.pop("start_phase", 0.0)),
                               meta=meta)
         except (OSError, ValueError, KeyError) as e:
             raise WarpgaitError(f"{path}: not a warpgait target ({e})") from None
@@ -382,7 +408,8 @@ class DeviceLoss:
             raise OptionError(f"[loss].preset = \"report\": the model needs bodies {' and '.join(FEET)} (slide, skip)")
         lp.feet = wp.array(feet if len(feet) == 2 else [0, 0], dtype=wp.int32, device=dev)
         lp.record_dt = float(record_dt)
-        lp.fall_loss = float(config.fall_loss)
+        self.fall_values = np.array([config.fall_value(t.duration) for t in targets])
+        lp.fall_loss = wp.array(self.fall_values, dtype=real, device=dev)
         lp.form = K.FORM_REPORT if config.preset == "report" else K.FORM_WARPGAIT
         lp.sum_norms = 1 if config.sum_norms else 0
         lp.target_com = 1 if config.target_com == "candidate" else 0

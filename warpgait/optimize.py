@@ -275,8 +275,7 @@ def minimize_replicas(evaluate, x0, replicas: int, config: CMAConfig | None = No
                 st.history.append({"run": 0, "generation": st.generation, "popsize": len(b),
                                    "evaluations": st.evaluations, "best": float(f[r, k]),
                                    "median": float(np.median(f[r])), "best_so_far": st.f_best,
-                                   "sigma": float(st.es.sigma), "wall_s": dt / replicas,
-                                   "fell": int(np.sum(f[r] >= 100.0))})
+                                   "sigma": float(st.es.sigma), "wall_s": dt / replicas})
                 stop = dict(st.es.stop())
                 if stop or st.generation >= cfg.generations:
                     st.stop["run 0"] = {k2: str(v) for k2, v in stop.items()} or {"generations": cfg.generations}

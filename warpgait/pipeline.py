@@ -30,7 +30,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import OptionError, WarpgaitError
-from .identify import IdentifyConfig, calibrate_controller, capture_target, identify_pair, prepare_capture
+from .identify import (IdentifyConfig, calibrate_controller, capture_target, identify_pair, prepare_capture,
+                       step_duration_of)
 from .runfolder import atomic_write_json, atomic_write_text
 
 SAMPLE_DIR = Path(__file__).resolve().parent / "data"
@@ -38,7 +39,7 @@ SAMPLE_HEALTHY = SAMPLE_DIR / "sample_healthy.csv"
 SAMPLE_PATHOLOGICAL = SAMPLE_DIR / "sample_weighted.csv"
 #: the bundled sample pair's person and hidden truth (see warpgait/sample.py)
 SAMPLE_PERSON = {"height": 1.75, "mass": 70.0, "sex": "male"}
-SAMPLE_TRUTH = "+2.3 kg on the right shank (shank_r)"
+SAMPLE_TRUTH = "+2.3 kg at the right ankle (on the right shank, shank_r, at its far end)"
 #: the weighed masses of the sample pair's person [kg]: healthy, and with the hung weight
 SAMPLE_WEIGHED = {"healthy": 70.0, "pathological": 72.3}
 
@@ -164,13 +165,16 @@ def run_optimize(healthy, pathological, height: float, mass: float, sex: str = "
         start = cap_first.model
         ctrl, ctrl_info = _controller_source(controller, cap_first)
         targets = {}
+        step = step_duration_of(ctrl)
         if mode == "two-capture":
-            targets["healthy"] = capture_target(cap_first, name="healthy")
+            targets["healthy"] = capture_target(cap_first, name="healthy", settle=cfg.start_settle, step_duration=step)
             log(f"preparing {pathological} …")
             cap_p = prepare_capture(pathological, height, mass, sex, model=start, cutoff=cfg.cutoff, dt=cfg.record_dt)
-            targets["pathological"] = capture_target(cap_p, name="pathological")
+            targets["pathological"] = capture_target(cap_p, name="pathological", settle=cfg.start_settle,
+                                                     step_duration=step)
         else:
-            targets["pathological"] = capture_target(cap_first, name="pathological")
+            targets["pathological"] = capture_target(cap_first, name="pathological", settle=cfg.start_settle,
+                                                     step_duration=step)
         ctrl_info["captures"] = {"healthy" if mode == "two-capture" else "pathological": cap_first.report}
         start.save_json(run / "start_model.json")
         for k, t in targets.items():
@@ -253,7 +257,7 @@ def _check_weighed(weighed, mass: float) -> dict | None:
 
 def _write_difference_csv(path, rows) -> None:
     lines = ["body,mass_healthy_kg,mass_pathological_kg,dmass_kg,dmass_sd_kg,distinguishable,position_fraction,"
-             "dI1_kgm2,dI2_kgm2,dI3_kgm2"]
+             "dIxx_kgm2,dIyy_kgm2,dIzz_kgm2"]
     for r in rows:
         sd = "" if r.get("dmass_sd_kg") is None else f"{r['dmass_sd_kg']:.6g}"
         dist = "" if r.get("distinguishable") is None else str(bool(r["distinguishable"])).lower()

@@ -115,7 +115,7 @@ def markdown_report(summary: dict, path) -> Path:
                          f"{f['wall_s']:.1f} s")
     lines += ["", "## Δ per segment (pathological − healthy)", "",
               "| body | mass healthy [kg] | mass pathological [kg] | Δmass [kg] | ± 1 SD [kg] | ≠ 0? | "
-              "position on segment | ΔI₁ ΔI₂ ΔI₃ [kg·m²] |", "|---|---:|---:|---:|---:|---|---:|---|"]
+              "position on segment | ΔIxx ΔIyy ΔIzz [kg·m²] |", "|---|---:|---:|---:|---:|---|---:|---|"]
     for r in summary.get("difference", []):
         sd = "" if r.get("dmass_sd_kg") is None else f"{r['dmass_sd_kg']:.3f}"
         dist = "" if r.get("distinguishable") is None else ("yes" if r["distinguishable"] else "no")

@@ -45,9 +45,10 @@ def truth_model(start, add_mass):
 def make_target(start, truth, controller, q0, v0, cfg: IdentifyConfig, noise_cm: float = 0.0, seed: int = 0,
                 height: float = 1.75, workdir: Path | None = None, initial: str = "truth") -> Target:
     """The truth's walk as a target (exact, or routed through synthetic Kinect + the capture pipeline). With
-    noise, ``initial = "capture"`` starts the target :data:`CAPTURE_LEAD` s into the capture, from the state the
-    capture pipeline estimates there (central differences, as ``warpgait optimize`` does at a foot contact:
-    :func:`warpgait.convert.initial_state`), mapped into the simulation frame by the same registration;
+    noise, ``initial = "capture"`` starts the target as ``warpgait optimize`` starts a capture: ``start_settle``
+    after the first foot contact the capture shows past :data:`CAPTURE_LEAD` s, from the state the capture pipeline
+    estimates there (:func:`warpgait.convert.initial_state`), with the controller that far into its step
+    (:func:`~warpgait.identify.start_after_contact`), mapped into the simulation frame by the same registration;
     ``"truth"`` starts at the capture's first frame from the truth's exact state."""
     from .engine import Engine
 
@@ -67,7 +68,7 @@ def make_target(start, truth, controller, q0, v0, cfg: IdentifyConfig, noise_cm:
     if initial not in ("truth", "capture"):
         raise OptionError(f"--initial: expected 'truth' or 'capture', got {initial!r}")
     lead = CAPTURE_LEAD if initial == "capture" else 0.0
-    hi = eng.simulate(lead + seconds + 0.5, record_dt=cfg.dt * max(1, round(1 / 120 / cfg.dt)))
+    hi = eng.simulate(lead + 1.0 + seconds + 0.5, record_dt=cfg.dt * max(1, round(1 / 120 / cfg.dt)))
     cap = synthetic_kinect(truth, hi.time[0], hi.body_pos[0], hi.body_quat[0], noise=noise_cm / 100.0, seed=seed)
     with tempfile.TemporaryDirectory(dir=workdir) as d:
         path = write_warpgait_csv(cap, Path(d) / f"twin_seed{seed}.csv")
@@ -76,10 +77,16 @@ def make_target(start, truth, controller, q0, v0, cfg: IdentifyConfig, noise_cm:
     if offset > 1e-9:
         raise WarpgaitError(f"synthetic capture (seed {seed}): the cleaned capture starts at {offset} s, not 0")
     side = stance_side(pc.calibrated.time, pc.stance)
-    k = int(round(lead / cfg.record_dt))
+    k, phase = 0, 0.0
     if initial == "capture":
         from .convert import initial_state
+        from .identify import start_after_contact, step_duration_of
 
+        found = start_after_contact(pc.calibrated.time, side, cfg.start_settle, step_duration_of(controller),
+                                    earliest=lead, stance=None)
+        if found is None:
+            raise WarpgaitError(f"synthetic capture (seed {seed}): no foot contact after {lead} s")
+        k, phase = found
         q0c, v0c = initial_state(start, pc.calibrated.time, pc.qpos, k)
     else:
         q0c, v0c = q0, v0
@@ -89,7 +96,11 @@ def make_target(start, truth, controller, q0, v0, cfg: IdentifyConfig, noise_cm:
     tgt = tgt.aligned_to(calibrated_to_world(tgt.body_pos[:, 0], pc.calibration, cap.report["world_to_camera"]))
     if initial == "truth":
         tgt.qpos0, tgt.qvel0 = np.asarray(q0, float), np.asarray(v0, float)
-    tgt.start_stance = int(hi.stance[0, int(np.argmin(np.abs(hi.time[0] - lead)))])
+    if initial == "capture":
+        tgt.start_stance = int(side[k]) if side[k] >= 0 else 0
+        tgt.start_phase = phase
+    else:
+        tgt.start_stance = int(hi.stance[0, 0])
     return tgt
 
 
@@ -220,7 +231,8 @@ def main(argv=None) -> int:
                         "model's own walk through the same pipeline ('healthy', what `warpgait optimize` reports); "
                         "default: healthy with --noise, else start")
     p.add_argument("--preset", choices=("report", "warpgait"), default=None,
-                   help="loss preset (default the identification default, see the README)")
+                   help="loss preset: report (the report's literal terms) or warpgait; default: the report's terms with "
+                        "sums of norms (see docs/identification.md)")
     p.add_argument("--change", choices=("sparse", "free"), default="sparse",
                    help="how the weighted walk is explained: hypotheses + point masses (sparse, default) or every "
                         "segment refitted in the report's form (free)")

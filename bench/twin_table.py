@@ -1,0 +1,175 @@
+"""The identification issue's twin tables, as units of work run in parallel processes, resumable.
+
+A *unit* is one seed of one variant: the healthy twin walk fitted once (unless the variant measures against the
+start model), then each of its weight cases explained from that fit (``warpgait.twin.run_twin``, the method of
+``warpgait optimize``). Each unit writes ``OUT/<variant>-seed<k>-<cases>.json`` atomically; existing files are
+skipped, so the same command resumes. ``--summary`` prints the Markdown tables of a results folder.
+
+Variants (1.5 cm synthetic Kinect through the whole capture pipeline unless noted; all 15 segment masses in the
+healthy fit; Δ vs the healthy fit; the weighed masses given; the initial state the pipeline estimates, fitted):
+
+* ``default`` — the chosen defaults; cases shank, trunk, forearm, all (weights at the segments' COMs) and ankle,
+  wrist, vest (where real weights sit: the shank's far end, the forearm's far end, the chest surface);
+* ``other-preset`` — the other loss preset; cases shank, trunk, forearm, all;
+* ``unweighed`` — without the weighed masses; cases shank, trunk, forearm, all;
+* ``noise-free`` — exact targets from the truth's own state, Δ vs the start model; cases shank, trunk, forearm.
+
+    python bench/twin_table.py --variant default --seeds 0-4 --workers 8 --out bench/results/twin_tables
+    python bench/twin_table.py --summary bench/results/twin_tables
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+#: standard 1.75 m model's body-frame points where real weights sit
+ANKLE = (0.0, -0.44257611, 0.0)  # shank_r: the ankle joint (the shank's far end)
+WRIST = (-0.27029006, 0.0, 0.0)  # forearm_r: the wrist joint
+CHEST = (0.0, 0.25, 0.10)  # trunk: the chest surface, 10 cm in front of the spine axis
+
+CASES = {"shank": [("shank_r", 2.3, None)], "trunk": [("trunk", 9.5, None)], "forearm": [("forearm_r", 1.5, None)],
+         "all": [("shank_r", 2.3, None), ("trunk", 9.5, None), ("forearm_r", 1.5, None)],
+         "ankle": [("shank_r", 2.3, ANKLE)], "wrist": [("forearm_r", 1.5, WRIST)], "vest": [("trunk", 9.5, CHEST)]}
+VARIANT_CASES = {"default": ["shank", "trunk", "forearm", "all", "ankle", "wrist", "vest"],
+                 "other-preset": ["shank", "trunk", "forearm", "all"], "unweighed": ["shank", "trunk", "forearm", "all"],
+                 "noise-free": ["shank", "trunk", "forearm"]}
+
+
+def config(variant: str, args):
+    from warpgait.identify import IdentifyConfig
+    from warpgait.loss import LossConfig
+    from warpgait.optimize import CMAConfig
+    from warpgait.params import ParameterSpec
+
+    cfg = IdentifyConfig(duration=4.0, device=args.device, cma=CMAConfig(popsize=args.popsize,
+                                                                         generations=args.generations, sigma0=0.1),
+                         parameters=ParameterSpec(mass_only=True), bootstrap=args.bootstrap,
+                         change_generations=args.change_generations, change_top=args.top)
+    preset = args.preset if variant != "other-preset" else args.other_preset
+    cfg.loss = LossConfig.report(sum_norms=True) if preset == "report-norms" else LossConfig.named(preset)
+    return cfg
+
+
+def run_unit(variant: str, seed: int, cases: list, args, out: Path) -> str:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    from warpgait.runfolder import atomic_write_json
+    from warpgait.twin import run_twin
+
+    path = out / f"{variant}{args.tag}-seed{seed}-{'+'.join(cases)}.json"
+    if path.exists():
+        return f"{path.name}: done before"
+    cfg = config(variant, args)
+    noise = 0.0 if variant == "noise-free" else 1.5
+    reference = "start" if variant == "noise-free" else "healthy"
+    healthy = {}
+    t0 = time.perf_counter()
+    results = {}
+    lines = []
+    for case in cases:
+        r = run_twin(CASES[case], noise, 1, cfg, progress=False, log=lines.append, reference=reference,
+                     healthy_fits=healthy, weighed=variant != "unweighed",
+                     initial="truth" if variant == "noise-free" else args.initial, seed0=seed)
+        results[case] = r
+    atomic_write_json(path, {"variant": variant + args.tag, "seed": seed, "initial": args.initial, "top": args.top,
+                             "cases": results, "log": lines,
+                             "loss_preset": cfg.loss.preset + ("-norms" if cfg.loss.sum_norms else ""),
+                             "wall_s": time.perf_counter() - t0,
+                             "device": args.device or "cpu"})
+    return f"{path.name}: {time.perf_counter() - t0:.0f} s"
+
+
+def parse_seeds(text: str) -> list:
+    out = []
+    for part in text.split(","):
+        a, _, b = part.partition("-")
+        out += list(range(int(a), int(b or a) + 1))
+    return out
+
+
+def summary(folder: Path) -> str:
+    """Markdown tables of every unit file in ``folder``."""
+    rows = {}
+    for p in sorted(folder.glob("*.json")):
+        d = json.loads(p.read_text())
+        for case, r in d["cases"].items():
+            rows.setdefault((d["variant"], d["loss_preset"], case), []).extend(r["runs"] and [(d["seed"], r)])
+    out = []
+    for (variant, preset, case), items in sorted(rows.items()):
+        items.sort(key=lambda t: t[0])
+        truth = items[0][1]["truth_added_kg"]
+        tol = 0.30 if case in ("ankle", "wrist", "vest") else (0.10 if variant == "noise-free" else 0.25)
+        rels, within, largest, covered, other = [], 0, 0, [0, 0], []
+        for seed, r in items:
+            run = r["runs"][0]
+            rel = run["relative_error"]
+            rels.append(" ".join(f"{100 * v:+.0f}" for v in rel.values()))
+            within += all(abs(v) <= tol for v in rel.values())
+            largest += run["largest_on_weighted"]
+            for n, ok in run["truth_within_2sd"].items():
+                if ok is not None and (n in truth or abs(run["recovered_kg"][n]) > 1e-9):
+                    covered[0] += ok
+                    covered[1] += 1
+            other.append(max([abs(v) for n, v in run["recovered_kg"].items() if n not in truth] + [0.0]))
+        n = len(items)
+        out.append(f"| {variant} | {preset} | {case} | {', '.join(f'{k} +{v:g}' for k, v in truth.items())} | "
+                   f"{' / '.join(rels)} % | {within}/{n} (±{100 * tol:.0f} %) | {largest}/{n} | "
+                   f"{max(other):.2f} kg | " + (f"{covered[0]}/{covered[1]}" if covered[1] else "–") + " |")
+    head = ("| variant | loss | case | truth kg | recovered − truth per seed (weighted segments) | within | "
+            "largest Δ on a weighted segment | largest other |Δ| | truth within ±2 SD |\n"
+            "|---|---|---|---|---|---|---|---|---|")
+    return head + "\n" + "\n".join(out)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--variant", action="append", choices=list(VARIANT_CASES))
+    p.add_argument("--seeds", default="0-4")
+    p.add_argument("--cases", help="comma-separated subset of the variant's cases")
+    p.add_argument("--split", type=int, default=1, help="cases per unit (a seed's cases split into units)")
+    p.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 2)))
+    p.add_argument("--device", default=None)
+    p.add_argument("--preset", default="report-norms", choices=("report", "report-norms", "warpgait"),
+                   help="loss (report-norms, the default: the report's terms with sums of norms; report: literal)")
+    p.add_argument("--other-preset", default="warpgait", choices=("report", "report-norms", "warpgait"),
+                   help="the other-preset variant's loss")
+    p.add_argument("--popsize", type=int, default=16)
+    p.add_argument("--generations", type=int, default=60)
+    p.add_argument("--change-generations", type=int, default=40)
+    p.add_argument("--bootstrap", type=int, default=8)
+    p.add_argument("--initial", choices=("capture", "truth"), default="capture",
+                   help="noisy twins start from the state the capture pipeline estimates (default) or the truth's")
+    p.add_argument("--top", type=int, default=3, help="segments kept from the hypothesis ranking")
+    p.add_argument("--tag", default="", help="suffix of the variant's name in file names and tables")
+    p.add_argument("--out", default="bench/results/twin_tables")
+    p.add_argument("--summary", metavar="DIR")
+    args = p.parse_args(argv)
+    if args.summary:
+        print(summary(Path(args.summary)))
+        return 0
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    units = []
+    for variant in args.variant or ["default"]:
+        cases = args.cases.split(",") if args.cases else VARIANT_CASES[variant]
+        for seed in parse_seeds(args.seeds):
+            for k in range(0, len(cases), args.split):
+                units.append((variant, seed, cases[k:k + args.split]))
+    print(f"{len(units)} units on {args.workers} workers", flush=True)
+    with ProcessPoolExecutor(args.workers) as pool:
+        futures = [pool.submit(run_unit, v, s, c, args, out) for v, s, c in units]
+        for f in as_completed(futures):
+            try:
+                print(f.result(), flush=True)
+            except Exception as e:  # noqa: BLE001 - report and go on with the other units
+                print(f"unit failed: {type(e).__name__}: {e}", file=sys.stderr, flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
