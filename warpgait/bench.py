@@ -194,15 +194,17 @@ def _walk_targets(model, controller, q0, v0, seconds):
     return targets, kp, kd
 
 
-def bench_generation(worlds=(20,), device="cpu", duration=4.0, dt=1.0 / 1200.0, single_max=20, on_row=None):
+def bench_generation(worlds=(20,), device="cpu", duration=4.0, dt=1.0 / 1200.0, single_max=20, on_row=None,
+                     loss: str = "default"):
     """One CMA-ES generation (ask → batched evaluation → tell) of a full fit (every body's mass and 3 inertias)
     on a twin target, per population size; and the same candidates evaluated one at a time through the same engine
-    (a one-world engine, ``single_max`` candidates timed, the rest extrapolated)."""
+    (a one-world engine, ``single_max`` candidates timed, the rest extrapolated). ``loss``: ``"default"`` (the
+    identification's), ``"report"`` or ``"warpgait"``."""
     import cma
 
     from .device import init_warp
     from .engine import Engine, SimOptions
-    from .loss import Target
+    from .loss import LossConfig, Target
     from .params import BodyParameters
     from .population import BodyEvaluator
     from .standard import standard_human
@@ -217,9 +219,10 @@ def bench_generation(worlds=(20,), device="cpu", duration=4.0, dt=1.0 / 1200.0, 
     eng.reset(q0, v0)
     target = Target.from_recording(eng.simulate(duration, record_dt=1 / 24))
     P = BodyParameters(model)
+    loss_cfg = LossConfig() if loss == "default" else LossConfig.named(loss)
     rows = []
     for lam in worlds:
-        ev = BodyEvaluator(P, controller, target, opt, device=device)
+        ev = BodyEvaluator(P, controller, target, opt, loss_cfg, device=device)
         es = cma.CMAEvolutionStrategy(P.x0.tolist(), 0.03, {"popsize": lam, "bounds": [0, 1], "verbose": -9,
                                                              "seed": 1})
         ev(np.array(es.ask()))  # compile / warm up the engine of this size
@@ -236,7 +239,7 @@ def bench_generation(worlds=(20,), device="cpu", duration=4.0, dt=1.0 / 1200.0, 
             ev(X)
             block["evaluation_s_block256"] = time.perf_counter() - t
             eng_lam.block_dim = None
-        one = BodyEvaluator(P, controller, target, opt, device=device)
+        one = BodyEvaluator(P, controller, target, opt, loss_cfg, device=device)
         one(X[:1])
         k = min(lam, single_max)
         t = time.perf_counter()
@@ -245,7 +248,8 @@ def bench_generation(worlds=(20,), device="cpu", duration=4.0, dt=1.0 / 1200.0, 
         single = (time.perf_counter() - t) / k * lam
         rows.append({"popsize": lam, "generation_s": gen, "simulated_s_per_generation": lam * duration,
                      "one_at_a_time_s": single, "one_at_a_time_timed": k, "ratio": single / gen,
-                     "parameters": P.dim, "dt": dt, **block})
+                     "parameters": P.dim, "dt": dt, "loss": loss_cfg.preset + ("-norms" if loss_cfg.sum_norms else ""),
+                     **block})
         if on_row:
             on_row(rows)
     return rows
@@ -259,6 +263,8 @@ def main(argv=None) -> int:
     p.add_argument("--device", default="cpu", help="Warp device (default cpu; e.g. cuda:0)")
     p.add_argument("--no-peer", action="store_true", help="skip MuJoCo (e.g. on a GPU machine without it)")
     p.add_argument("--json", help="also write the rows to this JSON file")
+    p.add_argument("--loss", choices=("default", "report", "warpgait"), default="default",
+                   help="generation: the loss preset (default: the identification's)")
     args = p.parse_args(argv)
     worlds = [int(x) for x in args.worlds.split(",")]
     if args.workload == "generation":
@@ -271,7 +277,8 @@ def main(argv=None) -> int:
                 from .runfolder import atomic_write_json
                 atomic_write_json(args.json, rows)
 
-        rows = bench_generation(worlds if args.worlds != "1,20,256" else [20], device=args.device, on_row=progress)
+        rows = bench_generation(worlds if args.worlds != "1,20,256" else [20], device=args.device, on_row=progress,
+                                loss=args.loss)
         print(f"CMA-ES generation: full fit ({rows[0]['parameters']} parameters), 4 s twin walk, dt 1/1200 s; "
               f"device {args.device}; {platform.processor() or platform.machine()}")
         print(f"{'popsize':>8} {'generation s':>13} {'sim s/gen':>10} {'one-by-one s':>13} {'ratio':>7}")

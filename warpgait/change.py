@@ -7,7 +7,7 @@ the ankle, off the shank's COM, is represented with its COM shift and parallel-a
 
 1. **hypotheses** (:func:`rank_hypotheses`): every candidate segment (those with an allowance: where weights can
    hang) × a few positions along it, each carrying the whole weighed difference (or, without weighed masses, the
-   segment's allowance), plus the null hypothesis — each with its own fitted initial state, all in one batch per
+   segment's allowance; never more than the allowance), plus the null hypothesis — each with its own fitted initial state, all in one batch per
    generation; ranked by the loss over the whole duration;
 2. **joint fit** (:func:`fit_change`): the masses and positions of the top ``top`` segments by CMA-ES (with the
    weighed difference the masses are shares of it: their sum is exact), every other segment stays the healthy
@@ -73,7 +73,7 @@ def hypothesis_rows(base, candidates, total_added: float | None, allowance: dict
     (body frame)."""
     rows = [{"body": None, "kg": 0.0, "position": None, "point": None}]
     for b in candidates:
-        kg = total_added if total_added else allowance.get(b, 0.0)
+        kg = min(total_added, allowance.get(b, total_added)) if total_added else allowance.get(b, 0.0)
         if kg <= 0:
             continue
         end = segment_end(base, base.index(b))
@@ -192,9 +192,18 @@ def fit_change(label: str, base, controller, target: Target, cfg, candidates=Non
     top = next(r for r in ranked if r["body"] == selected[0])
     x0 = A.x0
     k = len(selected)
-    x0[:k] = 0.0
-    x0[0] = 1.0 if total_added else min(1.0, top["kg"] / max(A.allowance[0], 1e-12))
-    x0[k] = np.clip((top["position"] - POSITION_MIN) / (1 - POSITION_MIN), 0.0, 1.0)
+    # start from the ranking: the weighed difference filled into the segments in rank order, each up to its
+    # allowance (without weighed masses: the best hypothesis alone), each at its best hypothesis' position
+    left = total_added if total_added else top["kg"]
+    for j, b in enumerate(selected):
+        best_b = next(r for r in ranked if r["body"] == b)
+        cap = A.allowance[j] if A.allowance[j] > 0 else left
+        put = min(left, cap) if (total_added or j == 0) else 0.0
+        left -= put
+        x0[j] = put / cap if cap > 0 else 0.0
+        x0[k + j] = np.clip((best_b["position"] - POSITION_MIN) / (1 - POSITION_MIN), 0.0, 1.0)
+    if total_added and not A.capped:
+        x0[:k] = np.maximum(x0[:k], 1e-3)
     P = A
     state_x = None
     if cfg.initial_state:

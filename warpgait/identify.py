@@ -22,8 +22,9 @@ report's: the pathological capture is converted and fitted alone; Δ against the
 :func:`identify_pair` is the method (the README's "Identification"), per capture:
 
 * the capture's *initial state* is fitted (:mod:`warpgait.initial_state`: root heading, height, linear and
-  angular velocity): for the healthy capture first, over its first ``initial_state_seconds`` with the start
-  model; for the pathological one jointly with the change (sparse) or first with the healthy fit (free);
+  angular velocity): for the healthy capture first over its first ``initial_state_seconds`` with the start model,
+  then again jointly with the healthy body over the whole duration; for the pathological one jointly with the
+  change (sparse) or first with the healthy fit (free);
 * the *healthy* body: all segment masses (and inertias unless ``mass_only``) in the report's bounds without the
   added-weight allowance (nothing is hung on a healthy walker), summing to the weighed mass when it is given;
 * the *change*: ``change = "sparse"`` (default) — the healthy fit plus point masses on the few segments that the
@@ -209,11 +210,17 @@ def _stages(spec: ParameterSpec, staged: bool) -> list:
 
 
 def fit_body(label: str, start_model, controller, target: Target, cfg: IdentifyConfig, checkpoint_dir=None,
-             progress: bool = True, total_mass: float | None = None, spec: ParameterSpec | None = None) -> BodyFit:
+             progress: bool = True, total_mass: float | None = None, spec: ParameterSpec | None = None,
+             initial_state: bool = False) -> BodyFit:
     """Fit ``start_model``'s masses and inertias to ``target`` with CMA-ES (one batched simulation per generation).
     In a staged fit the second stage fits the inertias of the first stage's model, its masses fixed.
-    ``total_mass``: the weighed mass every candidate sums to; ``spec``: parameters (default ``cfg.parameters``)."""
+    ``total_mass``: the weighed mass every candidate sums to; ``spec``: parameters (default ``cfg.parameters``);
+    ``initial_state``: fit the target's initial state (:class:`~warpgait.initial_state.InitialStateParameters`
+    around its ``qpos0``/``qvel0``) jointly with the body; the returned ``target`` then carries the fitted state."""
     from pathlib import Path
+
+    from .initial_state import InitialStateParameters
+    from .params import CombinedParameters
 
     model = start_model
     history, evaluations, wall = [], 0, 0.0
@@ -221,6 +228,9 @@ def fit_body(label: str, start_model, controller, target: Target, cfg: IdentifyC
     for spec_k, suffix, parameterization in _stages(spec or cfg.parameters, cfg.staged):
         P = parameterization(model, spec_k, total_mass=total_mass if parameterization is BodyParameters else None)
         x = P.x0
+        if initial_state:
+            P = CombinedParameters(P, InitialStateParameters(model, target.qpos0, target.qvel0))
+            x = P.x0
         for seconds, sigma0 in schedule:
             ev = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt, seconds,
                                device=cfg.device)
@@ -233,13 +243,17 @@ def fit_body(label: str, start_model, controller, target: Target, cfg: IdentifyC
             evaluations += res.evaluations
             wall += res.wall_s
         model = P.models(res.x_best)[0]
+        if initial_state:
+            q0, v0 = P.initial_state(res.x_best[None])
+            target = replace(target, qpos0=q0[0], qvel0=v0[0], meta=dict(target.meta, initial_state="fitted"))
     best = ev(res.x_best[None], record=True)
     sd = None
     if res.covariance_sd is not None:
         sd = np.array([(d["upper"] - d["lower"]) for d in P.describe()]) * res.covariance_sd
     model.name = label
+    fitted = ev.target if not initial_state else replace(ev.target, qpos0=target.qpos0, qvel0=target.qvel0)
     return BodyFit(label, model, res.x_best, float(best.loss[0]), best.term_dict(0), history, evaluations, wall,
-                   sd, P.names, bool(best.fell[0]), best.recording, ev.target)
+                   sd, P.names, bool(best.fell[0]), best.recording, fitted)
 
 
 class _InertiaOnly(BodyParameters):
@@ -444,7 +458,8 @@ def identify_pair(start, controller, targets: dict, cfg: IdentifyConfig, weighed
         tgt, states["healthy"] = _with_initial_state("healthy", start, controller, targets["healthy"], cfg,
                                                      checkpoint_dir, progress, log)
         fits["healthy"] = fit_body("healthy", start, controller, tgt, cfg, checkpoint_dir, progress,
-                                   total_mass=weighed.get("healthy"), spec=healthy_spec(cfg))
+                                   total_mass=weighed.get("healthy"), spec=healthy_spec(cfg),
+                                   initial_state=cfg.initial_state)
         base = fits["healthy"].model
     tgt = targets["pathological"]
     if cfg.change != "sparse":  # the sparse change fit fits the initial state jointly with the added masses

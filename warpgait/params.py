@@ -336,6 +336,23 @@ def add_point_masses(mass, com, inertia, dm, pos):
     return m_new, com_new, I
 
 
+def _water_fill(raw: np.ndarray, cap: np.ndarray, total: float) -> np.ndarray:
+    """min(t · raw, cap) per row with t ≥ 0 such that each row sums to ``total`` (Σ cap ≥ total; bisection on t,
+    then the last rounding spread over the entries below their caps)."""
+    lo = np.zeros(len(raw))
+    hi = np.full(len(raw), total / np.min(raw, axis=1))  # t at which every entry reaches at least ``total``
+    for _ in range(200):
+        t = 0.5 * (lo + hi)
+        low = np.minimum(t[:, None] * raw, cap).sum(1) < total
+        lo, hi = np.where(low, t, lo), np.where(low, hi, t)
+        if np.all(hi - lo <= 1e-15 * hi):
+            break
+    out = np.minimum(hi[:, None] * raw, cap)
+    free = out < cap - 1e-12
+    resid = total - out.sum(1)
+    return out + free * (resid / np.maximum(free.sum(1), 1))[:, None]
+
+
 #: lowest position of an added mass along its segment (fraction from the joint; see AddedMassParameters)
 POSITION_MIN = 0.1
 
@@ -348,9 +365,11 @@ class AddedMassParameters:
     the shank, a wrist weight to the forearm), never to the foot or hand beyond it.
 
     Without ``total_added`` each Δm ranges over [0, allowance[body]] [kg]. With it (the weighed mass difference,
-    pathological − healthy) the Δm are shares of it: Δm_b = total_added · x_b / Σ x (all zero: equal shares), so
-    every candidate adds exactly the weighed difference. ``positions=False`` keeps each mass at the body's COM.
-    Names: ``BODY:dm``, ``BODY:pos``.
+    pathological − healthy) every candidate adds exactly that: Δm_b = min(t · x_b · a_b, a_b) with a_b the body's
+    allowance and t ≥ 0 solved so that Σ Δm = total_added (water-filling: no segment carries more than the largest
+    weight the experiment hangs on it); when the allowances of the chosen bodies cannot hold the difference, or a
+    body has none, the Δm are plain shares, total_added · x_b / Σ x (all zero: equal shares). ``positions=False``
+    keeps each mass at the body's COM. Names: ``BODY:dm``, ``BODY:pos``.
     """
 
     def __init__(self, base: Model, bodies, allowance: dict | None = None, total_added: float | None = None,
@@ -366,6 +385,7 @@ class AddedMassParameters:
         self.index = [names.index(b) for b in self.bodies]
         allowance = DEFAULT_ALLOWANCE if allowance is None else allowance
         self.allowance = np.array([float(allowance.get(b, 0.0)) for b in self.bodies])
+        self.capped = total_added is not None and np.all(self.allowance > 0) and self.allowance.sum() >= total_added
         if total_added is None and np.any(self.allowance <= 0):
             bad = [b for b, a in zip(self.bodies, self.allowance) if a <= 0]
             raise OptionError(f"added-mass parameters: no allowance for {', '.join(bad)} (give [parameters].allowance "
@@ -402,6 +422,8 @@ class AddedMassParameters:
         share = X[:, :k]
         if self.total_added is None:
             dm = share * self.allowance
+        elif self.capped:
+            dm = _water_fill(np.maximum(share, 1e-12) * self.allowance, self.allowance, self.total_added)
         else:
             tot = share.sum(1, keepdims=True)
             dm = self.total_added * np.where(tot > 1e-12, share / np.maximum(tot, 1e-300), 1.0 / k)
