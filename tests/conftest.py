@@ -120,3 +120,17 @@ def simulated():
     eng = Engine(model, SimOptions(), controller=controller)
     eng.reset(*walk_initial_state(model, controller))
     return model, eng.simulate(8.0, record_dt=1 / 120)
+
+
+@pytest.fixture(scope="session")
+def walk():
+    """Standard model, canonical walk at the identification's dt 1/1200 from its limit-cycle state:
+    (model, controller, q0, v0)."""
+    from warpgait import standard_human
+    from warpgait.engine import SimOptions
+    from warpgait.walks import canonical_walk, walk_initial_state
+
+    model = standard_human(1.75, 70.0)
+    c = canonical_walk()
+    q0, v0 = walk_initial_state(model, c, options=SimOptions(dt=1 / 1200))
+    return model, c, q0, v0

@@ -15,17 +15,6 @@ RD = 1 / 24
 DT = 1 / 1200
 
 
-@pytest.fixture(scope="module")
-def walk():
-    """Standard model, canonical walk at dt 1/1200 from its limit-cycle state: (model, controller, q0, v0)."""
-    from warpgait import standard_human
-    from warpgait.engine import SimOptions
-    from warpgait.walks import canonical_walk, walk_initial_state
-
-    model = standard_human(1.75, 70.0)
-    c = canonical_walk()
-    q0, v0 = walk_initial_state(model, c, options=SimOptions(dt=DT))
-    return model, c, q0, v0
 
 
 def _simulate(models, c, q0, v0, seconds, loss_targets=None, cfg=None):

@@ -10,16 +10,6 @@ DT = 1 / 1200
 RD = 1 / 24
 
 
-@pytest.fixture(scope="module")
-def walk():
-    from warpgait import standard_human
-    from warpgait.engine import SimOptions
-    from warpgait.walks import canonical_walk, walk_initial_state
-
-    model = standard_human(1.75, 70.0)
-    c = canonical_walk()
-    q0, v0 = walk_initial_state(model, c, options=SimOptions(dt=DT))
-    return model, c, q0, v0
 
 
 def _physical(I):

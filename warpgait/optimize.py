@@ -138,6 +138,20 @@ class _State:
         self.generation = 0
 
 
+def _load_checkpoint(path: Path | None, matches):
+    """The optimizer state stored at ``path`` (None when there is none); a damaged file, or one whose state
+    ``matches(state)`` rejects (made with other settings), is refused with one line."""
+    if path is None or not path.exists():
+        return None
+    try:
+        state = pickle.loads(path.read_bytes())
+    except Exception as e:  # noqa: BLE001 - any unpickling problem is a damaged checkpoint
+        raise WarpgaitError(f"{path}: cannot read the checkpoint ({e}); delete it to start this stage afresh") from None
+    if not matches(state):
+        raise WarpgaitError(f"{path}: the checkpoint was made with other settings; start a new run folder")
+    return state
+
+
 def minimize(evaluate, x0, config: CMAConfig | None = None, checkpoint: str | Path | None = None,
              progress: bool = True, label: str = "cma", on_generation=None) -> CMAResult:
     """Minimize ``evaluate(X (λ, n)) -> losses (λ,)`` over [0, 1]^n from ``x0``.
@@ -149,14 +163,8 @@ def minimize(evaluate, x0, config: CMAConfig | None = None, checkpoint: str | Pa
     cfg = config or CMAConfig()
     x0 = np.clip(np.asarray(x0, float), 0.0, 1.0)
     path = Path(checkpoint) if checkpoint else None
-    st = None
-    if path is not None and path.exists():
-        try:
-            st = pickle.loads(path.read_bytes())
-        except Exception as e:  # noqa: BLE001 - any unpickling problem is a damaged checkpoint
-            raise WarpgaitError(f"{path}: cannot read the checkpoint ({e}); delete it to start this stage afresh") from None
-        if st.cfg != cfg or st.x0.shape != x0.shape or not np.allclose(st.x0, x0):
-            raise WarpgaitError(f"{path}: the checkpoint was made with other settings; start a new run folder")
+    st = _load_checkpoint(path, lambda s: isinstance(s, _State) and s.cfg == cfg and s.x0.shape == x0.shape
+                          and np.allclose(s.x0, x0))
     if st is None:
         st = _State(x0, cfg, len(x0))
     bar = None
@@ -226,15 +234,9 @@ def minimize_replicas(evaluate, x0, replicas: int, config: CMAConfig | None = No
     cfg = replace(config or CMAConfig(), restarts=0)
     x0 = np.clip(np.asarray(x0, float), 0.0, 1.0)
     path = Path(checkpoint) if checkpoint else None
-    states = None
-    if path is not None and path.exists():
-        try:
-            states = pickle.loads(path.read_bytes())
-        except Exception as e:  # noqa: BLE001 - any unpickling problem is a damaged checkpoint
-            raise WarpgaitError(f"{path}: cannot read the checkpoint ({e}); delete it to start this stage afresh") from None
-        if (not isinstance(states, list) or len(states) != replicas or states[0].cfg.popsize != cfg.popsize
-                or states[0].cfg.generations != cfg.generations or not np.allclose(states[0].x0, x0)):
-            raise WarpgaitError(f"{path}: the checkpoint was made with other settings; start a new run folder")
+    states = _load_checkpoint(path, lambda s: isinstance(s, list) and len(s) == replicas
+                              and s[0].cfg == replace(cfg, seed=cfg.seed) and s[0].x0.shape == x0.shape
+                              and np.allclose(s[0].x0, x0))
     if states is None:
         states = [_State(x0, replace(cfg, seed=cfg.seed + r), len(x0)) for r in range(replicas)]
     bar = None
