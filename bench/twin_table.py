@@ -51,6 +51,11 @@ def config(variant: str, args):
                                                                          generations=args.generations, sigma0=0.1),
                          parameters=ParameterSpec(mass_only=True), bootstrap=args.bootstrap,
                          change_generations=args.change_generations, change_top=args.top)
+    for item in args.set or []:
+        key, _, value = item.partition("=")
+        if key not in cfg.__dataclass_fields__:
+            raise SystemExit(f"--set: unknown IdentifyConfig field {key!r}")
+        setattr(cfg, key, json.loads(value))
     preset = args.preset if variant != "other-preset" else args.other_preset
     cfg.loss = LossConfig.report(sum_norms=True) if preset == "report-norms" else LossConfig.named(preset)
     return cfg
@@ -77,6 +82,7 @@ def run_unit(variant: str, seed: int, cases: list, args, out: Path) -> str:
                      initial="truth" if variant == "noise-free" else args.initial, seed0=seed)
         results[case] = r
     atomic_write_json(path, {"variant": variant + args.tag, "seed": seed, "initial": args.initial, "top": args.top,
+                             "set": args.set or [],
                              "cases": results, "log": lines,
                              "loss_preset": cfg.loss.preset + ("-norms" if cfg.loss.sum_norms else ""),
                              "wall_s": time.perf_counter() - t0,
@@ -145,6 +151,8 @@ def main(argv=None) -> int:
     p.add_argument("--initial", choices=("capture", "truth"), default="capture",
                    help="noisy twins start from the state the capture pipeline estimates (default) or the truth's")
     p.add_argument("--top", type=int, default=3, help="segments kept from the hypothesis ranking")
+    p.add_argument("--set", action="append", metavar="FIELD=JSON",
+                   help="override an IdentifyConfig field, e.g. healthy_symmetric=true (repeatable)")
     p.add_argument("--tag", default="", help="suffix of the variant's name in file names and tables")
     p.add_argument("--out", default="bench/results/twin_tables")
     p.add_argument("--summary", metavar="DIR")

@@ -26,7 +26,8 @@ report's: the pathological capture is converted and fitted alone; Δ against the
   then again jointly with the healthy body over the whole duration; for the pathological one jointly with the
   change (sparse) or first with the healthy fit (free);
 * the *healthy* body: all segment masses (and inertias unless ``mass_only``) in the report's bounds without the
-  added-weight allowance (nothing is hung on a healthy walker), summing to the weighed mass when it is given;
+  added-weight allowance (nothing is hung on a healthy walker), left and right sharing their values
+  (``healthy_symmetric``), summing to the weighed mass when it is given;
 * the *change*: ``change = "sparse"`` (default) — the healthy fit plus point masses on the few segments that the
   single-segment hypotheses rank highest, Δ ± SD by a step bootstrap (:mod:`warpgait.change`); ``"free"`` — the
   report's form, every segment refitted from the start model (within its bounds + allowance, summing to the
@@ -75,6 +76,10 @@ class IdentifyConfig:
     bootstrap: int = 8  # step-bootstrap replicas of the change fit (0: no uncertainty)
     healthy_allowance: bool = False  # let the healthy fit use the added-weight allowance (the report's bounds)
     start_settle: float = 0.2  # a capture's target starts this long after its first left-foot contact [s]
+    healthy_joint_state: bool = True  # refit the healthy capture's initial state jointly with its body
+    healthy_symmetric: bool = True  # left/right pairs share their parameters in the healthy fit (when the start
+    # model is symmetric): a healthy body's left/right differences are within the capture's noise, and fitting
+    # them freely made the change search confuse the legs (docs/identification.md)
     device: str | None = None
     cma: CMAConfig = field(default_factory=CMAConfig)
     parameters: ParameterSpec = field(default_factory=ParameterSpec)
@@ -91,7 +96,8 @@ class IdentifyConfig:
                 "change_top": self.change_top, "change_generations": self.change_generations,
                 "change_popsize": self.change_popsize, "change_sigma0": self.change_sigma0,
                 "bootstrap": self.bootstrap, "healthy_allowance": self.healthy_allowance,
-                "start_settle": self.start_settle,
+                "start_settle": self.start_settle, "healthy_joint_state": self.healthy_joint_state,
+                "healthy_symmetric": self.healthy_symmetric,
                 "device": self.device, "cma": self.cma.to_dict(), "parameters": self.parameters.to_dict(),
                 "loss": self.loss.to_dict()}
 
@@ -150,7 +156,7 @@ class IdentifyConfig:
                 if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
                     raise OptionError(f"{where}.{k}: expected a number > 0, got {v!r}")
                 setattr(c, k, float(v))
-            elif k in ("initial_state", "healthy_allowance"):
+            elif k in ("initial_state", "healthy_allowance", "healthy_joint_state", "healthy_symmetric"):
                 if not isinstance(v, bool):
                     raise OptionError(f"{where}.{k}: expected true or false, got {v!r}")
                 setattr(c, k, v)
@@ -237,6 +243,7 @@ def fit_body(label: str, start_model, controller, target: Target, cfg: IdentifyC
             part = suffix if seconds == cfg.duration else f"{suffix}-{seconds:g}s"
             ck = Path(checkpoint_dir) / f"{label}{part}.pkl" if checkpoint_dir else None
             res = minimize(lambda X: ev(X).loss, x, replace(cfg.cma, sigma0=sigma0), checkpoint=ck,
+                           fall_loss=cfg.loss.fall_value(ev.target.duration),
                            progress=progress, label=f"{label}{part}")
             x = res.x_best
             history += [dict(h, stage=label + part) for h in res.history]
@@ -416,10 +423,22 @@ def model_difference(healthy, pathological, sd_h=None, sd_p=None, names_h=None) 
 
 # ---- the method: initial states, healthy fit, change -------------------------------------------
 
+def _is_symmetric(model) -> bool:
+    """Every ``_l``/``_r`` pair of bodies has equal mass and principal inertias."""
+    names = model.body_names
+    for b in model.bodies:
+        if b.name.endswith("_l") and b.name[:-2] + "_r" in names:
+            o = model.body(b.name[:-2] + "_r")
+            if not (np.isclose(b.mass, o.mass) and np.allclose(b.inertia, o.inertia)):
+                return False
+    return True
+
+
 def healthy_spec(cfg: IdentifyConfig) -> ParameterSpec:
     """The healthy fit's parameters: ``cfg.parameters`` without the added-weight allowance (unless
     ``healthy_allowance``)."""
-    return cfg.parameters if cfg.healthy_allowance else replace(cfg.parameters, allowance={})
+    spec = cfg.parameters if cfg.healthy_allowance else replace(cfg.parameters, allowance={})
+    return replace(spec, symmetric=True) if cfg.healthy_symmetric else spec
 
 
 def _with_initial_state(label, model, controller, target, cfg, checkpoint_dir, progress, log):
@@ -457,9 +476,13 @@ def identify_pair(start, controller, targets: dict, cfg: IdentifyConfig, weighed
     elif "healthy" in targets:
         tgt, states["healthy"] = _with_initial_state("healthy", start, controller, targets["healthy"], cfg,
                                                      checkpoint_dir, progress, log)
+        spec = healthy_spec(cfg)
+        if spec.symmetric and not _is_symmetric(start):
+            log("healthy fit: the start model's left and right segments differ; fitting them independently")
+            spec = replace(spec, symmetric=False)
         fits["healthy"] = fit_body("healthy", start, controller, tgt, cfg, checkpoint_dir, progress,
-                                   total_mass=weighed.get("healthy"), spec=healthy_spec(cfg),
-                                   initial_state=cfg.initial_state)
+                                   total_mass=weighed.get("healthy"), spec=spec,
+                                   initial_state=cfg.initial_state and cfg.healthy_joint_state)
         base = fits["healthy"].model
     tgt = targets["pathological"]
     if cfg.change != "sparse":  # the sparse change fit fits the initial state jointly with the added masses

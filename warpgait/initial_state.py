@@ -124,7 +124,8 @@ def fit_initial_state(model, controller, target: Target, cfg, seconds: float = 1
     horizon = min(seconds, target.duration)
     ev = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt, horizon, device=cfg.device)
     cma = replace(cfg.cma, sigma0=0.15, generations=cfg.initial_state_generations, restarts=0, popsize=None)
-    res = minimize(lambda X: ev(X).loss, P.x0, cma, checkpoint=checkpoint, progress=progress, label=label)
+    res = minimize(lambda X: ev(X).loss, P.x0, cma, checkpoint=checkpoint, progress=progress, label=label,
+                   fall_loss=cfg.loss.fall_value(ev.target.duration))
     before = float(ev(P.x0[None]).loss[0])
     q0, v0 = P.initial_state(res.x_best[None])
     fitted = replace(target, qpos0=q0[0], qvel0=v0[0], meta=dict(target.meta, initial_state="fitted"))

@@ -153,8 +153,9 @@ def _load_checkpoint(path: Path | None, matches):
 
 
 def minimize(evaluate, x0, config: CMAConfig | None = None, checkpoint: str | Path | None = None,
-             progress: bool = True, label: str = "cma", on_generation=None) -> CMAResult:
-    """Minimize ``evaluate(X (λ, n)) -> losses (λ,)`` over [0, 1]^n from ``x0``.
+             progress: bool = True, label: str = "cma", on_generation=None, fall_loss: float = 100.0) -> CMAResult:
+    """Minimize ``evaluate(X (λ, n)) -> losses (λ,)`` over [0, 1]^n from ``x0``. ``fall_loss``: the loss of a
+    fallen candidate, for the history's count of falls per generation.
 
     The start point is evaluated first (so the best point is never worse than ``x0``). ``checkpoint``: a file
     written after every generation; when it exists the run resumes from it (a finished
@@ -201,7 +202,7 @@ def minimize(evaluate, x0, config: CMAConfig | None = None, checkpoint: str | Pa
             st.history.append({"run": st.run, "generation": st.generation, "popsize": len(X),
                                "evaluations": st.evaluations, "best": float(f[k]), "median": float(np.median(f)),
                                "best_so_far": st.f_best, "sigma": float(st.es.sigma), "wall_s": dt,
-                               "fell": int(np.sum(f >= 100.0))})
+                               "fell": int(np.sum(f >= fall_loss - 1e-9))})
             stop = dict(st.es.stop())
             if stop or st.generation >= cfg.generations:
                 st.stop[f"run {st.run}"] = {k2: str(v) for k2, v in stop.items()} or {"generations": cfg.generations}
