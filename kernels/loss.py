@@ -62,7 +62,7 @@ class LossParams:
     end_bodies: wp.array(dtype=wp.int32)  # body indices of the end effectors
     feet: wp.array(dtype=wp.int32)  # (2,) body indices of the left and right foot (report form: slide, skip)
     record_dt: real  # [s]
-    fall_loss: real
+    fall_loss: wp.array(dtype=real)  # (W,) the loss of a fallen world
     form: wp.int32  # FORM_WARPGAIT or FORM_REPORT
     sum_norms: wp.int32  # report form: 0 the norm of each sum of difference vectors (literal), 1 the sum of norms
     target_com: wp.int32  # report form: 0 the target's COM from the start model's masses (literal), 1 the candidate's
@@ -331,5 +331,5 @@ def loss_finalize_kernel(rec: RecordArrays, tgt: TargetArrays, lp: LossParams, i
         terms[w, t] = v
         s += v
     if down != 0:
-        s = lp.fall_loss
+        s = lp.fall_loss[w]
     total[w] = s

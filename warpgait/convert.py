@@ -33,7 +33,6 @@ from .capture.ik import fit_frames
 from .capture.motion import capture_qpos, segment_rotations
 from .capture.recording import Capture, CaptureError
 from .controller import Controller, resolve_joint
-from .errors import WarpgaitError
 from .kinematics import forward_kinematics
 from .model import Model, quat_to_matrix
 from .walks import canonical_walk
@@ -275,44 +274,27 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     return template, qpos, qvel, report
 
 
-def initial_state(model: Model, time: np.ndarray, qpos_all: np.ndarray, frame: int, half_window: int = 1) -> tuple:
-    """qpos at ``frame`` lowered so the lowest contact point touches the ground, and its qvel: the slope at
-    ``frame`` of a local quadratic least-squares fit (Savitzky–Golay) over ``half_window`` frames either side
-    (clipped at the ends; 1 = the central difference; rotations as rotation vectors relative to the frame's own,
-    velocities in MuJoCo's frames: root linear in world, root and ball angular in the body frame). Measured on
-    1.5 cm synthetic Kinect of the canonical walk (6 Hz joint filter, 4 seeds × 3 frames): joint velocities
-    0.58 rad/s RMS off with the central difference, 0.56 with ±3 frames, 0.66 with ±5 — the error is the
-    filtered capture's, not white noise, so a wider window buys nothing."""
+def initial_state(model: Model, time: np.ndarray, qpos_all: np.ndarray, frame: int) -> tuple:
+    """qpos at ``frame`` lowered so the lowest contact point touches the ground, and its central-difference qvel."""
     from .model import quat_to_matrix as q2m
 
-    n = len(time)
-    lo, hi = max(frame - half_window, 0), min(frame + half_window, n - 1)
-    idx = np.arange(lo, hi + 1)
-    if len(idx) < 2:
-        raise WarpgaitError("initial_state: the capture needs at least two frames")
-    tau = time[idx] - time[frame]
-    A = np.stack([np.ones_like(tau), tau, tau * tau], 1) if len(idx) >= 3 else np.stack([np.ones_like(tau), tau], 1)
-    slope_row = np.linalg.pinv(A)[1]  # d/dt at tau = 0 of the least-squares fit, as weights over the window
-
-    def slope(values):  # values (len(idx), k)
-        return slope_row @ values
-
+    f0, f1 = max(frame - 1, 0), min(frame + 1, len(time) - 1)
+    dt = time[f1] - time[f0]
     q = qpos_all[frame].copy()
     v = np.zeros(model.nv)
     qs, vs = model.q_starts(), model.v_starts()
     for i, b in enumerate(model.bodies):
         j = b.joint
-        seg = qpos_all[idx, qs[i]:qs[i] + j.nq]
+        a, c = qpos_all[f0, qs[i]:qs[i] + j.nq], qpos_all[f1, qs[i]:qs[i] + j.nq]
         if j.type in ("free", "ball"):
             k = 3 if j.type == "free" else 0
             if j.type == "free":
-                v[vs[i]:vs[i] + 3] = slope(seg[:, :3])
-            R0 = q2m(qpos_all[frame, qs[i] + k:qs[i] + k + 4])
-            rel = np.array([Rotation.from_matrix(R0.T @ q2m(x[k:k + 4])).as_rotvec() for x in seg])
-            w = slope(rel)  # body/child-frame angular velocity
+                v[vs[i]:vs[i] + 3] = (c[:3] - a[:3]) / dt
+            Ra, Rc = q2m(a[k:k + 4]), q2m(c[k:k + 4])
+            w = Rotation.from_matrix(Ra.T @ Rc).as_rotvec() / dt  # body/child-frame angular velocity
             v[vs[i] + (3 if j.type == "free" else 0):vs[i] + (6 if j.type == "free" else 3)] = w
         else:
-            v[vs[i]:vs[i] + j.nv] = slope(seg)
+            v[vs[i]:vs[i] + j.nv] = (c - a) / dt
     pos, rot = forward_kinematics(model, q)
     low = min(pos[i][1] + (rot[i] @ p)[1] for i, b in enumerate(model.bodies) for p in b.contact_points)
     q[1] -= low
