@@ -172,3 +172,16 @@ def test_sparse_change_finds_the_weight_and_covers_it(walk):
     assert sd is not None and np.isfinite(sd)
     assert abs(d["shank_r"]["dmass_kg"] - 2.3) <= max(2 * sd, 0.23)
     assert sum(r["mass_pathological_kg"] for r in d.values()) == pytest.approx(truth.total_mass, abs=1e-9)
+
+
+def test_selected_segments_can_hold_the_weighed_difference():
+    """The change search keeps the top segments of its ranking, and more in rank order while their allowances
+    cannot hold the weighed difference (three hung weights: 13.3 kg, which no three of the lighter segments can
+    carry)."""
+    from warpgait.change import top_segments
+    from warpgait.params import DEFAULT_ALLOWANCE
+
+    ranked = [{"body": b} for b in ("forearm_r", "shank_r", "shank_l", None, "trunk", "forearm_l")]
+    assert top_segments(ranked, 3) == ["forearm_r", "shank_r", "shank_l"]
+    assert top_segments(ranked, 3, 2.3, DEFAULT_ALLOWANCE) == ["forearm_r", "shank_r", "shank_l"]
+    assert top_segments(ranked, 3, 13.3, DEFAULT_ALLOWANCE) == ["forearm_r", "shank_r", "shank_l", "trunk"]

@@ -10,8 +10,9 @@ the ankle, off the shank's COM, is represented with its COM shift and parallel-a
    segment's allowance; never more than the allowance), plus the null hypothesis — each with its own fitted initial state, all in one batch per
    generation; ranked by the loss over the whole duration;
 2. **joint fit** (:func:`fit_change`): the masses and positions of the top ``top`` segments by CMA-ES (with the
-   weighed difference the masses are shares of it: their sum is exact), every other segment stays the healthy
-   fit's — no segment outside the hypotheses can change;
+   weighed difference the masses are water-filled within the segments' allowances: their sum is exact; more
+   segments are taken in rank order while the top ones' allowances cannot hold the difference), every other
+   segment stays the healthy fit's — no segment outside the hypotheses can change;
    and, with ``initial_state``, the capture's initial state fitted jointly with them, starting from the best
    hypothesis (whose own initial state was fitted in the ranking: a state fitted for the unchanged body would
    absorb part of the weight's effect on the first steps and favour "no change");
@@ -129,13 +130,15 @@ def rank_hypotheses(base, controller, target: Target, cfg, candidates, total_add
     return sorted(out, key=lambda r: r["loss"])
 
 
-def top_segments(ranked: list, k: int) -> list:
-    """The first ``k`` distinct segments of a ranking (the null hypothesis skipped)."""
+def top_segments(ranked: list, k: int, need: float = 0.0, allowance: dict | None = None) -> list:
+    """The first ``k`` distinct segments of a ranking (the null hypothesis skipped) — and, when their allowances
+    cannot hold ``need`` kg (the weighed difference), the next ones in rank order until they can."""
     out = []
+    allowance = allowance or {}
     for r in ranked:
         if r["body"] is not None and r["body"] not in out:
             out.append(r["body"])
-        if len(out) == k:
+        if len(out) >= k and sum(allowance.get(b, 0.0) for b in out) >= need - 1e-9:
             break
     return out
 
@@ -187,7 +190,7 @@ def fit_change(label: str, base, controller, target: Target, cfg, candidates=Non
         candidates = [b for b in names if b in chosen and allowance.get(b, 0.0) > 0]
     ck_h = Path(checkpoint_dir) / f"{label}-hypotheses.pkl" if checkpoint_dir else None
     ranked = rank_hypotheses(base, controller, target, cfg, candidates, total_added, allowance, progress, ck_h)
-    selected = top_segments(ranked, cfg.change_top)
+    selected = top_segments(ranked, cfg.change_top, total_added or 0.0, allowance)
     A = AddedMassParameters(base, selected, allowance, total_added=total_added, positions=True)
     top = next(r for r in ranked if r["body"] == selected[0])
     x0 = A.x0
