@@ -132,6 +132,41 @@ def summary(folder: Path) -> str:
     return head + "\n" + "\n".join(out)
 
 
+def final_table(folder: Path) -> str:
+    """The identification issue's table of a results folder: per case and seed the error of each weighted segment,
+    Δ ± SD, within ±25 %, largest Δ on a weighted segment, the largest other |Δ|, and how often the truth lies
+    within ±2 SD. A unit whose variant ends in ``-selectfix`` replaces the same case and seed of another."""
+    units = {}
+    for f in sorted(folder.glob("*.json")):
+        d = json.loads(f.read_text())
+        for case, r in d["cases"].items():
+            key = (case, d["seed"])
+            if d["variant"].endswith("-selectfix") or key not in units:
+                units[key] = (r["runs"][0], r["truth_added_kg"], d["variant"])
+    rows, cover = [], [0, 0]
+    for case in [c for c in CASES if any(k[0] == c for k in units)]:
+        items = sorted((s, v) for (c, s), v in units.items() if c == case)
+        truth = items[0][1][1]
+        rel, sds, other, within, largest = [], [], [], 0, 0
+        for s, (run, _, var) in items:
+            rr = run["relative_error"]
+            rel.append(f"{s}: " + " ".join(f"{100 * v:+.0f}" for v in rr.values())
+                       + ("*" if var.endswith("selectfix") else ""))
+            within += all(abs(v) <= 0.25 for v in rr.values())
+            largest += run["largest_on_weighted"]
+            other.append(max([abs(v) for n, v in run["recovered_kg"].items() if n not in truth] + [0.0]))
+            for n in truth:
+                if run["truth_within_2sd"][n] is not None:
+                    cover[0] += run["truth_within_2sd"][n]
+                    cover[1] += 1
+            sds.append(" ".join(f"{run['recovered_kg'][n]:+.2f}±{(run['sd_kg'][n] or 0):.2f}" for n in truth))
+        rows.append(f"| {case} | {', '.join(f'{k} +{v:g}' for k, v in truth.items())} | {' / '.join(rel)} | "
+                    f"{' / '.join(sds)} | {within}/{len(items)} | {largest}/{len(items)} | {max(other):.2f} |")
+    return ("| case | truth kg | error per seed [%] (weighted segments; * with the selection fix) | Δ ± SD per seed "
+            "[kg] | within ±25 % | largest Δ on a weighted segment | largest other \\|Δ\\| [kg] |\n|---|---|---|---|---|---|---|\n"
+            + "\n".join(rows) + f"\n\nTruth within ±2 SD (weighted segments): {cover[0]}/{cover[1]}.")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--variant", action="append", choices=list(VARIANT_CASES))
@@ -156,9 +191,13 @@ def main(argv=None) -> int:
     p.add_argument("--tag", default="", help="suffix of the variant's name in file names and tables")
     p.add_argument("--out", default="bench/results/twin_tables")
     p.add_argument("--summary", metavar="DIR")
+    p.add_argument("--final", metavar="DIR", help="print the identification issue's table of DIR")
     args = p.parse_args(argv)
     if args.summary:
         print(summary(Path(args.summary)))
+        return 0
+    if args.final:
+        print(final_table(Path(args.final)))
         return 0
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
