@@ -8,7 +8,7 @@ from .spatial import (ONE, ZERO, ang, heading_of, lin, quat_mul, quat_to_mat, qu
                       wrap_angle)
 from .types import (JOINT_BALL, JOINT_HINGE, TERM_BODY_CONTACT, TERM_FALL, TERM_HEADING, TERM_LEG_CROSSING,
                     TERM_NONFINITE, ControllerArrays, ControllerState, ModelArrays, Options, Scratch, StateArrays,
-                    mat33, real, vec3, vec4)
+                    real, vec3, vec4)
 
 
 @wp.func

@@ -134,3 +134,25 @@ def walk():
     c = canonical_walk()
     q0, v0 = walk_initial_state(model, c, options=SimOptions(dt=1 / 1200))
     return model, c, q0, v0
+
+
+def heading_frame(positions, heading, bodies):
+    """Body positions (F, B, 3) of ``bodies`` relative to body 0, rotated by −heading (F,) about +Y: the numpy
+    references' character frame."""
+    d = positions[:, bodies] - positions[:, :1]
+    c, s = np.cos(heading)[:, None], np.sin(heading)[:, None]
+    return np.stack([c * d[..., 0] - s * d[..., 2], d[..., 1], s * d[..., 0] + c * d[..., 2]], -1)
+
+
+def reference_integral(E, cfg, record_dt):
+    """The numpy references' loss from error norms E (F, 9): trapezoid ∫ 1 − exp(−c‖E‖) dt, then W·{x}_H.
+    Returns (terms (9,), integrals (9,))."""
+    from warpgait.loss import TERMS
+
+    h = np.full(len(E), record_dt)
+    h[0] = h[-1] = record_dt / 2
+    c = np.array([cfg.scale[t] for t in TERMS])
+    integral = (h[:, None] * (1 - np.exp(-c * E))).sum(0)
+    W = np.array([cfg.weight[t] for t in TERMS])
+    H = np.array([cfg.threshold[t] for t in TERMS])
+    return W * np.maximum(integral - H, 0), integral

@@ -7,6 +7,7 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import heading_frame, reference_integral
 
 from warpgait.errors import OptionError
 from warpgait.loss import TERMS, LossConfig, Target, stance_side
@@ -79,12 +80,7 @@ def reference_loss(model, rec, w, tgt: Target, cfg: LossConfig):
     wt = _rotvec(_quat_mul(_conj(rt[f0]), rt[f1])) / RD
     E[:, 4] = np.sqrt(((ws - wt) ** 2).sum((-1, -2)))
 
-    def local(Pa, h):
-        d = Pa[:, end] - Pa[:, :1]
-        c, s = np.cos(h)[:, None], np.sin(h)[:, None]
-        return np.stack([c * d[..., 0] - s * d[..., 2], d[..., 1], s * d[..., 0] + c * d[..., 2]], -1)
-
-    E[:, 5] = np.sqrt(((local(P, hs) - local(Pt, ht)) ** 2).sum((-1, -2)))
+    E[:, 5] = np.sqrt(((heading_frame(P, hs, end) - heading_frame(Pt, ht, end)) ** 2).sum((-1, -2)))
     E[:, 6] = np.linalg.norm(rec.tau[w, :F, 6:], axis=-1)
     depth, cp = rec.contact_depth[w, :F], rec.contact_pos[w, :F]
     both = (depth[f0] > 0) & (depth[f1] > 0)
@@ -92,13 +88,7 @@ def reference_loss(model, rec, w, tgt: Target, cfg: LossConfig):
     E[:, 7] = np.sqrt((both * (v[..., 0] ** 2 + v[..., 2] ** 2)).sum(-1))
     st = tgt.stance
     E[:, 8] = ((st >= 0) & (st != rec.stance[w, :F])).astype(float)
-    h = np.full(F, RD)
-    h[0] = h[-1] = RD / 2
-    c = np.array([cfg.scale[t] for t in TERMS])
-    integral = (h[:, None] * (1 - np.exp(-c * E))).sum(0)
-    W = np.array([cfg.weight[t] for t in TERMS])
-    H = np.array([cfg.threshold[t] for t in TERMS])
-    return W * np.maximum(integral - H, 0), integral
+    return reference_integral(E, cfg, RD)
 
 
 def test_loss_terms_match_numpy_reference_and_hand_values(walk):

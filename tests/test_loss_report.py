@@ -3,6 +3,7 @@ of its sums, both target-COM choices), hand-computed values, the eq. 13 fall rul
 
 import numpy as np
 import pytest
+from conftest import heading_frame, reference_integral
 
 from warpgait.errors import OptionError
 from warpgait.loss import (REPORT_SCALE, REPORT_THRESHOLD, REPORT_WEIGHT, TERMS, LossConfig, Target,
@@ -67,13 +68,8 @@ def report_reference(model, rec, w, tgt: Target, cfg: LossConfig, candidate=None
     hs, ht = heading(Q[:, 0]), heading(Qt[:, 0])
     E[:, 2] = np.abs((hs - ht + np.pi) % (2 * np.pi) - np.pi)
 
-    def local(Pa, h, bodies):
-        d = Pa[:, bodies] - Pa[:, :1]
-        c, s = np.cos(h)[:, None], np.sin(h)[:, None]
-        return np.stack([c * d[..., 0] - s * d[..., 2], d[..., 1], s * d[..., 0] + c * d[..., 2]], -1)
-
     joints = np.arange(1, B)
-    E[:, 3] = agg(local(P, hs, joints) - local(Pt, ht, joints)) / B
+    E[:, 3] = agg(heading_frame(P, hs, joints) - heading_frame(Pt, ht, joints)) / B
     def joint_quat(Qa):
         from scipy.spatial.transform import Rotation
 
@@ -86,7 +82,7 @@ def report_reference(model, rec, w, tgt: Target, cfg: LossConfig, candidate=None
     wt = _rel_rotvec(jt[f0], jt[f1]) / RD
     E[:, 4] = agg(ws - wt) / (B - 1)
     end = [model.index(b) for b in cfg.end_bodies]
-    E[:, 5] = agg(local(P, hs, end) - local(Pt, ht, end))
+    E[:, 5] = agg(heading_frame(P, hs, end) - heading_frame(Pt, ht, end))
     # joint torques in world axes from the generalized forces
     Rw = _R(Q)
     vs = model.v_starts()
@@ -118,13 +114,7 @@ def report_reference(model, rec, w, tgt: Target, cfg: LossConfig, candidate=None
         touching += on
     E[:, 7] = agg(slide)
     E[:, 8] = (touching == 0).astype(float)
-    h = np.full(F, RD)
-    h[0] = h[-1] = RD / 2
-    c = np.array([cfg.scale[t] for t in TERMS])
-    integral = (h[:, None] * (1 - np.exp(-c * E))).sum(0)
-    W = np.array([cfg.weight[t] for t in TERMS])
-    H = np.array([cfg.threshold[t] for t in TERMS])
-    return W * np.maximum(integral - H, 0), integral, E
+    return (*reference_integral(E, cfg, RD), E)
 
 
 def _device_loss(eng, dev, targets, cfg, **kw):

@@ -30,7 +30,7 @@ import numpy as np
 from .errors import OptionError
 from .loss import Target
 from .params import (DEFAULT_ALLOWANCE, POSITION_MIN, AddedMassParameters, CombinedParameters, add_point_masses,
-                     segment_end)
+                     model_inertials, segment_end)
 
 #: positions probed along each candidate segment (fraction from its joint to its far end)
 HYPOTHESIS_POSITIONS = (0.25, 0.6, 0.95)
@@ -48,9 +48,7 @@ class _Hypotheses:
             self.initial_state = None  # every world starts from the target's state (BodyEvaluator)
         self.block = 1
         B = len(base.bodies)
-        self.mass0 = np.array([b.mass for b in base.bodies])
-        self.com0 = np.array([np.asarray(b.com, float) for b in base.bodies])
-        self.I0 = np.array([b.inertia_matrix() for b in base.bodies])
+        self.mass0, self.com0, self.I0 = model_inertials(base)
         dm = np.zeros((len(rows), B))
         pos = np.broadcast_to(self.com0, (len(rows), B, 3)).copy()
         for n, r in enumerate(rows):
@@ -106,15 +104,12 @@ def rank_hypotheses(base, controller, target: Target, cfg, candidates, total_add
                            min(cfg.initial_state_seconds, target.duration), device=cfg.device)
         cma = replace(cfg.cma, sigma0=0.15, generations=cfg.hypothesis_state_generations, restarts=0,
                       popsize=cfg.hypothesis_state_popsize)
-        lam = cma.popsize
-
         def evaluate(Xs):
             P.block = len(Xs) // len(rows)
             return ev(Xs).loss
 
         res = minimize_replicas(evaluate, state.x0, len(rows), cma, checkpoint=checkpoint, progress=progress,
                                 label="hypotheses")
-        del lam
         X = np.array([r.x_best for r in res])
     else:
         P = _Hypotheses(base, rows)

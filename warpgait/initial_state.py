@@ -70,11 +70,9 @@ class InitialStateParameters:
 
     def engine_inertials(self, X) -> tuple:
         if self._inertials is None:
-            from .model import quat_to_matrix  # noqa: F401  (Body.inertia_matrix uses it)
+            from .params import model_inertials
 
-            m = self.model
-            self._inertials = (np.array([b.mass for b in m.bodies]), np.array([b.com for b in m.bodies]),
-                               np.array([b.inertia_matrix() for b in m.bodies]))
+            self._inertials = model_inertials(self.model)
         N = len(np.atleast_2d(X))
         return tuple(np.broadcast_to(a, (N,) + a.shape) for a in self._inertials)
 

@@ -105,6 +105,13 @@ class ParameterSpec:
         return spec
 
 
+def model_inertials(model: Model) -> tuple:
+    """A model's bodies as (mass (B,) [kg], COM (B, 3) [m, body frames], inertia about the COM (B, 3, 3) [kg·m²,
+    body frames])."""
+    return (np.array([b.mass for b in model.bodies]), np.array([np.asarray(b.com, float) for b in model.bodies]),
+            np.array([b.inertia_matrix() for b in model.bodies]))
+
+
 def second_moments(inertia: np.ndarray) -> np.ndarray:
     """Principal second moments of the mass distribution (…, 3) [kg·m²], S_x = (I_y + I_z − I_x) / 2 etc., of
     principal moments of inertia (…, 3). S ≥ 0 componentwise ⇔ the moments satisfy the triangle inequality."""
@@ -394,9 +401,7 @@ class AddedMassParameters:
             raise OptionError(f"weighed mass difference must be > 0 kg, got {total_added!r}")
         self.total_added = None if total_added is None else float(total_added)
         self.positions = positions
-        self.mass0 = np.array([b.mass for b in base.bodies])
-        self.com0 = np.array([np.asarray(b.com, float) for b in base.bodies])
-        self.inertia_mat0 = np.array([b.inertia_matrix() for b in base.bodies])
+        self.mass0, self.com0, self.inertia_mat0 = model_inertials(base)
         self.ends = np.array([segment_end(base, i) for i in self.index])
         self.names = [f"{b}:dm" for b in self.bodies] + ([f"{b}:pos" for b in self.bodies] if positions else [])
         # start: no added mass (or equal shares of the weighed difference), each mass at its segment's COM

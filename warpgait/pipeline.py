@@ -27,7 +27,6 @@ import platform
 import time
 from pathlib import Path
 
-import numpy as np
 
 from .errors import OptionError, WarpgaitError
 from .identify import (IdentifyConfig, calibrate_controller, capture_target, identify_pair, prepare_capture,

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import OptionError, WarpgaitError
-from .identify import IdentifyConfig, fit_body
+from .identify import IdentifyConfig
 from .loss import Target
 
 
