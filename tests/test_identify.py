@@ -411,24 +411,32 @@ def test_optimize_end_to_end_and_resume(tmp_path, monkeypatch):
 
 
 def test_controller_calibration_and_single_capture_mode(tmp_path, walk):
-    """Stage 0 fits canonical-walk adjustments without raising the loss; the single-capture mode fits one capture
-    and reports Δ against the start model."""
+    """Stage 0 takes back a planted controller error: the target walks with a step time of 0.53 s, the canonical
+    walk's is 0.4931 s; calibrating (duration, cd) finds the step time within 6 ms and removes most of the loss
+    the error caused. (CMA-ES evaluates its start point first, so "no worse than the start" would hold by
+    construction; this can fail.) The single-capture mode fits one capture and reports Δ against the start
+    model."""
+    from warpgait.engine import SimOptions
     from warpgait.identify import IdentifyConfig, calibrate_controller
     from warpgait.optimize import CMAConfig
     from warpgait.params import ParameterSpec
     from warpgait.pipeline import SAMPLE_PATHOLOGICAL, run_optimize
     from warpgait.population import evaluate
+    from warpgait.walks import canonical_walk
 
     model, c, q0, v0 = walk
-    _, rec, _ = _simulate(model, c, q0, v0, 1.5)
+    truth = canonical_walk({"duration": 0.53})
+    _, rec, _ = _simulate(model, truth, q0, v0, 1.5)
     tgt = Target.from_recording(rec)
-    cfg = IdentifyConfig(duration=1.5, calibrate_generations=3, cma=CMAConfig(popsize=4, generations=3))
-    ctrl, res = calibrate_controller(("cd", "cv"), model, tgt, cfg, progress=False)
-    from warpgait.engine import SimOptions
-
-    before = evaluate([(model, c, tgt)], SimOptions(dt=DT)).loss[0]
-    after = evaluate([(model, ctrl, tgt)], SimOptions(dt=DT)).loss[0]
-    assert after <= before + 1e-12 and res.evaluations == 13
+    cfg = IdentifyConfig(duration=1.5, calibrate_generations=6, cma=CMAConfig(popsize=6, generations=6, seed=0))
+    ctrl, res = calibrate_controller(("duration", "cd"), model, tgt, cfg, progress=False)
+    loss = {k: evaluate([(model, ctl, tgt)], SimOptions(dt=DT)).loss[0]
+            for k, ctl in (("start", c), ("fit", ctrl), ("truth", truth))}
+    print(f"step time {c.states[0].duration} → {ctrl.states[0].duration:.4f} s (truth 0.53); loss", loss)
+    assert res.evaluations == 1 + 6 * 6
+    assert abs(ctrl.states[0].duration - 0.53) <= 0.006  # measured 0.5272 (start 0.4931)
+    # the loss above the truth's own (its effort terms): measured 3 % of the start's excess left
+    assert loss["fit"] - loss["truth"] <= 0.15 * (loss["start"] - loss["truth"])
     cfg = IdentifyConfig(duration=1.5, cma=CMAConfig(popsize=4, generations=2),
                          parameters=ParameterSpec(bodies=("shank_r",), mass_only=True), initial_state_generations=2,
                          hypothesis_state_generations=2, hypothesis_state_popsize=4, change_generations=2,
