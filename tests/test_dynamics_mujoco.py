@@ -10,6 +10,12 @@ pytest.importorskip("mujoco")
 
 NO_CONTACT = SimOptions(ground=False, limit_stiffness=0.0, limit_damping=0.0)
 
+# bounds ≈ 10–25× the measured values (README "Verification"): relative qacc error (measured worst 4.1e-12),
+# body positions after 0.25 s with Euler (measured ≤ 1.8e-12 m) and with RK4 (measured 1.3e-8 m)
+QACC_REL = 1e-10
+EULER_POS_M = 2e-11
+RK4_POS_M = 1e-7
+
 
 def test_qacc_matches_mujoco_for_random_models():
     rng = np.random.default_rng(1234)
@@ -31,7 +37,7 @@ def test_qacc_matches_mujoco_for_random_models():
             ref = twin.forward()
             err = np.linalg.norm(qacc[w] - ref) / np.linalg.norm(ref)
             worst = max(worst, err)
-            assert err <= 1e-4, f"model {trial} world {w}: relative qacc error {err:.2e}"
+            assert err <= QACC_REL, f"model {trial} world {w}: relative qacc error {err:.2e}"
     print(f"worst relative qacc error over 180 random states: {worst:.2e}")
 
 
@@ -44,7 +50,9 @@ def test_standard_model_qacc_matches_mujoco():
     twin = MujocoTwin(model)
     twin.set(q, v)
     ref = twin.forward()
-    assert np.linalg.norm(eng.forward()[0] - ref) / np.linalg.norm(ref) <= 1e-6
+    err = np.linalg.norm(eng.forward()[0] - ref) / np.linalg.norm(ref)
+    print(f"standard model: relative qacc error {err:.2e}")
+    assert err <= QACC_REL
 
 
 def _mujoco_rollout(twin, q, v, steps, every):
@@ -71,8 +79,8 @@ def test_trajectory_matches_mujoco(seed):
     twin = MujocoTwin(model, dt=dt)
     ref = _mujoco_rollout(twin, q, v, 600, 10)
     err = np.abs(rec.body_pos[0] - ref).max()
-    print(f"seed {seed}: max body position difference {err * 1000:.2e} mm")
-    assert err <= 1e-3, f"max body position difference {err * 1000:.3f} mm"
+    print(f"seed {seed}: max body position difference {err:.2e} m")
+    assert err <= EULER_POS_M, f"max body position difference {err:.2e} m"
 
 
 def test_standard_model_falling_trajectory_matches_mujoco():
@@ -85,7 +93,9 @@ def test_standard_model_falling_trajectory_matches_mujoco():
     rec = eng.simulate(0.25, record_dt=1 / 240)
     twin = MujocoTwin(model)
     ref = _mujoco_rollout(twin, q, v, 600, 10)
-    assert np.abs(rec.body_pos[0] - ref).max() <= 1e-3
+    err = np.abs(rec.body_pos[0] - ref).max()
+    print(f"standard model falling: max body position difference {err:.2e} m")
+    assert err <= EULER_POS_M
 
 
 def test_rk4_trajectory_matches_mujoco_rk4():
@@ -99,5 +109,5 @@ def test_rk4_trajectory_matches_mujoco_rk4():
     rec = eng.simulate(0.25, record_dt=dt * 6)
     ref = _mujoco_rollout(MujocoTwin(model, dt=dt, integrator="RK4"), q, v, 150, 6)
     err = np.abs(rec.body_pos[0] - ref).max()
-    print(f"rk4: max body position difference {err * 1000:.2e} mm")
-    assert err <= 1e-6
+    print(f"rk4: max body position difference {err:.2e} m")
+    assert err <= RK4_POS_M
