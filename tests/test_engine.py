@@ -17,10 +17,15 @@ def test_standard_model_stands_five_seconds_with_pd_hold():
     rec = eng.simulate(5.0)
     y = rec.qpos[0, :, 1]
     assert np.all(np.isfinite(rec.qpos))
-    assert np.abs(y - y[0]).max() < 0.01, f"pelvis height changed by {np.abs(y - y[0]).max() * 100:.2f} cm"
-    # sinks less than 5 mm into the ground; the ground carries the body weight
-    assert rec.contact_depth[0, -1].max() < 0.005
-    assert rec.contact_force[0, -1, :, 1].sum() == pytest.approx(model.total_mass * 9.81, rel=0.01)
+    change, settled = np.abs(y - y[0]).max(), np.ptp(y[len(y) // 2:])
+    print(f"pelvis height: largest change {change * 1000:.2f} mm, {(y[-1] - y[0]) * 1000:.2f} mm at 5 s, range over "
+          f"the last 2.5 s {settled * 1000:.3f} mm; deepest contact {rec.contact_depth[0, -1].max() * 1000:.2f} mm")
+    # measured: 1.44 mm largest change, 1.29 mm lower at 5 s, 0.075 mm over the last 2.5 s, heels 1.48 mm deep
+    assert change <= 0.002, f"pelvis height changed by {change * 1000:.2f} mm"
+    assert 0.001 <= y[0] - y[-1] <= 0.0016 and settled <= 0.0005  # it sinks into the contact springs and stays
+    assert rec.contact_depth[0, -1].max() <= 0.002
+    # the ground carries the body weight (measured to 6.5e-6)
+    assert rec.contact_force[0, -1, :, 1].sum() == pytest.approx(model.total_mass * 9.81, rel=1e-4)
 
 
 def test_batched_worlds_equal_single_world_runs_exactly():
@@ -116,13 +121,13 @@ def test_coulomb_friction_on_a_tilted_ground(friction):
     eng.reset(q)
     rec = eng.simulate(1.0, record_dt=0.05)
     z = rec.qpos[0, :, 2]
-    if friction > 0.3:
-        assert abs(z[-1] - z[0]) < 1e-3, f"block crept {abs(z[-1] - z[0]) * 1000:.2f} mm"
+    if friction > 0.3:  # only the tangential spring's stretch: measured 0.15 mm
+        assert abs(z[-1] - z[0]) < 3e-4, f"block crept {abs(z[-1] - z[0]) * 1000:.2f} mm"
     else:
         # fit z = z0 + a t²/2 over the last half (after the stick spring has let go)
         t = rec.time[0]
         a = np.polyfit(t[10:], z[10:], 2)[0] * 2
-        assert a == pytest.approx(g_t - friction * g_n, rel=0.03)
+        assert a == pytest.approx(g_t - friction * g_n, rel=1e-9)  # measured 1e-13
 
 
 def test_bad_options_are_rejected():
