@@ -135,7 +135,7 @@ def test_bad_options_are_rejected():
     with pytest.raises(OptionError, match="dt"):
         Engine(model, SimOptions(dt=-1.0), device="cpu")
     eng = Engine(model, SimOptions(), device="cpu")
-    with pytest.raises(OptionError, match="record-dt"):
+    with pytest.raises(OptionError, match="record[-_]dt"):  # the engine names the argument record_dt
         eng.simulate(1.0, record_dt=1 / 2400 * 2.5)
     with pytest.raises(OptionError, match="qpos"):
         eng.reset(np.zeros(model.nq + 1))
