@@ -41,15 +41,17 @@ def test_canonical_walk_30s(walk):
     _, rec = _run(model, controller, q0, v0, 30.0)
     s = walk_summary(rec)
     print("30 s walk:", json.dumps(s))
+    # measured: 1.197 m/s, every 5 s window 1.195–1.197 m/s, heading drift −1.30°, largest deviation 1.96°, 71 steps
     assert not s["terminated"]
-    assert 0.9 <= s["mean_speed_m_s"] <= 1.4
-    assert abs(s["heading_drift_deg"]) < 10 and s["max_heading_deviation_deg"] < 10
-    # steady: the speed of each 5 s window stays in range too
+    assert 1.17 <= s["mean_speed_m_s"] <= 1.23
+    assert abs(s["heading_drift_deg"]) <= 2.0 and s["max_heading_deviation_deg"] <= 2.5
+    assert 69 <= s["steps"] <= 73
+    # steady: the speed of each 5 s window stays within 0.03 m/s of the mean
     z = rec.qpos[0, :, 2]
     win = 5 * 24
     for a in range(0, rec.num_frames - win, win):
         v = (z[a + win] - z[a]) / 5.0
-        assert 0.9 <= v <= 1.4, f"window at {a / 24:.0f} s: {v:.2f} m/s"
+        assert abs(v - s["mean_speed_m_s"]) <= 0.03, f"window at {a / 24:.0f} s: {v:.3f} m/s"
 
 
 @pytest.mark.parametrize("force", [(200.0, 0, 0), (-200.0, 0, 0), (0, 0, 300.0), (0, 0, -300.0)],
@@ -97,9 +99,11 @@ def test_mirror_symmetry(walk):
     assert len(left) >= 8 and len(right) >= 8
     dl, dr = np.mean([s["duration"] for s in left]), np.mean([s["duration"] for s in right])
     ll, lr = np.mean([s["length"] for s in left]), np.mean([s["length"] for s in right])
-    print(f"step durations L {dl:.3f} s R {dr:.3f} s; lengths L {ll:.3f} m R {lr:.3f} m")
-    assert abs(dl - dr) / (0.5 * (dl + dr)) < 0.05
-    assert abs(ll - lr) / (0.5 * (ll + lr)) < 0.05
+    print(f"step durations L {dl:.4f} s R {dr:.4f} s; lengths L {ll:.4f} m R {lr:.4f} m")
+    # measured 0.4179 / 0.4191 s (0.3 % apart) and 0.5006 / 0.5007 m (0.02 % apart)
+    assert abs(dl - dr) / (0.5 * (dl + dr)) <= 0.01
+    assert abs(ll - lr) / (0.5 * (ll + lr)) <= 0.005
+    assert 0.41 <= min(dl, dr) and max(dl, dr) <= 0.43 and 0.49 <= min(ll, lr) and max(ll, lr) <= 0.51
 
 
 def test_batched_controllers_equal_single_runs(walk):
