@@ -149,9 +149,13 @@ def main(argv=None):
         model = standard_human()
         result["mujoco_cpu"] = []
         for n in (1, 20, 256):
-            rate = _mujoco_rate(model, standing_qpos(model), n, max(240, 24000 // n), 1000.0, 100.0)[0]
-            result["mujoco_cpu"].append({"worlds": n, "mujoco_world_steps_per_s": rate})
-            print("mujoco cpu", n, rate, flush=True)
+            rate, valid = _mujoco_rate(model, standing_qpos(model), n, max(240, 24000 // n), 1000.0, 100.0)
+            result["mujoco_cpu"].append({"worlds": n, "mujoco_world_steps_per_s": rate, **valid})
+            print("mujoco cpu", n, rate, "peer valid" if valid["mujoco_valid"] else valid["mujoco_problems"],
+                  flush=True)
+            if not valid["mujoco_valid"]:
+                save()
+                raise SystemExit(f"MuJoCo peer invalid at {n} worlds: {'; '.join(valid['mujoco_problems'])}")
     result["cuda"] = bench_engine((20, 256, 4096, 16384), device=args.device, peer=False)
     for r in result["cuda"]:
         print("cuda", r, flush=True)

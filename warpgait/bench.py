@@ -1,28 +1,152 @@
 """Benchmarks: warpgait against a peer measured in the same process (never timed assertions in tests).
 
-``walk``: the canonical SIMBICON walk on the standard model (ground contact, dt = 1/2400 s) from its mid-stride
-initial state. Peer: MuJoCo C stepping the exported MJCF with a joint-space PD controller written in Python —
-every step, for every world: τ = kp·(q_target ⊖ q) − kd·q̇ on every non-root DOF (ball joints through the
-quaternion difference, numpy), with the walk's per-joint gains and targets taken from warpgait's recorded
-desired pose of the same walk at that time, written to ``qfrc_applied``, then one ``mj_step``. This is the
-cost of "a SIMBICON-like PD controller in Python around MuJoCo"; the peer has no balance feedback, so it is a
-cost comparison, not a walking one.
-
 ``engine``: the standard model standing on the ground with a joint-space PD hold at dt = 1/2400 s.
 warpgait advances N worlds per kernel launch; the peer is MuJoCo C (``mj_step`` with ``nstep``, one thread)
 on the exported MJCF, N ``MjData`` stepped one after another, with the same PD done inside MuJoCo as joint
 springs (``jnt_stiffness`` = KP toward ``qpos_spring`` = the initial pose, ``dof_damping`` = KD; ball joints
 included) and MuJoCo's own soft contacts on the same contact points. Both integrate with (semi-implicit)
-Euler, damping implicit. Reported: world-steps per second of each and their ratio.
+Euler; MuJoCo's Euler integrates the joint damping implicitly, warpgait the whole spring-damper.
+
+``walk``: the canonical SIMBICON walk on the standard model (ground contact, dt = 1/2400 s) from its mid-stride
+initial state. Peer: MuJoCo C stepping the exported MJCF from the same state with a joint-space PD controller
+written in Python — every step, for every world, the stiffness part τ = kp·(q_target ⊖ q) on every non-root
+DOF (ball joints through the quaternion difference) is computed in Python and written to ``qfrc_applied``,
+then one ``mj_step``; the damping part −kd·q̇ is MuJoCo's joint damping (``dof_damping`` = kd), which MuJoCo's
+Euler integrates implicitly, as warpgait integrates its PD. Gains are the walk's per-joint gains, targets
+warpgait's recorded desired pose of the same walk at the same simulated time. This is the cost of "a
+SIMBICON-like PD controller in Python around MuJoCo"; the peer has no balance feedback, so it is a cost
+comparison over a short window (≤ 0.5 s simulated), not a walking one. (Computing −kd·q̇ explicitly in Python
+as well diverges: at the ankle's second axis kd·dt = 16/2400 N·m·s/rad·s exceeds twice that DOF's inertia,
+0.0015–0.0019 kg·m², explicit Euler's stability limit; MuJoCo warns (BADQACC at DOF 34/35 after 0.013 s) and
+resets the world again and again — ``explicit_damping=True`` of :func:`_mujoco_walk_rate` reproduces that.)
+
+Peer validity: after every peer run the bench checks that MuJoCo ran the benchmark's physics — no MuJoCo
+warnings (``d.warning[mjWARN_BADQACC]`` etc., and no warning message; MuJoCo's messages are captured, never
+written to ``MUJOCO_LOG.TXT``), no reset (every world's clock at the expected time; MuJoCo resets a world
+whose accelerations blow up), a finite state, the final pelvis height within 0.7–1.3 × the initial one and a
+contact count within [required, number of contact points] (standing: every contact point; walking: at least
+one). Each row carries the result (``mujoco_valid``, ``mujoco_warnings``, ``mujoco_reset_worlds``,
+``mujoco_final_pelvis_y_min/max``, ``mujoco_contacts_min/max``, ``mujoco_problems``); an invalid peer raises
+:class:`PeerInvalid` (the CLI: one error line, exit status 1, after the table and the JSON are written).
+Reported: world-steps per second of each and their ratio.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import math
 import platform
+import sys
 import time
 
 import numpy as np
+
+from .errors import OptionError, WarpgaitError
+
+DT = 1.0 / 2400.0
+#: the final pelvis height must lie within these fractions of the initial one
+PELVIS_RANGE = (0.7, 1.3)
+#: the walk peer's window is at most this many steps (0.5 s): it has no balance feedback
+WALK_PEER_MAX_STEPS = 1200
+
+
+class PeerInvalid(WarpgaitError):
+    """The MuJoCo peer did not run the benchmark's physics (warnings, resets or an insane final state).
+    ``rows``: the benchmark's rows measured so far (the failing one last)."""
+
+    def __init__(self, message: str, rows=None):
+        super().__init__(message)
+        self.rows = list(rows or [])
+
+
+@contextlib.contextmanager
+def _captured_mujoco_warnings():
+    """Collect MuJoCo's warning messages in a list (instead of its default: print and append to
+    ``MUJOCO_LOG.TXT`` in the working directory); the previous handler is restored afterwards."""
+    import mujoco
+
+    messages = []
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(messages.append)
+    try:
+        yield messages
+    finally:
+        mujoco.set_mju_user_warning(previous)
+
+
+def _peer_model(model, dt=DT):
+    import mujoco
+
+    from .export.mjcf import model_to_mjcf
+
+    return mujoco.MjModel.from_xml_string(model_to_mjcf(model, dt=dt))
+
+
+def _contact_point_count(model) -> int:
+    return int(sum(len(np.asarray(b.contact_points).reshape(-1, 3)) for b in model.bodies))
+
+
+def peer_validity(m, datas, expected_time: float, pelvis0: float, contact_points: int, min_contacts: int,
+                  messages=()) -> dict:
+    """Whether the MuJoCo worlds ``datas`` (of model ``m``) ran the benchmark's physics: see the module
+    docstring. Returns the row fields (``mujoco_valid``, ..., ``mujoco_problems``: one line per failed check)."""
+    import mujoco
+
+    names = [w.name.removeprefix("mjWARN_") for w in mujoco.mjtWarning.__members__.values()
+             if w != mujoco.mjtWarning.mjNWARNING]
+    warnings = {name: int(sum(d.warning[getattr(mujoco.mjtWarning, "mjWARN_" + name)].number for d in datas))
+                for name in names}
+    times = np.array([d.time for d in datas])
+    reset = int(np.sum(np.abs(times - expected_time) > 0.5 * m.opt.timestep))
+    finite = bool(all(np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)) for d in datas))
+    y = np.array([d.qpos[1] for d in datas])
+    ncon = np.array([d.ncon for d in datas])
+    problems = []
+    bad = {k: v for k, v in warnings.items() if v}
+    if bad:
+        problems.append("MuJoCo warnings " + ", ".join(f"{k} ×{v}" for k, v in bad.items()))
+    if messages:
+        problems.append(f"{len(messages)} MuJoCo warning message(s), first: {messages[0]!r}")
+    if reset:
+        problems.append(f"{reset} of {len(datas)} world(s) reset by MuJoCo (clock {times.min():.4f} s, "
+                        f"expected {expected_time:.4f} s)")
+    if not finite:
+        problems.append("non-finite state")
+    lo, hi = PELVIS_RANGE[0] * pelvis0, PELVIS_RANGE[1] * pelvis0
+    if not (np.all(y >= lo) and np.all(y <= hi)):
+        problems.append(f"final pelvis height {np.nanmin(y):.3f}–{np.nanmax(y):.3f} m outside [{lo:.3f}, {hi:.3f}] m "
+                        f"({PELVIS_RANGE[0]}–{PELVIS_RANGE[1]} × the initial {pelvis0:.3f} m)")
+    if not (np.all(ncon >= min_contacts) and np.all(ncon <= contact_points)):
+        problems.append(f"final contact count {ncon.min()}–{ncon.max()} outside [{min_contacts}, {contact_points}]")
+    return {"mujoco_valid": not problems, "mujoco_warnings": warnings, "mujoco_warning_messages": list(messages[:5]),
+            "mujoco_reset_worlds": reset, "mujoco_final_time_s": float(times.min()),
+            "mujoco_expected_time_s": float(expected_time), "mujoco_final_pelvis_y_min": float(np.nanmin(y)),
+            "mujoco_final_pelvis_y_max": float(np.nanmax(y)), "mujoco_initial_pelvis_y": float(pelvis0),
+            "mujoco_contacts_min": int(ncon.min()), "mujoco_contacts_max": int(ncon.max()),
+            "mujoco_contact_points": contact_points, "mujoco_min_contacts_required": min_contacts,
+            "mujoco_problems": problems}
+
+
+def _warpgait_contacts(model, qpos) -> np.ndarray:
+    """Contact points at or below the ground (y ≤ 0) per world of ``qpos`` (W, nq)."""
+    from .kinematics import forward_kinematics
+
+    model = model.in_dfs_order()
+    out = []
+    for q in np.atleast_2d(qpos):
+        pos, rot = forward_kinematics(model, q)
+        out.append(sum(int((pos[i] + rot[i] @ p)[1] <= 0.0) for i, b in enumerate(model.bodies)
+                       for p in np.asarray(b.contact_points).reshape(-1, 3)))
+    return np.array(out)
+
+
+def _check_rows(rows, name):
+    r = rows[-1]
+    if r.get("mujoco_valid", True):
+        return
+    raise PeerInvalid(f"bench {name}: MuJoCo peer invalid at {r['worlds']} world(s): "
+                      + "; ".join(r["mujoco_problems"]), rows)
 
 
 def _warpgait_rate(model, q0, n_worlds, steps, device, kp, kd):
@@ -31,7 +155,7 @@ def _warpgait_rate(model, q0, n_worlds, steps, device, kp, kd):
 
     wp = init_warp()
 
-    eng = Engine(model, SimOptions(), device=device, worlds=n_worlds)
+    eng = Engine(model, SimOptions(dt=DT), device=device, worlds=n_worlds)
     eng.reset(q0)
     eng.set_pd(kp, kd)
     eng.step(10)  # compile / warm up
@@ -40,16 +164,23 @@ def _warpgait_rate(model, q0, n_worlds, steps, device, kp, kd):
     eng.step(steps)
     wp.synchronize_device(eng.device)
     elapsed = time.perf_counter() - t
-    y = eng.qpos[:, 1]
-    return n_worlds * steps / elapsed, bool(np.all(np.isfinite(y))), float(y.min())
+    return n_worlds * steps / elapsed, _warpgait_state(model, eng.qpos)
 
 
-def _mujoco_rate(model, q0, n_worlds, steps, kp, kd):
+def _warpgait_state(model, q) -> dict:
+    """warpgait's final state in the same terms as the peer's (finite, pelvis height, contact points down)."""
+    ok = bool(np.all(np.isfinite(q)))
+    c = _warpgait_contacts(model, q) if ok else np.array([-1])
+    return {"warpgait_finite": ok, "warpgait_min_pelvis_y": float(q[:, 1].min()),
+            "warpgait_max_pelvis_y": float(q[:, 1].max()), "warpgait_contacts_min": int(c.min()),
+            "warpgait_contacts_max": int(c.max())}
+
+
+def _mujoco_rate(model, q0, n_worlds, steps, kp, kd, dt=DT):
+    """MuJoCo C peer of the engine benchmark: (world-steps per second, validity fields)."""
     import mujoco
 
-    from .export.mjcf import model_to_mjcf
-
-    m = mujoco.MjModel.from_xml_string(model_to_mjcf(model, dt=1 / 2400))
+    m = _peer_model(model, dt)
     m.qpos_spring[:] = q0
     m.jnt_stiffness[:] = kp
     m.dof_damping[:] = kd
@@ -57,21 +188,28 @@ def _mujoco_rate(model, q0, n_worlds, steps, kp, kd):
         if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
             m.jnt_stiffness[j] = 0
             m.dof_damping[m.jnt_dofadr[j]:m.jnt_dofadr[j] + 6] = 0
-    datas = []
-    for _ in range(n_worlds):
-        d = mujoco.MjData(m)
-        d.qpos[:] = q0
-        mujoco.mj_step(m, d, nstep=10)
-        datas.append(d)
-    t = time.perf_counter()
-    for d in datas:
-        mujoco.mj_step(m, d, nstep=steps)
-    elapsed = time.perf_counter() - t
-    y = np.array([d.qpos[1] for d in datas])
-    return n_worlds * steps / elapsed, bool(np.all(np.isfinite(y))), float(y.min())
+    warm = 10
+    with _captured_mujoco_warnings() as messages:
+        datas = []
+        for _ in range(n_worlds):
+            d = mujoco.MjData(m)
+            d.qpos[:] = q0
+            mujoco.mj_step(m, d, nstep=warm)
+            datas.append(d)
+        t = time.perf_counter()
+        for d in datas:
+            mujoco.mj_step(m, d, nstep=steps)
+        elapsed = time.perf_counter() - t
+    n_points = _contact_point_count(model)
+    valid = peer_validity(m, datas, (warm + steps) * m.opt.timestep, float(q0[1]), n_points, n_points, messages)
+    return n_worlds * steps / elapsed, valid
 
 
-def bench_engine(worlds=(1, 20, 256), device="cpu", kp=1000.0, kd=100.0, seconds_per_case=2.0, peer=True):
+def bench_engine(worlds=(1, 20, 256), device="cpu", kp=1000.0, kd=100.0, seconds_per_case=2.0, peer=True,
+                 check_peer=True, peer_dt=DT, on_row=None):
+    """Rows of the engine benchmark per world count. ``peer_dt``: the MuJoCo peer's step (the benchmark's is
+    1/2400 s; anything else is not the same physics — for tests of the validity check). Raises
+    :class:`PeerInvalid` when ``check_peer`` and a peer run is not valid."""
     from .standard import standard_human, standing_qpos
 
     model = standard_human()
@@ -82,51 +220,82 @@ def bench_engine(worlds=(1, 20, 256), device="cpu", kp=1000.0, kd=100.0, seconds
         steps = int(max(240, min(24000, seconds_per_case * 2.0e5 / n)))
         if device != "cpu":
             steps = 2400
-        rate, ok, ymin = _warpgait_rate(model, q0, n, steps, device, kp, kd)
-        row = {"worlds": n, "steps": steps, "warpgait_world_steps_per_s": rate, "warpgait_min_pelvis_y": ymin,
-               "warpgait_finite": ok}
+        rate, state = _warpgait_rate(model, q0, n, steps, device, kp, kd)
+        row = {"worlds": n, "steps": steps, "warpgait_world_steps_per_s": rate, **state}
         if peer:
             msteps = int(max(240, min(24000, seconds_per_case * 3.0e4 / n)))
-            mrate, mok, mymin = _mujoco_rate(model, q0, n, msteps, kp, kd)
-            row.update(mujoco_world_steps_per_s=mrate, mujoco_steps=msteps, mujoco_min_pelvis_y=mymin,
-                       ratio=rate / mrate)
+            mrate, valid = _mujoco_rate(model, q0, n, msteps, kp, kd, dt=peer_dt)
+            row.update(mujoco_world_steps_per_s=mrate, mujoco_steps=msteps, ratio=rate / mrate, **valid)
         rows.append(row)
+        if on_row:
+            on_row(rows)
+        if check_peer:
+            _check_rows(rows, "engine")
     return rows
 
 
-def _mujoco_walk_rate(model, q0, v0, targets, kp, kd, n_worlds, steps):
+def _mujoco_walk_rate(model, q0, v0, targets, kp, kd, n_worlds, steps, dt=DT, explicit_damping=False):
+    """MuJoCo C + Python PD peer of the walk benchmark: (world-steps per second, validity fields).
+    ``targets`` (F, nq): desired poses every 1/240 s. ``explicit_damping``: compute −kd·q̇ in Python too
+    (diverges at this step: for the validity check's tests)."""
     import mujoco
 
-    from .export.mjcf import model_to_mjcf
-
-    m = mujoco.MjModel.from_xml_string(model_to_mjcf(model, dt=1 / 2400))
+    m = _peer_model(model, dt)
+    if not explicit_damping:
+        m.dof_damping[:] = kd  # MuJoCo's Euler integrates joint damping implicitly
     # per-DOF description of the joints: (qpos address, dof address, type)
-    joints = [(m.jnt_qposadr[j], m.jnt_dofadr[j], m.jnt_type[j]) for j in range(m.njnt)
+    ball = mujoco.mjtJoint.mjJNT_BALL
+    joints = [(int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j]), m.jnt_type[j] == ball) for j in range(m.njnt)
               if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_FREE]
-    datas = []
-    for _ in range(n_worlds):
+    frame_rate = 240.0
+    err = np.zeros(3)
+    tau = np.zeros(m.nv)
+
+    def advance(datas, steps):
+        for s in range(steps):
+            # warpgait's desired pose at this simulated time (the recording's frame at or before it)
+            target = targets[min(int(s * dt * frame_rate + 1e-9), len(targets) - 1)]
+            for d in datas:
+                q = d.qpos
+                if explicit_damping:
+                    qd = d.qvel
+                    for qa, da, is_ball in joints:
+                        if is_ball:
+                            mujoco.mju_subQuat(err, target[qa:qa + 4], q[qa:qa + 4])
+                            tau[da:da + 3] = kp[da:da + 3] * err - kd[da:da + 3] * qd[da:da + 3]
+                        else:
+                            tau[da] = kp[da] * (target[qa] - q[qa]) - kd[da] * qd[da]
+                else:
+                    for qa, da, is_ball in joints:
+                        if is_ball:
+                            mujoco.mju_subQuat(err, target[qa:qa + 4], q[qa:qa + 4])
+                            tau[da:da + 3] = kp[da:da + 3] * err
+                        else:
+                            tau[da] = kp[da] * (target[qa] - q[qa])
+                d.qfrc_applied[:] = tau
+                mujoco.mj_step(m, d)
+
+    def start():
         d = mujoco.MjData(m)
         d.qpos[:] = q0
         d.qvel[:] = v0
-        datas.append(d)
-    err = np.zeros(3)
-    t = time.perf_counter()
-    for s in range(steps):
-        target = targets[min(s * len(targets) // max(steps, 1), len(targets) - 1)]
-        for d in datas:
-            tau = np.zeros(m.nv)
-            for qa, da, jt in joints:
-                if jt == mujoco.mjtJoint.mjJNT_BALL:
-                    mujoco.mju_subQuat(err, target[qa:qa + 4], d.qpos[qa:qa + 4])
-                    tau[da:da + 3] = kp[da:da + 3] * err - kd[da:da + 3] * d.qvel[da:da + 3]
-                else:
-                    tau[da] = kp[da] * (target[qa] - d.qpos[qa]) - kd[da] * d.qvel[da]
-            d.qfrc_applied[:] = tau
-            mujoco.mj_step(m, d)
-    return n_worlds * steps / (time.perf_counter() - t)
+        return d
+
+    with _captured_mujoco_warnings() as messages:
+        advance([start()], 24)  # warm up on a world that is thrown away
+        datas = [start() for _ in range(n_worlds)]
+        t = time.perf_counter()
+        advance(datas, steps)
+        elapsed = time.perf_counter() - t
+    valid = peer_validity(m, datas, steps * m.opt.timestep, float(q0[1]), _contact_point_count(model), 1, messages)
+    return n_worlds * steps / elapsed, valid
 
 
-def bench_walk(worlds=(1, 20, 256), device="cpu", peer=True, seconds=2.0, initial_state=None):
+def bench_walk(worlds=(1, 20, 256), device="cpu", peer=True, seconds=2.0, initial_state=None, check_peer=True,
+               on_row=None, peer_explicit_damping=False):
+    """Rows of the walk benchmark per world count (``seconds`` simulated per case). Raises
+    :class:`PeerInvalid` when ``check_peer`` and a peer run is not valid (``peer_explicit_damping``: the
+    diverging explicit-damping peer, for tests of that check)."""
     from .device import init_warp
     from .engine import Engine, SimOptions
     from .standard import standard_human
@@ -136,11 +305,11 @@ def bench_walk(worlds=(1, 20, 256), device="cpu", peer=True, seconds=2.0, initia
     model = standard_human()
     controller = canonical_walk()
     q0, v0 = initial_state if initial_state is not None else walk_initial_state(model, controller, device=device)
-    steps = int(round(seconds * 2400))
+    steps = max(1, round(seconds / DT))
     rows = []
     targets = kp = kd = None
     for n in worlds:
-        eng = Engine(model, SimOptions(), device=device, worlds=n, controller=controller)
+        eng = Engine(model, SimOptions(dt=DT), device=device, worlds=n, controller=controller)
         eng.reset(q0, v0)
         eng.step(1)
         wp.synchronize_device(eng.device)
@@ -151,14 +320,19 @@ def bench_walk(worlds=(1, 20, 256), device="cpu", peer=True, seconds=2.0, initia
         rate = n * steps / (time.perf_counter() - t)
         status = eng.controller_status()
         row = {"worlds": n, "steps": steps, "warpgait_world_steps_per_s": rate,
-               "warpgait_terminated": sum(1 for r in status["terminated"] if r)}
+               "warpgait_terminated": sum(1 for r in status["terminated"] if r), **_warpgait_state(model, eng.qpos)}
         if peer:
+            msteps = min(WALK_PEER_MAX_STEPS, max(240, steps // n // 4))
             if targets is None:
-                targets, kp, kd = _walk_targets(model, controller, q0, v0, seconds)
-            msteps = max(240, int(steps / max(n, 1) // 4))
-            mrate = _mujoco_walk_rate(model, q0, v0, targets, kp, kd, n, msteps)
-            row.update(mujoco_world_steps_per_s=mrate, mujoco_steps=msteps, ratio=rate / mrate)
+                targets, kp, kd = _walk_targets(model, controller, q0, v0, WALK_PEER_MAX_STEPS * DT)
+            mrate, valid = _mujoco_walk_rate(model, q0, v0, targets, kp, kd, n, msteps,
+                                             explicit_damping=peer_explicit_damping)
+            row.update(mujoco_world_steps_per_s=mrate, mujoco_steps=msteps, ratio=rate / mrate, **valid)
         rows.append(row)
+        if on_row:
+            on_row(rows)
+        if check_peer:
+            _check_rows(rows, "walk")
     return rows
 
 
@@ -255,55 +429,125 @@ def bench_generation(worlds=(20,), device="cpu", duration=4.0, dt=1.0 / 1200.0, 
     return rows
 
 
+def _parse_worlds(text: str) -> list:
+    """'1,20,256' → [1, 20, 256] (positive integers), or an OptionError naming --worlds."""
+    try:
+        worlds = [int(x) for x in text.split(",")]
+    except ValueError:
+        raise OptionError(f"--worlds: expected comma-separated positive integers, got {text!r}") from None
+    if not worlds or any(w < 1 for w in worlds):
+        raise OptionError(f"--worlds: expected comma-separated positive integers, got {text!r}")
+    return worlds
+
+
+def _parse_seconds(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise OptionError(f"--seconds: expected a number of seconds > 0, got {text!r}") from None
+    if not (v > 0 and math.isfinite(v)):
+        raise OptionError(f"--seconds: expected a number of seconds > 0, got {text!r}")
+    return v
+
+
+def _validity_text(r: dict) -> str:
+    """One line: the peer's validity in a row (warnings, resets, final pelvis height, contacts)."""
+    warn = {k: v for k, v in r["mujoco_warnings"].items() if v}
+    text = (f"{r['worlds']:>7}  MuJoCo peer {'valid' if r['mujoco_valid'] else 'INVALID'}: warnings "
+            + (", ".join(f"{k} ×{v}" for k, v in warn.items()) if warn else "0")
+            + f" (messages {len(r['mujoco_warning_messages'])}), resets {r['mujoco_reset_worlds']}, "
+            f"final pelvis {r['mujoco_final_pelvis_y_min']:.3f}–{r['mujoco_final_pelvis_y_max']:.3f} m "
+            f"(initial {r['mujoco_initial_pelvis_y']:.3f}), contacts {r['mujoco_contacts_min']}–"
+            f"{r['mujoco_contacts_max']} of {r['mujoco_contact_points']} at t = {r['mujoco_final_time_s']:.3f} s; "
+            f"warpgait pelvis {r['warpgait_min_pelvis_y']:.3f}–{r['warpgait_max_pelvis_y']:.3f} m, contacts "
+            f"{r['warpgait_contacts_min']}–{r['warpgait_contacts_max']}")
+    return text
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="warpgait bench", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("workload", choices=("engine", "walk", "generation"))
-    p.add_argument("--worlds", default="1,20,256", help="comma-separated world counts (default 1,20,256)")
+    p.add_argument("--worlds", help="comma-separated world counts (default 1,20,256; generation: 20)")
     p.add_argument("--device", default="cpu", help="Warp device (default cpu; e.g. cuda:0)")
     p.add_argument("--no-peer", action="store_true", help="skip MuJoCo (e.g. on a GPU machine without it)")
+    p.add_argument("--seconds", default="2",
+                   help="walk: simulated seconds per case; engine: about this many wall seconds per case (default 2)")
     p.add_argument("--json", help="also write the rows to this JSON file")
     p.add_argument("--loss", choices=("default", "report", "warpgait"), default="default",
                    help="generation: the loss preset (default: the identification's)")
     args = p.parse_args(argv)
-    worlds = [int(x) for x in args.worlds.split(",")]
+    try:
+        return _run(args)
+    except PeerInvalid as e:
+        print(f"warpgait bench: error: {e}", file=sys.stderr)
+        return 1
+    except WarpgaitError as e:
+        print(f"warpgait bench: error: {e}", file=sys.stderr)
+        return 2
+
+
+def _write_json(path, rows):
+    if path:
+        from .runfolder import atomic_write_json
+        atomic_write_json(path, rows)
+
+
+def _run(args) -> int:
+    worlds = _parse_worlds(args.worlds) if args.worlds is not None else None
+    seconds = _parse_seconds(args.seconds)
     if args.workload == "generation":
         def progress(rows):
             r = rows[-1]
             print(f"popsize {r['popsize']}: generation {r['generation_s']:.3f} s (block {r['block_dim']}"
                   + (f"; {r['evaluation_s_block256']:.3f} s with blocks of 256" if "evaluation_s_block256" in r else "")
                   + f"), one at a time {r['one_at_a_time_s']:.3f} s (ratio {r['ratio']:.1f})", flush=True)
-            if args.json:
-                from .runfolder import atomic_write_json
-                atomic_write_json(args.json, rows)
+            _write_json(args.json, rows)
 
-        rows = bench_generation(worlds if args.worlds != "1,20,256" else [20], device=args.device, on_row=progress,
-                                loss=args.loss)
+        rows = bench_generation(worlds or [20], device=args.device, on_row=progress, loss=args.loss)
         print(f"CMA-ES generation: full fit ({rows[0]['parameters']} parameters), 4 s twin walk, dt 1/1200 s; "
               f"device {args.device}; {platform.processor() or platform.machine()}")
         print(f"{'popsize':>8} {'generation s':>13} {'sim s/gen':>10} {'one-by-one s':>13} {'ratio':>7}")
         for r in rows:
             print(f"{r['popsize']:>8} {r['generation_s']:>13.3f} {r['simulated_s_per_generation']:>10.0f} "
                   f"{r['one_at_a_time_s']:>13.3f} {r['ratio']:>7.2f}")
-        if args.json:
-            from .runfolder import atomic_write_json
-            atomic_write_json(args.json, rows)
+        _write_json(args.json, rows)
         return 0
+    worlds = worlds or [1, 20, 256]
+    machine = platform.processor() or platform.machine()
+
+    def save(rows):
+        _write_json(args.json, rows)
+
     if args.workload == "walk":
-        rows = bench_walk(worlds, device=args.device, peer=not args.no_peer)
-        print(f"walk benchmark: canonical SIMBICON walk, ground contact, dt 1/2400 s; peer MuJoCo + Python PD; "
-              f"device {args.device}; {platform.processor() or platform.machine()}")
+        print(f"walk benchmark: canonical SIMBICON walk, ground contact, dt 1/2400 s, {seconds:g} s per case; "
+              f"peer MuJoCo + Python PD (damping implicit in MuJoCo); device {args.device}; {machine}", flush=True)
     else:
-        rows = bench_engine(worlds, device=args.device, peer=not args.no_peer)
         print(f"engine benchmark: standard model standing, PD hold 1000/100, ground contact, dt 1/2400 s; "
-              f"device {args.device}; {platform.processor() or platform.machine()}")
-    print(f"{'worlds':>7} {'warpgait steps/s':>17} {'MuJoCo steps/s':>15} {'ratio':>7}")
+              f"device {args.device}; {machine}", flush=True)
+    try:
+        if args.workload == "walk":
+            rows = bench_walk(worlds, device=args.device, peer=not args.no_peer, seconds=seconds, on_row=save)
+        else:
+            rows = bench_engine(worlds, device=args.device, peer=not args.no_peer, seconds_per_case=seconds,
+                                on_row=save)
+        failure = None
+    except PeerInvalid as e:
+        rows, failure = e.rows, e
+    print(f"{'worlds':>7} {'warpgait steps/s':>17} {'MuJoCo steps/s':>15} {'ratio':>7} {'peer':>8}")
     for r in rows:
         mj = r.get("mujoco_world_steps_per_s")
         mj_text = f"{mj:,.0f}" if mj else "-"
         ratio_text = f"{r['ratio']:.2f}" if mj else "-"
-        print(f"{r['worlds']:>7} {r['warpgait_world_steps_per_s']:>17,.0f} {mj_text:>15} {ratio_text:>7}")
-    if args.json:
-        from .runfolder import atomic_write_json
-        atomic_write_json(args.json, rows)
+        peer_text = ("valid" if r["mujoco_valid"] else "INVALID") if mj else "-"
+        print(f"{r['worlds']:>7} {r['warpgait_world_steps_per_s']:>17,.0f} {mj_text:>15} {ratio_text:>7} "
+              f"{peer_text:>8}")
+    for r in rows:
+        if "mujoco_valid" in r:
+            print(_validity_text(r))
+            for problem in r["mujoco_problems"]:
+                print(f"{'':>9}problem: {problem}")
+    _write_json(args.json, rows)
+    if failure is not None:
+        raise failure
     return 0
