@@ -29,13 +29,15 @@ def _assert_valid(row):
 def test_engine_and_walk_peers_are_valid(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)  # MuJoCo's default warning handler would write MUJOCO_LOG.TXT here
     out = tmp_path / "engine.json"
-    assert bench.main(["engine", "--worlds", "1,3", "--seconds", "0.05", "--json", str(out)]) == 0
+    assert bench.main(["engine", "--worlds", "1,3", "--seconds", "0.05", "--repeat", "2", "--json", str(out)]) == 0
     text = capsys.readouterr().out
     assert text.count("MuJoCo peer valid: warnings 0") == 2 and "resets 0" in text and "contacts 8–8 of 8" in text
     rows = json.loads(out.read_text())
     assert [r["worlds"] for r in rows] == [1, 3]
     for r in rows:
         _assert_valid(r)
+        assert len(r["warpgait_runs"]) == len(r["mujoco_runs"]) == 2
+        assert r["mujoco_world_steps_per_s"] == max(r["mujoco_runs"])
         assert r["mujoco_contacts_min"] == 8  # standing: every contact point touches the ground
         assert r["warpgait_finite"] and r["warpgait_contacts_min"] == 8
 
@@ -89,7 +91,8 @@ def test_broken_engine_peer_is_detected_and_fails_the_cli(tmp_path, monkeypatch,
 @pytest.mark.parametrize("args, option", [(["engine", "--worlds", "0"], "--worlds"),
                                           (["engine", "--worlds", "abc"], "--worlds"),
                                           (["generation", "--worlds", "0"], "--worlds"),
-                                          (["walk", "--seconds", "0"], "--seconds")])
+                                          (["walk", "--seconds", "0"], "--seconds"),
+                                          (["walk", "--repeat", "0"], "--repeat")])
 def test_bad_bench_options_are_one_line_and_exit_2(args, option, capsys):
     from warpgait.cli import main
 

@@ -16,8 +16,8 @@ Euler integrates implicitly, as warpgait integrates its PD. Gains are the walk's
 warpgait's recorded desired pose of the same walk at the same simulated time. This is the cost of "a
 SIMBICON-like PD controller in Python around MuJoCo"; the peer has no balance feedback, so it is a cost
 comparison over a short window (≤ 0.5 s simulated), not a walking one. (Computing −kd·q̇ explicitly in Python
-as well diverges: at the ankle's second axis kd·dt = 16/2400 N·m·s/rad·s exceeds twice that DOF's inertia,
-0.0015–0.0019 kg·m², explicit Euler's stability limit; MuJoCo warns (BADQACC at DOF 34/35 after 0.013 s) and
+as well diverges: at the ankle's second axis kd·dt = 16 N·m·s/rad × 1/2400 s = 0.0067 kg·m² exceeds twice
+that DOF's inertia, 0.0015–0.0019 kg·m² (explicit Euler's stability limit); MuJoCo warns (BADQACC at DOF 34/35 after 0.013 s) and
 resets the world again and again — ``explicit_damping=True`` of :func:`_mujoco_walk_rate` reproduces that.)
 
 Peer validity: after every peer run the bench checks that MuJoCo ran the benchmark's physics — no MuJoCo
@@ -206,10 +206,12 @@ def _mujoco_rate(model, q0, n_worlds, steps, kp, kd, dt=DT):
 
 
 def bench_engine(worlds=(1, 20, 256), device="cpu", kp=1000.0, kd=100.0, seconds_per_case=2.0, peer=True,
-                 check_peer=True, peer_dt=DT, on_row=None):
-    """Rows of the engine benchmark per world count. ``peer_dt``: the MuJoCo peer's step (the benchmark's is
-    1/2400 s; anything else is not the same physics — for tests of the validity check). Raises
-    :class:`PeerInvalid` when ``check_peer`` and a peer run is not valid."""
+                 check_peer=True, peer_dt=DT, on_row=None, repeat=1):
+    """Rows of the engine benchmark per world count. ``repeat``: each case is run that many times, warpgait and
+    the peer alternately, and each side's best rate is reported (all of them in ``*_runs``; on a busy machine
+    the best is the least disturbed). ``peer_dt``: the MuJoCo peer's step (the benchmark's is 1/2400 s;
+    anything else is not the same physics — for tests of the validity check). Raises :class:`PeerInvalid`
+    when ``check_peer`` and a peer run is not valid."""
     from .standard import standard_human, standing_qpos
 
     model = standard_human()
@@ -220,12 +222,21 @@ def bench_engine(worlds=(1, 20, 256), device="cpu", kp=1000.0, kd=100.0, seconds
         steps = int(max(240, min(24000, seconds_per_case * 2.0e5 / n)))
         if device != "cpu":
             steps = 2400
-        rate, state = _warpgait_rate(model, q0, n, steps, device, kp, kd)
-        row = {"worlds": n, "steps": steps, "warpgait_world_steps_per_s": rate, **state}
+        msteps = int(max(240, min(24000, seconds_per_case * 3.0e4 / n)))
+        runs, mruns, valid = [], [], None
+        for _ in range(max(1, repeat)):
+            rate, state = _warpgait_rate(model, q0, n, steps, device, kp, kd)
+            runs.append(rate)
+            if peer:
+                mrate, valid = _mujoco_rate(model, q0, n, msteps, kp, kd, dt=peer_dt)
+                mruns.append(mrate)
+                if not valid["mujoco_valid"]:
+                    break
+        row = {"worlds": n, "steps": steps, "warpgait_world_steps_per_s": max(runs), **state,
+               "warpgait_runs": runs}
         if peer:
-            msteps = int(max(240, min(24000, seconds_per_case * 3.0e4 / n)))
-            mrate, valid = _mujoco_rate(model, q0, n, msteps, kp, kd, dt=peer_dt)
-            row.update(mujoco_world_steps_per_s=mrate, mujoco_steps=msteps, ratio=rate / mrate, **valid)
+            row.update(mujoco_world_steps_per_s=max(mruns), mujoco_steps=msteps, mujoco_runs=mruns,
+                       ratio=max(runs) / max(mruns), **valid)
         rows.append(row)
         if on_row:
             on_row(rows)
@@ -292,10 +303,10 @@ def _mujoco_walk_rate(model, q0, v0, targets, kp, kd, n_worlds, steps, dt=DT, ex
 
 
 def bench_walk(worlds=(1, 20, 256), device="cpu", peer=True, seconds=2.0, initial_state=None, check_peer=True,
-               on_row=None, peer_explicit_damping=False):
-    """Rows of the walk benchmark per world count (``seconds`` simulated per case). Raises
-    :class:`PeerInvalid` when ``check_peer`` and a peer run is not valid (``peer_explicit_damping``: the
-    diverging explicit-damping peer, for tests of that check)."""
+               on_row=None, peer_explicit_damping=False, repeat=1):
+    """Rows of the walk benchmark per world count (``seconds`` simulated per case; ``repeat`` as in
+    :func:`bench_engine`). Raises :class:`PeerInvalid` when ``check_peer`` and a peer run is not valid
+    (``peer_explicit_damping``: the diverging explicit-damping peer, for tests of that check)."""
     from .device import init_warp
     from .engine import Engine, SimOptions
     from .standard import standard_human
@@ -313,21 +324,29 @@ def bench_walk(worlds=(1, 20, 256), device="cpu", peer=True, seconds=2.0, initia
         eng.reset(q0, v0)
         eng.step(1)
         wp.synchronize_device(eng.device)
-        eng.reset(q0, v0)
-        t = time.perf_counter()
-        eng.step(steps)
-        wp.synchronize_device(eng.device)
-        rate = n * steps / (time.perf_counter() - t)
+        msteps = min(WALK_PEER_MAX_STEPS, max(240, steps // n // 4))
+        if peer and targets is None:
+            targets, kp, kd = _walk_targets(model, controller, q0, v0, WALK_PEER_MAX_STEPS * DT)
+        runs, mruns, valid = [], [], None
+        for _ in range(max(1, repeat)):
+            eng.reset(q0, v0)
+            t = time.perf_counter()
+            eng.step(steps)
+            wp.synchronize_device(eng.device)
+            runs.append(n * steps / (time.perf_counter() - t))
+            if peer:
+                mrate, valid = _mujoco_walk_rate(model, q0, v0, targets, kp, kd, n, msteps,
+                                                 explicit_damping=peer_explicit_damping)
+                mruns.append(mrate)
+                if not valid["mujoco_valid"]:
+                    break
         status = eng.controller_status()
-        row = {"worlds": n, "steps": steps, "warpgait_world_steps_per_s": rate,
-               "warpgait_terminated": sum(1 for r in status["terminated"] if r), **_warpgait_state(model, eng.qpos)}
+        row = {"worlds": n, "steps": steps, "warpgait_world_steps_per_s": max(runs),
+               "warpgait_terminated": sum(1 for r in status["terminated"] if r), **_warpgait_state(model, eng.qpos),
+               "warpgait_runs": runs}
         if peer:
-            msteps = min(WALK_PEER_MAX_STEPS, max(240, steps // n // 4))
-            if targets is None:
-                targets, kp, kd = _walk_targets(model, controller, q0, v0, WALK_PEER_MAX_STEPS * DT)
-            mrate, valid = _mujoco_walk_rate(model, q0, v0, targets, kp, kd, n, msteps,
-                                             explicit_damping=peer_explicit_damping)
-            row.update(mujoco_world_steps_per_s=mrate, mujoco_steps=msteps, ratio=rate / mrate, **valid)
+            row.update(mujoco_world_steps_per_s=max(mruns), mujoco_steps=msteps, mujoco_runs=mruns,
+                       ratio=max(runs) / max(mruns), **valid)
         rows.append(row)
         if on_row:
             on_row(rows)
@@ -473,6 +492,9 @@ def main(argv=None) -> int:
     p.add_argument("--no-peer", action="store_true", help="skip MuJoCo (e.g. on a GPU machine without it)")
     p.add_argument("--seconds", default="2",
                    help="walk: simulated seconds per case; engine: about this many wall seconds per case (default 2)")
+    p.add_argument("--repeat", default="1",
+                   help="engine, walk: run each case this many times (warpgait and peer alternately) and report "
+                        "each side's best rate (default 1)")
     p.add_argument("--json", help="also write the rows to this JSON file")
     p.add_argument("--loss", choices=("default", "report", "warpgait"), default="default",
                    help="generation: the loss preset (default: the identification's)")
@@ -496,6 +518,12 @@ def _write_json(path, rows):
 def _run(args) -> int:
     worlds = _parse_worlds(args.worlds) if args.worlds is not None else None
     seconds = _parse_seconds(args.seconds)
+    try:
+        repeat = int(args.repeat)
+    except ValueError:
+        repeat = 0
+    if repeat < 1:
+        raise OptionError(f"--repeat: expected a positive integer, got {args.repeat!r}")
     if args.workload == "generation":
         def progress(rows):
             r = rows[-1]
@@ -520,17 +548,19 @@ def _run(args) -> int:
         _write_json(args.json, rows)
 
     if args.workload == "walk":
-        print(f"walk benchmark: canonical SIMBICON walk, ground contact, dt 1/2400 s, {seconds:g} s per case; "
-              f"peer MuJoCo + Python PD (damping implicit in MuJoCo); device {args.device}; {machine}", flush=True)
+        print(f"walk benchmark: canonical SIMBICON walk, ground contact, dt 1/2400 s, {seconds:g} s per case, "
+              f"best of {repeat}; peer MuJoCo + Python PD (damping implicit in MuJoCo); device {args.device}; "
+              f"{machine}", flush=True)
     else:
         print(f"engine benchmark: standard model standing, PD hold 1000/100, ground contact, dt 1/2400 s; "
-              f"device {args.device}; {machine}", flush=True)
+              f"best of {repeat}; device {args.device}; {machine}", flush=True)
     try:
         if args.workload == "walk":
-            rows = bench_walk(worlds, device=args.device, peer=not args.no_peer, seconds=seconds, on_row=save)
+            rows = bench_walk(worlds, device=args.device, peer=not args.no_peer, seconds=seconds, on_row=save,
+                              repeat=repeat)
         else:
             rows = bench_engine(worlds, device=args.device, peer=not args.no_peer, seconds_per_case=seconds,
-                                on_row=save)
+                                on_row=save, repeat=repeat)
         failure = None
     except PeerInvalid as e:
         rows, failure = e.rows, e
