@@ -14,7 +14,7 @@ from warpgait.capture.synthetic import synthetic_kinect
 from warpgait.controller import Controller, ControllerError, catmull_rom
 from warpgait.convert import convert, decompose
 from warpgait.engine import Push
-from warpgait.gait import steps
+from warpgait.gait import steps, walk_summary
 from warpgait.kinematics import forward_kinematics
 from warpgait.walks import canonical_walk
 
@@ -174,14 +174,42 @@ def test_12_few_smooth_knots(conv):
             assert np.abs(np.diff(v, 2)).max(initial=0) < 1.0, t.joint
 
 
-def test_13_time_step_gains_and_inertias():
+def test_13_time_step_gains_and_inertias(conv):
+    """The converted walk is stable at the engine's default dt and at the identification's 1/1200 s, and falls at a
+    planted coarse 1/120 s; it survives segment masses ×U[0.8, 1.2] with its gains unchanged; its model's inertias
+    are physical and its gains have damping, and a planted violation of either is rejected."""
+    from warpgait.model import Model, ModelError, mass_varied_population
+
+    model, controller = conv["personal"], conv["controller"]
+
+    def walked(models, dt, seconds=4.0):
+        eng = Engine(models, SimOptions(dt=dt), controller=controller)
+        eng.reset(conv["q0"], conv["v0"])
+        eng.set_controller_state(stance=conv["report"]["start_stance"], phase=0.0)
+        rec = eng.simulate(seconds, record_dt=1 / 24)
+        return [not walk_summary(rec, world=w)["terminated"] for w in range(rec.num_worlds)]
+
     assert SimOptions().dt <= 0.0005
-    c = canonical_walk()
-    assert all(g.kd > 0 for k, g in c.gains.items() if k != "root")
-    m = standard_human()
-    for b in m.bodies:
+    assert walked(model, SimOptions().dt) == [True] and walked(model, 1 / 1200) == [True]
+    assert walked(model, 1 / 120) == [False]  # the defect the check guards against does make it fall
+    assert all(walked(mass_varied_population(model, 4, 0.2, seed=3), SimOptions().dt))
+    # the conversion's model: physical inertias (triangle inequality), and the check catches a violation
+    for b in model.bodies:
         I = b.inertia
-        assert all(I[k] <= I[(k + 1) % 3] + I[(k + 2) % 3] for k in range(3))
+        assert all(I[k] <= I[(k + 1) % 3] + I[(k + 2) % 3] for k in range(3)), b.name
+    bad = model.to_dict()
+    k = model.index("shank_r")
+    bad["bodies"][k]["inertia"] = [1.0, 0.1, 0.1]
+    with pytest.raises(ModelError, match=r"shank_r.*triangle inequality"):
+        Model.from_dict(bad)
+    Model.from_dict(model.to_dict())  # the clean model passes
+    # every converted joint gain has damping (with kp alone Cartwheel invents kd), and a negative kd is rejected
+    assert all(g.kp > 0 and g.kd > 0 for name, g in controller.gains.items() if name != "root")
+    d = controller.to_dict()
+    d["gains"]["knee"]["kd"] = -1.0
+    with pytest.raises(ControllerError, match=r"gains\.knee\.kd"):
+        Controller.from_dict(d)
+    Controller.from_dict(controller.to_dict())
 
 
 def test_14_targets_within_joint_limits(conv):
@@ -195,6 +223,38 @@ def test_14_targets_within_joint_limits(conv):
                 assert j.lower[0] - 0.05 <= k[1] <= j.upper[0] + 0.05, (t.joint, k)
 
 
-def test_15_fall_criterion_is_early_enough():
-    term = canonical_walk().termination
+def test_15_fall_criterion_is_early_enough(conv):
+    """A 600 N, 0.3 s forward push topples the converted walk. The termination fires while the COM is still at
+    0.7 × its initial height, well before the body lies down (without termination the COM passes 0.5 × at least
+    0.3 s later, measured 0.86 s); the report's 0.1 × would fire only once the COM is below 0.5 ×; an unpushed walk
+    is not terminated."""
+    import copy
+
+    push = [Push(1.0, "trunk", (0.0, 0.0, 600.0), 0.3)]
+
+    def run(termination=None, pushes=push):
+        c = dict(conv)
+        if termination is not None:
+            c["controller"] = copy.deepcopy(conv["controller"])
+            for k, v in termination.items():
+                setattr(c["controller"].termination, k, v)
+        rec = _walk(c, 4.0, pushes=pushes, record_dt=1 / 120)
+        return rec, walk_summary(rec)
+
+    term = conv["controller"].termination
     assert 0.5 <= term.fall_com_fraction <= 0.85 and term.body_contact
+    assert not run(pushes=())[1]["terminated"]
+    rec, s = run()
+    assert s["terminated"] and s["termination_reason"] in ("fall", "body_contact")
+    y = rec.com_pos[0, :, 1]
+    end = int(np.argmax(rec.terminated[0] > 0))
+    free, _ = run({"fall_com_fraction": 0.0, "body_contact": False})
+    yf = free.com_pos[0, :, 1]
+    down = free.time[0, int(np.argmax(yf < 0.5 * y[0]))]
+    print(f"terminated ({s['termination_reason']}) at {s['termination_time_s']:.3f} s with the COM at "
+          f"{y[end] / y[0]:.3f} × its initial height; without termination below 0.5 × at {down:.3f} s, lowest "
+          f"{yf.min() / y[0]:.3f} ×")
+    assert yf.min() < 0.5 * y[0]  # the push really topples it
+    assert y[end] >= 0.6 * y[0] and s["termination_time_s"] <= down - 0.3
+    late, s01 = run({"fall_com_fraction": 0.1, "body_contact": False})
+    assert s01["terminated"] and s01["termination_time_s"] >= down
