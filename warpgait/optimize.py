@@ -2,10 +2,28 @@
 
 Reproducibility: pycma draws its samples through the ``randn`` option, bound here to a :class:`numpy.random.Generator`
 seeded from ``seed`` (pycma's own ``seed`` option would reseed numpy's global generator instead); restart decisions
-use a second generator from the same seed. A checkpoint holds the whole optimizer (pycma's state with its
-generator, the restart bookkeeping, the history and the best point) and is written atomically after every
-generation, so a run killed at any moment resumes from the last finished generation to exactly the result of an
-uninterrupted run.
+use a second generator from the same seed. A checkpoint is written atomically after every generation, so a run
+killed at any moment resumes from the last finished generation to exactly the result of an uninterrupted run.
+
+Checkpoints are pickle-free: a journal, not a snapshot. pycma's ``CMAEvolutionStrategy`` is a graph of a dozen
+objects (options, sampler, step-size adaptation, boundary handler, best-solution record …) whose attributes change
+between pycma versions, and its options may be strings that pycma ``eval``s (behind a word filter of its own) when
+a strategy is built — so a restricted unpickler admitting its classes would still let a tampered file call their
+constructors with arguments of its choosing and set any attribute, and its safety would rest on auditing all of
+pycma. Instead a checkpoint holds only numbers: the settings (:class:`CMAConfig`, the start point, the replica
+count), the start point's loss and, per generation, the losses told to pycma, the generation's wall time and a
+SHA-256 prefix of the candidates it drew. Resuming builds a fresh optimizer from the caller's settings (a
+checkpoint made with others is refused) and replays the generations — ``ask`` (pycma's sampling is a deterministic
+function of its seeded generator) then ``tell`` with the stored losses, no evaluation — which rebuilds every object,
+generator, restart decision, the history and the best point bit for bit; a generation that draws other candidates
+than were evaluated (another numpy or pycma) is refused rather than resumed to a different result. Replaying costs
+pycma's own ``ask`` and ``tell`` per generation (milliseconds), no evaluation.
+
+The file is compact JSON behind a ``warpgait-checkpoint 1 sha256:<64 hex>`` first line
+(:func:`~warpgait.runfolder.read_sealed`; the digest is inside the file so that one atomic rename replaces both): a
+damaged, truncated, unreadable or unsealed checkpoint (an older pickle one included) is refused with one line,
+:class:`CheckpointError`, before it is parsed. The digest detects corruption, not a deliberate edit (an editor can
+reseal); an edited journal can at worst steer the search, never run code.
 
 Restarts: ``restarts`` > 0 runs BIPOP (Hansen 2009): after each run the regime that has used fewer evaluations so
 far goes next (the first, default run counts for neither) — a large-population run (λ doubled each time, σ0) or a small one (λ_s = ⌊λ0 (λ_l / 2λ0)^(u²)⌋,
@@ -14,8 +32,9 @@ far goes next (the first, default run counts for neither) — a large-population
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
-import pickle
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -23,7 +42,15 @@ from pathlib import Path
 import numpy as np
 
 from .errors import OptionError, WarpgaitError
-from .runfolder import atomic_write_bytes
+from .runfolder import _json_default, atomic_write_sealed, read_sealed
+
+_CK_TAG = b"warpgait-checkpoint 1"
+_CK_HINT = "delete it to start this stage afresh"
+
+
+class CheckpointError(WarpgaitError):
+    """A checkpoint that cannot be resumed (unreadable, damaged, made with other settings, or not replaying);
+    the message is one line naming the file."""
 
 
 @dataclass
@@ -65,7 +92,7 @@ class CMAConfig:
 
 
 class _Randn:
-    """pycma's ``randn(λ, n)`` drawn from a numpy Generator (picklable, so checkpoints carry its state)."""
+    """pycma's ``randn(λ, n)`` drawn from a numpy Generator."""
 
     def __init__(self, rng: np.random.Generator):
         self.rng = rng
@@ -98,7 +125,8 @@ class CMAResult:
 
 
 class _State:
-    """Everything a checkpoint holds."""
+    """One optimizer: pycma's strategy, its generators, the BIPOP bookkeeping, the history and the best point
+    (rebuilt on resume by replaying the checkpoint's generations through :meth:`ask` / :meth:`tell`)."""
 
     def __init__(self, x0, cfg: CMAConfig, dim: int):
         self.cfg = cfg
@@ -137,19 +165,134 @@ class _State:
         self.es = cma_strategy(self.x0, sigma, lam, self.rng, cfg)
         self.generation = 0
 
+    def ask(self) -> np.ndarray:
+        """This generation's candidates (λ, n), starting the next run first if the last one ended."""
+        if self.es is None:
+            self.new_run()
+        return np.asarray(self.es.ask())
 
-def _load_checkpoint(path: Path | None, matches):
-    """The optimizer state stored at ``path`` (None when there is none); a damaged file, or one whose state
-    ``matches(state)`` rejects (made with other settings), is refused with one line."""
-    if path is None or not path.exists():
-        return None
-    try:
-        state = pickle.loads(path.read_bytes())
-    except Exception as e:  # noqa: BLE001 - any unpickling problem is a damaged checkpoint
-        raise WarpgaitError(f"{path}: cannot read the checkpoint ({e}); delete it to start this stage afresh") from None
-    if not matches(state):
-        raise WarpgaitError(f"{path}: the checkpoint was made with other settings; start a new run folder")
-    return state
+    def tell(self, X, f, dt: float, fall_loss: float | None):
+        """Pass the losses ``f`` of the candidates ``X`` from :meth:`ask` to pycma and keep the books
+        (``fall_loss`` None: no count of falls in the history)."""
+        cfg = self.cfg
+        self.es.tell(list(X), f.tolist())
+        k = int(np.argmin(f))
+        if f[k] < self.f_best:
+            self.f_best, self.x_best = float(f[k]), X[k].copy()
+            self.sd_best = self.es.sigma * np.sqrt(np.diag(self.es.C)) if hasattr(self.es, "C") else None
+        self.evaluations += len(X)
+        if self.regime == "large":
+            self.evals_large += len(X)
+        elif self.regime == "small":
+            self.evals_small += len(X)
+        self.generation += 1
+        self.wall_s += dt
+        h = {"run": self.run, "generation": self.generation, "popsize": len(X), "evaluations": self.evaluations,
+             "best": float(f[k]), "median": float(np.median(f)), "best_so_far": self.f_best,
+             "sigma": float(self.es.sigma), "wall_s": dt}
+        if fall_loss is not None:
+            h["fell"] = int(np.sum(f >= fall_loss - 1e-9))
+        self.history.append(h)
+        stop = dict(self.es.stop())
+        if stop or self.generation >= cfg.generations:
+            self.stop[f"run {self.run}"] = {k2: str(v) for k2, v in stop.items()} or {"generations": cfg.generations}
+            self.run += 1
+            self.es = None
+            if self.run > cfg.restarts:
+                self.done = True
+
+
+def _x_digest(X) -> str:
+    """A SHA-256 prefix of a generation's candidates (float64 bytes), to check that a replay draws them again."""
+    return hashlib.sha256(np.ascontiguousarray(X, dtype=np.float64).tobytes()).hexdigest()[:16]
+
+
+def _numbers(v, n: int | None, what: str) -> np.ndarray:
+    if not isinstance(v, list) or (n is not None and len(v) != n) \
+            or not all(type(a) in (int, float) for a in v):
+        raise ValueError(f"{what}: expected {n if n is not None else 'a list of'} numbers")
+    return np.array(v, dtype=float)
+
+
+class _Checkpoint:
+    """The journal a checkpoint holds (see the module docstring) and its file."""
+
+    def __init__(self, path: Path | None, kind: str, cfg: CMAConfig, x0: np.ndarray, replicas: int):
+        import cma
+
+        self.path, self.kind, self.replicas = path, kind, replicas
+        self.payload = {"format": 1, "kind": kind, "config": cfg.to_dict(), "x0": x0.tolist(), "replicas": replicas,
+                        "versions": {"numpy": np.__version__, "cma": cma.__version__}, "f0": None,
+                        "generations": []}
+
+    def load(self) -> dict | None:
+        """The stored journal (None when there is no file), verified and checked against these settings; its
+        generations are replayed by the caller through :meth:`replayed`. Refusals raise :class:`CheckpointError`."""
+        path = self.path
+        if path is None:
+            return None
+        try:
+            if not path.exists():
+                return None
+        except OSError as e:
+            raise CheckpointError(f"{path}: cannot read the checkpoint ({e.strerror or e}); {_CK_HINT}") from None
+        data = read_sealed(path, _CK_TAG, CheckpointError, "checkpoint", _CK_HINT)
+        mine = self.payload
+        try:
+            p = json.loads(data)
+            if not isinstance(p, dict) or p.get("format") != 1 or not isinstance(p.get("generations"), list):
+                raise ValueError("not a format-1 journal")
+            same = (p.get("kind") == self.kind and p.get("replicas") == self.replicas
+                    and p.get("config") == mine["config"] and isinstance(p.get("x0"), list)
+                    and len(p["x0"]) == len(mine["x0"]))
+            if same:
+                x0 = _numbers(p["x0"], len(mine["x0"]), "x0")
+                same = bool(np.allclose(x0, mine["x0"]))
+            if not same:
+                raise CheckpointError(f"{path}: the checkpoint was made with other settings; start a new run folder")
+            _numbers(p["f0"], self.replicas, "f0")
+            for i, g in enumerate(p["generations"]):
+                if not isinstance(g, dict) or set(g) != {"f", "x", "wall_s"} or not isinstance(g["x"], str) \
+                        or type(g["wall_s"]) not in (int, float):
+                    raise ValueError(f"generation {i + 1}: malformed")
+                _numbers(g["f"], None, f"generation {i + 1}")
+        except CheckpointError:
+            raise
+        except (ValueError, TypeError, KeyError, OverflowError, RecursionError) as e:
+            raise CheckpointError(f"{path}: malformed checkpoint ({e}); {_CK_HINT}") from None
+        self.stored = p
+        self.payload = {**mine, "x0": p["x0"]}
+        return p
+
+    def replayed(self, i: int, X, n_losses: int) -> tuple:
+        """Stored generation ``i`` (losses, wall time) for candidates ``X`` just drawn again; refused when
+        ``X`` are not the candidates it evaluated."""
+        g = self.stored["generations"][i]
+        if _x_digest(X) != g["x"]:
+            made, now = self.stored.get("versions"), self.payload["versions"]
+            made = ", ".join(f"{k} {made.get(k)!r}"[:40] for k in now) if isinstance(made, dict) else "unknown versions"
+            now = ", ".join(f"{k} {v}" for k, v in now.items())
+            raise CheckpointError(f"{self.path}: generation {i + 1} of the checkpoint replays to other candidates "
+                                  f"than it evaluated (made with {made}; now {now}); {_CK_HINT}")
+        f = np.array(g["f"], dtype=float)
+        if len(f) != n_losses:
+            raise CheckpointError(f"{self.path}: generation {i + 1} of the checkpoint holds {len(f)} losses for "
+                                  f"{n_losses} candidates; {_CK_HINT}")
+        self.payload["generations"].append(g)
+        return f, float(g["wall_s"])
+
+    def too_many(self):
+        raise CheckpointError(f"{self.path}: the checkpoint holds more generations than the run has; {_CK_HINT}")
+
+    def record(self, X, f, dt: float):
+        self.payload["generations"].append({"f": np.asarray(f, float).reshape(-1).tolist(), "x": _x_digest(X),
+                                            "wall_s": float(dt)})
+        self.write()
+
+    def write(self):
+        if self.path is not None:
+            data = json.dumps(self.payload, separators=(",", ":"), default=_json_default).encode("utf-8")
+            atomic_write_sealed(self.path, data, _CK_TAG)
 
 
 def minimize(evaluate, x0, config: CMAConfig | None = None, checkpoint: str | Path | None = None,
@@ -159,15 +302,25 @@ def minimize(evaluate, x0, config: CMAConfig | None = None, checkpoint: str | Pa
 
     The start point is evaluated first (so the best point is never worse than ``x0``). ``checkpoint``: a file
     written after every generation; when it exists the run resumes from it (a finished
-    run returns its stored result). ``on_generation(state_dict)``: called after each generation (e.g. to log).
+    run returns its stored result; a damaged one, or one made with other settings, raises :class:`CheckpointError`).
+    ``on_generation(state_dict)``: called after each generation (e.g. to log).
     """
     cfg = config or CMAConfig()
     x0 = np.clip(np.asarray(x0, float), 0.0, 1.0)
-    path = Path(checkpoint) if checkpoint else None
-    st = _load_checkpoint(path, lambda s: isinstance(s, _State) and s.cfg == cfg and s.x0.shape == x0.shape
-                          and np.allclose(s.x0, x0))
-    if st is None:
-        st = _State(x0, cfg, len(x0))
+    ck = _Checkpoint(Path(checkpoint) if checkpoint else None, "minimize", cfg, x0, 1)
+    stored = ck.load()
+    if stored is not None:
+        x0 = np.array(stored["x0"], float)  # the start point exactly as the run began from it
+    st = _State(x0, cfg, len(x0))
+    if stored is not None:
+        st.f_best, st.evaluations = float(stored["f0"][0]), 1
+        ck.payload["f0"] = stored["f0"]
+        for i in range(len(stored["generations"])):
+            if st.done:
+                ck.too_many()
+            X = st.ask()
+            f, dt = ck.replayed(i, X, len(X))
+            st.tell(X, f, dt, fall_loss)
     bar = None
     if progress and not st.done:
         from tqdm import tqdm
@@ -175,43 +328,18 @@ def minimize(evaluate, x0, config: CMAConfig | None = None, checkpoint: str | Pa
         total = cfg.generations * (cfg.restarts + 1)
         bar = tqdm(total=total, initial=len(st.history), desc=label, unit="gen", dynamic_ncols=True, leave=True)
     try:
-        if not st.history and not math.isfinite(st.f_best):  # the start point itself, so a fit never ends worse
-            st.f_best = float(np.asarray(evaluate(st.x0[None]), float)[0])
+        if ck.payload["f0"] is None:  # the start point itself, so a fit never ends worse
+            st.f_best = float(np.asarray(evaluate(st.x0[None]), float).reshape(-1)[0])
             st.evaluations += 1
-            if path is not None:
-                atomic_write_bytes(path, pickle.dumps(st))
+            ck.payload["f0"] = [st.f_best]
+            ck.write()
         while not st.done:
-            if st.es is None:
-                st.new_run()
             t0 = time.perf_counter()
-            X = np.asarray(st.es.ask())
-            f = np.asarray(evaluate(X), float)
-            st.es.tell(list(X), f.tolist())
-            k = int(np.argmin(f))
-            if f[k] < st.f_best:
-                st.f_best, st.x_best = float(f[k]), X[k].copy()
-                st.sd_best = st.es.sigma * np.sqrt(np.diag(st.es.C)) if hasattr(st.es, "C") else None
-            st.evaluations += len(X)
-            if st.regime == "large":
-                st.evals_large += len(X)
-            elif st.regime == "small":
-                st.evals_small += len(X)
-            st.generation += 1
+            X = st.ask()
+            f = np.asarray(evaluate(X), float).reshape(len(X))
             dt = time.perf_counter() - t0
-            st.wall_s += dt
-            st.history.append({"run": st.run, "generation": st.generation, "popsize": len(X),
-                               "evaluations": st.evaluations, "best": float(f[k]), "median": float(np.median(f)),
-                               "best_so_far": st.f_best, "sigma": float(st.es.sigma), "wall_s": dt,
-                               "fell": int(np.sum(f >= fall_loss - 1e-9))})
-            stop = dict(st.es.stop())
-            if stop or st.generation >= cfg.generations:
-                st.stop[f"run {st.run}"] = {k2: str(v) for k2, v in stop.items()} or {"generations": cfg.generations}
-                st.run += 1
-                st.es = None
-                if st.run > cfg.restarts:
-                    st.done = True
-            if path is not None:
-                atomic_write_bytes(path, pickle.dumps(st))
+            st.tell(X, f, dt, fall_loss)
+            ck.record(X, f, dt)
             if on_generation:
                 on_generation(st.history[-1])
             if bar is not None:
@@ -234,57 +362,54 @@ def minimize_replicas(evaluate, x0, replicas: int, config: CMAConfig | None = No
     :class:`CMAResult` per replica."""
     cfg = replace(config or CMAConfig(), restarts=0)
     x0 = np.clip(np.asarray(x0, float), 0.0, 1.0)
-    path = Path(checkpoint) if checkpoint else None
-    states = _load_checkpoint(path, lambda s: isinstance(s, list) and len(s) == replicas
-                              and s[0].cfg == replace(cfg, seed=cfg.seed) and s[0].x0.shape == x0.shape
-                              and np.allclose(s[0].x0, x0))
-    if states is None:
-        states = [_State(x0, replace(cfg, seed=cfg.seed + r), len(x0)) for r in range(replicas)]
+    ck = _Checkpoint(Path(checkpoint) if checkpoint else None, "replicas", cfg, x0, replicas)
+    stored = ck.load()
+    if stored is not None:
+        x0 = np.array(stored["x0"], float)
+    states = [_State(x0, replace(cfg, seed=cfg.seed + r), len(x0)) for r in range(replicas)]
+
+    def ask():
+        blocks = [st.ask() if not st.done else None for st in states]
+        lam = max(len(b) for b in blocks if b is not None)
+        X = np.concatenate([b if b is not None else np.repeat(st.x_best[None], lam, axis=0)
+                            for b, st in zip(blocks, states)])
+        return blocks, X, lam
+
+    def tell(blocks, f, lam, dt):
+        f = f.reshape(replicas, lam)
+        for r, (st, b) in enumerate(zip(states, blocks)):
+            if b is not None:
+                st.tell(b, f[r], dt / replicas, None)
+
+    if stored is not None:
+        for st, f0 in zip(states, stored["f0"]):
+            st.f_best, st.evaluations = float(f0), 1
+        ck.payload["f0"] = stored["f0"]
+        for i in range(len(stored["generations"])):
+            if all(st.done for st in states):
+                ck.too_many()
+            blocks, X, lam = ask()
+            f, dt = ck.replayed(i, X, replicas * lam)
+            tell(blocks, f, lam, dt)
     bar = None
     if progress and not all(st.done for st in states):
         from tqdm import tqdm
 
         bar = tqdm(total=cfg.generations, initial=states[0].generation, desc=label, unit="gen", dynamic_ncols=True)
     try:
-        if not math.isfinite(states[0].f_best) and not states[0].history:
-            f0 = np.asarray(evaluate(np.repeat(x0[None], replicas, axis=0)), float)
+        if ck.payload["f0"] is None:
+            f0 = np.asarray(evaluate(np.repeat(x0[None], replicas, axis=0)), float).reshape(replicas)
             for r, st in enumerate(states):
                 st.f_best, st.evaluations = float(f0[r]), 1
-            if path is not None:
-                atomic_write_bytes(path, pickle.dumps(states))
+            ck.payload["f0"] = f0.tolist()
+            ck.write()
         while not all(st.done for st in states):
             t0 = time.perf_counter()
-            blocks = []
-            for st in states:
-                if st.es is None and not st.done:
-                    st.new_run()
-                blocks.append(np.asarray(st.es.ask()) if not st.done else None)
-            lam = max(len(b) for b in blocks if b is not None)
-            X = np.concatenate([b if b is not None else np.repeat(st.x_best[None], lam, axis=0)
-                                for b, st in zip(blocks, states)])
-            f = np.asarray(evaluate(X), float).reshape(replicas, lam)
+            blocks, X, lam = ask()
+            f = np.asarray(evaluate(X), float).reshape(replicas * lam)
             dt = time.perf_counter() - t0
-            for r, (st, b) in enumerate(zip(states, blocks)):
-                if b is None:
-                    continue
-                st.es.tell(list(b), f[r].tolist())
-                k = int(np.argmin(f[r]))
-                if f[r, k] < st.f_best:
-                    st.f_best, st.x_best = float(f[r, k]), b[k].copy()
-                    st.sd_best = st.es.sigma * np.sqrt(np.diag(st.es.C)) if hasattr(st.es, "C") else None
-                st.evaluations += len(b)
-                st.generation += 1
-                st.wall_s += dt / replicas
-                st.history.append({"run": 0, "generation": st.generation, "popsize": len(b),
-                                   "evaluations": st.evaluations, "best": float(f[r, k]),
-                                   "median": float(np.median(f[r])), "best_so_far": st.f_best,
-                                   "sigma": float(st.es.sigma), "wall_s": dt / replicas})
-                stop = dict(st.es.stop())
-                if stop or st.generation >= cfg.generations:
-                    st.stop["run 0"] = {k2: str(v) for k2, v in stop.items()} or {"generations": cfg.generations}
-                    st.done, st.es = True, None
-            if path is not None:
-                atomic_write_bytes(path, pickle.dumps(states))
+            tell(blocks, f, lam, dt)
+            ck.record(X, f, dt)
             if bar is not None:
                 bar.set_postfix(best=f"{min(st.f_best for st in states):.4g}", refresh=False)
                 bar.update(1)

@@ -1,8 +1,17 @@
-"""Run folders and atomic file writes: nothing already written is lost if a run is interrupted."""
+"""Run folders and atomic file writes: nothing already written is lost if a run is interrupted.
+
+Sealed files (:func:`atomic_write_sealed` / :func:`read_sealed`, used for the CMA-ES checkpoints): a first line
+``<tag> sha256:<64 lowercase hex digits>`` and then the payload whose SHA-256 that is. The digest lives inside the
+file rather than in a second one beside it, so that the one ``os.replace`` of an atomic write replaces payload and
+digest together: a kill between writing two files could leave a good checkpoint with a stale digest, refused on
+resume. Reading checks the header byte for byte (its digits are compared as written, so a flipped case bit in a
+hex digit is caught too) and the digest before the payload is handed to any parser.
+"""
 
 from __future__ import annotations
 
 import datetime as _dt
+import hashlib
 import io
 import json
 import os
@@ -49,6 +58,35 @@ def atomic_save_npz(path, **arrays) -> Path:
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
     return atomic_write_bytes(path, buf.getvalue())
+
+
+def seal(data: bytes, tag: bytes) -> bytes:
+    """``data`` behind a header line holding ``tag`` and its SHA-256 (see the module docstring)."""
+    return tag + b" sha256:" + hashlib.sha256(data).hexdigest().encode("ascii") + b"\n" + data
+
+
+def atomic_write_sealed(path, data: bytes, tag: bytes) -> Path:
+    """Write :func:`seal` ``(data, tag)`` atomically."""
+    return atomic_write_bytes(path, seal(data, tag))
+
+
+def read_sealed(path, tag: bytes, error_cls, what: str, hint: str = "delete it to start afresh") -> bytes:
+    """The payload of a sealed file, verified against its SHA-256 before anything parses it. An unreadable,
+    truncated, unsealed or damaged file raises ``error_cls`` with one line naming the file."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as e:
+        raise error_cls(f"{path}: cannot read the {what} ({e.strerror or e}); {hint}") from None
+    head, nl, data = raw.partition(b"\n")
+    prefix = tag + b" sha256:"
+    digest = head[len(prefix):]
+    if not nl or not head.startswith(prefix) or len(digest) != 64 or not all(c in b"0123456789abcdef" for c in digest):
+        raise error_cls(f"{path}: not a {what} (no '{tag.decode()} sha256:…' first line: truncated, damaged, or "
+                        f"written by an older version); {hint}")
+    if hashlib.sha256(data).hexdigest().encode("ascii") != digest:
+        raise error_cls(f"{path}: the {what} is damaged (its SHA-256 does not match its contents); {hint}")
+    return data
 
 
 def read_structured(path, error_cls, what: str):
