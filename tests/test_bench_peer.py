@@ -47,7 +47,7 @@ def test_engine_and_walk_peers_are_valid(tmp_path, monkeypatch, capsys):
     assert "MuJoCo peer valid: warnings 0" in text and "resets 0" in text
     (row,) = json.loads(out.read_text())
     _assert_valid(row)
-    assert row["mujoco_steps"] == 240 and row["mujoco_contacts_min"] >= 1
+    assert 240 <= row["mujoco_steps"] <= bench.WALK_PEER_MAX_STEPS and row["mujoco_contacts_min"] >= 1
     assert row["warpgait_terminated"] == 0
     assert not os.path.exists(tmp_path / "MUJOCO_LOG.TXT")
 

@@ -9,23 +9,24 @@ Euler; MuJoCo's Euler integrates the joint damping implicitly, warpgait the whol
 
 ``walk``: the canonical SIMBICON walk on the standard model (ground contact, dt = 1/2400 s) from its mid-stride
 initial state. Peer: MuJoCo C stepping the exported MJCF from the same state with a joint-space PD controller
-written in Python — every step, for every world, the stiffness part τ = kp·(q_target ⊖ q) on every non-root
-DOF (ball joints through the quaternion difference) is computed in Python and written to ``qfrc_applied``,
-then one ``mj_step``; the damping part −kd·q̇ is MuJoCo's joint damping (``dof_damping`` = kd), which MuJoCo's
-Euler integrates implicitly, as warpgait integrates its PD. Gains are the walk's per-joint gains, targets
-warpgait's recorded desired pose of the same walk at the same simulated time. This is the cost of "a
-SIMBICON-like PD controller in Python around MuJoCo"; the peer has no balance feedback, so it is a cost
-comparison over a short window (≤ 0.5 s simulated), not a walking one. (Computing −kd·q̇ explicitly in Python
-as well diverges: at the ankle's second axis kd·dt = 16 N·m·s/rad × 1/2400 s = 0.0067 kg·m² exceeds twice
-that DOF's inertia, 0.0015–0.0019 kg·m² (explicit Euler's stability limit); MuJoCo warns (BADQACC at DOF 34/35 after 0.013 s) and
-resets the world again and again — ``explicit_damping=True`` of :func:`_mujoco_walk_rate` reproduces that.)
+written in Python — every step, for every world, the stiffness part τ = kp·(q_target ⊖ q) on every non-root DOF
+(ball joints through the quaternion difference) is computed in Python and written to ``qfrc_applied``, then one
+``mj_step`` (world after world, each for the whole window); the damping part −kd·q̇ is MuJoCo's joint damping
+(``dof_damping`` = kd), which MuJoCo's Euler integrates implicitly, as warpgait integrates its PD. Gains are the
+walk's per-joint gains, targets warpgait's recorded desired pose of the same walk at the same simulated time.
+This is the cost of "a SIMBICON-like PD controller in Python around MuJoCo"; the peer has no balance feedback,
+so it is a cost comparison over a short window (≤ 0.5 s simulated), not a walking one. (Computing −kd·q̇
+explicitly in Python as well diverges: at the ankle's second axis kd·dt = 16 N·m·s/rad × 1/2400 s = 0.0067 kg·m²
+exceeds twice that DOF's inertia, 0.0015–0.0019 kg·m² (explicit Euler's stability limit); MuJoCo warns (BADQACC
+at DOF 34/35 after 0.013 s) and resets the world again and again — ``explicit_damping=True`` of
+:func:`_mujoco_walk_rate` reproduces that.)
 
 Peer validity: after every peer run the bench checks that MuJoCo ran the benchmark's physics — no MuJoCo
 warnings (``d.warning[mjWARN_BADQACC]`` etc., and no warning message; MuJoCo's messages are captured, never
-written to ``MUJOCO_LOG.TXT``), no reset (every world's clock at the expected time; MuJoCo resets a world
-whose accelerations blow up), a finite state, the final pelvis height within 0.7–1.3 × the initial one and a
-contact count within [required, number of contact points] (standing: every contact point; walking: at least
-one). Each row carries the result (``mujoco_valid``, ``mujoco_warnings``, ``mujoco_reset_worlds``,
+written to ``MUJOCO_LOG.TXT``), no reset (every world's clock at the expected time; MuJoCo resets a world whose
+accelerations blow up), a finite state, the final pelvis height within 0.7–1.3 × the initial one and a contact
+count within [required, number of contact points] (standing: every contact point; walking: at least one). Each
+row carries the result (``mujoco_valid``, ``mujoco_warnings``, ``mujoco_reset_worlds``,
 ``mujoco_final_pelvis_y_min/max``, ``mujoco_contacts_min/max``, ``mujoco_problems``); an invalid peer raises
 :class:`PeerInvalid` (the CLI: one error line, exit status 1, after the table and the JSON are written).
 Reported: world-steps per second of each and their ratio.
@@ -262,12 +263,15 @@ def _mujoco_walk_rate(model, q0, v0, targets, kp, kd, n_worlds, steps, dt=DT, ex
     err = np.zeros(3)
     tau = np.zeros(m.nv)
 
+    # warpgait's desired pose at each step's simulated time (the recording's frame at or before it)
+    frame = [min(int(s * dt * frame_rate + 1e-9), len(targets) - 1) for s in range(steps)]
+
     def advance(datas, steps):
-        for s in range(steps):
-            # warpgait's desired pose at this simulated time (the recording's frame at or before it)
-            target = targets[min(int(s * dt * frame_rate + 1e-9), len(targets) - 1)]
-            for d in datas:
-                q = d.qpos
+        # world after world (each MjData stays in cache); the worlds are independent, as in warpgait
+        for d in datas:
+            q = d.qpos
+            for s in range(steps):
+                target = targets[frame[s]]
                 if explicit_damping:
                     qd = d.qvel
                     for qa, da, is_ball in joints:
@@ -293,7 +297,7 @@ def _mujoco_walk_rate(model, q0, v0, targets, kp, kd, n_worlds, steps, dt=DT, ex
         return d
 
     with _captured_mujoco_warnings() as messages:
-        advance([start()], 24)  # warm up on a world that is thrown away
+        advance([start()], min(24, steps))  # warm up on a world that is thrown away
         datas = [start() for _ in range(n_worlds)]
         t = time.perf_counter()
         advance(datas, steps)
@@ -324,7 +328,7 @@ def bench_walk(worlds=(1, 20, 256), device="cpu", peer=True, seconds=2.0, initia
         eng.reset(q0, v0)
         eng.step(1)
         wp.synchronize_device(eng.device)
-        msteps = min(WALK_PEER_MAX_STEPS, max(240, steps // n // 4))
+        msteps = min(WALK_PEER_MAX_STEPS, max(240, 5 * steps // n))  # ≥ ~1 s of peer time from 20 worlds on
         if peer and targets is None:
             targets, kp, kd = _walk_targets(model, controller, q0, v0, WALK_PEER_MAX_STEPS * DT)
         runs, mruns, valid = [], [], None
