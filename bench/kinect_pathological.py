@@ -98,11 +98,11 @@ def main(argv=None) -> int:
     abnormal = [r for r in rows if r["gait"] != "normal"]
     def git(*a):
         try:
-            return subprocess.run(["git", *a], cwd=HERE, capture_output=True, text=True).stdout.strip()
+            return subprocess.run(["git", *a], cwd=HERE, capture_output=True, text=True).stdout
         except OSError:
-            return None
-    commit = git("rev-parse", "HEAD")
-    modified = [line[3:] for line in (git("status", "--porcelain", "--untracked-files=no") or "").splitlines()]
+            return ""
+    commit = git("rev-parse", "HEAD").strip() or None
+    modified = [line[3:] for line in git("status", "--porcelain", "--untracked-files=no").splitlines() if line]
     import warp
     out = {
         "bench": "kinect_pathological",
