@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from warpgait import Engine, SimOptions, standard_human
+from warpgait import Engine, SimOptions
 from warpgait.capture.calibrate import calibrate
 from warpgait.capture.clean import clean
 from warpgait.capture.personal import personal_model
@@ -256,5 +256,5 @@ def test_15_fall_criterion_is_early_enough(conv):
           f"{yf.min() / y[0]:.3f} ×")
     assert yf.min() < 0.5 * y[0]  # the push really topples it
     assert y[end] >= 0.6 * y[0] and s["termination_time_s"] <= down - 0.3
-    late, s01 = run({"fall_com_fraction": 0.1, "body_contact": False})
+    _, s01 = run({"fall_com_fraction": 0.1, "body_contact": False})
     assert s01["terminated"] and s01["termination_time_s"] >= down

@@ -41,7 +41,7 @@ def test_canonical_walk_30s(walk):
     _, rec = _run(model, controller, q0, v0, 30.0)
     s = walk_summary(rec)
     print("30 s walk:", json.dumps(s))
-    # measured: 1.197 m/s, every 5 s window 1.195–1.197 m/s, heading drift −1.30°, largest deviation 1.96°, 71 steps
+    # measured: 1.197 m/s, 5 s windows 1.195–1.197 m/s, heading drift −1.30°, largest deviation 1.96°, 71 steps
     assert not s["terminated"]
     assert 1.17 <= s["mean_speed_m_s"] <= 1.23
     assert abs(s["heading_drift_deg"]) <= 2.0 and s["max_heading_deviation_deg"] <= 2.5
