@@ -82,6 +82,7 @@ def _finish(path, times, frames, states, frame, dropped, fmt) -> Capture:
         first = next((d["line"] for d in dropped if d["line"]), None)
         where = f"line {first}: " if first else ""
         raise CaptureError(f"{path}: {where}no valid frames ({len(dropped)} row(s) dropped){hint}")
+    rows_read = len(frames) + len(dropped)  # each data row once: parsed, or dropped while parsing
     t = np.array(times)
     pos = np.array(frames)
     st = np.array(states, dtype=np.int8)
@@ -93,7 +94,7 @@ def _finish(path, times, frames, states, frame, dropped, fmt) -> Capture:
             dropped.append({"line": None, "reason": f"duplicate timestamp {t[i]:.4f} s"})
         order = order[keep]
     t, pos, st = t[order], pos[order], st[order]
-    report = {"format": fmt, "rows_read": len(frames) + len(dropped), "rows_dropped": len(dropped),
+    report = {"format": fmt, "rows_read": rows_read, "rows_dropped": len(dropped),
               "dropped": dropped}
     return Capture(time=t, positions=pos, tracking=st, frame=frame, source=str(path), report=report)
 

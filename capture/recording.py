@@ -6,10 +6,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import WarpgaitError
 from .kinect import JOINTS
 
 
-class CaptureError(Exception):
+class CaptureError(WarpgaitError):
     """Bad capture input; the message names the file and line (or field)."""
 
 

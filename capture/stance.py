@@ -8,7 +8,8 @@ h_off = p10 + 7 cm (p10 = 10th percentile of the foot's height over the capture)
 v_off = 1.2 m/s (the lowest landmark's horizontal speed after a 6 Hz zero-phase low-pass; these defaults were
 chosen on synthetic Kinect captures of the canonical walk at 24 Hz, where they are right on 98 % of frames
 without noise and 96 % with 1.5 cm noise). Short contacts or gaps (< ``min_duration``, 0.1 s) are removed.
-An override file (JSON ``{"left": [[t0, t1], ...], "right": [...]}``, seconds) replaces the detection.
+An override file (JSON ``{"left": [[t0, t1], ...], "right": [...]}``, seconds of the cleaned capture's clock —
+0 at its first kept frame — or, with ``"clock": "file"``, of the recording's own clock) replaces the detection.
 """
 
 from __future__ import annotations
@@ -65,12 +66,24 @@ def detect_stance(capture: Capture, v_on: float = 0.8, v_off: float = 1.2, dh_on
     return out
 
 
-def load_stance_override(path, time: np.ndarray) -> dict:
-    """Per-frame contacts from an override file (see the module docstring)."""
-    from ..errors import WarpgaitError
-    from ..runfolder import read_structured
+def load_stance_override(path, capture: Capture) -> dict:
+    """Per-frame contacts of ``capture`` from an override file (see the module docstring).
 
-    d = read_structured(path, WarpgaitError, "stance override file")
+    Times are seconds of the cleaned capture's clock (0 at its first kept frame, as in ``capture_clean.npz``), or,
+    with ``"clock": "file"``, of the recording file's own clock (the cleaner's ``kept`` span maps one to the
+    other)."""
+    from ..textfiles import read_structured
+
+    d = read_structured(path, CaptureError, "stance override file ({\"left\": [[t0, t1], ...], \"right\": [...]})")
+    unknown = sorted(set(d) - {"left", "right", "clock"})
+    if unknown:
+        raise CaptureError(f"{path}: unknown field(s) {', '.join(map(repr, unknown))} (left, right, clock)")
+    clock = d.get("clock", "capture")
+    if clock not in ("capture", "file"):
+        raise CaptureError(f"{path}: field 'clock' must be \"capture\" or \"file\", got {clock!r}")
+    time = np.asarray(capture.time, float)
+    if clock == "file":
+        time = time + float((capture.report or {}).get("kept", [0.0])[0])
     out = {}
     for side in ("left", "right"):
         spans = d.get(side)
@@ -78,9 +91,14 @@ def load_stance_override(path, time: np.ndarray) -> dict:
             raise CaptureError(f"{path}: field {side!r} must be a list of [start, end] seconds")
         flags = np.zeros(len(time), bool)
         for k, span in enumerate(spans):
-            if not (isinstance(span, list) and len(span) == 2 and all(isinstance(x, (int, float)) for x in span)
+            if not (isinstance(span, list) and len(span) == 2
+                    and all(isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x) for x in span)
                     and span[0] <= span[1]):
-                raise CaptureError(f"{path}: {side}[{k}]: expected [start, end] with start <= end")
+                raise CaptureError(f"{path}: {side}[{k}]: expected [start, end] finite seconds with start <= end, "
+                                   f"got {span!r}")
             flags |= (time >= span[0]) & (time <= span[1])
         out[side] = flags
+    if not any(out[s].any() for s in out):
+        raise CaptureError(f"{path}: no frame of the capture ({time[0]:.2f}–{time[-1]:.2f} s, {clock} clock) "
+                           "lies in any stance span")
     return out

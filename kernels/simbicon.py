@@ -6,7 +6,7 @@ import warp as wp
 
 from .spatial import (ONE, ZERO, ang, heading_of, lin, quat_mul, quat_to_mat, quat_to_rotvec, rot_to_quat, rot_y,
                       wrap_angle)
-from .types import (JOINT_BALL, JOINT_HINGE, TERM_BODY_CONTACT, TERM_FALL, TERM_HEADING, TERM_LEG_CROSSING,
+from .types import (JOINT_BALL, JOINT_HINGE, TERM_BODY_CONTACT, TERM_FALL, TERM_FLIGHT, TERM_HEADING, TERM_LEG_CROSSING,
                     TERM_NONFINITE, ControllerArrays, ControllerState, ModelArrays, Options, Scratch, StateArrays,
                     real, vec3, vec4)
 
@@ -254,6 +254,10 @@ def simbicon_advance(w: int, m: ModelArrays, opt: Options, st: StateArrays, scr:
     f_left = foot_vertical_force(m, scr, w, c.foot_left)
     f_right = foot_vertical_force(m, scr, w, c.foot_right)
     cs.foot_force[w] = wp.vec2d(f_left, f_right)
+    if f_left + f_right > ZERO:
+        cs.airborne[w] = ZERO
+    else:
+        cs.airborne[w] = cs.airborne[w] + opt.dt
     f_swing = f_right
     if stance == 1:
         f_swing = f_left
@@ -282,6 +286,9 @@ def simbicon_advance(w: int, m: ModelArrays, opt: Options, st: StateArrays, scr:
         reason = TERM_NONFINITE
     elif cs.com[w][1] < c.fall_fraction * cs.com0_y[w]:
         reason = TERM_FALL
+    elif (c.max_airborne > ZERO and cs.airborne[w] > c.max_airborne) or (
+            c.rise_fraction > ZERO and cs.com[w][1] > c.rise_fraction * cs.com0_y[w]):
+        reason = TERM_FLIGHT
     else:
         if c.body_contact != 0:
             for p in range(c.probe_body.shape[0]):

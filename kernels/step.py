@@ -132,6 +132,7 @@ def controller_init_kernel(m: ModelArrays, st: StateArrays, scr: Scratch, cs: Co
     kinematics(w, m, st, scr)
     c6 = com_state(w, m, st, scr, False)
     cs.com0_y[w] = c6[1]
+    cs.airborne[w] = real(0.0)
     cs.com[w] = vec3(c6[0], c6[1], c6[2])
 
 

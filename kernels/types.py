@@ -28,6 +28,7 @@ TERM_BODY_CONTACT = wp.constant(2)
 TERM_HEADING = wp.constant(3)
 TERM_LEG_CROSSING = wp.constant(4)
 TERM_NONFINITE = wp.constant(5)
+TERM_FLIGHT = wp.constant(6)  # flew away: no foot loaded for too long, or the COM far above its start
 
 INTEGRATOR_EULER = wp.constant(0)
 INTEGRATOR_RK4 = wp.constant(1)
@@ -173,6 +174,8 @@ class ControllerArrays:
     fade_end: real
     fall_fraction: real  # COM height fraction
     body_contact: wp.int32
+    max_airborne: real  # [s] no foot loaded for longer → TERM_FLIGHT (≤ 0: off)
+    rise_fraction: real  # COM above this multiple of its initial height → TERM_FLIGHT (≤ 0: off)
     max_heading_dev: real  # [rad], < 0: off
     leg_crossing: wp.int32
     # per world
@@ -198,6 +201,7 @@ class ControllerState:
     terminated: wp.array(dtype=wp.int32)  # (W,) 0 running, else the reason code (TERM_*)
     term_time: wp.array(dtype=real)  # (W,) [s]
     com0_y: wp.array(dtype=real)  # (W,) initial COM height [m]
+    airborne: wp.array(dtype=real)  # (W,) time since a foot last carried load [s]
     com: wp.array(dtype=vec3)  # (W,) COM of the last evaluation [m]
     foot_force: wp.array(dtype=wp.vec2d)  # (W,) vertical ground force on the left and right foot after the last
     # step [N]; the controller reads these (not the scratch contact forces, which a recording evaluation rewrites)

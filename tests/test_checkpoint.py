@@ -60,7 +60,7 @@ def test_every_flipped_bit_and_every_truncation_is_refused(tmp_path):
     """Each of the 8 bits of every byte of a small checkpoint — header (tag, the SHA-256's hex digits, the line
     break) and JSON body alike — flipped one at a time: refused each time, before any evaluation. So is every
     truncation, an empty file, and a folder where the file should be."""
-    ck = tmp_path / "ck.pkl"
+    ck = tmp_path / "ck.ckpt"
     res = minimize(loss, np.full(2, 0.5), SMALL, checkpoint=ck, progress=False)
     good = ck.read_bytes()
     assert good.startswith(TAG + b" sha256:") and len(good) < 1200
@@ -86,7 +86,7 @@ def test_every_flipped_bit_and_every_truncation_is_refused(tmp_path):
 
 
 def test_flipped_bits_in_a_replicas_checkpoint_are_refused(tmp_path):
-    ck = tmp_path / "rep.pkl"
+    ck = tmp_path / "rep.ckpt"
     minimize_replicas(loss, np.full(2, 0.5), 3, SMALL, checkpoint=ck, progress=False)
     good = ck.read_bytes()
     for i in range(0, len(good), 3):
@@ -110,7 +110,7 @@ def test_a_checkpoint_that_would_execute_code_is_refused(tmp_path):
     in the settings of a sealed JSON checkpoint is compared, never evaluated."""
     marker = tmp_path / "pwned"
     evil = pickle.dumps(_Boom(marker))
-    ck = tmp_path / "ck.pkl"
+    ck = tmp_path / "ck.ckpt"
     for data in (evil, seal(evil, TAG)):
         ck.write_bytes(data)
         refused(minimize, ck, np.full(2, 0.5), SMALL)
@@ -127,7 +127,7 @@ def test_a_checkpoint_that_would_execute_code_is_refused(tmp_path):
 
 
 def test_older_pickle_checkpoints_and_bad_journals_are_refused(tmp_path):
-    ck = tmp_path / "ck.pkl"
+    ck = tmp_path / "ck.ckpt"
     ck.write_bytes(pickle.dumps({"x": np.zeros(3)}))
     msg = refused(minimize, ck, np.full(2, 0.5), SMALL, match="not a checkpoint")
     assert "delete it" in msg
@@ -167,7 +167,7 @@ def test_resume_from_every_generation_equals_the_uninterrupted_run(tmp_path):
     x0 = np.full(3, 0.5)
     full = minimize(loss, x0, cfg, progress=False)
     assert len({h["popsize"] for h in full.history}) > 1
-    ck = tmp_path / "ck.pkl"
+    ck = tmp_path / "ck.ckpt"
     snapshots = []
     minimize(loss, x0, cfg, checkpoint=ck, progress=False, on_generation=lambda h: snapshots.append(ck.read_bytes()))
     assert len(snapshots) == len(full.history)
@@ -183,7 +183,7 @@ def test_resume_from_every_generation_equals_the_uninterrupted_run(tmp_path):
             raise KeyboardInterrupt
         return loss(X)
 
-    ck2 = tmp_path / "ck2.pkl"
+    ck2 = tmp_path / "ck2.ckpt"
     with pytest.raises(KeyboardInterrupt):
         minimize(interrupted, x0, cfg, checkpoint=ck2, progress=False)
     same(minimize(loss, x0, cfg, checkpoint=ck2, progress=False), full)
@@ -205,7 +205,7 @@ def test_replicas_resume_equals_the_uninterrupted_run(tmp_path):
                 raise KeyboardInterrupt
             return block_loss(X)
 
-        ck = tmp_path / f"ck{n}.pkl"
+        ck = tmp_path / f"ck{n}.ckpt"
         with pytest.raises(KeyboardInterrupt):
             minimize_replicas(interrupted, x0, 3, cfg, checkpoint=ck, progress=False)
         for a, b in zip(minimize_replicas(block_loss, x0, 3, cfg, checkpoint=ck, progress=False), full):
@@ -242,7 +242,7 @@ def test_kill_9_then_resume_equals_the_uninterrupted_run(tmp_path, where, n):
     """SIGKILL inside an evaluation, and inside a checkpoint write (after the temporary file is synced, before it
     replaces the old checkpoint): the next start resumes to the uninterrupted result."""
     cfg = CMAConfig(generations=6, popsize=4, seed=5, restarts=2)
-    ck = tmp_path / "ck.pkl"
+    ck = tmp_path / "ck.ckpt"
     script = tmp_path / "killed.py"
     script.write_text(KILLED.format(tests=str(Path(__file__).parent)))
     r = subprocess.run([sys.executable, str(script), where, str(n), str(ck)], capture_output=True, text=True,
@@ -250,7 +250,7 @@ def test_kill_9_then_resume_equals_the_uninterrupted_run(tmp_path, where, n):
     assert r.returncode == -9, r.stderr
     assert ck.read_bytes().startswith(TAG)
     if where == "fsync":
-        assert list(tmp_path.glob(".ck.pkl.*.tmp"))  # the interrupted write's leftover, never read
+        assert list(tmp_path.glob(".ck.ckpt.*.tmp"))  # the interrupted write's leftover, never read
     full = minimize(loss, np.full(3, 0.5), cfg, progress=False)
     same(minimize(loss, np.full(3, 0.5), cfg, checkpoint=ck, progress=False), full)
 

@@ -10,7 +10,7 @@ pytest.importorskip("mujoco")
 
 NO_CONTACT = SimOptions(ground=False, limit_stiffness=0.0, limit_damping=0.0)
 
-# bounds ≈ 10–25× the measured values (README "Verification"): relative qacc error (measured worst 4.1e-12),
+# bounds ≈ 10–25× the measured values (docs/engine.md "Verification"): relative qacc error (measured worst 4.1e-12),
 # body positions after 0.25 s with Euler (measured ≤ 1.8e-12 m) and with RK4 (measured 1.3e-8 m)
 QACC_REL = 1e-10
 EULER_POS_M = 2e-11

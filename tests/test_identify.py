@@ -163,36 +163,6 @@ def test_batched_equals_one_by_one(walk):
     assert res.recording.num_worlds == 4 and res.recording.num_frames == tgt.num_frames
 
 
-def test_cma_resume_equals_uninterrupted(tmp_path):
-    from warpgait.optimize import CMAConfig, minimize
-
-    target = np.array([0.2, 0.7, 0.4, 0.9])
-
-    def f(X):
-        return np.sum((X - target) ** 2, axis=1) + 0.01 * np.sin(20 * X).sum(1)
-
-    cfg = CMAConfig(generations=25, popsize=8, seed=5, restarts=1)
-    full = minimize(f, np.full(4, 0.5), cfg, progress=False)
-    calls = {"n": 0}
-
-    def interrupted(X):
-        calls["n"] += 1
-        if calls["n"] == 12:
-            raise KeyboardInterrupt
-        return f(X)
-
-    ck = tmp_path / "ck.pkl"
-    with pytest.raises(KeyboardInterrupt):
-        minimize(interrupted, np.full(4, 0.5), cfg, checkpoint=ck, progress=False)
-    resumed = minimize(f, np.full(4, 0.5), cfg, checkpoint=ck, progress=False)
-    np.testing.assert_array_equal(resumed.x_best, full.x_best)
-    assert resumed.f_best == full.f_best and resumed.evaluations == full.evaluations
-    assert [h["best"] for h in resumed.history] == [h["best"] for h in full.history]
-    assert {h["popsize"] for h in full.history} != {8}  # the BIPOP restart changed the batch size
-    other = minimize(f, np.full(4, 0.5), CMAConfig(generations=25, popsize=8, seed=6, restarts=1), progress=False)
-    assert other.history[0]["best"] != full.history[0]["best"]  # the seed matters
-
-
 def test_reduced_twin_recovers_an_ankle_weight():
     """The free (report's) form, mass-only over three bodies, 3 s of walk, dt 1/1200, σ0 0.1, not weighed: +2.3 kg
     on the right shank within ±15 %."""
@@ -372,7 +342,7 @@ def test_optimize_end_to_end_and_resume(tmp_path, monkeypatch):
     s = json.loads((out / "summary.json").read_text())
     for f in ("config.toml", "versions.json", "inputs.json", "fit_healthy.json", "fit_pathological.usda",
               "difference.csv", "loss.png", "dmass.png", "angles_healthy.png", "compare_pathological.usda",
-              "report.md", "checkpoints/healthy.pkl", "checkpoints/pathological-change.pkl"):
+              "report.md", "checkpoints/healthy.ckpt", "checkpoints/pathological-change.ckpt"):
         assert (out / f).stat().st_size > 0, f
     assert {r["body"] for r in s["difference"]} >= {"shank_r", "trunk"} and s["fits"]["healthy"]["generations"] == 3
     assert s["fits"]["healthy"]["total_mass_kg"] == pytest.approx(70.0, abs=1e-9)
@@ -403,7 +373,7 @@ def test_optimize_end_to_end_and_resume(tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         run_optimize(SAMPLE_HEALTHY, SAMPLE_PATHOLOGICAL, 1.75, 70.0, cfg=cfg, out=cut, controller="walk",
                      progress=False, log=lambda *_: None, weighed={"healthy": 70.0, "pathological": 72.3})
-    assert (cut / "checkpoints" / "pathological-change.pkl").is_file() and not (cut / "summary.json").exists()
+    assert (cut / "checkpoints" / "pathological-change.ckpt").is_file() and not (cut / "summary.json").exists()
     calls["stop"] = None
     s2 = run_optimize(None, None, 0, 0, resume=cut, progress=False, log=lambda *_: None)
     assert s2["difference"] == s["difference"]

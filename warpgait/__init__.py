@@ -8,14 +8,35 @@ works without initializing Warp):
 * Export: :func:`export_mjcf`, :func:`export_model_usd`, :func:`export_motion_usd`
 """
 
+import importlib.abc as _abc
+import importlib.util as _util
 import os as _os
+import sys as _sys
 
-# In a source checkout used without installation (PYTHONPATH=repo), let ``warpgait.kernels`` and
-# ``warpgait.capture`` resolve to the top-level kernels/ and capture/ folders, as the installed package-dir
-# mapping of pyproject.toml does.
+
+class _SourceCheckoutFinder(_abc.MetaPathFinder):
+    """In a source checkout used without installation (``PYTHONPATH=repo``), resolve exactly ``warpgait.kernels``
+    and ``warpgait.capture`` to the top-level ``kernels/`` and ``capture/`` folders, as pyproject.toml's
+    package-dir mapping does for an installed copy. It sits last on ``sys.meta_path``, so an installation's own
+    finders win, and it exposes nothing else of the checkout (no ``warpgait.warpgait``, ``warpgait.tests``)."""
+
+    def __init__(self, root: str):
+        self.root = root
+
+    def find_spec(self, fullname, path=None, target=None):
+        prefix, _, name = fullname.partition(".")
+        if prefix != "warpgait" or name not in ("kernels", "capture"):
+            return None
+        init = _os.path.join(self.root, name, "__init__.py")
+        if not _os.path.isfile(init):
+            return None
+        return _util.spec_from_file_location(fullname, init,
+                                             submodule_search_locations=[_os.path.dirname(init)])
+
+
 _root = _os.path.dirname(_os.path.dirname(_os.path.abspath(__file__)))
-if _os.path.isfile(_os.path.join(_root, "kernels", "__init__.py")) and _root not in __path__:
-    __path__.append(_root)
+if not any(isinstance(f, _SourceCheckoutFinder) for f in _sys.meta_path):
+    _sys.meta_path.append(_SourceCheckoutFinder(_root))
 
 from .errors import ModelError, OptionError, WarpgaitError  # noqa: E402
 from .model import Body, Joint, Model, Shape  # noqa: E402

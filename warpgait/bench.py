@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import math
 import platform
 import sys
 import time
@@ -464,13 +463,9 @@ def _parse_worlds(text: str) -> list:
 
 
 def _parse_seconds(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise OptionError(f"--seconds: expected a number of seconds > 0, got {text!r}") from None
-    if not (v > 0 and math.isfinite(v)):
-        raise OptionError(f"--seconds: expected a number of seconds > 0, got {text!r}")
-    return v
+    from .arguments import parse_positive
+
+    return parse_positive(text, "--seconds")
 
 
 def _validity_text(r: dict) -> str:
@@ -488,7 +483,9 @@ def _validity_text(r: dict) -> str:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="warpgait bench", description=__doc__,
+    from .arguments import OneLineParser
+
+    p = OneLineParser(prog="warpgait bench", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("workload", choices=("engine", "walk", "generation"))
     p.add_argument("--worlds", help="comma-separated world counts (default 1,20,256; generation: 20)")
@@ -528,6 +525,8 @@ def _run(args) -> int:
         repeat = 0
     if repeat < 1:
         raise OptionError(f"--repeat: expected a positive integer, got {args.repeat!r}")
+    if args.workload == "generation" and worlds and min(worlds) < 2:
+        raise OptionError(f"--worlds: a CMA-ES generation needs a population of >= 2, got {args.worlds!r}")
     if args.workload == "generation":
         def progress(rows):
             r = rows[-1]

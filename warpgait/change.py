@@ -183,7 +183,7 @@ def fit_change(label: str, base, controller, target: Target, cfg, candidates=Non
     if not candidates:  # the segments that may carry a weight, within [parameters].bodies when it is given
         chosen = cfg.parameters.bodies or names
         candidates = [b for b in names if b in chosen and allowance.get(b, 0.0) > 0]
-    ck_h = Path(checkpoint_dir) / f"{label}-hypotheses.pkl" if checkpoint_dir else None
+    ck_h = Path(checkpoint_dir) / f"{label}-hypotheses.ckpt" if checkpoint_dir else None
     ranked = rank_hypotheses(base, controller, target, cfg, candidates, total_added, allowance, progress, ck_h)
     selected = top_segments(ranked, cfg.change_top, total_added or 0.0, allowance)
     A = AddedMassParameters(base, selected, allowance, total_added=total_added, positions=True)
@@ -216,7 +216,7 @@ def fit_change(label: str, base, controller, target: Target, cfg, candidates=Non
     ev = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt, cfg.duration,
                        device=cfg.device, frame_weights=weights)
     cma = replace(cfg.cma, popsize=cfg.change_popsize, generations=cfg.change_generations, sigma0=cfg.change_sigma0)
-    ck = Path(checkpoint_dir) / f"{label}-change.pkl" if checkpoint_dir else None
+    ck = Path(checkpoint_dir) / f"{label}-change.ckpt" if checkpoint_dir else None
     results = minimize_replicas(lambda X: ev(X).loss, x0, R, cma, checkpoint=ck, progress=progress,
                                 label=f"{label}-change")
     body_x = [r.x_best[:A.dim] for r in results]

@@ -14,52 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .arguments import OneLineParser as _Parser
+from .arguments import as_float_list, merge_dicts, parse_add_mass, parse_seconds_list, parse_weighed, record_substeps
 from .errors import OptionError, WarpgaitError
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line, no usage dump
-        self.exit(2, f"{self.prog}: error: {message}\n")
-
-
-def _floats(text: str, n: int, option: str) -> list:
-    parts = text.split(",")
-    try:
-        vals = [float(p) for p in parts]
-    except ValueError:
-        raise OptionError(f"{option}: expected {n} comma-separated numbers, got {text!r}") from None
-    if len(vals) != n or not all(math.isfinite(v) for v in vals):
-        raise OptionError(f"{option}: expected {n} comma-separated finite numbers, got {text!r}")
-    return vals
-
-
-def parse_seconds_list(text: str, option: str) -> list:
-    """'2,3' → [2.0, 3.0] (seconds > 0), or an OptionError naming ``option``."""
-    try:
-        values = [float(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise OptionError(f"{option}: expected comma-separated seconds, got {text!r}") from None
-    if not values or any(not v > 0 for v in values):
-        raise OptionError(f"{option}: expected comma-separated seconds > 0, got {text!r}")
-    return values
-
-
-def parse_add_mass(text: str) -> tuple:
-    """``BODY=KG[@X,Y,Z]`` → (body, kg, position or None)."""
-    if "=" not in text:
-        raise OptionError(f"--add-mass: expected BODY=KG[@X,Y,Z], got {text!r}")
-    body, rest = text.split("=", 1)
-    pos = None
-    if "@" in rest:
-        rest, p = rest.split("@", 1)
-        pos = np.array(_floats(p, 3, "--add-mass position"))
-    try:
-        kg = float(rest)
-    except ValueError:
-        raise OptionError(f"--add-mass: mass {rest!r} in {text!r} is not a number") from None
-    if not (kg > 0 and math.isfinite(kg)):
-        raise OptionError(f"--add-mass: mass must be > 0 kg, got {rest!r}")
-    return body.strip(), kg, pos
 
 
 def _add_model_args(p):
@@ -109,10 +66,12 @@ def _options(args) -> dict:
 
 
 def _write_summary(run_dir: Path, summary: dict) -> Path:
-    from .runfolder import atomic_write_json
+    from .runfolder import atomic_write_json, mark_done
 
     summary.setdefault("versions", _package_versions())
-    return atomic_write_json(run_dir / "summary.json", summary)
+    path = atomic_write_json(run_dir / "summary.json", summary)
+    mark_done(run_dir, summary.get("command", "run"))
+    return path
 
 
 # ---- export-model ------------------------------------------------------------------------------------
@@ -145,15 +104,19 @@ def _initial_state(args, model):
     if args.init is None:
         return standing_qpos(model), np.zeros(model.nv)
     path = Path(args.init)
+    import zipfile
+    import zlib
+
     try:
         with np.load(path, allow_pickle=False) as z:
             if "qpos" not in z.files:
                 raise OptionError(f"--init {path}: no array 'qpos' in the file")
             qpos = np.asarray(z["qpos"], float)
             qvel = np.asarray(z["qvel"], float) if "qvel" in z.files else None
-    except (OSError, ValueError) as e:
-        raise OptionError(f"--init {path}: cannot read NPZ ({e})") from None
-
+    except AttributeError:  # np.load gave a plain .npy array, which has no context manager
+        raise OptionError(f"--init {path}: a .npy array, not an NPZ archive with 'qpos' (and 'qvel')") from None
+    except (OSError, ValueError, EOFError, TypeError, zipfile.BadZipFile, zlib.error) as e:
+        raise OptionError(f"--init {path}: cannot read NPZ ({type(e).__name__}: {e})") from None
     def pick(a):  # (n,) as is; (F, n): first frame; (W, F, n) recording: world 0, last frame
         return a if a.ndim == 1 else a[0] if a.ndim == 2 else a[0, -1]
 
@@ -163,25 +126,16 @@ def _initial_state(args, model):
         raise OptionError(f"--init {path}: qpos has {qpos.shape[-1]} entries, the model needs nq = {model.nq}")
     if qvel.shape != (model.nv,):
         raise OptionError(f"--init {path}: qvel has {qvel.shape[-1]} entries, the model needs nv = {model.nv}")
+    if not (np.all(np.isfinite(qpos)) and np.all(np.isfinite(qvel))):
+        raise OptionError(f"--init {path}: qpos/qvel hold non-finite values")
     return qpos, qvel
-
-
-def _load_controller(spec: str):
-    from .controller import Controller
-    from .walks import BUILTIN
-
-    if spec in BUILTIN:
-        return BUILTIN[spec]()
-    if not Path(spec).exists():
-        raise OptionError(f"--controller: {spec!r} is neither a built-in controller ({', '.join(BUILTIN)}) nor a file")
-    return Controller.load(spec)
 
 
 def _population(model, n: int, vary: float, seed: int) -> list:
     from .model import mass_varied_population
 
-    if n < 1:
-        raise OptionError(f"--population: must be >= 1, got {n}")
+    if not (1 <= n <= 1_000_000):
+        raise OptionError(f"--population: must be in 1–1,000,000 worlds, got {n}")
     if not (0 <= vary < 1):
         raise OptionError(f"--vary-mass: must be in [0, 1), got {vary}")
     return mass_varied_population(model, n, vary, seed)
@@ -192,20 +146,22 @@ def cmd_simulate(args) -> int:
     from .export.mjcf import export_mjcf
     from .export.usd import export_motion_usd
     from .gait import walk_summary
-    from .runfolder import new_run_folder
+    from .runfolder import check_out_folder, new_run_folder
 
     t0 = time.perf_counter()
     model = _load_model(args)
     if not (args.seconds >= 0 and math.isfinite(args.seconds)):
         raise OptionError(f"--seconds: must be >= 0, got {args.seconds}")
-    if not (args.dt > 0):
-        raise OptionError(f"--dt: must be > 0 s, got {args.dt}")
-    gravity = _floats(args.gravity, 3, "--gravity")
+    if not (0 < args.dt <= 0.05):
+        raise OptionError(f"--dt: must be in (0, 0.05] s, got {args.dt}")
+    if not (args.friction >= 0 and math.isfinite(args.friction)):
+        raise OptionError(f"--friction: must be a finite number >= 0, got {args.friction}")
+    gravity = as_float_list(args.gravity, 3, "--gravity")
     opts = SimOptions(dt=args.dt, gravity=tuple(gravity), ground=not args.no_ground, friction=args.friction,
                       integrator=args.integrator)
     pd = None
     if args.pd_hold is not None:
-        kp, kd = _floats(args.pd_hold, 2, "--pd-hold")
+        kp, kd = as_float_list(args.pd_hold, 2, "--pd-hold")
         if kp < 0 or kd < 0:
             raise OptionError(f"--pd-hold: gains must be >= 0, got {args.pd_hold!r}")
         pd = {"kp": kp, "kd": kd}
@@ -214,12 +170,19 @@ def cmd_simulate(args) -> int:
         if p.body not in model.body_names:
             raise OptionError(f"--push: unknown body {p.body!r} (bodies: {', '.join(model.body_names)})")
     opts.validate()
-    ratio = args.record_dt / args.dt
-    if args.record_dt <= 0 or abs(ratio - round(ratio)) > 1e-6 * max(ratio, 1.0) or round(ratio) < 1:
-        raise OptionError(f"--record-dt: {args.record_dt} s is not a positive multiple of --dt = {args.dt} s")
-    controller = _load_controller(args.controller) if args.controller else None
+    record_substeps(args.record_dt, args.dt)
+    if args.record_dt > args.seconds > 0:
+        raise OptionError(f"--record-dt: {args.record_dt} s is longer than --seconds ({args.seconds} s): nothing "
+                          "would be recorded after the first frame")
+    check_out_folder(args.out)
+    from .pipeline import load_controller
+
+    controller = load_controller(args.controller) if args.controller else None
     if controller is not None:
+        from .simbicon import required_joints
+
         controller.validate(joint_names=model.joint_names, source=args.controller)
+        required_joints(model)
     models = _population(model, args.population, args.vary_mass, args.seed)
     if args.init is not None:
         qpos, qvel = _initial_state(args, model)
@@ -289,36 +252,36 @@ def cmd_simulate(args) -> int:
 # ---- capture -----------------------------------------------------------------------------------------
 
 def cmd_capture(args) -> int:
-    from .capture.calibrate import calibrate
-    from .capture.clean import clean
-    from .capture.motion import capture_noise, capture_qpos
-    from .capture.personal import personal_model
-    from .capture.readers import read_capture
-    from .capture.recording import CaptureError
-    from .capture.stance import detect_stance, load_stance_override
+    from .capture.motion import capture_noise
     from .convert import convert
     from .engine import Engine, SimOptions
     from .export.usd import add_character, new_stage, save_stage
     from .gait import walk_summary
     from .kinematics import forward_kinematics
     from .model import matrix_to_quat
-    from .runfolder import atomic_save_npz, new_run_folder
+    from .prepare import prepare_capture
+    from .runfolder import atomic_save_npz, check_out_folder, new_run_folder
 
     t0 = time.perf_counter()
     if not (0.5 < args.height < 2.6):
         raise OptionError(f"--height: {args.height} m is outside 0.5–2.6 m")
     if not (10 < args.mass < 300):
         raise OptionError(f"--mass: {args.mass} kg is outside 10–300 kg")
-    try:
-        raw = read_capture(args.file)
-        cleaned = clean(raw, dt=args.dt)
-        calibrated, cal = calibrate(cleaned, args.height)
-        model, segments = personal_model(calibrated, args.height, args.mass, args.sex, name="personal")
-        stance = load_stance_override(args.stance, calibrated.time) if args.stance else detect_stance(calibrated)
-        qpos_capture = capture_qpos(calibrated, model, cutoff=args.cutoff, denoise=not args.no_denoise)
-        controller, q0, v0, conv = convert(calibrated, model, stance, iterations=args.iterations)
-    except CaptureError as e:
-        raise WarpgaitError(str(e)) from None
+    if not (0.005 <= args.dt <= 0.5):
+        raise OptionError(f"--dt: {args.dt} s is outside 0.005–0.5 s")
+    if not (0 < args.cutoff < 0.5 / args.dt):
+        raise OptionError(f"--cutoff: must be > 0 Hz and below the Nyquist frequency of --dt ({0.5 / args.dt:g} Hz), "
+                          f"got {args.cutoff}")
+    if not (0 <= args.iterations <= 100):
+        raise OptionError(f"--iterations: must be in 0–100, got {args.iterations}")
+    if not (0 <= args.extra_seconds <= 600):
+        raise OptionError(f"--extra-seconds: must be in 0–600 s, got {args.extra_seconds}")
+    check_out_folder(args.out)
+    prepared = prepare_capture(args.file, args.height, args.mass, args.sex, cutoff=args.cutoff, dt=args.dt,
+                               stance_override=args.stance, denoise=not args.no_denoise, min_contacts=0)
+    calibrated, cal, model, segments = prepared.calibrated, prepared.calibration, prepared.model, prepared.segments
+    stance, qpos_capture, raw_report, cleaning = prepared.stance, prepared.qpos, prepared.raw_report, prepared.cleaning
+    controller, q0, v0, conv = convert(calibrated, model, stance, iterations=args.iterations)
     run = new_run_folder("capture", args.out)
     files = {"cleaned": run / "capture_clean.npz", "model_json": run / "model.json", "model_usd": run / "model.usda",
              "controller": run / "controller.json", "captured_usd": run / "captured.usda",
@@ -355,10 +318,10 @@ def cmd_capture(args) -> int:
     save_stage(stage, files["compare_usd"])
     summary = {
         "command": "capture", "options": _options(args), "input": str(args.file),
-        "rows_read": raw.report.get("rows_read"), "rows_dropped": raw.report.get("rows_dropped"),
-        "dropped": raw.report.get("dropped"), "cleaning": {k: cleaned.report.get(k) for k in
+        "rows_read": raw_report.get("rows_read"), "rows_dropped": raw_report.get("rows_dropped"),
+        "dropped": raw_report.get("dropped"), "cleaning": {k: cleaning.get(k) for k in
                                                           ("filled_joint_samples", "pieces", "kept", "frames")},
-        "frame_detected": {"input_frame": raw.frame, **cal.to_dict()},
+        "frame_detected": {"input_frame": prepared.raw_frame, **cal.to_dict()},
         "landmark_noise_m": {j: float(v) for j, v in zip(calibrated.joint_names, capture_noise(calibrated))},
         "steps_found": conv["steps"], "step_durations_s": conv["step_durations_s"],
         "model": {"total_mass_kg": model.total_mass, "masses_kg": {b.name: b.mass for b in model.bodies},
@@ -367,7 +330,7 @@ def cmd_capture(args) -> int:
         "outputs": {k: str(v) for k, v in files.items()}, "wall_time_s": time.perf_counter() - t0,
     }
     _write_summary(run, summary)
-    print(f"{args.file}: {raw.report.get('rows_dropped')} row(s) dropped, up {cal.up_axis}, forward "
+    print(f"{args.file}: {raw_report.get('rows_dropped')} row(s) dropped, up {cal.up_axis}, forward "
           f"{cal.forward_axis}, {conv['steps']} steps; converted walk "
           + (f"terminated ({walk['termination_reason']}) at {walk['termination_time_s']:.2f} s"
              if walk["terminated"] else f"walked {walk['duration_s']:.1f} s") + f"; wrote {run}/")
@@ -409,65 +372,110 @@ def cmd_bench(args) -> int:
 
 # ---- optimize ----------------------------------------------------------------------------------------
 
-def cmd_optimize(args) -> int:
+#: optimize options that a resumed run takes from its run folder instead
+RESUME_IGNORES = ("config", "popsize", "generations", "seed", "restarts", "sigma0", "duration", "dt", "cutoff",
+                  "mass_only", "symmetric", "bodies", "staged", "horizons", "calibrate", "weighed", "change",
+                  "bootstrap", "preset", "device", "controller", "height", "mass", "out")
+
+
+def _check_option(flag: str, value: dict) -> None:
+    """Validate one command-line override (as a configuration fragment) so that its error names ``flag``."""
+    import re
+
+    from .identify import IdentifyConfig
+
+    try:
+        IdentifyConfig.from_dict(value, "\0")
+    except OptionError as e:
+        raise OptionError(re.sub(r"^\0(\.[\w.]+)?", flag, str(e))) from None
+
+
+def _optimize_config(args) -> tuple:
+    """(IdentifyConfig, healthy, pathological, height, mass, sex) of a new optimize run: the bundled sample's
+    configuration or the --config file, then each command-line option on top (each validated on its own, so
+    that a bad value's message names its option)."""
+    from .device import check_device_available
     from .identify import IdentifyConfig
     from .pipeline import (SAMPLE_HEALTHY, SAMPLE_PATHOLOGICAL, SAMPLE_PERSON, SAMPLE_TRUTH, SAMPLE_WEIGHED,
-                           load_config_file, run_optimize, sample_config)
+                           load_config_file, sample_config)
+
+    cfg_dict = {}
+    healthy, patho = args.healthy, args.pathological
+    height, mass, sex = args.height, args.mass, args.sex
+    if healthy is None and patho is None:
+        healthy, patho = SAMPLE_HEALTHY, SAMPLE_PATHOLOGICAL
+        height, mass, sex = SAMPLE_PERSON["height"], SAMPLE_PERSON["mass"], SAMPLE_PERSON["sex"]
+        cfg_dict = sample_config()
+        args.controller = args.controller or "walk"
+        args.weighed = args.weighed or f"{SAMPLE_WEIGHED['healthy']},{SAMPLE_WEIGHED['pathological']}"
+        print(f"warpgait optimize: no captures given: running the bundled sample pair ({healthy.name}, "
+              f"{patho.name}: the canonical walk of the standard {height} m, {mass} kg model through synthetic "
+              f"Kinect, without and with {SAMPLE_TRUTH}) with the canonical controller and a reduced "
+              "configuration: " + json.dumps(cfg_dict), flush=True)
+    elif args.mode == "two-capture" and (healthy is None or patho is None):
+        raise OptionError("give HEALTHY and PATHOLOGICAL captures (or none for the bundled sample)")
+    if args.mode == "single-capture" and patho is None:
+        patho, healthy = healthy, None
+    if height is None or mass is None:
+        raise OptionError("--height and --mass are required with your own captures")
+    if args.config:
+        file_cfg = load_config_file(args.config)
+        IdentifyConfig.from_dict(file_cfg, f"{args.config}: config")  # its errors name the file and field
+        cfg_dict = merge_dicts(cfg_dict, file_cfg)
+    overrides = []
+    for key, value in (("duration", args.duration), ("dt", args.dt), ("device", args.device),
+                       ("cutoff", args.cutoff), ("change", args.change), ("bootstrap", args.bootstrap)):
+        if value is not None:
+            overrides.append((f"--{key}", {key: value}))
+    for key, value in (("popsize", args.popsize), ("generations", args.generations), ("seed", args.seed),
+                       ("restarts", args.restarts), ("sigma0", args.sigma0)):
+        if value is not None:
+            overrides.append((f"--{key}", {"cma": {key: value}}))
+    if args.mass_only:
+        overrides.append(("--mass-only", {"parameters": {"mass_only": True}}))
+    if args.symmetric:
+        overrides.append(("--symmetric", {"parameters": {"symmetric": True}}))
+    if args.bodies is not None:
+        bodies = [b.strip() for b in args.bodies.split(",") if b.strip()]
+        if not bodies:
+            raise OptionError(f"--bodies: expected comma-separated body names, got {args.bodies!r}")
+        overrides.append(("--bodies", {"parameters": {"bodies": bodies}}))
+    if args.staged:
+        overrides.append(("--staged", {"staged": True}))
+    if args.horizons:
+        overrides.append(("--horizons", {"horizons": parse_seconds_list(args.horizons, "--horizons")}))
+    if args.calibrate:
+        overrides.append(("--calibrate", {"calibrate": [c.strip() for c in args.calibrate.split(",") if c.strip()]}))
+    if args.preset:
+        overrides.append(("--preset", {"loss": {"preset": args.preset}}))
+    for flag, fragment in overrides:
+        _check_option(flag, fragment)
+        cfg_dict = merge_dicts(cfg_dict, fragment)
+    cfg = IdentifyConfig.from_dict(cfg_dict, f"{args.config}: config" if args.config else "options")
+    if args.bodies is not None:
+        from .params import BodyParameters
+        from .standard import standard_human
+
+        try:
+            BodyParameters(standard_human(height, mass, sex), cfg.parameters)
+        except OptionError as e:
+            raise OptionError(f"--bodies: {e}") from None
+    check_device_available(cfg.device, "--device" if args.device else "device")
+    return cfg, healthy, patho, height, mass, sex
+
+
+def cmd_optimize(args) -> int:
+    from .pipeline import SAMPLE_TRUTH, run_optimize
 
     if args.resume:
+        given = [f"--{k.replace('_', '-')}" for k in RESUME_IGNORES if getattr(args, k) not in (None, False)]
+        given += [f"--{k}" for k in ("healthy", "pathological") if getattr(args, k) is not None]
+        if given:
+            print(f"warpgait optimize: --resume continues {args.resume} with the configuration and inputs stored "
+                  f"there (config.toml, inputs.json); ignoring {', '.join(given)}", file=sys.stderr)
         s = run_optimize(None, None, 0, 0, resume=args.resume, progress=not args.no_progress)
     else:
-        cfg_dict = {}
-        healthy, patho = args.healthy, args.pathological
-        height, mass, sex = args.height, args.mass, args.sex
-        if healthy is None and patho is None:
-            healthy, patho = SAMPLE_HEALTHY, SAMPLE_PATHOLOGICAL
-            height, mass, sex = SAMPLE_PERSON["height"], SAMPLE_PERSON["mass"], SAMPLE_PERSON["sex"]
-            cfg_dict = sample_config()
-            args.controller = args.controller or "walk"
-            args.weighed = args.weighed or f"{SAMPLE_WEIGHED['healthy']},{SAMPLE_WEIGHED['pathological']}"
-            print(f"warpgait optimize: no captures given: running the bundled sample pair ({healthy.name}, "
-                  f"{patho.name}: the canonical walk of the standard {height} m, {mass} kg model through synthetic "
-                  f"Kinect, without and with {SAMPLE_TRUTH}) with the canonical controller and a reduced "
-                  "configuration: " + json.dumps(cfg_dict), flush=True)
-        elif args.mode == "two-capture" and (healthy is None or patho is None):
-            raise OptionError("give HEALTHY and PATHOLOGICAL captures (or none for the bundled sample)")
-        if args.mode == "single-capture" and patho is None:
-            patho, healthy = healthy, None
-        if height is None or mass is None:
-            raise OptionError("--height and --mass are required with your own captures")
-        if args.config:
-            cfg_dict = _merge(cfg_dict, load_config_file(args.config))
-        for key, value in (("duration", args.duration), ("dt", args.dt), ("device", args.device),
-                           ("cutoff", args.cutoff)):
-            if value is not None:
-                cfg_dict[key] = value
-        cma = dict(cfg_dict.get("cma", {}))
-        for key, value in (("popsize", args.popsize), ("generations", args.generations), ("seed", args.seed),
-                           ("restarts", args.restarts), ("sigma0", args.sigma0)):
-            if value is not None:
-                cma[key] = value
-        cfg_dict["cma"] = cma
-        params = dict(cfg_dict.get("parameters", {}))
-        if args.mass_only:
-            params["mass_only"] = True
-        if args.symmetric:
-            params["symmetric"] = True
-        if args.bodies:
-            params["bodies"] = [b.strip() for b in args.bodies.split(",") if b.strip()]
-        cfg_dict["parameters"] = params
-        if args.staged:
-            cfg_dict["staged"] = True
-        if args.horizons:
-            cfg_dict["horizons"] = parse_seconds_list(args.horizons, "--horizons")
-        if args.calibrate:
-            cfg_dict["calibrate"] = [c.strip() for c in args.calibrate.split(",") if c.strip()]
-        for key, value in (("change", args.change), ("bootstrap", args.bootstrap)):
-            if value is not None:
-                cfg_dict[key] = value
-        if args.preset:
-            cfg_dict["loss"] = dict(cfg_dict.get("loss", {}), preset=args.preset)
-        cfg = IdentifyConfig.from_dict(cfg_dict, str(args.config) if args.config else "options")
+        cfg, healthy, patho, height, mass, sex = _optimize_config(args)
         s = run_optimize(healthy, patho, height, mass, sex, cfg, out=args.out, controller=args.controller,
                          mode=args.mode, progress=not args.no_progress, weighed=parse_weighed(args.weighed, args.mode))
     top = max(s["difference"], key=lambda r: abs(r["dmass_kg"]))
@@ -479,33 +487,6 @@ def cmd_optimize(args) -> int:
     print(f"largest change: {top['body']} {top['dmass_kg']:+.2f}{sd} kg; " + ", ".join(
         f"{k} fit loss {f['loss']:.4g}" for k, f in s["fits"].items()) + f"; wrote {s['run_folder']}/")
     return 0
-
-
-def parse_weighed(text: str | None, mode: str = "two-capture") -> dict | None:
-    """``--weighed HEALTHY,PATHOLOGICAL`` (kg; either may be empty) → {"healthy": kg, "pathological": kg}; in
-    single-capture mode one number is the pathological capture's."""
-    if not text:
-        return None
-    parts = [p.strip() for p in str(text).split(",")]
-    if mode == "single-capture" and len(parts) == 1:
-        parts = ["", parts[0]]
-    if len(parts) != 2:
-        raise OptionError(f"--weighed: expected HEALTHY_KG,PATHOLOGICAL_KG, got {text!r}")
-    out = {}
-    for key, p in zip(("healthy", "pathological"), parts):
-        if p:
-            try:
-                out[key] = float(p)
-            except ValueError:
-                raise OptionError(f"--weighed: {key} mass {p!r} is not a number") from None
-    return out or None
-
-
-def _merge(a: dict, b: dict) -> dict:
-    out = dict(a)
-    for k, v in b.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-    return out
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -649,14 +630,18 @@ def main(argv=None) -> int:
     if not getattr(args, "command", None):
         parser.print_help()
         return 0
+    from .runfolder import mark_failed
+
     try:
         return int(args.func(args) or 0)
     except WarpgaitError as e:
+        mark_failed(args.command, str(e))
         print(f"warpgait {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        hint = " (every finished generation is checkpointed: continue with --resume RUN_DIR)" \
-            if args.command == "optimize" else ""
+        folders = mark_failed(args.command, "interrupted")
+        hint = (f" (every finished generation is checkpointed: continue with --resume {folders[0] if folders else 'RUN_DIR'})"
+                if args.command == "optimize" else "")
         print(f"warpgait {args.command}: interrupted{hint}", file=sys.stderr)
         return 130
 

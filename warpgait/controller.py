@@ -132,6 +132,11 @@ class Termination:
     body_contact: bool = True  #: a body other than a foot touches the ground
     max_heading_deviation: float | None = None  #: [rad] from the desired heading, e.g. 0.785 (45°)
     leg_crossing: bool = False  #: the swing ankle crosses the stance ankle's mid-line by more than 2 cm
+    #: flew away (a world the dynamics threw off the ground costs what a fall does): no foot carries load for
+    #: longer than this [s] (a walk always has one; a run's flight lasts ~0.1 s), or null: off
+    max_airborne: float | None = 0.5
+    #: flew away: the COM rises above this multiple of its initial height (a walk's COM moves ±3 %), or null: off
+    rise_com_fraction: float | None = 1.5
 
 
 @dataclass
@@ -233,6 +238,10 @@ class Controller:
             err("termination.fall_com_fraction", f"must be in [0, 1), got {t.fall_com_fraction!r}")
         if t.max_heading_deviation is not None and not (_finite(t.max_heading_deviation) and t.max_heading_deviation > 0):
             err("termination.max_heading_deviation", "must be > 0 rad or null")
+        if t.max_airborne is not None and not (_finite(t.max_airborne) and t.max_airborne > 0):
+            err("termination.max_airborne", f"must be > 0 s or null, got {t.max_airborne!r}")
+        if t.rise_com_fraction is not None and not (_finite(t.rise_com_fraction) and t.rise_com_fraction > 1):
+            err("termination.rise_com_fraction", f"must be > 1 or null, got {t.rise_com_fraction!r}")
         return self
 
     def gains_for(self, joint: str) -> Gains | None:
@@ -368,7 +377,7 @@ class Controller:
     @staticmethod
     def load(path) -> "Controller":
         """Read a controller from ``.json`` or ``.toml``."""
-        from .runfolder import read_structured
+        from .textfiles import read_structured
 
         d = read_structured(path, ControllerError, "controller file")
         return Controller.from_dict(d, source=str(path))

@@ -44,3 +44,34 @@ def init_warp():
             print("\n".join(kept), file=sys.stderr)
     _done = True
     return wp
+
+
+def check_device_name(name, where: str = "--device"):
+    """``name`` if it is a Warp device name (``cpu``, ``cuda``, ``cuda:N``) or None, else an
+    :class:`~warpgait.errors.OptionError` naming ``where``. Whether that device exists is checked where Warp
+    starts (:class:`~warpgait.engine.Engine`); this check needs no Warp, so a configuration fails before any work."""
+    import re
+
+    from .errors import OptionError
+
+    if name is None:
+        return None
+    if not isinstance(name, str) or not re.fullmatch(r"cpu|cuda(:\d+)?", name.strip()):
+        raise OptionError(f"{where}: expected cpu, cuda or cuda:N, got {name!r}")
+    return name.strip()
+
+
+def check_device_available(name, where: str = "--device"):
+    """:func:`check_device_name`, then that Warp has that device (initializes Warp)."""
+    from .errors import OptionError
+
+    name = check_device_name(name, where)
+    if name is None or name == "cpu":
+        return name
+    wp = init_warp()
+    try:
+        wp.get_device(name)
+    except (ValueError, RuntimeError) as e:
+        cuda = wp.get_cuda_device_count() if hasattr(wp, "get_cuda_device_count") else 0
+        raise OptionError(f"{where}: {name} is not available ({cuda} CUDA device(s) found): {e}") from None
+    return name

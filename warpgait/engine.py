@@ -15,6 +15,7 @@ import numpy as np
 import warp as wp
 
 from .device import init_warp
+from .arguments import record_substeps
 from .errors import OptionError
 from .kernels import step as step_kernels
 from .kernels import types as T
@@ -71,6 +72,29 @@ class SimOptions:
         return d
 
 
+def _wrench_array(value, shape: tuple, name: str) -> np.ndarray:
+    try:
+        a = np.broadcast_to(np.asarray(value, float), shape).copy()
+    except ValueError:
+        raise OptionError(f"{name}: expected shape {shape} or broadcastable to it, got {np.shape(value)}") from None
+    if not np.all(np.isfinite(a)):
+        raise OptionError(f"{name}: values must be finite")
+    return a
+
+
+def _free_memory(device) -> int | None:
+    """Free memory [bytes] of a Warp device (host RAM available for the CPU), or None where unknown."""
+    import os
+
+    if device.is_cpu:
+        try:
+            return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (ValueError, OSError, AttributeError):
+            return None
+    free = getattr(device, "free_memory", None)
+    return int(free) if free else None
+
+
 def _skeleton_signature(model: Model) -> tuple:
     """Everything but the inertial parameters, rounded for comparison."""
     sig = []
@@ -120,10 +144,14 @@ class Engine:
 
     def __init__(self, models, options: SimOptions | None = None, device=None, worlds: int | None = None,
                  controller=None):
+        if worlds is not None and (isinstance(worlds, bool) or int(worlds) != worlds or worlds < 1):
+            raise OptionError(f"worlds: expected a whole number >= 1, got {worlds!r}")
         if isinstance(models, Model):
             models = [models] * (worlds or 1)
         elif worlds is not None and worlds != len(models):
             raise OptionError(f"worlds={worlds} but {len(models)} models were given")
+        if len(models) == 0:
+            raise OptionError("Engine: no models given (expected a Model or a non-empty list of models)")
         self.batch = Batch(list(models))
         self.model = self.batch.skeleton
         self.options = (options or SimOptions()).validate()
@@ -319,6 +347,9 @@ class Engine:
             return self._per_world(a, self.nv, name)
 
         kp, kd = per_dof(kp, "kp"), per_dof(kd, "kd")
+        for name, a in (("kp", kp), ("kd", kd)):
+            if np.any(a < 0):
+                raise OptionError(f"set_pd: {name} must be >= 0 (a negative gain injects energy), got min {a.min():g}")
         self.control.kp.assign(kp)
         self.control.kd.assign(kd)
         target = self.qpos if qpos_target is None else self._per_world(qpos_target, self.nq, "qpos_target")
@@ -331,8 +362,9 @@ class Engine:
     def set_body_wrench(self, force, torque=None) -> None:
         """External force at each body's COM (W, B, 3) [N] and torque (W, B, 3) [N·m], world frame."""
         W, B = self.num_worlds, self.num_bodies
-        self.control.body_force.assign(np.broadcast_to(np.asarray(force, float), (W, B, 3)).copy())
-        t = np.zeros((W, B, 3)) if torque is None else np.broadcast_to(np.asarray(torque, float), (W, B, 3)).copy()
+        f = _wrench_array(force, (W, B, 3), "set_body_wrench: force")
+        t = np.zeros((W, B, 3)) if torque is None else _wrench_array(torque, (W, B, 3), "set_body_wrench: torque")
+        self.control.body_force.assign(f)
         self.control.body_torque.assign(t)
 
     @property
@@ -399,13 +431,11 @@ class Engine:
         """:meth:`simulate`, leaving the recorded frames on the device (:class:`warpgait.kernels.step.RecordArrays`,
         (W, F, ...) Warp arrays) for device-side consumers such as the loss."""
         dt = self.options.dt
-        ratio = record_dt / dt
-        if record_dt <= 0 or abs(ratio - round(ratio)) > 1e-6 * max(ratio, 1.0) or round(ratio) < 1:
-            raise OptionError(f"--record-dt: {record_dt} s is not a positive multiple of dt = {dt} s")
+        sub = record_substeps(record_dt, dt, "record_dt", "dt")
         if not (seconds >= 0 and math.isfinite(seconds)):
             raise OptionError(f"--seconds: must be >= 0, got {seconds}")
-        sub = int(round(ratio))
         frames = int(math.floor(seconds / record_dt + 1e-9)) + 1
+        self._check_memory(frames, seconds, record_dt)
         schedule = _PushSchedule(pushes, self.model, dt, self.num_worlds)
         base_force = self.control.body_force.numpy().copy()  # a copy: numpy() of a CPU array is a view
         rec = self._alloc_record(frames)
@@ -425,6 +455,23 @@ class Engine:
         if pushes:
             self.control.body_force.assign(base_force)
         return rec
+
+    def record_bytes(self, frames: int) -> int:
+        """Bytes the recording of ``frames`` frames of every world needs on the device (the host copy of
+        :meth:`simulate` needs as much again)."""
+        B, C = self.num_bodies, self.num_contacts
+        per_frame = 8 * (1 + self.nq + 2 * self.nv + 7 * B + 6 + 7 * C) + (4 * 2 + 8 + 32 * B + 4
+                                                                          if self.controllers is not None else 0)
+        return int(frames) * self.num_worlds * per_frame
+
+    def _check_memory(self, frames: int, seconds: float, record_dt: float) -> None:
+        need = self.record_bytes(frames) * (2 if self.device.is_cpu else 1)
+        free = _free_memory(self.device)
+        if free is not None and need > 0.8 * free:
+            raise OptionError(f"--seconds: recording {seconds:g} s every {record_dt:g} s of {self.num_worlds} "
+                              f"world(s) needs {need / 2**30:.3g} GiB, more than the {free / 2**30:.3g} GiB free on "
+                              f"{self.device}; record less (--seconds, --record-dt, duration) or simulate fewer "
+                              "worlds at once (--population, popsize, bootstrap)")
 
     def _alloc_record(self, frames: int):
         W, F, B, C, dev = self.num_worlds, frames, self.num_bodies, self.num_contacts, self.device

@@ -41,6 +41,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .arguments import record_substeps
+from .prepare import PreparedCapture, prepare_capture  # noqa: F401 - re-exported: the capture stage
 from .errors import OptionError, WarpgaitError
 from .loss import LossConfig, Target
 from .optimize import CMAConfig, minimize
@@ -105,6 +107,8 @@ class IdentifyConfig:
     def from_dict(d: dict, where: str = "config") -> "IdentifyConfig":
         from .walks import ADJUSTMENT_NAMES
 
+        if not isinstance(d, dict):
+            raise OptionError(f"{where}: expected a table, got {d!r}")
         c = IdentifyConfig()
         for k, v in d.items():
             if k == "cma":
@@ -135,6 +139,9 @@ class IdentifyConfig:
                     raise OptionError(f"{where}.staged: expected true or false")
                 c.staged = v
             elif k == "calibrate":
+                if not isinstance(v, (list, tuple)) or not all(isinstance(a, str) for a in v):
+                    raise OptionError(f"{where}.calibrate: expected a list of controller parameter names "
+                                      f"({', '.join(ADJUSTMENT_NAMES)}), got {v!r}")
                 bad = [a for a in v if a not in ADJUSTMENT_NAMES]
                 if bad:
                     raise OptionError(f"{where}.calibrate: unknown controller parameter(s) {', '.join(bad)} "
@@ -165,12 +172,12 @@ class IdentifyConfig:
                     raise OptionError(f"{where}.change: expected \"sparse\" or \"free\", got {v!r}")
                 c.change = v
             elif k == "device":
-                c.device = v
+                from .device import check_device_name
+
+                c.device = check_device_name(v, f"{where}.device")
             else:
                 raise OptionError(f"{where}.{k}: unknown option")
-        ratio = c.record_dt / c.dt
-        if abs(ratio - round(ratio)) > 1e-6 * ratio:
-            raise OptionError(f"{where}: record_dt {c.record_dt} s is not a multiple of dt {c.dt} s")
+        record_substeps(c.record_dt, c.dt, f"{where}.record_dt", "dt")
         if c.duration is not None and any(h >= c.duration for h in c.horizons):
             raise OptionError(f"{where}.horizons: each horizon must be shorter than duration ({c.duration} s), "
                               f"got {list(c.horizons)}")
@@ -241,7 +248,7 @@ def fit_body(label: str, start_model, controller, target: Target, cfg: IdentifyC
             ev = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt, seconds,
                                device=cfg.device)
             part = suffix if seconds == cfg.duration else f"{suffix}-{seconds:g}s"
-            ck = Path(checkpoint_dir) / f"{label}{part}.pkl" if checkpoint_dir else None
+            ck = Path(checkpoint_dir) / f"{label}{part}.ckpt" if checkpoint_dir else None
             res = minimize(lambda X: ev(X).loss, x, replace(cfg.cma, sigma0=sigma0), checkpoint=ck,
                            fall_loss=cfg.loss.fall_value(ev.target.duration),
                            progress=progress, label=f"{label}{part}")
@@ -274,51 +281,6 @@ class _InertiaOnly(BodyParameters):
 
 
 # ---- targets -------------------------------------------------------------------------------------
-
-@dataclass
-class PreparedCapture:
-    """A capture read, cleaned, calibrated and turned into model coordinates."""
-
-    path: str
-    calibrated: object
-    calibration: object
-    model: object
-    segments: dict
-    stance: dict
-    qpos: np.ndarray
-    report: dict
-
-
-def prepare_capture(path, height: float, mass: float, sex: str = "male", model=None, cutoff: float = 2.0,
-                    dt: float = 1.0 / 24.0) -> PreparedCapture:
-    """Read → clean → calibrate → personal model (unless ``model`` is given) → stance → joint coordinates."""
-    from .capture.calibrate import calibrate
-    from .capture.clean import clean
-    from .capture.motion import capture_qpos
-    from .capture.personal import personal_model
-    from .capture.readers import read_capture
-    from .capture.recording import CaptureError
-    from .capture.stance import detect_stance
-
-    try:
-        raw = read_capture(path)
-        cleaned = clean(raw, dt=dt)
-        calibrated, cal = calibrate(cleaned, height)
-        segments = None
-        if model is None:
-            model, segments = personal_model(calibrated, height, mass, sex, name="personal")
-        stance = detect_stance(calibrated)
-        qpos = capture_qpos(calibrated, model, cutoff=cutoff)
-    except CaptureError as e:
-        raise WarpgaitError(str(e)) from None
-    if sum(1 for s in ("left", "right") for f in range(1, len(stance[s])) if stance[s][f] and not stance[s][f - 1]) < 2:
-        raise WarpgaitError(f"{path}: the capture is too short: fewer than two foot contacts were found "
-                            f"({calibrated.time[-1]:.2f} s)")
-    report = {"rows_read": raw.report.get("rows_read"), "rows_dropped": raw.report.get("rows_dropped"),
-              "frames": int(calibrated.num_frames), "duration_s": float(calibrated.time[-1]),
-              "frame": cal.to_dict()}
-    return PreparedCapture(str(path), calibrated, cal, model, segments, stance, qpos, report)
-
 
 def start_after_contact(time: np.ndarray, side: np.ndarray, settle: float, step_duration: float,
                         earliest: float = 0.0, stance: int | None = 0) -> tuple:
@@ -448,7 +410,7 @@ def _with_initial_state(label, model, controller, target, cfg, checkpoint_dir, p
 
     if not cfg.initial_state:
         return target, None
-    ck = Path(checkpoint_dir) / f"{label}-initial-state.pkl" if checkpoint_dir else None
+    ck = Path(checkpoint_dir) / f"{label}-initial-state.ckpt" if checkpoint_dir else None
     fit = fit_initial_state(model, controller, target, cfg, cfg.initial_state_seconds, checkpoint=ck,
                             progress=progress, label=f"{label}-initial-state")
     log(f"{label}: initial state fitted (loss over {fit.seconds:g} s {fit.loss_before:.4g} -> {fit.loss_after:.4g}; "

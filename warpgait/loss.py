@@ -288,16 +288,28 @@ class Target:
     def load_npz(path) -> "Target":
         import json
 
+        import zipfile
+        import zlib
+
         path = Path(path)
         try:
             with np.load(path, allow_pickle=False) as z:
                 meta = json.loads(str(z["meta"]))
-                return Target(z["time"], z["body_pos"], z["body_quat"], z["stance"], z["qpos0"], z["qvel0"],
-                              name=meta.pop("name", path.stem), start_stance=int(meta.pop("start_stance", 0)),
-                              start_phase=float(meta.pop("start_phase", 0.0)),
-                              meta=meta)
-        except (OSError, ValueError, KeyError) as e:
-            raise WarpgaitError(f"{path}: not a warpgait target ({e})") from None
+                if not isinstance(meta, dict):
+                    raise ValueError("meta is not a JSON object")
+                t = Target(z["time"], z["body_pos"], z["body_quat"], z["stance"], z["qpos0"], z["qvel0"],
+                           name=meta.pop("name", path.stem), start_stance=int(meta.pop("start_stance", 0)),
+                           start_phase=float(meta.pop("start_phase", 0.0)), meta=meta)
+        except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile, zlib.error) as e:
+            raise WarpgaitError(f"{path}: not a warpgait target ({type(e).__name__}: {e})") from None
+        F = len(t.time)
+        if (F < 2 or t.body_pos.shape[:1] != (F,) or t.body_quat.shape[:2] != t.body_pos.shape[:2]
+                or t.body_pos.shape[2:] != (3,) or t.body_quat.shape[2:] != (4,) or len(t.stance) != F
+                or not all(np.all(np.isfinite(a)) for a in (t.time, t.body_pos, t.body_quat, t.qpos0, t.qvel0))
+                or np.any(np.diff(t.time) <= 0)):
+            raise WarpgaitError(f"{path}: not a warpgait target (inconsistent shapes, non-finite values or a "
+                                "time axis that does not increase)")
+        return t
 
 
 def _quat_mul_left(q: np.ndarray, qs: np.ndarray) -> np.ndarray:

@@ -503,7 +503,7 @@ class Model:
 
     @staticmethod
     def load_json(path) -> "Model":
-        from .runfolder import read_structured
+        from .textfiles import read_structured
 
         d = read_structured(path, ModelError, "model file")
         return Model.from_dict(d, source=str(path))

@@ -69,6 +69,8 @@ class CMAConfig:
 
     @staticmethod
     def from_dict(d: dict, where: str = "[cma]") -> "CMAConfig":
+        if not isinstance(d, dict):
+            raise OptionError(f"{where}: expected a table (e.g. [cma] popsize = 16), got {d!r}")
         c = CMAConfig()
         for k, v in d.items():
             if k not in c.__dataclass_fields__:
@@ -84,6 +86,9 @@ class CMAConfig:
                 v = int(v)
             elif v <= 0:
                 raise OptionError(f"{where}.{k}: expected a number > 0, got {v!r}")
+            if k == "sigma0" and v > 0.5:
+                raise OptionError(f"{where}.sigma0: expected a step size in (0, 0.5] of the normalized parameters "
+                                  f"(each in [0, 1]), got {v!r}")
             setattr(c, k, v)
         return c
 
@@ -106,6 +111,9 @@ def cma_strategy(x0, sigma0: float, popsize: int, rng: np.random.Generator, cfg:
     as pycma's ``maxiter``), silent and writing no files."""
     import cma
 
+    if np.size(x0) == 1 and sigma0 > 0.25:  # pycma cannot start a one-dimensional search with a larger step
+        raise OptionError(f"sigma0: {sigma0:g} is too large for a one-parameter search (at most 0.25 of the "
+                          "normalized range)")
     opts = {"bounds": [0.0, 1.0], "popsize": int(popsize), "randn": _Randn(rng), "seed": np.nan, "verbose": -9,
             "tolfun": cfg.tolfun, "tolx": cfg.tolx, "maxiter": cfg.generations, "verb_disp": 0, "verb_log": 0,
             "verb_filenameprefix": "", "CMA_diagonal": False}

@@ -64,11 +64,15 @@ class ParameterSpec:
 
     @staticmethod
     def from_dict(d: dict, where: str = "[parameters]") -> "ParameterSpec":
+        if not isinstance(d, dict):
+            raise OptionError(f"{where}: expected a table (e.g. [parameters] mass_only = true), got {d!r}")
         spec = ParameterSpec()
         for k, v in d.items():
             if k == "bodies":
                 if v is not None and (not isinstance(v, (list, tuple)) or not all(isinstance(b, str) for b in v)):
                     raise OptionError(f"{where}.bodies: expected a list of body names")
+                if v is not None and not v:
+                    raise OptionError(f"{where}.bodies: empty; name at least one body (or leave it out: all)")
                 spec.bodies = tuple(v) if v else None
             elif k in ("mass_only", "symmetric"):
                 if not isinstance(v, bool):

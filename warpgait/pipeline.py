@@ -9,7 +9,7 @@ Run folder::
     start_model.json       the personal model every fit starts from
     controller.json        the controller every fit walks with
     target_*.npz           the targets (warpgait.loss.Target)
-    checkpoints/*.pkl      CMA-ES state after every generation (stage by stage)
+    checkpoints/*.ckpt     CMA-ES journal after every generation, stage by stage (sealed JSON, no pickle)
     fit_healthy.json/.usda, fit_pathological.json/.usda   fitted models
     difference.csv         Δmass and Δinertia per segment with 1-σ uncertainty
     loss.png, dmass.png, angles_*.png
@@ -22,7 +22,6 @@ CMA stage resumes from its checkpoint, so ``--resume`` after a kill continues to
 
 from __future__ import annotations
 
-import json
 import platform
 import time
 from pathlib import Path
@@ -32,6 +31,7 @@ from .errors import OptionError, WarpgaitError
 from .identify import (IdentifyConfig, calibrate_controller, capture_target, identify_pair, prepare_capture,
                        step_duration_of)
 from .runfolder import atomic_write_json, atomic_write_text
+from .textfiles import read_structured
 
 SAMPLE_DIR = Path(__file__).resolve().parent / "data"
 SAMPLE_HEALTHY = SAMPLE_DIR / "sample_healthy.csv"
@@ -76,20 +76,15 @@ def _toml(cfg: dict) -> str:
 
 
 def load_config_file(path) -> dict:
-    from .runfolder import read_structured
-
     return read_structured(path, OptionError, "configuration")
 
 
 def _controller_source(spec: str | None, healthy_cap):
-    """The controller: 'walk' (the canonical walk), a file, or (default) converted from the healthy capture."""
-    from .controller import Controller
-    from .walks import canonical_walk
-
-    if spec == "walk":
-        return canonical_walk(), {"source": "canonical walk"}
+    """The controller: a built-in one ('walk', 'fwalk', see warpgait.walks.BUILTIN), a file, or (default) converted
+    from the healthy capture."""
     if spec:
-        return Controller.load(spec).validate(joint_names=healthy_cap.model.joint_names), {"source": str(spec)}
+        return (load_controller(spec).validate(joint_names=healthy_cap.model.joint_names, source=spec),
+                {"source": spec if not Path(spec).is_file() else str(spec)})
     from .convert import convert
 
     controller, _q0, _v0, conv = convert(healthy_cap.calibrated, healthy_cap.model, healthy_cap.stance)
@@ -103,103 +98,204 @@ def run_optimize(healthy, pathological, height: float, mass: float, sex: str = "
                  mode: str = "two-capture", progress: bool = True, log=print, weighed: dict | None = None) -> dict:
     """The whole pipeline (see the module docstring); returns the summary dict. ``weighed``: the person's weighed
     total masses [kg], ``{"healthy": …, "pathological": …}`` (either optional): each fit's segment masses then sum
-    to it (:func:`~warpgait.identify.identify_pair`)."""
-    from .controller import Controller
-    from .export.usd import add_character, export_model_usd, new_stage, save_stage
-    from .loss import Target
-    from .model import Model
-    from .report import markdown_report, plot_angle_overlays, plot_dmass, plot_loss
-    from .runfolder import new_run_folder
+    to it (:func:`~warpgait.identify.identify_pair`).
 
+    Stages: :func:`check_inputs` (every option and file checked) → :func:`prepare_run` (captures → start model,
+    controller, targets) → :func:`create_run` (the run folder, its inputs and the cached preparation; with
+    ``resume``: :func:`open_run` reads them back) → the controller calibration and
+    :func:`~warpgait.identify.identify_pair` (checkpointed) → :func:`write_run_outputs`."""
     t_start = time.perf_counter()
     if resume is not None:
-        run = Path(resume)
-        if not (run / "inputs.json").is_file() or not (run / "config.toml").is_file():
-            raise WarpgaitError(f"--resume {run}: not a warpgait optimize run folder (inputs.json/config.toml missing)")
-        inputs = json.loads((run / "inputs.json").read_text())
-        cfg = IdentifyConfig.from_dict(load_config_file(run / "config.toml"), f"{run / 'config.toml'}")
-        healthy, pathological = inputs["healthy"], inputs["pathological"]
-        height, mass, sex, controller, mode = (inputs["height_m"], inputs["mass_kg"], inputs["sex"],
-                                               inputs["controller"], inputs["mode"])
-        weighed = inputs.get("weighed_kg")
-        log(f"resuming {run}")
-    else:
-        cfg = cfg or IdentifyConfig()
-        if mode not in ("two-capture", "single-capture"):
-            raise OptionError(f"--mode: expected two-capture or single-capture, got {mode!r}")
-        for p in ((healthy, pathological) if mode == "two-capture" else (pathological,)):
-            if p is None or not Path(p).is_file():
-                raise OptionError(f"capture file not found: {p}")
-        if not (0.5 < height < 2.6):
-            raise OptionError(f"--height: {height} m is outside 0.5–2.6 m")
-        if not (10 < mass < 300):
-            raise OptionError(f"--mass: {mass} kg is outside 10–300 kg")
-        from .params import BodyParameters
-        from .standard import standard_human
-
-        BodyParameters(standard_human(height, mass, sex), cfg.parameters)  # bad bounds / names fail before work
-        weighed = _check_weighed(weighed, mass)
-        run = new_run_folder("optimize", out)
-        inputs = {"healthy": str(healthy) if healthy else None, "pathological": str(pathological), "height_m": height,
-                  "mass_kg": mass, "sex": sex, "controller": controller, "mode": mode, "weighed_kg": weighed}
-        atomic_write_json(run / "inputs.json", inputs)
-        atomic_write_text(run / "config.toml", _toml(cfg.to_dict()))
-        atomic_write_json(run / "versions.json", {**versions(), "cma_seed": cfg.cma.seed})
-        log(f"run folder {run} (if interrupted: warpgait optimize --resume {run})")
+        run, inputs, cfg = open_run(resume, log)
+        prepared = prepare_run(run, inputs, cfg, log)
+    else:  # every input is read and checked before the run folder is made
+        inputs, cfg = check_inputs(healthy, pathological, height, mass, sex, cfg, out, controller, mode, weighed)
+        prepared = prepare_run(None, inputs, cfg, log)
+        run = create_run(inputs, cfg, out, log)
+        _save_preparation(run, *prepared)
+    start, ctrl, targets, ctrl_info = prepared
     ck = run / "checkpoints"
     ck.mkdir(exist_ok=True)
-
-    # ---- preparation (cached in the run folder) ----
-    first = healthy if mode == "two-capture" else pathological
-    if (run / "start_model.json").is_file() and (run / "controller.json").is_file():
-        start = Model.load_json(run / "start_model.json")
-        ctrl = Controller.load(run / "controller.json")
-        targets = {k: Target.load_npz(run / f"target_{k}.npz") for k in ("healthy", "pathological")
-                   if (run / f"target_{k}.npz").is_file()}
-        ctrl_info = json.loads((run / "controller_source.json").read_text())
-        log(f"prepared data loaded from {run}")
-    else:
-        log(f"preparing {first} …")
-        cap_first = prepare_capture(first, height, mass, sex, cutoff=cfg.cutoff, dt=cfg.record_dt)
-        start = cap_first.model
-        ctrl, ctrl_info = _controller_source(controller, cap_first)
-        targets = {}
-        step = step_duration_of(ctrl)
-        if mode == "two-capture":
-            targets["healthy"] = capture_target(cap_first, name="healthy", settle=cfg.start_settle, step_duration=step)
-            log(f"preparing {pathological} …")
-            cap_p = prepare_capture(pathological, height, mass, sex, model=start, cutoff=cfg.cutoff, dt=cfg.record_dt)
-            targets["pathological"] = capture_target(cap_p, name="pathological", settle=cfg.start_settle,
-                                                     step_duration=step)
-        else:
-            targets["pathological"] = capture_target(cap_first, name="pathological", settle=cfg.start_settle,
-                                                     step_duration=step)
-        ctrl_info["captures"] = {"healthy" if mode == "two-capture" else "pathological": cap_first.report}
-        start.save_json(run / "start_model.json")
-        for k, t in targets.items():
-            t.save_npz(run / f"target_{k}.npz")
-        atomic_write_json(run / "controller_source.json", ctrl_info)
-        ctrl.save(run / "controller.json")  # last: its presence marks the preparation complete
-    for k, t in targets.items():
-        if cfg.duration and t.duration + 1e-9 < min(cfg.duration, 1.0):
-            raise WarpgaitError(f"{inputs[k] if k in inputs else k}: the capture is too short for one step")
-
-    # ---- stage 0: controller calibration on the healthy walk ----
     calib = None
-    if cfg.calibrate and mode == "two-capture":
-        ctrl, res = calibrate_controller(cfg.calibrate, start, targets["healthy"], cfg, ck / "controller.pkl",
+    if cfg.calibrate and inputs["mode"] == "two-capture":
+        ctrl, res = calibrate_controller(cfg.calibrate, start, targets["healthy"], cfg, ck / "controller.ckpt",
                                          progress)
         calib = {"parameters": list(cfg.calibrate), "loss": res.f_best, "evaluations": res.evaluations}
+    result = identify_pair(start, ctrl, targets, cfg, weighed=inputs.get("weighed_kg"), checkpoint_dir=ck,
+                           progress=progress, log=log)
+    summary = write_run_outputs(run, inputs, cfg, ctrl_info, calib, result, t_start)
+    from .runfolder import mark_done
 
-    # ---- stage 1: initial states, healthy fit, change ----
-    result = identify_pair(start, ctrl, targets, cfg, weighed=weighed, checkpoint_dir=ck, progress=progress, log=log)
+    mark_done(run, "optimize")
+    return summary
+
+
+def _read_json_file(path: Path, what: str) -> dict:
+    return read_structured(path, WarpgaitError, what)
+
+
+def open_run(resume, log) -> tuple:
+    """(run folder, inputs dict, IdentifyConfig) of the run folder ``resume``, read back and checked (a damaged
+    file is refused with one line naming it)."""
+    from .runfolder import mark_running
+
+    run = Path(resume)
+    if not (run / "inputs.json").is_file() or not (run / "config.toml").is_file():
+        raise WarpgaitError(f"--resume {run}: not a warpgait optimize run folder (inputs.json/config.toml missing)")
+    mark_running(run, "optimize")  # a failure below marks it failed (warpgait.runfolder.mark_failed)
+    inputs = _read_json_file(run / "inputs.json", "optimize run's inputs")
+    need = {"healthy": (str, type(None)), "pathological": str, "height_m": (int, float), "mass_kg": (int, float),
+            "sex": str, "controller": (str, type(None)), "mode": str}
+    for k, types in need.items():
+        if k not in inputs or not isinstance(inputs[k], types) or isinstance(inputs[k], bool):
+            raise WarpgaitError(f"{run / 'inputs.json'}: field {k!r} is missing or has the wrong type")
+    if inputs["mode"] not in ("two-capture", "single-capture"):
+        raise WarpgaitError(f"{run / 'inputs.json'}: field 'mode': expected two-capture or single-capture")
+    inputs["weighed_kg"] = _check_weighed(inputs.get("weighed_kg"), inputs["mass_kg"],
+                                          where=f"{run / 'inputs.json'}: field 'weighed_kg'")
+    cfg = IdentifyConfig.from_dict(load_config_file(run / "config.toml"), f"{run / 'config.toml'}: config")
+    log(f"resuming {run}")
+    return run, inputs, cfg
+
+
+def check_inputs(healthy, pathological, height, mass, sex, cfg, out, controller, mode, weighed) -> tuple:
+    """(inputs dict, IdentifyConfig) of a new run, every option checked (captures are read by prepare_run)."""
+    from .runfolder import check_out_folder
+
+    cfg = cfg or IdentifyConfig()
+    if mode not in ("two-capture", "single-capture"):
+        raise OptionError(f"--mode: expected two-capture or single-capture, got {mode!r}")
+    for p in ((healthy, pathological) if mode == "two-capture" else (pathological,)):
+        if p is None or not Path(p).is_file():
+            raise OptionError(f"capture file not found: {p}")
+    if not (0.5 < height < 2.6):
+        raise OptionError(f"--height: {height} m is outside 0.5–2.6 m")
+    if not (10 < mass < 300):
+        raise OptionError(f"--mass: {mass} kg is outside 10–300 kg")
+    from .params import BodyParameters
+    from .standard import standard_human
+
+    try:  # bad bounds / names fail before any work
+        space = BodyParameters(standard_human(height, mass, sex), cfg.parameters)
+    except OptionError as e:
+        raise OptionError(f"parameters: {e}") from None
+    if space.dim == 1 and cfg.cma.sigma0 > 0.25:
+        raise OptionError(f"cma.sigma0: {cfg.cma.sigma0:g} is too large for a one-parameter fit (at most 0.25 of "
+                          "the normalized range; pycma cannot start one wider)")
+    weighed = _check_weighed(weighed, mass)
+    if controller:
+        load_controller(controller)
+    check_out_folder(out)
+    inputs = {"healthy": str(healthy) if healthy else None, "pathological": str(pathological), "height_m": height,
+              "mass_kg": mass, "sex": sex, "controller": controller, "mode": mode, "weighed_kg": weighed}
+    return inputs, cfg
+
+
+def create_run(inputs: dict, cfg: IdentifyConfig, out, log) -> Path:
+    """The new run folder with inputs.json, config.toml and versions.json."""
+    from .runfolder import new_run_folder
+
+    run = new_run_folder("optimize", out)
+    atomic_write_json(run / "inputs.json", inputs)
+    atomic_write_text(run / "config.toml", _toml(cfg.to_dict()))
+    atomic_write_json(run / "versions.json", {**versions(), "cma_seed": cfg.cma.seed})
+    log(f"run folder {run} (if interrupted: warpgait optimize --resume {run})")
+    return run
+
+
+def load_controller(spec: str):
+    """A controller given by name (see warpgait.walks.BUILTIN) or file; one line naming --controller otherwise."""
+    from .controller import Controller
+    from .walks import BUILTIN
+
+    if spec in BUILTIN:
+        return BUILTIN[spec]()
+    if not Path(spec).is_file():
+        raise OptionError(f"--controller: {spec!r} is neither a built-in controller ({', '.join(BUILTIN)}) nor a file")
+    return Controller.load(spec)
+
+
+def prepare_run(run: Path | None, inputs: dict, cfg: IdentifyConfig, log) -> tuple:
+    """(start model, controller, {name: Target}, controller source info): read back from the run folder when a
+    previous attempt finished the preparation, else computed from the captures (and cached in ``run`` if given)."""
+    names = ("healthy", "pathological") if inputs["mode"] == "two-capture" else ("pathological",)
+    if run is not None and (run / "start_model.json").is_file() and (run / "controller.json").is_file():
+        prepared = _load_preparation(run, names)
+        log(f"prepared data loaded from {run}")
+    else:
+        prepared = _compute_preparation(inputs, cfg, names, log)
+        if run is not None:
+            _save_preparation(run, *prepared)
+    for k, t in prepared[2].items():
+        if cfg.duration and t.duration + 1e-9 < min(cfg.duration, 1.0):
+            raise WarpgaitError(f"{inputs[k] if k in inputs else k}: the capture is too short for one step")
+    return prepared
+
+
+def _compute_preparation(inputs: dict, cfg: IdentifyConfig, names: tuple, log) -> tuple:
+    mode, height, mass, sex = inputs["mode"], inputs["height_m"], inputs["mass_kg"], inputs["sex"]
+    first = inputs[names[0]]
+    log(f"preparing {first} …")
+    cap_first = prepare_capture(first, height, mass, sex, cutoff=cfg.cutoff, dt=cfg.record_dt)
+    start = cap_first.model
+    ctrl, ctrl_info = _controller_source(inputs["controller"], cap_first)
+    step = step_duration_of(ctrl)
+    caps = {names[0]: cap_first}
+    if mode == "two-capture":
+        log(f"preparing {inputs['pathological']} …")
+        caps["pathological"] = prepare_capture(inputs["pathological"], height, mass, sex, model=start,
+                                               cutoff=cfg.cutoff, dt=cfg.record_dt)
+    targets = {}
+    for k, cap in caps.items():
+        if cfg.duration and cap.calibrated.time[-1] + 1e-9 < cfg.duration:
+            raise OptionError(f"duration: {cfg.duration} s is longer than {inputs[k]} "
+                              f"({cap.calibrated.time[-1]:.2f} s after cleaning)")
+        targets[k] = capture_target(cap, name=k, settle=cfg.start_settle, step_duration=step)
+    ctrl_info["captures"] = {names[0]: cap_first.report}
+    return start, ctrl, targets, ctrl_info
+
+
+def _save_preparation(run: Path, start, ctrl, targets: dict, ctrl_info: dict) -> None:
+    start.save_json(run / "start_model.json")
+    for k, t in targets.items():
+        t.save_npz(run / f"target_{k}.npz")
+    atomic_write_json(run / "controller_source.json", ctrl_info)
+    ctrl.save(run / "controller.json")  # last: its presence marks the preparation complete
+
+
+def _load_preparation(run: Path, names: tuple) -> tuple:
+    """The cached preparation of ``run``; a damaged or inconsistent file is refused with one line naming it."""
+    from .controller import Controller
+    from .loss import Target
+    from .model import Model
+
+    start = Model.load_json(run / "start_model.json")
+    ctrl = Controller.load(run / "controller.json").validate(joint_names=start.joint_names,
+                                                             source=str(run / "controller.json"))
+    missing = [k for k in names if not (run / f"target_{k}.npz").is_file()]
+    if missing:
+        raise WarpgaitError(f"{run}: target_{missing[0]}.npz is missing from the prepared run folder")
+    targets = {k: Target.load_npz(run / f"target_{k}.npz") for k in names}
+    for k, t in targets.items():
+        if t.body_pos.shape[1] != len(start.bodies) or t.qpos0.shape != (start.nq,):
+            raise WarpgaitError(f"{run / f'target_{k}.npz'}: does not match start_model.json "
+                                f"({t.body_pos.shape[1]} bodies, nq {t.qpos0.shape})")
+    ctrl_info = _read_json_file(run / "controller_source.json", "controller source")
+    return start, ctrl, targets, ctrl_info
+
+
+def write_run_outputs(run: Path, inputs: dict, cfg: IdentifyConfig, ctrl_info: dict, calib, result: dict,
+                      t_start: float) -> dict:
+    """Fitted models (JSON, USD), difference.csv, plots, captured-vs-simulated USD, summary.json, report.md."""
+    from .export.usd import add_character, export_model_usd, new_stage, save_stage
+    from .initial_state import sideways_drift
+    from .report import markdown_report, plot_angle_overlays, plot_dmass, plot_loss
+
     fits, diff = result["fits"], result["difference"]
     for key, fit in fits.items():
         fit.model.save_json(run / f"fit_{key}.json")
         export_model_usd(fit.model, run / f"fit_{key}.usda", name=f"fit_{key}")
     _write_difference_csv(run / "difference.csv", diff)
-
-    # ---- best simulated motions, plots, USD ----
     for key, fit in fits.items():
         rec, tgt = fit.recording, fit.target
         plot_angle_overlays(fit.model, tgt, rec, run / f"angles_{key}.png")
@@ -210,12 +306,10 @@ def run_optimize(healthy, pathological, height: float, mass: float, sex: str = "
         save_stage(stage, run / f"compare_{key}.usda")
     plot_loss({k: f.history for k, f in fits.items()}, run / "loss.png")
     plot_dmass(diff, run / "dmass.png")
-    from .initial_state import sideways_drift
-
     change = fits["pathological"]
     summary = {
-        "command": "optimize", "mode": mode, "inputs": inputs, "config": cfg.to_dict(), "controller": ctrl_info,
-        "controller_calibration": calib,
+        "command": "optimize", "mode": inputs["mode"], "inputs": inputs, "config": cfg.to_dict(),
+        "controller": ctrl_info, "controller_calibration": calib,
         "fits": {k: {"loss": f.loss, "terms": f.terms, "fell": f.fell, "evaluations": f.evaluations,
                      "wall_s": f.wall_s, "generations": len(f.history),
                      "masses_kg": {b.name: b.mass for b in f.model.bodies},
@@ -238,18 +332,20 @@ def run_optimize(healthy, pathological, height: float, mass: float, sex: str = "
     return summary
 
 
-def _check_weighed(weighed, mass: float) -> dict | None:
+def _check_weighed(weighed, mass: float, where: str = "--weighed") -> dict | None:
     """Validate ``--weighed`` masses (kg, finite, within 10–400 kg)."""
     if not weighed:
         return None
+    if not isinstance(weighed, dict):
+        raise OptionError(f"{where}: expected {{\"healthy\": kg, \"pathological\": kg}}, got {weighed!r}")
     out = {}
     for k, v in weighed.items():
         if k not in ("healthy", "pathological"):
-            raise OptionError(f"--weighed: unknown capture {k!r} (healthy, pathological)")
+            raise OptionError(f"{where}: unknown capture {k!r} (healthy, pathological)")
         if v is None:
             continue
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not (10.0 < v < 400.0):
-            raise OptionError(f"--weighed: {k} mass {v!r} kg is outside 10–400 kg")
+            raise OptionError(f"{where}: {k} mass {v!r} kg is outside 10–400 kg")
         out[k] = float(v)
     return out or None
 

@@ -123,6 +123,8 @@ class Recording:
         """(W, F, K) True where any contact point of the k-th contact body (sorted: the feet) carries load."""
         bodies = np.unique(self.contact_body)
         fy = self.contact_force[..., 1]
+        if len(bodies) == 0:  # a model without contact points
+            return np.zeros(fy.shape[:2] + (0,), bool)
         return np.stack([(fy[..., self.contact_body == b] > 0).any(-1) for b in bodies], axis=-1)
 
     def save_npz(self, path) -> Path:

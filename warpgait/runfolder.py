@@ -89,23 +89,6 @@ def read_sealed(path, tag: bytes, error_cls, what: str, hint: str = "delete it t
     return data
 
 
-def read_structured(path, error_cls, what: str):
-    """Parse a JSON (or, by extension, TOML) file; errors name the file (and line) via ``error_cls``."""
-    import tomllib
-
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as e:
-        raise error_cls(f"{path}: cannot read {what} ({e.strerror})") from None
-    try:
-        return tomllib.loads(text) if path.suffix.lower() == ".toml" else json.loads(text)
-    except json.JSONDecodeError as e:
-        raise error_cls(f"{path}: line {e.lineno}: invalid JSON ({e.msg})") from None
-    except tomllib.TOMLDecodeError as e:
-        raise error_cls(f"{path}: invalid TOML ({e})") from None
-
-
 def _json_default(o):
     if isinstance(o, np.ndarray):
         return o.tolist()
@@ -118,19 +101,93 @@ def _json_default(o):
     raise TypeError(f"not JSON serializable: {type(o).__name__}")
 
 
+#: the file that marks a folder as a warpgait run folder: JSON {"command", "state": running|failed|done, ...}
+RUN_MARKER = ".warpgait-run.json"
+#: run folders this process created, marked failed by :func:`mark_failed` when a command stops on an error
+_OPEN_RUNS: list = []
+
+
+def check_out_folder(out, option: str = "--out") -> None:
+    """Refuse an ``--out`` that cannot become a fresh run folder, before any work: an existing file, a path below
+    a file, a folder that cannot be written, or a folder holding an earlier warpgait run (whose files a new run
+    would mix with its own). Raises :class:`~warpgait.errors.OptionError` naming ``option``."""
+    from .errors import OptionError
+
+    if out is None:
+        return
+    p = Path(out)
+    if p.exists() and not p.is_dir():
+        raise OptionError(f"{option} {p}: exists and is not a folder")
+    for parent in [p, *p.parents]:
+        if parent.exists():
+            if not parent.is_dir():
+                raise OptionError(f"{option} {p}: {parent} is a file, not a folder")
+            if not os.access(parent, os.W_OK | os.X_OK):
+                raise OptionError(f"{option} {p}: {parent} is not writable")
+            break
+    if p.is_dir():
+        earlier = [n for n in (RUN_MARKER, "summary.json", "inputs.json") if (p / n).exists()]
+        if earlier:
+            raise OptionError(f"{option} {p}: holds an earlier warpgait run ({', '.join(earlier)}); give a new "
+                              "folder (or --resume it, for optimize)")
+
+
 def new_run_folder(command: str, out: str | os.PathLike | None = None, root: Path = DEFAULT_ROOT) -> Path:
-    """``out`` if given (created), else a new ``usd_out/<command>-YYYYmmdd-HHMMSS[-k]`` folder."""
+    """``out`` if given (checked by :func:`check_out_folder`, created), else a new
+    ``usd_out/<command>-YYYYmmdd-HHMMSS[-k]`` folder; marked as a running ``command`` (:data:`RUN_MARKER`) until
+    :func:`mark_done` or :func:`mark_failed`. ``summary.json``, written last, is what makes a run complete."""
+    from .errors import OptionError
+
     if out is not None:
+        check_out_folder(out)
         p = Path(out)
-        p.mkdir(parents=True, exist_ok=True)
-        return p
+        try:
+            p.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise OptionError(f"--out {p}: cannot create the folder ({e.strerror or e})") from None
+        return _mark(p, command, "running")
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    root.mkdir(parents=True, exist_ok=True)
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OptionError(f"cannot create the run folder root {root} ({e.strerror or e}); give --out") from None
     for k in range(1000):
         p = root / (f"{command}-{stamp}" + (f"-{k}" if k else ""))
         try:
             p.mkdir()
-            return p
+            return _mark(p, command, "running")
         except FileExistsError:
             continue
-    raise RuntimeError("could not create a run folder")
+    raise OptionError(f"could not create a new run folder under {root}; give --out")
+
+
+def _mark(folder: Path, command: str, state: str, **extra) -> Path:
+    atomic_write_json(folder / RUN_MARKER, {"command": command, "state": state,
+                                            "time": _dt.datetime.now().isoformat(timespec="seconds"), **extra})
+    if state == "running" and folder not in _OPEN_RUNS:
+        _OPEN_RUNS.append(folder)
+    elif state != "running" and folder in _OPEN_RUNS:
+        _OPEN_RUNS.remove(folder)
+    return folder
+
+
+def mark_running(folder: Path, command: str) -> None:
+    """Mark an existing run folder (a resumed run) as running ``command`` again."""
+    _mark(Path(folder), command, "running")
+
+
+def mark_done(folder: Path, command: str) -> None:
+    """Mark ``folder`` a finished ``command`` run (after its summary.json)."""
+    _mark(Path(folder), command, "done")
+
+
+def mark_failed(command: str, error: str) -> list:
+    """Mark every run folder this process opened and did not finish as failed (with ``error``), so that what a
+    failed run wrote never looks like a finished run; returns those folders."""
+    failed = list(_OPEN_RUNS)
+    for folder in failed:
+        try:
+            _mark(folder, command, "failed", error=error)
+        except OSError:
+            _OPEN_RUNS.remove(folder)
+    return failed

@@ -16,7 +16,8 @@ from .errors import OptionError
 from .kernels import types as T
 from .model import Model
 
-TERMINATION_REASONS = {0: None, 1: "fall", 2: "body_contact", 3: "heading", 4: "leg_crossing", 5: "non_finite"}
+TERMINATION_REASONS = {0: None, 1: "fall", 2: "body_contact", 3: "heading", 4: "leg_crossing", 5: "non_finite",
+                       6: "flight"}
 _STANCE_CODE = {"left": 0, "right": 1, "reverse": 2, "same": 3}
 
 
@@ -35,6 +36,11 @@ def required_joints(model: Model) -> dict:
         if key not in names:
             raise ControllerError(f"the model has no joint {key!r}: a SIMBICON controller needs hip_l/r and ankle_l/r")
         out[key] = names.index(key)
+    for key in ("ankle_l", "ankle_r"):
+        body = model.bodies[out[key]] if len(model.bodies) > out[key] else None
+        if body is None or len(body.contact_points) == 0:
+            raise ControllerError(f"model {model.name!r}: the foot below joint {key!r} has no contact points, so a "
+                                  "walking controller cannot detect foot contact (give its body contact_points)")
     return out
 
 
@@ -162,6 +168,8 @@ def compile_controller(controllers, model: Model, device, num_worlds: int):
     term = base.termination
     ca.fall_fraction = float(term.fall_com_fraction)
     ca.body_contact = 1 if term.body_contact else 0
+    ca.max_airborne = -1.0 if term.max_airborne is None else float(term.max_airborne)
+    ca.rise_fraction = -1.0 if term.rise_com_fraction is None else float(term.rise_com_fraction)
     ca.max_heading_dev = -1.0 if term.max_heading_deviation is None else float(term.max_heading_deviation)
     ca.leg_crossing = 1 if term.leg_crossing else 0
     ca.state_duration = arr(per_world(lambda c: [s.duration for s in c.states]).reshape(W, -1), T.real)
@@ -185,6 +193,7 @@ def compile_controller(controllers, model: Model, device, num_worlds: int):
     cs.terminated = wp.zeros(W, dtype=wp.int32, device=device)
     cs.term_time = wp.zeros(W, dtype=T.real, device=device)
     cs.com0_y = wp.zeros(W, dtype=T.real, device=device)
+    cs.airborne = wp.zeros(W, dtype=T.real, device=device)
     cs.com = wp.zeros(W, dtype=T.vec3, device=device)
     cs.foot_force = wp.zeros(W, dtype=wp.vec2d, device=device)
     cs.target = wp.zeros((W, B), dtype=T.vec4, device=device)
@@ -212,7 +221,7 @@ def disabled_controller(device, num_worlds: int, num_bodies: int):
         setattr(ca, name, wp.zeros((1, 1), dtype=T.real, device=device))
     cs = T.ControllerState()
     for name, dtype in (("fsm_state", wp.int32), ("stance", wp.int32), ("phase", T.real), ("steps", wp.int32),
-                        ("terminated", wp.int32), ("term_time", T.real), ("com0_y", T.real), ("com", T.vec3),
+                        ("terminated", wp.int32), ("term_time", T.real), ("com0_y", T.real), ("airborne", T.real), ("com", T.vec3),
                         ("foot_force", wp.vec2d)):
         setattr(cs, name, wp.zeros(1, dtype=dtype, device=device))
     cs.target = wp.zeros((1, 1), dtype=T.vec4, device=device)

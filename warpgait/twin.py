@@ -16,7 +16,6 @@ start model). The fits start from the truth's initial state (the same for every 
 
 from __future__ import annotations
 
-import argparse
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -199,13 +198,13 @@ def print_table(result: dict) -> None:
 
 def main(argv=None) -> int:
     """``warpgait bench identify`` (its argument syntax is the CLI's, ``--add-mass`` as in ``simulate``)."""
-    from .cli import parse_add_mass, parse_seconds_list
+    from .arguments import OneLineParser, parse_add_mass, parse_seconds_list
     from .identify import IdentifyConfig
     from .optimize import CMAConfig
     from .params import ParameterSpec
     from .runfolder import atomic_write_json, new_run_folder
 
-    p = argparse.ArgumentParser(prog="warpgait bench identify",
+    p = OneLineParser(prog="warpgait bench identify",
                                 description="Twin experiments: recover hung weights from the walk they change.")
     p.add_argument("--add-mass", action="append", default=[], metavar="BODY=KG[@X,Y,Z]", required=True,
                    help="the hidden truth: a point mass on BODY (at X,Y,Z in the body frame, default its COM); "
@@ -250,6 +249,23 @@ def main(argv=None) -> int:
     p.add_argument("--out", help="run folder (default: a new folder under usd_out/)")
     args = p.parse_args(argv)
     adds = [parse_add_mass(a) for a in args.add_mass]
+    from .runfolder import check_out_folder
+    from .standard import standard_human
+
+    known = standard_human().body_names
+    for body, _kg, _pos in adds:
+        if body not in known:
+            raise OptionError(f"--add-mass: unknown body {body!r} (bodies: {', '.join(known)})")
+    if not (0 <= args.noise <= 20):
+        raise OptionError(f"--noise: expected a landmark noise in 0–20 cm, got {args.noise}")
+    for name in ("popsize", "generations"):
+        if getattr(args, name) < (2 if name == "popsize" else 1):
+            raise OptionError(f"--{name}: must be >= {2 if name == 'popsize' else 1}, got {getattr(args, name)}")
+    if not (0 < args.sigma0 <= 0.5):
+        raise OptionError(f"--sigma0: expected a step size in (0, 0.5], got {args.sigma0}")
+    if not (args.duration > 0 and args.dt > 0 and args.cutoff >= 0):
+        raise OptionError("--duration and --dt must be > 0 s, --cutoff >= 0 Hz")
+    check_out_folder(args.out)
     horizons = tuple(parse_seconds_list(args.horizons, "--horizons")) if args.horizons else ()
     from .loss import LossConfig
 
@@ -261,12 +277,16 @@ def main(argv=None) -> int:
                          change_generations=args.change_generations, initial_state=not args.no_initial_fit)
     if args.preset:
         cfg.loss = LossConfig.named(args.preset)
-    if args.bootstrap < 0 or args.top < 1 or args.change_generations < 1:
-        raise OptionError("--bootstrap must be >= 0, --top and --change-generations >= 1")
+    for name, low in (("bootstrap", 0), ("top", 1), ("change_generations", 1)):
+        if getattr(args, name) < low:
+            raise OptionError(f"--{name.replace('_', '-')}: must be >= {low}, got {getattr(args, name)}")
     IdentifyConfig.from_dict({"dt": cfg.dt, "record_dt": cfg.record_dt, "duration": cfg.duration,
                               "horizons": list(horizons)})  # validates the step ratio and the horizons
     if args.seeds < 1:
-        raise OptionError("--seeds: must be >= 1")
+        raise OptionError(f"--seeds: must be >= 1, got {args.seeds}")
+    from .params import BodyParameters
+
+    BodyParameters(standard_human(), cfg.parameters)  # unknown --bodies fail before any work
     reference = args.reference or ("healthy" if args.noise > 0 else "start")
     res = run_twin(adds, args.noise, args.seeds, cfg, progress=not args.no_progress,
                    log=lambda *a: print(*a, flush=True), reference=reference, weighed=not args.no_weighed,

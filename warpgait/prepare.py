@@ -1,0 +1,69 @@
+"""The capture stage's host side: one recording file → a calibrated capture, the personal model, stance and joint
+coordinates (``capture/`` does the work; this module only chains it and turns its errors into one line).
+
+Used by ``warpgait capture`` and ``warpgait optimize`` alike, so both read a file the same way."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import WarpgaitError
+
+
+@dataclass
+class PreparedCapture:
+    """A capture read, cleaned, calibrated and turned into model coordinates.
+
+    ``calibrated``: the capture in the character frame (metres, X left, Y up, Z forward; time [s] from the first
+    kept frame); ``stance``: {"left", "right"} per-frame contact flags (F,); ``qpos``: (F, nq) joint coordinates of
+    ``model``; ``report``: rows read/dropped, frames, duration, detected frame; ``raw_report`` / ``cleaning``: the
+    reader's and the cleaner's full reports; ``raw_frame``: the
+    input file's coordinate frame as read."""
+
+    path: str
+    calibrated: object
+    calibration: object
+    model: object
+    segments: dict
+    stance: dict
+    qpos: np.ndarray
+    report: dict
+    raw_report: dict | None = None
+    cleaning: dict | None = None
+    raw_frame: str | None = None
+
+
+def prepare_capture(path, height: float, mass: float, sex: str = "male", model=None, cutoff: float = 2.0,
+                    dt: float = 1.0 / 24.0, stance_override=None, denoise: bool = True,
+                    min_contacts: int = 2) -> PreparedCapture:
+    """Read → clean (resampled to ``dt`` [s]) → calibrate (scaled to ``height`` [m]) → personal model from the
+    anthropometric tables and ``mass`` [kg] (unless ``model`` is given) → stance (detected, or the override file
+    ``stance_override``) → joint coordinates (low-pass ``cutoff`` [Hz], noise-adaptive denoising unless
+    ``denoise`` is False). Raises a :class:`~warpgait.errors.WarpgaitError` naming the file when the capture has
+    fewer than ``min_contacts`` foot contacts."""
+    from .capture.calibrate import calibrate
+    from .capture.clean import clean
+    from .capture.motion import capture_qpos
+    from .capture.personal import personal_model
+    from .capture.readers import read_capture
+    from .capture.stance import detect_stance, load_stance_override
+
+    raw = read_capture(path)
+    cleaned = clean(raw, dt=dt)
+    calibrated, cal = calibrate(cleaned, height)
+    segments = None
+    if model is None:
+        model, segments = personal_model(calibrated, height, mass, sex, name="personal")
+    stance = load_stance_override(stance_override, calibrated) if stance_override else detect_stance(calibrated)
+    qpos = capture_qpos(calibrated, model, cutoff=cutoff, denoise=denoise)
+    contacts = sum(1 for s in ("left", "right") for f in range(1, len(stance[s])) if stance[s][f] and not stance[s][f - 1])
+    if contacts < min_contacts:
+        raise WarpgaitError(f"{path}: the capture is too short: {contacts} foot contact(s) found, at least "
+                            f"{min_contacts} needed ({calibrated.time[-1]:.2f} s)")
+    report = {"rows_read": raw.report.get("rows_read"), "rows_dropped": raw.report.get("rows_dropped"),
+              "frames": int(calibrated.num_frames), "duration_s": float(calibrated.time[-1]),
+              "frame": cal.to_dict()}
+    return PreparedCapture(str(path), calibrated, cal, model, segments, stance, qpos, report, dict(raw.report),
+                           dict(cleaned.report), raw.frame)
