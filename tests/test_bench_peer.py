@@ -99,3 +99,16 @@ def test_bad_bench_options_are_one_line_and_exit_2(args, option, capsys):
     assert main(["bench", *args]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and option in err and "Traceback" not in err
+
+
+def test_mjwarp_peer_runs_the_same_standing_workload():
+    """MJWarp (optional, `pip install warpgait[bench]`) on the CPU backend: a tiny engine bench with it as the
+    second peer reports a valid run (clock, pelvis height, contacts per world) and a ratio."""
+    pytest.importorskip("mujoco_warp")
+    from warpgait.bench import bench_engine
+
+    rows = bench_engine(worlds=(2,), device="cpu", seconds_per_case=0.01, peer=False, mjwarp=True, mjwarp_steps=20)
+    r = rows[0]
+    assert r["mjwarp_valid"], r["mjwarp_problems"]
+    assert r["mjwarp_contacts_per_world"] == 8 and r["ratio_mjwarp"] > 0
+    assert abs(r["mjwarp_final_pelvis_y_min"] - r["warpgait_min_pelvis_y"]) < 0.01

@@ -143,10 +143,12 @@ def _warpgait_contacts(model, qpos) -> np.ndarray:
 
 def _check_rows(rows, name):
     r = rows[-1]
-    if r.get("mujoco_valid", True):
-        return
-    raise PeerInvalid(f"bench {name}: MuJoCo peer invalid at {r['worlds']} world(s): "
-                      + "; ".join(r["mujoco_problems"]), rows)
+    if not r.get("mujoco_valid", True):
+        raise PeerInvalid(f"bench {name}: MuJoCo peer invalid at {r['worlds']} world(s): "
+                          + "; ".join(r["mujoco_problems"]), rows)
+    if not r.get("mjwarp_valid", True):
+        raise PeerInvalid(f"bench {name}: MJWarp peer invalid at {r['worlds']} world(s): "
+                          + "; ".join(r["mjwarp_problems"]), rows)
 
 
 def _warpgait_rate(model, q0, n_worlds, steps, device, kp, kd):
@@ -206,12 +208,13 @@ def _mujoco_rate(model, q0, n_worlds, steps, kp, kd, dt=DT):
 
 
 def bench_engine(worlds=(1, 20, 256), device="cpu", kp=1000.0, kd=100.0, seconds_per_case=2.0, peer=True,
-                 check_peer=True, peer_dt=DT, on_row=None, repeat=1):
+                 check_peer=True, peer_dt=DT, on_row=None, repeat=1, mjwarp=False, mjwarp_steps=None):
     """Rows of the engine benchmark per world count. ``repeat``: each case is run that many times, warpgait and
     the peer alternately, and each side's best rate is reported (all of them in ``*_runs``; on a busy machine
     the best is the least disturbed). ``peer_dt``: the MuJoCo peer's step (the benchmark's is 1/2400 s;
-    anything else is not the same physics — for tests of the validity check). Raises :class:`PeerInvalid`
-    when ``check_peer`` and a peer run is not valid."""
+    anything else is not the same physics — for tests of the validity check). ``mjwarp``: MJWarp on ``device`` as a
+    second peer (:mod:`warpgait.bench_mjwarp`; ``mjwarp_steps`` steps per case, default warpgait's). Raises
+    :class:`PeerInvalid` when ``check_peer`` and a peer run is not valid."""
     from .standard import standard_human, standing_qpos
 
     model = standard_human()
@@ -237,6 +240,16 @@ def bench_engine(worlds=(1, 20, 256), device="cpu", kp=1000.0, kd=100.0, seconds
         if peer:
             row.update(mujoco_world_steps_per_s=max(mruns), mujoco_steps=msteps, mujoco_runs=mruns,
                        ratio=max(runs) / max(mruns), **valid)
+        if mjwarp:
+            from .bench_mjwarp import mjwarp_rate
+
+            wsteps = mjwarp_steps or steps
+            wruns = []
+            for _ in range(max(1, repeat)):
+                wrate, wvalid = mjwarp_rate(model, q0, n, wsteps, kp, kd, device, peer_dt, PELVIS_RANGE)
+                wruns.append(wrate)
+            row.update(mjwarp_world_steps_per_s=max(wruns), mjwarp_steps=wsteps, mjwarp_runs=wruns,
+                       ratio_mjwarp=max(runs) / max(wruns), **wvalid)
         rows.append(row)
         if on_row:
             on_row(rows)
@@ -491,6 +504,9 @@ def main(argv=None) -> int:
     p.add_argument("--worlds", help="comma-separated world counts (default 1,20,256; generation: 20)")
     p.add_argument("--device", default="cpu", help="Warp device (default cpu; e.g. cuda:0)")
     p.add_argument("--no-peer", action="store_true", help="skip MuJoCo (e.g. on a GPU machine without it)")
+    p.add_argument("--mjwarp", action="store_true",
+                   help="engine: also run MJWarp (mujoco-warp, `pip install warpgait[bench]`) on --device as a peer "
+                        "(same MJCF, workload and dt; CUDA-graph captured on a GPU)")
     p.add_argument("--seconds", default="2",
                    help="walk: simulated seconds per case; engine: about this many wall seconds per case (default 2)")
     p.add_argument("--repeat", default="1",
@@ -562,19 +578,29 @@ def _run(args) -> int:
             rows = bench_walk(worlds, device=args.device, peer=not args.no_peer, seconds=seconds, on_row=save,
                               repeat=repeat)
         else:
+            if args.mjwarp:
+                from .bench_mjwarp import available
+
+                if not available():
+                    raise OptionError("--mjwarp: mujoco-warp is not installed (pip install warpgait[bench])")
             rows = bench_engine(worlds, device=args.device, peer=not args.no_peer, seconds_per_case=seconds,
-                                on_row=save, repeat=repeat)
+                                on_row=save, repeat=repeat, mjwarp=args.mjwarp)
         failure = None
     except PeerInvalid as e:
         rows, failure = e.rows, e
-    print(f"{'worlds':>7} {'warpgait steps/s':>17} {'MuJoCo steps/s':>15} {'ratio':>7} {'peer':>8}")
+    print(f"{'worlds':>7} {'warpgait steps/s':>17} {'MuJoCo steps/s':>15} {'ratio':>7} {'peer':>8}"
+          + (f" {'MJWarp steps/s':>15} {'ratio':>7} {'peer':>8}" if args.mjwarp else ""))
     for r in rows:
         mj = r.get("mujoco_world_steps_per_s")
         mj_text = f"{mj:,.0f}" if mj else "-"
         ratio_text = f"{r['ratio']:.2f}" if mj else "-"
         peer_text = ("valid" if r["mujoco_valid"] else "INVALID") if mj else "-"
-        print(f"{r['worlds']:>7} {r['warpgait_world_steps_per_s']:>17,.0f} {mj_text:>15} {ratio_text:>7} "
-              f"{peer_text:>8}")
+        line = (f"{r['worlds']:>7} {r['warpgait_world_steps_per_s']:>17,.0f} {mj_text:>15} {ratio_text:>7} "
+                f"{peer_text:>8}")
+        if "mjwarp_world_steps_per_s" in r:
+            line += (f" {r['mjwarp_world_steps_per_s']:>15,.0f} {r['ratio_mjwarp']:>7.2f} "
+                     f"{'valid' if r['mjwarp_valid'] else 'INVALID':>8}")
+        print(line)
     for r in rows:
         if "mujoco_valid" in r:
             print(_validity_text(r))
