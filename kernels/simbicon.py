@@ -8,7 +8,7 @@ from .spatial import (ONE, ZERO, ang, heading_of, lin, quat_mul, quat_to_mat, qu
                       wrap_angle)
 from .types import (JOINT_BALL, JOINT_HINGE, TERM_BODY_CONTACT, TERM_FALL, TERM_FLIGHT, TERM_HEADING, TERM_LEG_CROSSING,
                     TERM_NONFINITE, ControllerArrays, ControllerState, ModelArrays, Options, Scratch, StateArrays,
-                    real, vec3, vec4)
+                    real, vec2, vec3, vec4, vec6)
 
 
 @wp.func
@@ -52,7 +52,7 @@ def quat_axis_angle(axis: vec3, angle: real) -> vec4:
 
 
 @wp.func
-def com_state(w: int, m: ModelArrays, st: StateArrays, scr: Scratch, com_vel: bool) -> wp.spatial_vectord:
+def com_state(w: int, m: ModelArrays, st: StateArrays, scr: Scratch, com_vel: bool) -> vec6:
     """Whole-body COM position (first 3) and velocity (last 3; zero unless ``com_vel``)."""
     nb = m.body_parent.shape[0]
     o = vec3(st.qpos[w, 0], st.qpos[w, 1], st.qpos[w, 2])
@@ -69,7 +69,7 @@ def com_state(w: int, m: ModelArrays, st: StateArrays, scr: Scratch, com_vel: bo
             mv += mass * (lin(v) + wp.cross(ang(v), c - o))
     c = mc / total
     vc = mv / total
-    return wp.spatial_vectord(c[0], c[1], c[2], vc[0], vc[1], vc[2])
+    return vec6(c[0], c[1], c[2], vc[0], vc[1], vc[2])
 
 
 @wp.func
@@ -253,7 +253,7 @@ def simbicon_advance(w: int, m: ModelArrays, opt: Options, st: StateArrays, scr:
         stance_foot = c.foot_right
     f_left = foot_vertical_force(m, scr, w, c.foot_left)
     f_right = foot_vertical_force(m, scr, w, c.foot_right)
-    cs.foot_force[w] = wp.vec2d(f_left, f_right)
+    cs.foot_force[w] = vec2(f_left, f_right)
     if f_left + f_right > ZERO:
         cs.airborne[w] = ZERO
     else:

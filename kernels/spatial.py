@@ -1,4 +1,4 @@
-"""Spatial-algebra and rotation helpers (Warp functions, float64).
+"""Spatial-algebra and rotation helpers (Warp functions, in the engine's precision, kernels.types.real).
 
 Spatial vectors are (angular; linear): a motion vector is [ω; v_o] (v_o: velocity of the body point at the
 reference point o), a force vector is [n_o; f] (n_o: moment about o). Quaternions are w, x, y, z.
@@ -8,10 +8,10 @@ import warp as wp
 
 from .types import mat33, mat63, mat66, real, vec3, vec4, vec6
 
-ZERO = wp.constant(wp.float64(0.0))
-ONE = wp.constant(wp.float64(1.0))
-HALF = wp.constant(wp.float64(0.5))
-TWO = wp.constant(wp.float64(2.0))
+ZERO = wp.constant(real(0.0))
+ONE = wp.constant(real(1.0))
+HALF = wp.constant(real(0.5))
+TWO = wp.constant(real(2.0))
 
 
 @wp.func
@@ -196,16 +196,16 @@ def rot_to_quat(R: mat33) -> vec4:
     q = vec4()
     if tr > ZERO:
         s = wp.sqrt(tr + ONE) * TWO
-        q = vec4(wp.float64(0.25) * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s)
+        q = vec4(real(0.25) * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s)
     elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
         s = wp.sqrt(ONE + R[0, 0] - R[1, 1] - R[2, 2]) * TWO
-        q = vec4((R[2, 1] - R[1, 2]) / s, wp.float64(0.25) * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s)
+        q = vec4((R[2, 1] - R[1, 2]) / s, real(0.25) * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s)
     elif R[1, 1] > R[2, 2]:
         s = wp.sqrt(ONE + R[1, 1] - R[0, 0] - R[2, 2]) * TWO
-        q = vec4((R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, wp.float64(0.25) * s, (R[1, 2] + R[2, 1]) / s)
+        q = vec4((R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, real(0.25) * s, (R[1, 2] + R[2, 1]) / s)
     else:
         s = wp.sqrt(ONE + R[2, 2] - R[0, 0] - R[1, 1]) * TWO
-        q = vec4((R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, wp.float64(0.25) * s)
+        q = vec4((R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, real(0.25) * s)
     q = q / wp.length(q)
     if q[0] < ZERO:
         q = -q

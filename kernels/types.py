@@ -1,20 +1,29 @@
 """Warp data types of the engine: scalar/vector aliases and the structs that group kernel arguments.
 
-Everything is float64: the engine is verified against MuJoCo to 1e-4 in accelerations and must integrate
-long walks without drift; float64 costs little on CPUs and on H100-class GPUs.
+Precision: float64 by default — the engine is verified against MuJoCo in float64 and must integrate long walks
+without drift; float64 costs little on CPUs and on H100-class GPUs. ``WARPGAIT_PRECISION=float32`` in the
+environment (read once, at import) builds every kernel and array in float32 instead, for the whole process; its
+error against float64 is measured in ``bench/precision.py`` (``bench/results/precision_cpu.json``).
 
 Array shapes use ``W`` worlds, ``B`` bodies, ``C`` contact points, ``nq``/``nv`` position/velocity
 coordinates (MuJoCo layout), ``F`` recorded frames.
 """
 
+import os
+
 import warp as wp
 
-real = wp.float64
-vec3 = wp.vec3d
-vec4 = wp.vec4d  # quaternions in w, x, y, z order (MuJoCo's), not Warp's x, y, z, w
-mat33 = wp.mat33d
-vec6 = wp.spatial_vectord  # spatial vectors: (angular; linear), motion [w; v_o], force [n_o; f]
-mat66 = wp.spatial_matrixd
+PRECISION = os.environ.get("WARPGAIT_PRECISION", "float64").strip().lower()
+if PRECISION not in ("float64", "float32"):
+    raise ValueError(f"WARPGAIT_PRECISION: expected float64 or float32, got {PRECISION!r}")
+if PRECISION == "float32":
+    real, vec2, vec3, vec4, mat33 = wp.float32, wp.vec2f, wp.vec3f, wp.vec4f, wp.mat33f
+    vec6, mat66 = wp.spatial_vectorf, wp.spatial_matrixf
+else:
+    real, vec2, vec3, vec4, mat33 = wp.float64, wp.vec2d, wp.vec3d, wp.vec4d, wp.mat33d
+    vec6, mat66 = wp.spatial_vectord, wp.spatial_matrixd
+# vec4: quaternions in w, x, y, z order (MuJoCo's), not Warp's x, y, z, w
+# vec6: spatial vectors (angular; linear), motion [w; v_o], force [n_o; f]
 mat63 = wp.types.matrix((6, 3), real)  # motion subspace, up to 3 columns (unused columns zero)
 
 JOINT_FREE = wp.constant(0)
@@ -159,7 +168,7 @@ class ControllerArrays:
     comp_knot_count: wp.array(dtype=wp.int32)  # (K,)
     comp_has_feedback: wp.array(dtype=wp.int32)  # (K,)
     comp_fb_axis: wp.array(dtype=vec3)  # (K,) projection axis (heading frame)
-    comp_fb_limits: wp.array(dtype=wp.vec4d)  # (K,) d_min, d_max, v_min, v_max
+    comp_fb_limits: wp.array(dtype=vec4)  # (K,) d_min, d_max, v_min, v_max
     knot_phase: wp.array(dtype=real)  # (N,)
     joint_max_torque: wp.array(dtype=real)  # (B,) [N·m], per child-frame axis
     joint_torque_scale: wp.array(dtype=vec3)  # (B,) child-frame axis scales
@@ -203,7 +212,7 @@ class ControllerState:
     com0_y: wp.array(dtype=real)  # (W,) initial COM height [m]
     airborne: wp.array(dtype=real)  # (W,) time since a foot last carried load [s]
     com: wp.array(dtype=vec3)  # (W,) COM of the last evaluation [m]
-    foot_force: wp.array(dtype=wp.vec2d)  # (W,) vertical ground force on the left and right foot after the last
+    foot_force: wp.array(dtype=vec2)  # (W,) vertical ground force on the left and right foot after the last
     # step [N]; the controller reads these (not the scratch contact forces, which a recording evaluation rewrites)
     target: wp.array2d(dtype=vec4)  # (W, B) desired joint rotation (joint frame; root: world)
     tau_world: wp.array2d(dtype=vec3)  # (W, B) work: joint torques in world axes

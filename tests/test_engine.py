@@ -142,3 +142,78 @@ def test_bad_options_are_rejected():
     other = standard_human(1.6, 60.0)
     with pytest.raises(OptionError, match="skeleton"):
         Engine([model, other], device="cpu")
+
+
+def test_repeated_simulations_reuse_buffers_and_agree():
+    """A generation allocates nothing: set_inertial writes the model arrays in place and the record buffers of a
+    simulation length are reused; results are those of a fresh engine, and a host recording taken earlier is
+    not overwritten by the next simulation."""
+    from warpgait import Engine, SimOptions, standard_human, standing_qpos
+
+    m = standard_human()
+    q0 = standing_qpos(m)
+    heavy = m.with_added_mass("trunk", 5.0)
+
+    def run(engine, model):
+        inertials = ([b.mass for b in model.bodies], [b.com for b in model.bodies],
+                     [b.inertia_matrix() for b in model.bodies])
+        engine.set_inertial(*inertials)
+        engine.reset(q0)
+        engine.set_pd(1000.0, 100.0)
+        return engine.simulate_on_device(0.1, 1 / 24)
+
+    e = Engine(m, SimOptions(), worlds=2, device="cpu")
+    arrays = (e.model_arrays.body_mass, e.model_arrays.body_com, e.model_arrays.body_inertia)
+    first = run(e, m)
+    host_first = e.to_recording(first, 1 / 24)
+    second = run(e, heavy)
+    assert second is first  # the same record buffers
+    assert (e.model_arrays.body_mass, e.model_arrays.body_com, e.model_arrays.body_inertia) == arrays
+    fresh = Engine(heavy, SimOptions(), worlds=2, device="cpu")
+    fresh.reset(q0)
+    fresh.set_pd(1000.0, 100.0)
+    np.testing.assert_array_equal(second.qpos.numpy(), fresh.simulate_on_device(0.1, 1 / 24).qpos.numpy())
+    again = Engine(m, SimOptions(), worlds=2, device="cpu")
+    again.reset(q0)
+    again.set_pd(1000.0, 100.0)
+    np.testing.assert_array_equal(host_first.qpos, again.simulate(0.1, 1 / 24).qpos)
+
+
+@pytest.mark.slow
+def test_float32_engine_agrees_with_float64(tmp_path):
+    """WARPGAIT_PRECISION=float32 builds every kernel in float32 (its own process): standing 1 s and walking 1 s
+    agree with float64 to well below the capture's noise (measured 4 s walk: bench/results/precision_cpu.json)."""
+    import os
+    import subprocess
+    import sys
+
+    script = (
+        "import numpy as np, sys\n"
+        "from warpgait import Engine, SimOptions, standard_human, standing_qpos\n"
+        "from warpgait.walks import canonical_walk, walk_initial_state\n"
+        "m = standard_human(); q0 = standing_qpos(m)\n"
+        "e = Engine(m, SimOptions(), device='cpu'); e.reset(q0); e.set_pd(1000, 100)\n"
+        "a = e.simulate(1.0, 1 / 24).qpos[0]\n"
+        "c = canonical_walk(); o = SimOptions(dt=1 / 1200); q, v = walk_initial_state(m, c, options=o)\n"
+        "w = Engine(m, o, device='cpu', controller=c); w.reset(q, v)\n"
+        "b = w.simulate(1.0, 1 / 24).qpos[0]\n"
+        "np.savez(sys.argv[1], stand=a.astype(float), walk=b.astype(float))\n")
+    out = {}
+    for prec in ("float64", "float32"):
+        path = tmp_path / f"{prec}.npz"
+        subprocess.run([sys.executable, "-c", script, str(path)], check=True, timeout=900,
+                       env=dict(os.environ, WARPGAIT_PRECISION=prec))
+        out[prec] = np.load(path)
+    assert np.abs(out["float64"]["stand"] - out["float32"]["stand"]).max() < 1e-5
+    d = np.abs(out["float64"]["walk"] - out["float32"]["walk"])
+    assert d[:, :3].max() < 1e-3 and d[:, 7:].max() < 0.02, (d[:, :3].max(), d[:, 7:].max())
+
+
+def test_precision_setting_is_checked():
+    import os
+    import subprocess
+    import sys
+
+    p = subprocess.run([sys.executable, "-c", "import warpgait.kernels.types"], capture_output=True, text=True,
+                       env=dict(os.environ, WARPGAIT_PRECISION="float16"))
+    assert p.returncode != 0 and "WARPGAIT_PRECISION" in p.stderr

@@ -247,9 +247,18 @@ class Engine:
         mass = np.broadcast_to(np.asarray(mass, float), (W, B))
         if np.any(~(mass > 0)):
             raise OptionError("set_inertial: every mass must be > 0")
-        self.model_arrays.body_mass = self._arr(mass, T.real)
-        self.model_arrays.body_com = self._arr(np.broadcast_to(np.asarray(com, float), (W, B, 3)), T.vec3)
-        self.model_arrays.body_inertia = self._arr(np.broadcast_to(np.asarray(inertia, float), (W, B, 3, 3)), T.mat33)
+        com = np.broadcast_to(np.asarray(com, float), (W, B, 3))
+        inertia = np.broadcast_to(np.asarray(inertia, float), (W, B, 3, 3))
+        if not (np.all(np.isfinite(com)) and np.all(np.isfinite(inertia))):
+            raise OptionError("set_inertial: com and inertia must be finite")
+        ma = self.model_arrays  # written in place: one host→device copy each, no allocation per generation
+        for name, value, dtype in (("body_mass", mass, T.real), ("body_com", com, T.vec3),
+                                   ("body_inertia", inertia, T.mat33)):
+            arr = getattr(ma, name, None)
+            if arr is not None and arr.ndim == 2 and tuple(arr.shape) == value.shape[:2]:
+                arr.assign(np.ascontiguousarray(value))
+            else:
+                setattr(ma, name, self._arr(value, dtype))
 
     def _build_state_arrays(self):
         W, B, C, nq, nv = self.num_worlds, self.num_bodies, max(self.num_contacts, 0), self.nq, self.nv
@@ -437,8 +446,9 @@ class Engine:
         frames = int(math.floor(seconds / record_dt + 1e-9)) + 1
         self._check_memory(frames, seconds, record_dt)
         schedule = _PushSchedule(pushes, self.model, dt, self.num_worlds)
-        base_force = self.control.body_force.numpy().copy()  # a copy: numpy() of a CPU array is a view
-        rec = self._alloc_record(frames)
+        # only pushes need the standing wrenches on the host (their sum is uploaded at each change)
+        base_force = self.control.body_force.numpy().copy() if pushes else None
+        rec = self._record_buffers(frames)
         step_index = 0
         for f in range(frames):
             if f:
@@ -472,6 +482,17 @@ class Engine:
                               f"world(s) needs {need / 2**30:.3g} GiB, more than the {free / 2**30:.3g} GiB free on "
                               f"{self.device}; record less (--seconds, --record-dt, duration) or simulate fewer "
                               "worlds at once (--population, popsize, bootstrap)")
+
+    def _record_buffers(self, frames: int):
+        """The engine's record buffers for ``frames`` frames, allocated once per length and reused by every
+        later simulation of that length (a CMA-ES generation allocates nothing); the arrays a simulation returns
+        are therefore valid until the next one of the same length (``to_recording`` copies them to the host)."""
+        cache = self.__dict__.setdefault("_records", {})
+        if frames not in cache:
+            if len(cache) >= 4:  # a few lengths (horizon stages, bootstrap) at most; drop the oldest
+                cache.pop(next(iter(cache)))
+            cache[frames] = self._alloc_record(frames)
+        return cache[frames]
 
     def _alloc_record(self, frames: int):
         W, F, B, C, dev = self.num_worlds, frames, self.num_bodies, self.num_contacts, self.device

@@ -107,7 +107,8 @@ class Recording:
         qn, vn = coordinate_names(model)
         cb = [i for i, b in enumerate(model.bodies) for _ in range(len(b.contact_points))]
         return Recording(
-            **{name: getattr(rec, name).numpy() for name in ARRAYS},
+            # copies: on the CPU numpy() is a view of the engine's record buffers, which the next simulation reuses
+            **{name: getattr(rec, name).numpy().copy() for name in ARRAYS},
             contact_body=np.array(cb, dtype=np.int32),
             meta={"body_names": model.body_names, "qpos_names": qn, "qvel_names": vn, "dt": dt,
                   "record_dt": record_dt, "model": model.name},

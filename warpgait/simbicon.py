@@ -149,7 +149,7 @@ def compile_controller(controllers, model: Model, device, num_worlds: int):
     ca.comp_knot_count = arr(cp_kcount or [1], wp.int32)
     ca.comp_has_feedback = arr(cp_hasfb or [0], wp.int32)
     ca.comp_fb_axis = arr(np.array(cp_fbaxis or [[0, 0, 1.0]]).reshape(-1, 3), T.vec3)
-    ca.comp_fb_limits = arr(np.array(cp_fblim or [[-1e3, 1e3, -1e3, 1e3]]).reshape(-1, 4), wp.vec4d)
+    ca.comp_fb_limits = arr(np.array(cp_fblim or [[-1e3, 1e3, -1e3, 1e3]]).reshape(-1, 4), T.vec4)
     ca.knot_phase = arr(knot_phase or [0.0], T.real)
     max_t, scale = [], []
     for i in range(B):
@@ -195,7 +195,7 @@ def compile_controller(controllers, model: Model, device, num_worlds: int):
     cs.com0_y = wp.zeros(W, dtype=T.real, device=device)
     cs.airborne = wp.zeros(W, dtype=T.real, device=device)
     cs.com = wp.zeros(W, dtype=T.vec3, device=device)
-    cs.foot_force = wp.zeros(W, dtype=wp.vec2d, device=device)
+    cs.foot_force = wp.zeros(W, dtype=T.vec2, device=device)
     cs.target = wp.zeros((W, B), dtype=T.vec4, device=device)
     cs.tau_world = wp.zeros((W, B), dtype=T.vec3, device=device)
     start = np.array([c.state_index(c.start_state) if c.start_state else 0 for c in controllers], np.int32)
@@ -213,7 +213,7 @@ def disabled_controller(device, num_worlds: int, num_bodies: int):
                         ("traj_frame", wp.int32), ("traj_comp_start", wp.int32), ("traj_comp_count", wp.int32),
                         ("comp_axis", T.vec3), ("comp_reverse", wp.int32), ("comp_knot_start", wp.int32),
                         ("comp_knot_count", wp.int32), ("comp_has_feedback", wp.int32), ("comp_fb_axis", T.vec3),
-                        ("comp_fb_limits", wp.vec4d), ("knot_phase", T.real), ("joint_max_torque", T.real),
+                        ("comp_fb_limits", T.vec4), ("knot_phase", T.real), ("joint_max_torque", T.real),
                         ("joint_torque_scale", T.vec3), ("probe_body", wp.int32), ("probe_pos", T.vec3),
                         ("probe_radius", T.real), ("desired_heading", T.real)):
         setattr(ca, name, wp.zeros(1, dtype=dtype, device=device))
@@ -222,7 +222,7 @@ def disabled_controller(device, num_worlds: int, num_bodies: int):
     cs = T.ControllerState()
     for name, dtype in (("fsm_state", wp.int32), ("stance", wp.int32), ("phase", T.real), ("steps", wp.int32),
                         ("terminated", wp.int32), ("term_time", T.real), ("com0_y", T.real), ("airborne", T.real), ("com", T.vec3),
-                        ("foot_force", wp.vec2d)):
+                        ("foot_force", T.vec2)):
         setattr(cs, name, wp.zeros(1, dtype=dtype, device=device))
     cs.target = wp.zeros((1, 1), dtype=T.vec4, device=device)
     cs.tau_world = wp.zeros((1, 1), dtype=T.vec3, device=device)
