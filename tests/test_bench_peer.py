@@ -112,3 +112,13 @@ def test_mjwarp_peer_runs_the_same_standing_workload():
     assert r["mjwarp_valid"], r["mjwarp_problems"]
     assert r["mjwarp_contacts_per_world"] == 8 and r["ratio_mjwarp"] > 0
     assert abs(r["mjwarp_final_pelvis_y_min"] - r["warpgait_min_pelvis_y"]) < 0.01
+
+
+def test_generation_bench_times_mjwarp_on_the_same_worlds_and_steps():
+    pytest.importorskip("mujoco_warp")
+    from warpgait.bench import bench_generation
+
+    rows = bench_generation(worlds=(2,), duration=0.05, single_max=1, mjwarp=True, mjwarp_steps=10)
+    r = rows[0]
+    assert r["mjwarp_valid"], r["mjwarp_problems"]
+    assert r["mjwarp_s_per_generation"] > 0 and r["ratio_mjwarp"] > 0

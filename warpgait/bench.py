@@ -404,11 +404,13 @@ def _walk_targets(model, controller, q0, v0, seconds):
 
 
 def bench_generation(worlds=(20,), device="cpu", duration=4.0, dt=1.0 / 1200.0, single_max=20, on_row=None,
-                     loss: str = "default"):
+                     loss: str = "default", mjwarp: bool = False, mjwarp_steps: int | None = None):
     """One CMA-ES generation (ask → batched evaluation → tell) of a full fit (every body's mass and 3 inertias)
     on a twin target, per population size; and the same candidates evaluated one at a time through the same engine
     (a one-world engine, ``single_max`` candidates timed, the rest extrapolated). ``loss``: ``"default"`` (the
-    identification's), ``"report"`` or ``"warpgait"``."""
+    identification's), ``"report"`` or ``"warpgait"``. ``mjwarp``: MJWarp's time for the same number of worlds and
+    steps (λ worlds × duration/dt steps) of the engine bench's standing PD workload (it has no SIMBICON controller),
+    from ``mjwarp_steps`` timed steps (default all of them), as ``mjwarp_s_per_generation``."""
     import cma
 
     from .device import init_warp
@@ -459,6 +461,15 @@ def bench_generation(worlds=(20,), device="cpu", duration=4.0, dt=1.0 / 1200.0, 
                      "one_at_a_time_s": single, "one_at_a_time_timed": k, "ratio": single / gen,
                      "parameters": P.dim, "dt": dt, "loss": loss_cfg.preset + ("-norms" if loss_cfg.sum_norms else ""),
                      **block})
+        if mjwarp:
+            from .bench_mjwarp import mjwarp_rate
+            from .standard import standing_qpos
+
+            n_steps = int(round(duration / dt))
+            rate, valid = mjwarp_rate(model, standing_qpos(model), lam, mjwarp_steps or n_steps, 1000.0, 100.0,
+                                      device, dt, PELVIS_RANGE)
+            rows[-1].update(mjwarp_s_per_generation=lam * n_steps / rate, mjwarp_world_steps_per_s=rate,
+                            ratio_mjwarp=(lam * n_steps / rate) / gen, **valid)
         if on_row:
             on_row(rows)
     return rows
@@ -505,8 +516,9 @@ def main(argv=None) -> int:
     p.add_argument("--device", default="cpu", help="Warp device (default cpu; e.g. cuda:0)")
     p.add_argument("--no-peer", action="store_true", help="skip MuJoCo (e.g. on a GPU machine without it)")
     p.add_argument("--mjwarp", action="store_true",
-                   help="engine: also run MJWarp (mujoco-warp, `pip install warpgait[bench]`) on --device as a peer "
-                        "(same MJCF, workload and dt; CUDA-graph captured on a GPU)")
+                   help="engine, generation: also run MJWarp (mujoco-warp, `pip install warpgait[bench]`) on --device "
+                        "as a peer (same MJCF, standing PD workload and dt, same number of worlds; CUDA-graph "
+                        "captured on a GPU)")
     p.add_argument("--seconds", default="2",
                    help="walk: simulated seconds per case; engine: about this many wall seconds per case (default 2)")
     p.add_argument("--repeat", default="1",
@@ -551,14 +563,27 @@ def _run(args) -> int:
                   + f"), one at a time {r['one_at_a_time_s']:.3f} s (ratio {r['ratio']:.1f})", flush=True)
             _write_json(args.json, rows)
 
-        rows = bench_generation(worlds or [20], device=args.device, on_row=progress, loss=args.loss)
+        if args.mjwarp:
+            from .bench_mjwarp import available
+
+            if not available():
+                raise OptionError("--mjwarp: mujoco-warp is not installed (pip install warpgait[bench])")
+        rows = bench_generation(worlds or [20], device=args.device, on_row=progress, loss=args.loss,
+                                mjwarp=args.mjwarp)
         print(f"CMA-ES generation: full fit ({rows[0]['parameters']} parameters), 4 s twin walk, dt 1/1200 s; "
               f"device {args.device}; {platform.processor() or platform.machine()}")
         print(f"{'popsize':>8} {'generation s':>13} {'sim s/gen':>10} {'one-by-one s':>13} {'ratio':>7}")
         for r in rows:
             print(f"{r['popsize']:>8} {r['generation_s']:>13.3f} {r['simulated_s_per_generation']:>10.0f} "
-                  f"{r['one_at_a_time_s']:>13.3f} {r['ratio']:>7.2f}")
+                  f"{r['one_at_a_time_s']:>13.3f} {r['ratio']:>7.2f}"
+                  + (f"   MJWarp (standing PD, same worlds and steps) {r['mjwarp_s_per_generation']:.3f} s, "
+                     f"ratio {r['ratio_mjwarp']:.2f}, peer {'valid' if r['mjwarp_valid'] else 'INVALID'}"
+                     if "mjwarp_s_per_generation" in r else ""))
         _write_json(args.json, rows)
+        for r in rows:
+            if not r.get("mjwarp_valid", True):
+                raise PeerInvalid(f"bench generation: MJWarp peer invalid at popsize {r['popsize']}: "
+                                  + "; ".join(r["mjwarp_problems"]), rows)
         return 0
     worlds = worlds or [1, 20, 256]
     machine = platform.processor() or platform.machine()
