@@ -179,9 +179,36 @@ def test_selected_segments_can_hold_the_weighed_difference():
     cannot hold the weighed difference (three hung weights: 13.3 kg, which no three of the lighter segments can
     carry)."""
     from warpgait.change import top_segments
-    from warpgait.params import DEFAULT_ALLOWANCE
+    from warpgait.params import REPORT_ALLOWANCE
 
     ranked = [{"body": b} for b in ("forearm_r", "shank_r", "shank_l", None, "trunk", "forearm_l")]
     assert top_segments(ranked, 3) == ["forearm_r", "shank_r", "shank_l"]
-    assert top_segments(ranked, 3, 2.3, DEFAULT_ALLOWANCE) == ["forearm_r", "shank_r", "shank_l"]
-    assert top_segments(ranked, 3, 13.3, DEFAULT_ALLOWANCE) == ["forearm_r", "shank_r", "shank_l", "trunk"]
+    assert top_segments(ranked, 3, 2.3, REPORT_ALLOWANCE) == ["forearm_r", "shank_r", "shank_l"]
+    assert top_segments(ranked, 3, 13.3, REPORT_ALLOWANCE) == ["forearm_r", "shank_r", "shank_l", "trunk"]
+
+
+def test_default_allowance_favours_no_segment_and_caps_no_weight():
+    """The default allowance ("weighed") lets every load site carry the whole weighed difference, so a weight
+    heavier than the report's (a 4 kg ankle weight) can be represented; "weighed-all" opens every segment (a thigh
+    weight); without weighed masses a site may take 15 % of the body mass; "report" is the report's experiment."""
+    from warpgait import standard_human
+    from warpgait.change import hypothesis_rows
+    from warpgait.params import LOAD_SITES, REPORT_ALLOWANCE, BodyParameters, ParameterSpec, resolve_allowance
+
+    m = standard_human()
+    names = m.body_names
+    assert resolve_allowance("weighed", names, 70.0, 4.0) == {n: 4.0 for n in LOAD_SITES}
+    assert resolve_allowance("weighed", names, 70.0) == {n: pytest.approx(10.5) for n in LOAD_SITES}
+    assert resolve_allowance("weighed-all", names, 70.0, 4.0) == {n: 4.0 for n in names}
+    assert resolve_allowance("report", names, 70.0, 4.0) == REPORT_ALLOWANCE
+    rows = hypothesis_rows(m, names, 4.0, resolve_allowance("weighed-all", names, 70.0, 4.0))
+    assert {r["body"] for r in rows[1:]} == set(names) and all(r["kg"] == 4.0 for r in rows[1:])
+    spec = ParameterSpec.from_dict({"allowance": "weighed"})
+    assert spec.allowance == "weighed" and ParameterSpec.from_dict(spec.to_dict()).allowance == "weighed"
+    assert ParameterSpec.from_dict({"allowance": "report"}).allowance == "report"
+    with pytest.raises(OptionError, match="allowance"):
+        ParameterSpec.from_dict({"allowance": "lots"})
+    # the report's free form: a segment's upper mass bound holds the whole weighed difference
+    bp = BodyParameters(m, ParameterSpec(mass_only=True), total_mass=74.0)
+    shank = names.index("shank_r")
+    assert bp.mass_upper[shank] == pytest.approx(m.bodies[shank].mass * (1 + 0.2 / 3) + 4.0)

@@ -29,7 +29,7 @@ import numpy as np
 
 from .errors import OptionError
 from .loss import Target
-from .params import (DEFAULT_ALLOWANCE, POSITION_MIN, AddedMassParameters, CombinedParameters, add_point_masses,
+from .params import (POSITION_MIN, resolve_allowance, AddedMassParameters, CombinedParameters, add_point_masses,
                      model_inertials, segment_end)
 
 #: positions probed along each candidate segment (fraction from its joint to its far end)
@@ -90,7 +90,9 @@ def rank_hypotheses(base, controller, target: Target, cfg, candidates, total_add
     from .optimize import minimize_replicas
     from .population import BodyEvaluator
 
-    rows = hypothesis_rows(base, candidates, total_added, DEFAULT_ALLOWANCE if allowance is None else allowance)
+    allowance = resolve_allowance("weighed" if allowance is None else allowance, base.body_names, base.total_mass,
+                                  total_added)
+    rows = hypothesis_rows(base, candidates, total_added, allowance)
     if len(rows) < 2:
         raise OptionError("hypotheses: no candidate segment can carry a weight (no allowance, no weighed masses)")
     state = None
@@ -178,8 +180,9 @@ def fit_change(label: str, base, controller, target: Target, cfg, candidates=Non
     from .population import BodyEvaluator
     from .uncertainty import replica_summary, step_bootstrap_weights
 
-    allowance = cfg.parameters.allowance
     names = base.body_names
+    allowance = resolve_allowance(cfg.parameters.allowance, cfg.parameters.bodies or names, base.total_mass,
+                                  total_added)
     if not candidates:  # the segments that may carry a weight, within [parameters].bodies when it is given
         chosen = cfg.parameters.bodies or names
         candidates = [b for b in names if b in chosen and allowance.get(b, 0.0) > 0]

@@ -5,8 +5,12 @@ Bounds (defaults as in the report):
 
 * mass: [x0 − x0·2σ/(3x̄), x0 + x0·2σ/(3x̄) + w] with σ/x̄ = ``mass_cv`` (0.1: de Leva's tables give no spread;
   population studies of segment masses report coefficients of variation of about 10 %) and w the largest weight
-  the experiment may hang on the body — 9.5 kg on the trunk, 2.3 kg on each shank (ankle weights), 1.5 kg on each
-  forearm (wrist weights), else 0 (:data:`DEFAULT_ALLOWANCE`);
+  the fit may add to the body, its *allowance* (:func:`resolve_allowance`): by default ``"weighed"`` — each
+  load site (:data:`LOAD_SITES`: the trunk for vests and backpacks, the shanks for ankle weights, the forearms for
+  wrist weights) may carry the whole weighed mass difference (person + hung weights − person), or, without weighed
+  masses, up to 15 % of the body mass (10.5 kg for 70 kg); ``"weighed-all"``: every segment so (less identifiable:
+  a mass at a joint is the same for both segments it joins); ``"report"``: the report's experiment (9.5 kg on
+  the trunk, 2.3 kg on each shank, 1.5 kg on each forearm: :data:`REPORT_ALLOWANCE`); or a table BODY = KG;
 * inertia: each of the three principal moments varies within ±``inertia_fraction`` (0.1) of the start's, *scaled
   with the body's mass* (a heavier segment of the same shape: the bounds move with the mass). The three
   parameters act on the principal second moments of the mass distribution, S_x = ∫x² dm etc. (I_x = S_y + S_z,
@@ -21,7 +25,7 @@ with t solved (monotone, bisection to 1e-13 kg) so that Σ m_i = total_mass; eve
 the weighed mass, nothing is traded against a penalty.
 
 Options: ``mass_only``, ``symmetric`` (each ``_l``/``_r`` pair shares its parameters), ``bodies`` (a subset; the
-others stay at x0), ``allowance`` (the added-weight headroom, default the experiment's; a healthy fit passes {}).
+others stay at x0), ``allowance`` (the added-weight headroom, above; a healthy fit passes {}).
 A parameter vector ``x`` (n,) in [0, 1] maps to per-body masses (B,) [kg] and principal inertias (B, 3) [kg·m²] of
 the model's bodies; :meth:`BodyParameters.x_of` inverts it.
 
@@ -42,7 +46,28 @@ from .model import Model
 #: largest added weight [kg] per body: the report's w — 9.5 kg for the trunk (vest), 2.3 kg for the ankles and 1.5 kg
 #: for the wrists, i.e. the segments that end there (a weight strapped at an ankle or wrist is on the shank or
 #: forearm: a mass at a joint moves the body exactly as the same mass just beyond it does)
-DEFAULT_ALLOWANCE = {"trunk": 9.5, "shank_l": 2.3, "shank_r": 2.3, "forearm_l": 1.5, "forearm_r": 1.5}
+REPORT_ALLOWANCE = {"trunk": 9.5, "shank_l": 2.3, "shank_r": 2.3, "forearm_l": 1.5, "forearm_r": 1.5}
+DEFAULT_ALLOWANCE = REPORT_ALLOWANCE  # kept for code that names it; the ParameterSpec default is "weighed"
+#: where load-carriage weights are worn (vest, ankle and wrist weights): the "weighed" allowance's segments
+LOAD_SITES = ("trunk", "shank_l", "shank_r", "forearm_l", "forearm_r")
+#: without weighed masses, the "weighed" allowance of every segment as a fraction of the body mass
+UNWEIGHED_ALLOWANCE_FRACTION = 0.15
+
+
+def resolve_allowance(allowance, names, body_mass: float, total_added: float | None = None) -> dict:
+    """The allowance table {body: kg} of ``allowance``: a table as given; ``"report"``: :data:`REPORT_ALLOWANCE`;
+    ``"weighed"``: every load site (:data:`LOAD_SITES`) in ``names`` may carry ``total_added`` [kg] (the weighed
+    difference), or, without it, :data:`UNWEIGHED_ALLOWANCE_FRACTION` × ``body_mass`` — no site is capped below
+    the weight that was hung on it; ``"weighed-all"``: every body in ``names`` so."""
+    if isinstance(allowance, dict):
+        return dict(allowance)
+    if allowance == "report":
+        return dict(REPORT_ALLOWANCE)
+    if allowance in ("weighed", "weighed-all"):
+        cap = float(total_added) if total_added and total_added > 0 else UNWEIGHED_ALLOWANCE_FRACTION * body_mass
+        return {n: cap for n in names if allowance == "weighed-all" or n in LOAD_SITES}
+    raise OptionError(f"[parameters].allowance: expected \"weighed\", \"weighed-all\", \"report\" or a table "
+                      f"BODY = KG, got {allowance!r}")
 
 
 @dataclass
@@ -54,13 +79,14 @@ class ParameterSpec:
     symmetric: bool = False
     mass_cv: float = 0.1
     inertia_fraction: float = 0.1
-    allowance: dict = field(default_factory=lambda: dict(DEFAULT_ALLOWANCE))
+    allowance: dict | str = "weighed"  # see resolve_allowance
     mass_bounds: dict = field(default_factory=dict)  # body → (lower, upper) [kg], replacing the default range
 
     def to_dict(self) -> dict:
         return {"bodies": list(self.bodies) if self.bodies else None, "mass_only": self.mass_only,
                 "symmetric": self.symmetric, "mass_cv": self.mass_cv, "inertia_fraction": self.inertia_fraction,
-                "allowance": dict(self.allowance), "mass_bounds": {k: list(v) for k, v in self.mass_bounds.items()}}
+                "allowance": dict(self.allowance) if isinstance(self.allowance, dict) else self.allowance,
+                "mass_bounds": {k: list(v) for k, v in self.mass_bounds.items()}}
 
     @staticmethod
     def from_dict(d: dict, where: str = "[parameters]") -> "ParameterSpec":
@@ -82,9 +108,12 @@ class ParameterSpec:
                 if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < 1:
                     raise OptionError(f"{where}.{k}: expected a number in [0, 1), got {v!r}")
                 setattr(spec, k, float(v))
+            elif k == "allowance" and v in ("weighed", "weighed-all", "report"):
+                spec.allowance = v
             elif k == "allowance":
                 if not isinstance(v, dict):
-                    raise OptionError(f"{where}.allowance: expected a table BODY = KG")
+                    raise OptionError(f"{where}.allowance: expected \"weighed\", \"weighed-all\", \"report\" or a "
+                                      f"table BODY = KG, got {v!r}")
                 for b, kg in v.items():
                     if isinstance(kg, bool) or not isinstance(kg, (int, float)) or kg < 0 or not np.isfinite(kg):
                         raise OptionError(f"{where}.allowance.{b}: expected a mass >= 0 kg, got {kg!r}")
@@ -145,13 +174,15 @@ class BodyParameters:
         self.spec = spec = spec or ParameterSpec()
         names = model.body_names
         chosen = list(spec.bodies) if spec.bodies else list(names)
-        for b in chosen + list(spec.allowance) + list(spec.mass_bounds):
+        allowance = resolve_allowance(spec.allowance, chosen, model.total_mass,
+                                      None if total_mass is None else total_mass - model.total_mass)
+        for b in chosen + list(allowance) + list(spec.mass_bounds):
             if b not in names:
                 raise OptionError(f"unknown body {b!r} (bodies: {', '.join(names)})")
         self.mass0 = np.array([b.mass for b in model.bodies])
         self.inertia0 = np.array([b.inertia for b in model.bodies])
         cv = spec.mass_cv
-        allow = np.array([spec.allowance.get(n, 0.0) for n in names])
+        allow = np.array([allowance.get(n, 0.0) for n in names])
         self.mass_lower = self.mass0 * (1 - 2 * cv / 3)
         self.mass_upper = self.mass0 * (1 + 2 * cv / 3) + allow
         for b, (lo, hi) in spec.mass_bounds.items():
