@@ -249,10 +249,10 @@ def test_parameters_bounds_and_options():
     trunk = m.body("trunk").mass
     d = {r["name"]: r for r in P.describe()}
     assert d["trunk:mass"]["lower"] == pytest.approx(trunk * (1 - 0.2 / 3))
-    assert d["trunk:mass"]["upper"] == pytest.approx(trunk * (1 + 0.2 / 3) + 0.15 * 70.0)  # "weighed", unweighed
-    assert d["head:mass"]["upper"] == pytest.approx(m.body("head").mass * (1 + 0.2 / 3))  # not a load site
-    R = {r["name"]: r for r in BodyParameters(m, ParameterSpec(allowance="report")).describe()}
-    assert R["trunk:mass"]["upper"] == pytest.approx(trunk * (1 + 0.2 / 3) + 9.5)
+    assert d["trunk:mass"]["upper"] == pytest.approx(trunk * (1 + 0.2 / 3) + 9.5)  # the report's w
+    assert d["head:mass"]["upper"] == pytest.approx(m.body("head").mass * (1 + 0.2 / 3))  # nothing hung there
+    W = {r["name"]: r for r in BodyParameters(m, ParameterSpec(allowance="weighed")).describe()}
+    assert W["trunk:mass"]["upper"] == pytest.approx(trunk * (1 + 0.2 / 3) + 0.15 * 70.0)  # unweighed: 15 %
     assert d["head:I1"]["upper"] == pytest.approx(1.1 * m.body("head").inertia[0])
     mass, inertia = P.physical(P.x0)
     np.testing.assert_allclose(mass[0], [b.mass for b in m.bodies])

@@ -187,10 +187,10 @@ def test_selected_segments_can_hold_the_weighed_difference():
     assert top_segments(ranked, 3, 13.3, REPORT_ALLOWANCE) == ["forearm_r", "shank_r", "shank_l", "trunk"]
 
 
-def test_default_allowance_favours_no_segment_and_caps_no_weight():
-    """The default allowance ("weighed") lets every load site carry the whole weighed difference, so a weight
-    heavier than the report's (a 4 kg ankle weight) can be represented; "weighed-all" opens every segment (a thigh
-    weight); without weighed masses a site may take 15 % of the body mass; "report" is the report's experiment."""
+def test_allowance_modes():
+    """The default allowance is the report's hung weights; "weighed" lets every load site carry the whole weighed
+    difference, so a weight heavier than the report's (a 4 kg ankle weight) can be represented; "weighed-all" opens
+    every segment (a thigh weight); without weighed masses a site may take 15 % of the body mass."""
     from warpgait import standard_human
     from warpgait.change import hypothesis_rows
     from warpgait.params import LOAD_SITES, REPORT_ALLOWANCE, BodyParameters, ParameterSpec, resolve_allowance
@@ -203,12 +203,13 @@ def test_default_allowance_favours_no_segment_and_caps_no_weight():
     assert resolve_allowance("report", names, 70.0, 4.0) == REPORT_ALLOWANCE
     rows = hypothesis_rows(m, names, 4.0, resolve_allowance("weighed-all", names, 70.0, 4.0))
     assert {r["body"] for r in rows[1:]} == set(names) and all(r["kg"] == 4.0 for r in rows[1:])
+    assert ParameterSpec().allowance == "report"
     spec = ParameterSpec.from_dict({"allowance": "weighed"})
     assert spec.allowance == "weighed" and ParameterSpec.from_dict(spec.to_dict()).allowance == "weighed"
     assert ParameterSpec.from_dict({"allowance": "report"}).allowance == "report"
     with pytest.raises(OptionError, match="allowance"):
         ParameterSpec.from_dict({"allowance": "lots"})
-    # the report's free form: a segment's upper mass bound holds the whole weighed difference
-    bp = BodyParameters(m, ParameterSpec(mass_only=True), total_mass=74.0)
+    # the report's free form with "weighed": a site's upper mass bound holds the whole weighed difference
+    bp = BodyParameters(m, ParameterSpec(mass_only=True, allowance="weighed"), total_mass=74.0)
     shank = names.index("shank_r")
     assert bp.mass_upper[shank] == pytest.approx(m.bodies[shank].mass * (1 + 0.2 / 3) + 4.0)

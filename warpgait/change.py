@@ -90,7 +90,7 @@ def rank_hypotheses(base, controller, target: Target, cfg, candidates, total_add
     from .optimize import minimize_replicas
     from .population import BodyEvaluator
 
-    allowance = resolve_allowance("weighed" if allowance is None else allowance, base.body_names, base.total_mass,
+    allowance = resolve_allowance("report" if allowance is None else allowance, base.body_names, base.total_mass,
                                   total_added)
     rows = hypothesis_rows(base, candidates, total_added, allowance)
     if len(rows) < 2:

@@ -5,12 +5,12 @@ Bounds (defaults as in the report):
 
 * mass: [x0 − x0·2σ/(3x̄), x0 + x0·2σ/(3x̄) + w] with σ/x̄ = ``mass_cv`` (0.1: de Leva's tables give no spread;
   population studies of segment masses report coefficients of variation of about 10 %) and w the largest weight
-  the fit may add to the body, its *allowance* (:func:`resolve_allowance`): by default ``"weighed"`` — each
-  load site (:data:`LOAD_SITES`: the trunk for vests and backpacks, the shanks for ankle weights, the forearms for
-  wrist weights) may carry the whole weighed mass difference (person + hung weights − person), or, without weighed
-  masses, up to 15 % of the body mass (10.5 kg for 70 kg); ``"weighed-all"``: every segment so (less identifiable:
-  a mass at a joint is the same for both segments it joins); ``"report"``: the report's experiment (9.5 kg on
-  the trunk, 2.3 kg on each shank, 1.5 kg on each forearm: :data:`REPORT_ALLOWANCE`); or a table BODY = KG;
+  the fit may add to the body, its *allowance* (:func:`resolve_allowance`): by default ``"report"`` — the report's
+  w, the weights the experiment hangs (9.5 kg on the trunk, 2.3 kg on each shank, 1.5 kg on each forearm:
+  :data:`REPORT_ALLOWANCE`); a table BODY = KG states other hung weights the same way; ``"weighed"``: each load site
+  (:data:`LOAD_SITES`: trunk, shanks, forearms) may carry the whole weighed mass difference (person + hung weights
+  − person), or, without weighed masses, up to 15 % of the body mass — for weights whose size is not known
+  (measured less accurate: docs/identification.md); ``"weighed-all"``: every segment so;
 * inertia: each of the three principal moments varies within ±``inertia_fraction`` (0.1) of the start's, *scaled
   with the body's mass* (a heavier segment of the same shape: the bounds move with the mass). The three
   parameters act on the principal second moments of the mass distribution, S_x = ∫x² dm etc. (I_x = S_y + S_z,
@@ -47,7 +47,7 @@ from .model import Model
 #: for the wrists, i.e. the segments that end there (a weight strapped at an ankle or wrist is on the shank or
 #: forearm: a mass at a joint moves the body exactly as the same mass just beyond it does)
 REPORT_ALLOWANCE = {"trunk": 9.5, "shank_l": 2.3, "shank_r": 2.3, "forearm_l": 1.5, "forearm_r": 1.5}
-DEFAULT_ALLOWANCE = REPORT_ALLOWANCE  # kept for code that names it; the ParameterSpec default is "weighed"
+DEFAULT_ALLOWANCE = REPORT_ALLOWANCE  # the ParameterSpec default ("report")
 #: where load-carriage weights are worn (vest, ankle and wrist weights): the "weighed" allowance's segments
 LOAD_SITES = ("trunk", "shank_l", "shank_r", "forearm_l", "forearm_r")
 #: without weighed masses, the "weighed" allowance of every segment as a fraction of the body mass
@@ -79,7 +79,7 @@ class ParameterSpec:
     symmetric: bool = False
     mass_cv: float = 0.1
     inertia_fraction: float = 0.1
-    allowance: dict | str = "weighed"  # see resolve_allowance
+    allowance: dict | str = "report"  # see resolve_allowance
     mass_bounds: dict = field(default_factory=dict)  # body → (lower, upper) [kg], replacing the default range
 
     def to_dict(self) -> dict:
