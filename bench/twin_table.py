@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import platform
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -67,26 +68,28 @@ def run_unit(variant: str, seed: int, cases: list, args, out: Path) -> str:
     from warpgait.twin import run_twin
 
     path = out / f"{variant}{args.tag}-seed{seed}-{'+'.join(cases)}.json"
-    if path.exists():
+    done = json.loads(path.read_text()) if path.exists() else {"cases": {}, "log": [], "wall_s": 0.0}
+    todo = [c for c in cases if c not in done["cases"]]
+    if not todo:
         return f"{path.name}: done before"
     cfg = config(variant, args)
     noise = 0.0 if variant == "noise-free" else 1.5
     reference = "start" if variant == "noise-free" else "healthy"
     healthy = {}
     t0 = time.perf_counter()
-    results = {}
-    lines = []
-    for case in cases:
+    results = dict(done["cases"])
+    lines = list(done["log"])
+    for case in todo:  # the file is rewritten after each case, so an interrupted unit keeps what it finished
         r = run_twin(CASES[case], noise, 1, cfg, progress=False, log=lines.append, reference=reference,
                      healthy_fits=healthy, weighed=variant != "unweighed",
                      initial="truth" if variant == "noise-free" else args.initial, seed0=seed)
         results[case] = r
-    atomic_write_json(path, {"variant": variant + args.tag, "seed": seed, "initial": args.initial, "top": args.top,
-                             "set": args.set or [],
-                             "cases": results, "log": lines,
-                             "loss_preset": cfg.loss.preset + ("-norms" if cfg.loss.sum_norms else ""),
-                             "wall_s": time.perf_counter() - t0,
-                             "device": args.device or "cpu"})
+        atomic_write_json(path, {"variant": variant + args.tag, "seed": seed, "initial": args.initial,
+                                 "top": args.top, "set": args.set or [], "cases": results, "log": lines,
+                                 "loss_preset": cfg.loss.preset + ("-norms" if cfg.loss.sum_norms else ""),
+                                 "wall_s": done["wall_s"] + time.perf_counter() - t0,
+                                 "complete": len(results) == len(cases), "device": args.device or "cpu",
+                                 "host": platform.node(), "cpu": platform.processor() or platform.machine()})
     return f"{path.name}: {time.perf_counter() - t0:.0f} s"
 
 
@@ -173,6 +176,9 @@ def main(argv=None) -> int:
     p.add_argument("--seeds", default="0-4")
     p.add_argument("--cases", help="comma-separated subset of the variant's cases")
     p.add_argument("--split", type=int, default=1, help="cases per unit (a seed's cases split into units)")
+    p.add_argument("--unit", action="append", metavar="VARIANT:SEEDS:CASES",
+                   help="an explicit unit list instead of --variant/--seeds/--cases/--split, e.g. "
+                        "default:0-4:ankle,wrist,vest (repeatable; run in the order given)")
     p.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 2)))
     p.add_argument("--device", default=None)
     p.add_argument("--preset", default="report-norms", choices=("report", "report-norms", "warpgait"),
@@ -202,7 +208,12 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     units = []
-    for variant in args.variant or ["default"]:
+    for spec in args.unit or []:
+        variant, seeds, cases = spec.split(":")
+        if variant not in VARIANT_CASES or not set(cases.split(",")) <= set(CASES):
+            raise SystemExit(f"--unit {spec!r}: unknown variant or case")
+        units += [(variant, seed, cases.split(",")) for seed in parse_seeds(seeds)]
+    for variant in [] if args.unit else args.variant or ["default"]:
         cases = args.cases.split(",") if args.cases else VARIANT_CASES[variant]
         for seed in parse_seeds(args.seeds):
             for k in range(0, len(cases), args.split):
