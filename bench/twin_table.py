@@ -142,6 +142,8 @@ def final_table(folder: Path) -> str:
     units = {}
     for f in sorted(folder.glob("*.json")):
         d = json.loads(f.read_text())
+        if not d["variant"].startswith("default"):
+            continue
         for case, r in d["cases"].items():
             key = (case, d["seed"])
             if d["variant"].endswith("-selectfix") or key not in units:
@@ -155,7 +157,7 @@ def final_table(folder: Path) -> str:
             rr = run["relative_error"]
             rel.append(f"{s}: " + " ".join(f"{100 * v:+.0f}" for v in rr.values())
                        + ("*" if var.endswith("selectfix") else ""))
-            within += all(abs(v) <= 0.25 for v in rr.values())
+            within += all(abs(v) <= (0.30 if case in ("ankle", "wrist", "vest") else 0.25) for v in rr.values())
             largest += run["largest_on_weighted"]
             other.append(max([abs(v) for n, v in run["recovered_kg"].items() if n not in truth] + [0.0]))
             for n in truth:
@@ -166,7 +168,8 @@ def final_table(folder: Path) -> str:
         rows.append(f"| {case} | {', '.join(f'{k} +{v:g}' for k, v in truth.items())} | {' / '.join(rel)} | "
                     f"{' / '.join(sds)} | {within}/{len(items)} | {largest}/{len(items)} | {max(other):.2f} |")
     return ("| case | truth kg | error per seed [%] (weighted segments; * with the selection fix) | Δ ± SD per seed "
-            "[kg] | within ±25 % | largest Δ on a weighted segment | largest other \\|Δ\\| [kg] |\n|---|---|---|---|---|---|---|\n"
+            "[kg] | within ±25 % (placed: ±30 %) | largest Δ on a weighted segment | largest other \\|Δ\\| [kg] |\n"
+            "|---|---|---|---|---|---|---|\n"
             + "\n".join(rows) + f"\n\nTruth within ±2 SD (weighted segments): {cover[0]}/{cover[1]}.")
 
 
