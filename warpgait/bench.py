@@ -178,8 +178,10 @@ def _warpgait_state(model, q) -> dict:
             "warpgait_contacts_max": int(c.max())}
 
 
-def _mujoco_rate(model, q0, n_worlds, steps, kp, kd, dt=DT):
-    """MuJoCo C peer of the engine benchmark: (world-steps per second, validity fields)."""
+def standing_peer_model(model, q0, kp, kd, dt=DT):
+    """The peers' MjModel of the engine benchmark's workload: ``model``'s MJCF with every joint but the free root
+    held at ``q0`` by MuJoCo's own joint springs (kp [N·m/rad]) and dampers (kd [N·m·s/rad]), integrated
+    implicitly as warpgait's are."""
     import mujoco
 
     m = _peer_model(model, dt)
@@ -190,6 +192,14 @@ def _mujoco_rate(model, q0, n_worlds, steps, kp, kd, dt=DT):
         if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
             m.jnt_stiffness[j] = 0
             m.dof_damping[m.jnt_dofadr[j]:m.jnt_dofadr[j] + 6] = 0
+    return m
+
+
+def _mujoco_rate(model, q0, n_worlds, steps, kp, kd, dt=DT):
+    """MuJoCo C peer of the engine benchmark: (world-steps per second, validity fields)."""
+    import mujoco
+
+    m = standing_peer_model(model, q0, kp, kd, dt)
     warm = 10
     with _captured_mujoco_warnings() as messages:
         datas = []

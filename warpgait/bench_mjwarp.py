@@ -26,18 +26,11 @@ def mjwarp_rate(model, q0, n_worlds: int, steps: int, kp: float, kd: float, devi
     import mujoco
     import mujoco_warp as mjw
 
-    from .bench import _contact_point_count, _peer_model
+    from .bench import _contact_point_count, standing_peer_model
     from .device import init_warp
 
     wp = init_warp()
-    m = _peer_model(model, dt)
-    m.qpos_spring[:] = q0
-    m.jnt_stiffness[:] = kp
-    m.dof_damping[:] = kd
-    for j in range(m.njnt):
-        if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
-            m.jnt_stiffness[j] = 0
-            m.dof_damping[m.jnt_dofadr[j]:m.jnt_dofadr[j] + 6] = 0
+    m = standing_peer_model(model, q0, kp, kd, dt)
     d = mujoco.MjData(m)
     d.qpos[:] = q0
     mujoco.mj_forward(m, d)
