@@ -64,6 +64,7 @@ def config(variant: str, args):
 
 def run_unit(variant: str, seed: int, cases: list, args, out: Path) -> str:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    os.environ.setdefault("WARPGAIT_CPU_THREADS", str(args.threads))
     from warpgait.runfolder import atomic_write_json
     from warpgait.twin import run_twin
 
@@ -75,7 +76,8 @@ def run_unit(variant: str, seed: int, cases: list, args, out: Path) -> str:
     cfg = config(variant, args)
     noise = 0.0 if variant == "noise-free" else 1.5
     reference = "start" if variant == "noise-free" else "healthy"
-    healthy = {}
+    healthy = (reloaded_healthy_fit(Path(args.healthy_from), variant, seed)
+               if args.healthy_from and reference == "healthy" else {})
     t0 = time.perf_counter()
     results = dict(done["cases"])
     lines = list(done["log"])
@@ -91,6 +93,28 @@ def run_unit(variant: str, seed: int, cases: list, args, out: Path) -> str:
                                  "complete": len(results) == len(cases), "device": args.device or "cpu",
                                  "host": platform.node(), "cpu": platform.processor() or platform.machine()})
     return f"{path.name}: {time.perf_counter() - t0:.0f} s"
+
+
+def reloaded_healthy_fit(folder: Path, variant: str, seed: int) -> dict:
+    """{seed: BodyFit} of the healthy fit that an earlier unit of ``variant`` (any case) made for ``seed``, rebuilt
+    from its recorded masses (masses only: each inertia scales with its mass, as the mass-only fit's does) — for a
+    change of the method after the healthy fit, which then need not refit the same healthy walk."""
+    import numpy as np
+
+    from warpgait.identify import BodyFit
+    from warpgait.standard import standard_human
+
+    for f in sorted(folder.glob(f"{variant}-seed{seed}-*.json")):
+        for r in json.loads(f.read_text())["cases"].values():
+            dm = r["runs"][0].get("healthy_fit_minus_start_kg")
+            if dm:
+                m = standard_human(1.75, 70.0)
+                for b in m.bodies:
+                    m0 = b.mass
+                    b.mass = m0 + dm[b.name]
+                    b.inertia = np.asarray(b.inertia, float) * b.mass / m0
+                return {seed: BodyFit("healthy", m, None, float("nan"), {}, [], 0, 0.0, None, [])}
+    raise SystemExit(f"--healthy-from {folder}: no {variant} unit of seed {seed} with a healthy fit")
 
 
 def parse_seeds(text: str) -> list:
@@ -184,6 +208,7 @@ def main(argv=None) -> int:
                         "default:0-4:ankle,wrist,vest (repeatable; run in the order given)")
     p.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 2)))
     p.add_argument("--device", default=None)
+    p.add_argument("--threads", type=int, default=1, help="CPU threads per unit (default 1: one unit per core)")
     p.add_argument("--preset", default="report-norms", choices=("report", "report-norms", "warpgait"),
                    help="loss (report-norms, the default: the report's terms with sums of norms; report: literal)")
     p.add_argument("--other-preset", default="warpgait", choices=("report", "report-norms", "warpgait"),
@@ -197,6 +222,8 @@ def main(argv=None) -> int:
     p.add_argument("--top", type=int, default=3, help="segments kept from the hypothesis ranking")
     p.add_argument("--set", action="append", metavar="FIELD=JSON",
                    help="override an IdentifyConfig field, e.g. healthy_symmetric=true (repeatable)")
+    p.add_argument("--healthy-from", metavar="DIR",
+                   help="reuse the healthy fits recorded in an earlier results folder (same variant and seed)")
     p.add_argument("--tag", default="", help="suffix of the variant's name in file names and tables")
     p.add_argument("--out", default="bench/results/twin_tables")
     p.add_argument("--summary", metavar="DIR")

@@ -126,6 +126,40 @@ def test_initial_state_stage_removes_a_planted_heading_error(walk):
     assert abs(fit.drift_after["difference_mps"]) < 0.5 * abs(fit.drift_before["difference_mps"])
 
 
+def test_threaded_cpu_batches_equal_one_engine(walk, monkeypatch):
+    """A CPU batch split over threads (each chunk of worlds its own engine) gives exactly one engine's losses,
+    terms and falls — with replica frame weights and per-world initial states, whose rows must follow their
+    worlds into the chunks."""
+    from warpgait.identify import IdentifyConfig
+    from warpgait.initial_state import InitialStateParameters
+    from warpgait.params import AddedMassParameters, CombinedParameters
+    from warpgait.population import BodyEvaluator, cpu_threads, world_chunks
+    from warpgait.twin import make_target, truth_model
+
+    model, c, q0, v0 = walk
+    cfg = IdentifyConfig(duration=0.6)
+    tgt = make_target(model, truth_model(model, [("shank_r", 2.3, None)]), c, q0, v0, cfg)
+    P = CombinedParameters(AddedMassParameters(model, ["shank_r", "trunk"], total_added=2.3),
+                           InitialStateParameters(model, tgt.qpos0, tgt.qvel0))
+    X = np.random.default_rng(0).random((10, P.dim))
+    weights = np.random.default_rng(1).integers(0, 3, (2, tgt.num_frames)).astype(float)
+    one = BodyEvaluator(P, c, tgt, cfg.sim_options(), duration=0.6, frame_weights=weights, threads=1)(X)
+    ev = BodyEvaluator(P, c, tgt, cfg.sim_options(), duration=0.6, frame_weights=weights, threads=3)
+    assert len(ev._chunks(10, False)) == 2 and ev._chunks(10, True) == [(0, 10)]
+    for _ in range(2):  # the first call runs the first chunk alone (module loading), later ones all at once
+        split = ev(X)
+        np.testing.assert_array_equal(split.loss, one.loss)
+        np.testing.assert_array_equal(split.terms, one.terms)
+        np.testing.assert_array_equal(split.fell, one.fell)
+    assert world_chunks(9, 2) == [(0, 4), (4, 9)] or world_chunks(9, 2) == [(0, 5), (5, 9)]
+    assert world_chunks(7, 8) == [(0, 7)] and world_chunks(3, 2) == [(0, 3)]
+    monkeypatch.setenv("WARPGAIT_CPU_THREADS", "2")
+    assert cpu_threads() == 2
+    monkeypatch.setenv("WARPGAIT_CPU_THREADS", "zero")
+    with pytest.raises(OptionError, match="WARPGAIT_CPU_THREADS"):
+        cpu_threads()
+
+
 def test_step_bootstrap_weights():
     from warpgait.uncertainty import replica_summary, step_bootstrap_weights, step_segments
 
@@ -172,6 +206,16 @@ def test_sparse_change_finds_the_weight_and_covers_it(walk):
     assert sd is not None and np.isfinite(sd)
     assert abs(d["shank_r"]["dmass_kg"] - 2.3) <= max(2 * sd, 0.23)
     assert sum(r["mass_pathological_kg"] for r in d.values()) == pytest.approx(truth.total_mass, abs=1e-9)
+    # the parsimonious decision: a sparse model (one segment holds 2.3 kg) fitted beside the joint one, the joint
+    # one kept only when it beats the sparse by the margin of the loss's measured chaotic spread
+    sel = ch.selection
+    assert sel["sparse_segments"] == ["shank_r"] and len(sel["joint_segments"]) == 2
+    assert sel["chaos_sd"] > 0 and sel["threshold"] == pytest.approx(cfg.change_margin * sel["chaos_sd"])
+    joint_kept = sel["loss_joint"] < sel["loss_sparse"] - sel["threshold"]
+    assert sel["chosen"] == ("joint" if joint_kept else "sparse")
+    if not joint_kept:  # the whole weighed difference on the one segment, nothing elsewhere
+        assert d["shank_r"]["dmass_kg"] == pytest.approx(2.3, abs=1e-6)
+        assert max(abs(r["dmass_kg"]) for b, r in d.items() if b != "shank_r") < 1e-6
 
 
 def test_selected_segments_can_hold_the_weighed_difference():

@@ -470,7 +470,7 @@ def bench_generation(worlds=(20,), device="cpu", duration=4.0, dt=1.0 / 1200.0, 
         rows.append({"popsize": lam, "generation_s": gen, "simulated_s_per_generation": lam * duration,
                      "one_at_a_time_s": single, "one_at_a_time_timed": k, "ratio": single / gen,
                      "parameters": P.dim, "dt": dt, "loss": loss_cfg.preset + ("-norms" if loss_cfg.sum_norms else ""),
-                     **block})
+                     "cpu_threads": len(ev._chunks(lam, False)) if eng_lam.device.is_cpu else None, **block})
         if mjwarp:
             from .bench_mjwarp import mjwarp_rate
             from .standard import standing_qpos

@@ -16,6 +16,13 @@ the ankle, off the shank's COM, is represented with its COM shift and parallel-a
    and, with ``initial_state``, the capture's initial state fitted jointly with them, starting from the best
    hypothesis (whose own initial state was fitted in the ranking: a state fitted for the unchanged body would
    absorb part of the weight's effect on the first steps and favour "no change");
+   With ``change_select = "parsimonious"`` (default) the *sparse* model — the fewest top-ranked segments whose
+   allowances hold the weighed difference (one, for a single weight) — is fitted beside the joint one in the same
+   batch, and the joint model is kept only when it lowers the loss by more than ``change_margin`` × the loss's
+   chaotic spread (:func:`loss_chaos_sd`): on noisy captures the joint fit's extra freedom explains noise by moving
+   part of a weight onto another segment (measured: a wrist weight ranked first on the forearm, then fitted
+   jointly as 1.24 kg on the trunk and 0.17 kg on the forearm); every bootstrap replica makes the same decision on
+   its own losses, so the SD includes the choice;
 3. **uncertainty**: the joint fit repeated on ``replicas`` step-bootstrap reweightings of the loss, in the same
    batch per generation (:mod:`warpgait.uncertainty`); Δ ± SD per segment, distinguishable from zero when
    |Δ| > 2 SD.
@@ -168,6 +175,29 @@ class ChangeFit:
     x: np.ndarray | None = None
     parameter_names: list = field(default_factory=list)
     initial_state: dict | None = None  # fitted initial-state offsets (InitialStateParameters units)
+    selection: dict | None = None  # the parsimonious-vs-joint decision (fit_change)
+
+
+#: relative size of the initial-state perturbations that measure the loss's chaotic spread (normalized units)
+CHAOS_PERTURBATION = 0.01
+#: evaluations of the chaotic-spread measurement
+CHAOS_SAMPLES = 16
+
+
+def loss_chaos_sd(evaluator, x, params, body_dim: int, seed: int = 0,
+                  samples: int = CHAOS_SAMPLES, size: float = CHAOS_PERTURBATION) -> tuple:
+    """The loss's chaotic spread at ``x`` [loss units]: its SD over ``samples`` starts that no capture could tell
+    apart — the initial-state parameters (those after ``body_dim``) moved by ``size`` of their normalized ranges
+    (a heading of ~1 mrad, velocities of a few mm/s); without initial-state parameters, the positions along the
+    segments. A walk is chaotic (contact events switch), so the loss of nearly the same body and start scatters by
+    this much; a model with more segments must lower the loss by a margin of it to be kept. Returns (SD, the
+    number of evaluations)."""
+    rng = np.random.default_rng(seed + 7919)
+    X = np.repeat(np.asarray(x, float)[None], samples, axis=0)
+    cols = np.arange(body_dim, X.shape[1]) if X.shape[1] > body_dim else np.arange(X.shape[1] // 2, X.shape[1])
+    X[:, cols] = np.clip(X[:, cols] + size * rng.standard_normal((samples, len(cols))), 0.0, 1.0)
+    loss = evaluator(X).loss
+    return float(np.std(loss, ddof=1)), samples
 
 
 def fit_change(label: str, base, controller, target: Target, cfg, candidates=None, total_added: float | None = None,
@@ -216,37 +246,74 @@ def fit_change(label: str, base, controller, target: Target, cfg, candidates=Non
     tgt = target.resampled(cfg.record_dt, cfg.duration)
     R = max(1, cfg.bootstrap + 1)
     weights = step_bootstrap_weights(tgt.stance, R, seed=cfg.cma.seed)
+    # the parsimonious model: the fewest top-ranked segments that can hold the difference, fitted beside the joint
+    # model of all selected segments, in the same batch (replicas [0, R) sparse, [R, 2R) joint)
+    k_sparse = len(top_segments(ranked, 1, total_added or 0.0, allowance))
+    nested = cfg.change_select == "parsimonious" and k_sparse < k
+    blocks = 2 * R if nested else R
     ev = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt, cfg.duration,
-                       device=cfg.device, frame_weights=weights)
+                       device=cfg.device, frame_weights=np.concatenate([weights] * (blocks // R)))
+
+    def sparse_rows(X):
+        X = np.array(X, float)
+        X[:, :k_sparse] = np.maximum(X[:, :k_sparse], 1e-6)  # (all-zero shares would be equal shares)
+        X[:, k_sparse:k] = 0.0  # no mass on the segments beyond the sparse model's
+        return X
+
+    def evaluate(X):
+        if nested:
+            X = np.array(X, float)
+            half = len(X) // 2
+            X[:half] = sparse_rows(X[:half])
+        return ev(X).loss
+
     cma = replace(cfg.cma, popsize=cfg.change_popsize, generations=cfg.change_generations, sigma0=cfg.change_sigma0)
     ck = Path(checkpoint_dir) / f"{label}-change.ckpt" if checkpoint_dir else None
-    results = minimize_replicas(lambda X: ev(X).loss, x0, R, cma, checkpoint=ck, progress=progress,
-                                label=f"{label}-change")
-    body_x = [r.x_best[:A.dim] for r in results]
+    results = minimize_replicas(evaluate, x0, blocks, cma, checkpoint=ck, progress=progress, label=f"{label}-change")
+    plain = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt, cfg.duration,
+                          device=cfg.device)
+    selection = {"method": cfg.change_select, "joint_segments": list(selected), "chosen": "joint"}
+    extra_evaluations = 0
+    if nested:
+        sparse, joint = results[:R], results[R:]
+        chaos_sd, n_chaos = loss_chaos_sd(plain, sparse_rows(sparse[0].x_best[None])[0], P, A.dim, cfg.cma.seed)
+        extra_evaluations = n_chaos
+        threshold = cfg.change_margin * chaos_sd
+        use_joint = [j.f_best < s.f_best - threshold for s, j in zip(sparse, joint)]
+        results = [j if u else s for s, j, u in zip(sparse, joint, use_joint)]
+        selection.update({"sparse_segments": list(selected[:k_sparse]), "loss_sparse": float(sparse[0].f_best),
+                          "loss_joint": float(joint[0].f_best), "chaos_sd": chaos_sd, "margin": cfg.change_margin,
+                          "threshold": threshold, "chosen": "joint" if use_joint[0] else "sparse",
+                          "replicas_joint": int(sum(use_joint[1:])), "replicas": R - 1})
+        chosen_x = [r.x_best if u else sparse_rows(r.x_best[None])[0] for r, u in zip(results, use_joint)]
+    else:
+        chosen_x = [r.x_best for r in results]
+    body_x = [x[:A.dim] for x in chosen_x]
     dm = np.array([A.added(x[None])[0][0] for x in body_x])  # (R, k)
     full = np.zeros((R, len(names)))
     for j, b in enumerate(selected):
         full[:, names.index(b)] = dm[:, j]
     summary = {row["name"]: row for row in replica_summary(full, names)} if R > 2 else None
     best = results[0]
-    plain = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt, cfg.duration,
-                          device=cfg.device)
-    ev_best = plain(best.x_best[None], record=True)
-    model = P.models(best.x_best[None])[0]
+    best_x = chosen_x[0]
+    ev_best = plain(best_x[None], record=True)
+    model = P.models(best_x[None])[0]
     model.name = label
-    pos = A.added(body_x[0][None])[1][0]
-    position = {b: float(np.dot(pos[j], A.ends[j]) / np.dot(A.ends[j], A.ends[j])) for j, b in enumerate(selected)}
+    dm0, pos = A.added(body_x[0][None])
+    position = {b: float(np.dot(pos[0][j], A.ends[j]) / np.dot(A.ends[j], A.ends[j]))
+                for j, b in enumerate(selected) if dm0[0, j] > 1e-9}
     initial = None
     if P is not A:
         initial = {"best_hypothesis": dict(zip(P.state.names, P.state.offsets(state_x[None])[0].tolist())),
-                   "joint_fit": dict(zip(P.state.names, P.state.offsets(best.x_best[None, A.dim:])[0].tolist()))}
+                   "joint_fit": dict(zip(P.state.names, P.state.offsets(best_x[None, A.dim:])[0].tolist()))}
     history = [dict(h, stage=f"{label}-change") for h in best.history]
     return ChangeFit(label, model, base, ranked, selected, dict(zip(names, full[0].tolist())),
                      {n: summary[n]["sd"] for n in names} if summary else None,
                      {n: summary[n]["distinguishable"] for n in names} if summary else None,
                      position, float(ev_best.loss[0]), ev_best.term_dict(0), history,
-                     sum(r.evaluations for r in results) + len(ranked), sum(r.wall_s for r in results), full,
-                     bool(ev_best.fell[0]), ev_best.recording, plain.target, best.x_best, P.names, initial)
+                     sum(r.evaluations for r in (sparse + joint if nested else results)) + len(ranked)
+                     + extra_evaluations, sum(r.wall_s for r in (sparse + joint if nested else results)), full,
+                     bool(ev_best.fell[0]), ev_best.recording, plain.target, best_x, P.names, initial, selection)
 
 
-__all__ = ["rank_hypotheses", "hypothesis_rows", "top_segments", "fit_change", "ChangeFit", "HYPOTHESIS_POSITIONS"]
+__all__ = ["loss_chaos_sd", "rank_hypotheses", "hypothesis_rows", "top_segments", "fit_change", "ChangeFit", "HYPOTHESIS_POSITIONS"]

@@ -75,6 +75,10 @@ class IdentifyConfig:
     change_generations: int = 40
     change_popsize: int | None = None  # None: pycma's default for 2·change_top parameters
     change_sigma0: float = 0.2
+    # "parsimonious": the fewest segments that hold the difference unless the joint top-`change_top` fit lowers the
+    # loss by more than change_margin × its chaotic SD (warpgait.change); "joint": always the joint fit
+    change_select: str = "parsimonious"
+    change_margin: float = 2.0
     bootstrap: int = 8  # step-bootstrap replicas of the change fit (0: no uncertainty)
     healthy_allowance: bool = False  # let the healthy fit use the added-weight allowance (the report's bounds)
     start_settle: float = 0.2  # a capture's target starts this long after its first left-foot contact [s]
@@ -97,6 +101,7 @@ class IdentifyConfig:
                 "hypothesis_state_popsize": self.hypothesis_state_popsize, "change": self.change,
                 "change_top": self.change_top, "change_generations": self.change_generations,
                 "change_popsize": self.change_popsize, "change_sigma0": self.change_sigma0,
+                "change_select": self.change_select, "change_margin": self.change_margin,
                 "bootstrap": self.bootstrap, "healthy_allowance": self.healthy_allowance,
                 "start_settle": self.start_settle, "healthy_joint_state": self.healthy_joint_state,
                 "healthy_symmetric": self.healthy_symmetric,
@@ -167,6 +172,14 @@ class IdentifyConfig:
                 if not isinstance(v, bool):
                     raise OptionError(f"{where}.{k}: expected true or false, got {v!r}")
                 setattr(c, k, v)
+            elif k == "change_select":
+                if v not in ("parsimonious", "joint"):
+                    raise OptionError(f"{where}.change_select: expected \"parsimonious\" or \"joint\", got {v!r}")
+                c.change_select = v
+            elif k == "change_margin":
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0):
+                    raise OptionError(f"{where}.change_margin: expected a number >= 0, got {v!r}")
+                c.change_margin = float(v)
             elif k == "change":
                 if v not in ("sparse", "free"):
                     raise OptionError(f"{where}.change: expected \"sparse\" or \"free\", got {v!r}")

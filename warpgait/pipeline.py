@@ -318,9 +318,10 @@ def write_run_outputs(run: Path, inputs: dict, cfg: IdentifyConfig, ctrl_info: d
         "initial_states": {k: (v.to_dict() if v is not None else None) for k, v in result["initial_states"].items()},
         "change": None if not hasattr(change, "selected") else {
             "method": "sparse: single-segment hypotheses ranked in one batch, the top segments fitted jointly as "
-                      "point masses (mass, position along the segment) with the initial state",
+                      "point masses (mass, position along the segment) with the initial state, and the fewest "
+                      "segments that hold the difference kept unless the joint fit beats them by the margin",
             "hypotheses": change.hypotheses, "selected": change.selected, "position_fraction": change.position,
-            "initial_state": change.initial_state},
+            "initial_state": change.initial_state, "selection": change.selection},
         "sideways_drift": {k: sideways_drift(f.recording, f.target) for k, f in fits.items()},
         "difference": diff,
         "largest_dmass_body": max(diff, key=lambda r: abs(r["dmass_kg"]))["body"],

@@ -9,6 +9,8 @@ the device for all of them at once.
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -74,6 +76,40 @@ def evaluate(triples, options=None, loss: LossConfig | None = None, record_dt: f
     return out
 
 
+#: fewest worlds a CPU thread is given (below this a batch is not split)
+MIN_WORLDS_PER_THREAD = 4
+
+
+def cpu_threads() -> int:
+    """Threads a CPU batch is split over: ``WARPGAIT_CPU_THREADS`` when set (1 = none), else the cores this
+    process may use. Warp runs a CPU launch on the calling thread and releases the GIL while it runs, so the
+    worlds of one batch split into contiguous chunks, each its own engine on its own thread, run in parallel
+    (measured 1.94× on 2 cores) with results identical to one engine's: worlds never interact."""
+    from .errors import OptionError
+
+    text = os.environ.get("WARPGAIT_CPU_THREADS")
+    if text is not None and text.strip():
+        try:
+            n = int(text)
+        except ValueError:
+            n = 0
+        if n < 1:
+            raise OptionError(f"WARPGAIT_CPU_THREADS: expected a whole number >= 1, got {text!r}")
+        return n
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def world_chunks(n: int, threads: int) -> list:
+    """[(start, stop)] contiguous chunks of ``n`` worlds for ``threads`` threads (at most one per
+    :data:`MIN_WORLDS_PER_THREAD` worlds; sizes differ by at most one)."""
+    k = max(1, min(threads, n // MIN_WORLDS_PER_THREAD))
+    edges = np.linspace(0, n, k + 1).round().astype(int)
+    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+
+
 class BodyEvaluator:
     """Loss of parameter vectors (N, dim) of :class:`~warpgait.params.BodyParameters` on one problem.
 
@@ -87,12 +123,17 @@ class BodyEvaluator:
             resampled onto it); ``duration``: seconds of the target to use (default all).
         frame_weights: (R, F) loss frame weights of R replicas (a bootstrap): a batch of n = R·k candidates is R
             blocks of k, block r scored with row r (see :mod:`warpgait.uncertainty`); default none (weights 1).
+        threads: on the CPU, the batch is split over this many threads (default :func:`cpu_threads`); results do
+            not depend on it.
     """
 
     def __init__(self, params: BodyParameters, controller, target: Target, options=None,
                  loss: LossConfig | None = None, record_dt: float = 1.0 / 24.0, duration: float | None = None,
-                 device=None, frame_weights=None):
+                 device=None, frame_weights=None, threads: int | None = None):
         self.params, self.controller, self.options = params, controller, options
+        self.threads = threads
+        self._is_cpu = None
+        self._warm = set()  # batch sizes whose first chunk ran alone (Warp loads its modules on a first launch)
         self.loss_config = loss or LossConfig()
         self.record_dt, self.device = record_dt, device
         self.target = target.resampled(record_dt, duration)
@@ -106,34 +147,66 @@ class BodyEvaluator:
         self.evaluations = 0
         self.simulated_seconds = 0.0
 
-    def engine(self, n: int):
-        """(Engine, DeviceLoss) for batches of ``n`` candidates (built once per size)."""
-        if n not in self._engines:
+    def engine(self, n: int, chunk: tuple | None = None):
+        """(Engine, DeviceLoss) for the worlds ``chunk`` = (start, stop) of batches of ``n`` candidates (default
+        all n; built once per size and chunk)."""
+        chunk = chunk or (0, n)
+        key = (n, chunk)
+        if key not in self._engines:
             from .engine import Engine
 
-            eng = Engine(self.params.model, self.options, device=self.device, worlds=n, controller=self.controller)
+            worlds = chunk[1] - chunk[0]
+            eng = Engine(self.params.model, self.options, device=self.device, worlds=worlds,
+                         controller=self.controller)
             fw = None
             if self.frame_weights is not None:
                 R = len(self.frame_weights)
                 if n % R:
                     raise OptionError(f"a batch of {n} candidates is not {R} equal replica blocks")
-                fw = np.repeat(self.frame_weights, n // R, axis=0)
-            self._engines[n] = (eng, DeviceLoss(eng, [self.target] * n, self.loss_config, self.record_dt,
-                                                reference_model=self.params.model, frame_weights=fw))
-        return self._engines[n]
+                fw = np.repeat(self.frame_weights, n // R, axis=0)[chunk[0]:chunk[1]]
+            self._engines[key] = (eng, DeviceLoss(eng, [self.target] * worlds, self.loss_config, self.record_dt,
+                                                  reference_model=self.params.model, frame_weights=fw))
+        return self._engines[key]
+
+    def _chunks(self, n: int, record: bool) -> list:
+        if self._is_cpu is None:
+            from .device import init_warp
+
+            try:
+                self._is_cpu = bool(init_warp().get_device(self.device).is_cpu)
+            except (RuntimeError, ValueError) as e:
+                raise OptionError(f"--device: {e}") from None
+        if record or not self._is_cpu:
+            return [(0, n)]
+        return world_chunks(n, self.threads if self.threads is not None else cpu_threads())
 
     def __call__(self, X, record: bool = False) -> Evaluation:
         X = np.atleast_2d(np.asarray(X, float))
-        eng, dl = self.engine(len(X))
-        eng.set_inertial(*self.params.engine_inertials(X))
+        n = len(X)
+        chunks = self._chunks(n, record)
+        inertials = self.params.engine_inertials(X)
         init = getattr(self.params, "initial_state", None)
-        eng.reset(*(init(X) if init is not None else (self.target.qpos0, self.target.qvel0)))
-        eng.set_controller_state(stance=self.target.start_stance, phase=self.target.start_phase)
-        rec = eng.simulate_on_device(dl.seconds, self.record_dt)
-        total, terms, fell = dl(rec)
-        self.evaluations += len(X)
-        self.simulated_seconds += len(X) * dl.seconds
-        out = Evaluation(total, terms, fell)
-        if record:
-            out.recording = eng.to_recording(rec, self.record_dt)
+        start = init(X) if init is not None else None
+        engines = [self.engine(n, None if len(chunks) == 1 else c) for c in chunks]  # built on this thread
+
+        def run(k):
+            (a, b), (eng, dl) = chunks[k], engines[k]
+            eng.set_inertial(*(arr[a:b] for arr in inertials))
+            eng.reset(*((self.target.qpos0, self.target.qvel0) if start is None else (start[0][a:b], start[1][a:b])))
+            eng.set_controller_state(stance=self.target.start_stance, phase=self.target.start_phase)
+            rec = eng.simulate_on_device(dl.seconds, self.record_dt)
+            total, terms, fell = dl(rec)
+            return total, terms, fell, (eng.to_recording(rec, self.record_dt) if record else None)
+
+        if len(chunks) == 1:
+            parts = [run(0)]
+        else:
+            first = [] if n in self._warm else [run(0)]
+            self._warm.add(n)
+            with ThreadPoolExecutor(len(chunks)) as pool:
+                parts = first + list(pool.map(run, range(len(first), len(chunks))))
+        self.evaluations += n
+        self.simulated_seconds += n * engines[0][1].seconds
+        out = Evaluation(*(np.concatenate([p[i] for p in parts]) for i in range(3)))
+        out.recording = parts[0][3]
         return out

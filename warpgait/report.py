@@ -133,6 +133,13 @@ def markdown_report(summary: dict, path) -> Path:
         for h in [h for h in ch["hypotheses"] if h["body"]][:6]:
             lines.append(f"- {h['body']} at {h['position']:.2f} of its length, {h['kg']:.2f} kg: loss {h['loss']:.4g} "
                          f"({h['loss_removed']:+.4g})")
+        sel = ch.get("selection") or {}
+        if "loss_sparse" in sel:
+            lines += ["", f"Model choice: {', '.join(sel['sparse_segments'])} alone (loss {sel['loss_sparse']:.4g}) "
+                      f"against {', '.join(sel['joint_segments'])} jointly ({sel['loss_joint']:.4g}); the joint "
+                      f"model is kept only below {sel['loss_sparse'] - sel['threshold']:.4g} ({sel['margin']:g} × "
+                      f"the loss's chaotic SD {sel['chaos_sd']:.3g}): **{sel['chosen']}**; "
+                      f"{sel['replicas_joint']} of {sel['replicas']} bootstrap replicas chose the joint model."]
     drift = summary.get("sideways_drift")
     if drift:
         lines += ["", "Sideways drift of the best simulated walk against its capture [m/s]: " + ", ".join(
