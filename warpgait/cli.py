@@ -251,6 +251,32 @@ def cmd_simulate(args) -> int:
 
 # ---- capture -----------------------------------------------------------------------------------------
 
+def capture_files(values) -> list:
+    """The capture files of a command-line value or list of values: each value one file, or several joined by
+    commas (several sensors of one walk, fused: :mod:`warpgait.capture.fusion`); a value naming an existing file is
+    taken whole even if it holds a comma."""
+    values = [values] if isinstance(values, (str, Path)) else list(values)
+    out = []
+    for v in values:
+        v = str(v)
+        if Path(v).is_file() or "," not in v:
+            out.append(v)
+            continue
+        parts = [p.strip() for p in v.split(",") if p.strip()]
+        if not parts:
+            raise OptionError(f"expected capture file(s), got {v!r}")
+        out += parts
+    return out
+
+
+def _capture_input(value):
+    """One capture input of ``warpgait optimize``: a file, or a list of files of one walk (comma-separated)."""
+    if value is None:
+        return None
+    files = capture_files(value)
+    return files[0] if len(files) == 1 else files
+
+
 def cmd_capture(args) -> int:
     from .capture.motion import capture_noise
     from .convert import convert
@@ -263,6 +289,13 @@ def cmd_capture(args) -> int:
     from .runfolder import atomic_save_npz, check_out_folder, new_run_folder
 
     t0 = time.perf_counter()
+    if args.height is None or args.mass is None:  # gait-lab files state the subject's height and mass
+        from .capture.gaitlab import fill_subject
+
+        args.height, args.mass, note = fill_subject(args.file, args.height, args.mass)
+        if args.height is None or args.mass is None:
+            raise OptionError("--height and --mass are required (the file does not state them)")
+        print(f"warpgait capture: {note}", flush=True)
     if not (0.5 < args.height < 2.6):
         raise OptionError(f"--height: {args.height} m is outside 0.5–2.6 m")
     if not (10 < args.mass < 300):
@@ -277,7 +310,9 @@ def cmd_capture(args) -> int:
     if not (0 <= args.extra_seconds <= 600):
         raise OptionError(f"--extra-seconds: must be in 0–600 s, got {args.extra_seconds}")
     check_out_folder(args.out)
-    prepared = prepare_capture(args.file, args.height, args.mass, args.sex, cutoff=args.cutoff, dt=args.dt,
+    files_in = capture_files(args.file)
+    prepared = prepare_capture(files_in if len(files_in) > 1 else files_in[0], args.height, args.mass, args.sex,
+                               cutoff=args.cutoff, dt=args.dt,
                                stance_override=args.stance, denoise=not args.no_denoise, min_contacts=0)
     calibrated, cal, model, segments = prepared.calibrated, prepared.calibration, prepared.model, prepared.segments
     stance, qpos_capture, raw_report, cleaning = prepared.stance, prepared.qpos, prepared.raw_report, prepared.cleaning
@@ -317,7 +352,7 @@ def cmd_capture(args) -> int:
     add_character(stage, model, "/World/Simulated", body_pos=rec.body_pos[0], body_quat=rec.body_quat[0])
     save_stage(stage, files["compare_usd"])
     summary = {
-        "command": "capture", "options": _options(args), "input": str(args.file),
+        "command": "capture", "options": _options(args), "input": files_in[0] if len(files_in) == 1 else files_in,
         "rows_read": raw_report.get("rows_read"), "rows_dropped": raw_report.get("rows_dropped"),
         "dropped": raw_report.get("dropped"), "cleaning": {k: cleaning.get(k) for k in
                                                           ("filled_joint_samples", "pieces", "kept", "frames")},
@@ -329,8 +364,10 @@ def cmd_capture(args) -> int:
         "conversion": conv, "simulation": walk,
         "outputs": {k: str(v) for k, v in files.items()}, "wall_time_s": time.perf_counter() - t0,
     }
+    if prepared.fusion is not None:
+        summary["fusion"] = prepared.fusion
     _write_summary(run, summary)
-    print(f"{args.file}: {raw_report.get('rows_dropped')} row(s) dropped, up {cal.up_axis}, forward "
+    print(f"{prepared.path}: {raw_report.get('rows_dropped')} row(s) dropped, up {cal.up_axis}, forward "
           f"{cal.forward_axis}, {conv['steps']} steps; converted walk "
           + (f"terminated ({walk['termination_reason']}) at {walk['termination_time_s']:.2f} s"
              if walk["terminated"] else f"walked {walk['duration_s']:.1f} s") + f"; wrote {run}/")
@@ -400,7 +437,7 @@ def _optimize_config(args) -> tuple:
                            load_config_file, sample_config)
 
     cfg_dict = {}
-    healthy, patho = args.healthy, args.pathological
+    healthy, patho = _capture_input(args.healthy), _capture_input(args.pathological)
     height, mass, sex = args.height, args.mass, args.sex
     if healthy is None and patho is None:
         healthy, patho = SAMPLE_HEALTHY, SAMPLE_PATHOLOGICAL
@@ -416,6 +453,12 @@ def _optimize_config(args) -> tuple:
         raise OptionError("give HEALTHY and PATHOLOGICAL captures (or none for the bundled sample)")
     if args.mode == "single-capture" and patho is None:
         patho, healthy = healthy, None
+    if height is None or mass is None:  # gait-lab files state the subject's height and mass
+        from .capture.gaitlab import fill_subject
+
+        height, mass, note = fill_subject(patho if healthy is None else healthy, height, mass)
+        if note:
+            print(f"warpgait optimize: {note}", flush=True)
     if height is None or mass is None:
         raise OptionError("--height and --mass are required with your own captures")
     if args.config:
@@ -543,9 +586,15 @@ def build_parser() -> argparse.ArgumentParser:
                                    "convert it into a SIMBICON controller and simulate it; writes model.json/.usda, "
                                    "controller.json, capture_clean.npz, captured.usda, simulated.usda, compare.usda "
                                    "(side by side) and summary.json.")
-    c.add_argument("file", help="the recording")
-    c.add_argument("--height", type=float, required=True, help="the person's height [m]")
-    c.add_argument("--mass", type=float, required=True, help="the person's body mass [kg]")
+    c.add_argument("file", nargs="+", metavar="FILE",
+                   help="the recording; several files (or one comma-separated list) are the sensors of one walk on "
+                        "a common clock (e.g. the six SkeletonData1..6 files of a pathological-gait walk): their "
+                        "frames are registered on their overlaps in time and fused into one capture in the first "
+                        "file's frame (the fusion report is summary.json's 'fusion'; docs/capture.md)")
+    c.add_argument("--height", type=float, help="the person's height [m] (default: the file's, for a C3D/TRC "
+                   "that states it)")
+    c.add_argument("--mass", type=float, help="the person's body mass [kg] (default: the file's, for a C3D/TRC "
+                   "that states it)")
     c.add_argument("--sex", choices=("male", "female"), default="male", help="de Leva table (default male)")
     c.add_argument("--dt", type=float, default=1 / 24, help="resampling interval [s] (default 1/24)")
     c.add_argument("--cutoff", type=float, default=2.0, help="Butterworth low-pass of joint rotations [Hz] (default 2)")
@@ -579,8 +628,11 @@ def build_parser() -> argparse.ArgumentParser:
                                    "by one controller, matches each capture; writes fitted models, the per-segment "
                                    "difference, plots, USD, report.md and summary.json. Without captures: the bundled "
                                    "sample pair with a reduced configuration.")
-    o.add_argument("healthy", nargs="?", help="healthy capture (any format `warpgait capture` reads)")
-    o.add_argument("pathological", nargs="?", help="pathological (weighted) capture")
+    o.add_argument("healthy", nargs="?", metavar="HEALTHY[,FILE...]",
+                   help="healthy capture (any format `warpgait capture` reads); a comma-separated list: the sensors "
+                        "of one walk, fused first (see `warpgait capture --help`)")
+    o.add_argument("pathological", nargs="?", metavar="PATHOLOGICAL[,FILE...]",
+                   help="pathological (weighted) capture; a comma-separated list: the sensors of one walk, fused")
     o.add_argument("--height", type=float, help="the person's height [m]")
     o.add_argument("--mass", type=float, help="the person's body mass [kg]")
     o.add_argument("--sex", choices=("male", "female"), default="male")

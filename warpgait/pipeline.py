@@ -144,8 +144,8 @@ def open_run(resume, log) -> tuple:
         raise WarpgaitError(f"--resume {run}: not a warpgait optimize run folder (inputs.json/config.toml missing)")
     mark_running(run, "optimize")  # a failure below marks it failed (warpgait.runfolder.mark_failed)
     inputs = _read_json_file(run / "inputs.json", "optimize run's inputs")
-    need = {"healthy": (str, type(None)), "pathological": str, "height_m": (int, float), "mass_kg": (int, float),
-            "sex": str, "controller": (str, type(None)), "mode": str}
+    need = {"healthy": (str, list, type(None)), "pathological": (str, list), "height_m": (int, float),
+            "mass_kg": (int, float), "sex": str, "controller": (str, type(None)), "mode": str}
     for k, types in need.items():
         if k not in inputs or not isinstance(inputs[k], types) or isinstance(inputs[k], bool):
             raise WarpgaitError(f"{run / 'inputs.json'}: field {k!r} is missing or has the wrong type")
@@ -166,8 +166,9 @@ def check_inputs(healthy, pathological, height, mass, sex, cfg, out, controller,
     if mode not in ("two-capture", "single-capture"):
         raise OptionError(f"--mode: expected two-capture or single-capture, got {mode!r}")
     for p in ((healthy, pathological) if mode == "two-capture" else (pathological,)):
-        if p is None or not Path(p).is_file():
-            raise OptionError(f"capture file not found: {p}")
+        for f in (p if isinstance(p, (list, tuple)) else [p]):  # a list: the sensors of one walk, fused
+            if f is None or not Path(f).is_file():
+                raise OptionError(f"capture file not found: {f}")
     if not (0.5 < height < 2.6):
         raise OptionError(f"--height: {height} m is outside 0.5–2.6 m")
     if not (10 < mass < 300):
@@ -186,7 +187,10 @@ def check_inputs(healthy, pathological, height, mass, sex, cfg, out, controller,
     if controller:
         load_controller(controller)
     check_out_folder(out)
-    inputs = {"healthy": str(healthy) if healthy else None, "pathological": str(pathological), "height_m": height,
+    def name(p):
+        return [str(f) for f in p] if isinstance(p, (list, tuple)) else (str(p) if p else None)
+
+    inputs = {"healthy": name(healthy), "pathological": name(pathological), "height_m": height,
               "mass_kg": mass, "sex": sex, "controller": controller, "mode": mode, "weighed_kg": weighed}
     return inputs, cfg
 
@@ -252,6 +256,9 @@ def _compute_preparation(inputs: dict, cfg: IdentifyConfig, names: tuple, log) -
                               f"({cap.calibrated.time[-1]:.2f} s after cleaning)")
         targets[k] = capture_target(cap, name=k, settle=cfg.start_settle, step_duration=step)
     ctrl_info["captures"] = {names[0]: cap_first.report}
+    fusion = {k: cap.fusion for k, cap in caps.items() if cap.fusion is not None}
+    if fusion:
+        ctrl_info["fusion"] = fusion
     return start, ctrl, targets, ctrl_info
 
 
@@ -323,6 +330,7 @@ def write_run_outputs(run: Path, inputs: dict, cfg: IdentifyConfig, ctrl_info: d
             "hypotheses": change.hypotheses, "selected": change.selected, "position_fraction": change.position,
             "initial_state": change.initial_state, "selection": change.selection},
         "sideways_drift": {k: sideways_drift(f.recording, f.target) for k, f in fits.items()},
+        **({"fusion": ctrl_info["fusion"]} if ctrl_info.get("fusion") else {}),
         "difference": diff,
         "largest_dmass_body": max(diff, key=lambda r: abs(r["dmass_kg"]))["body"],
         "uncertainty": result["uncertainty"],

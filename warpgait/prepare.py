@@ -33,6 +33,26 @@ class PreparedCapture:
     raw_report: dict | None = None
     cleaning: dict | None = None
     raw_frame: str | None = None
+    fusion: dict | None = None
+
+
+def capture_label(path) -> str:
+    """How a capture input is named in messages: the path, or the paths joined by ', ' (several sensors)."""
+    if isinstance(path, (list, tuple)):
+        return ", ".join(str(p) for p in path)
+    return str(getattr(path, "source", None) or path)
+
+
+def _read(path) -> tuple:
+    """(Capture, fusion report dict | None) of a path, a list of paths (several sensors of one walk on a common
+    clock, fused by :func:`warpgait.capture.fusion.fuse_captures`) or a Capture (used as it is)."""
+    from .capture.fusion import read_and_fuse
+    from .capture.recording import Capture
+
+    if isinstance(path, Capture):
+        return path, None
+    capture, fusion = read_and_fuse(path)
+    return capture, (fusion.to_dict() if fusion is not None else None)
 
 
 def prepare_capture(path, height: float, mass: float, sex: str = "male", model=None, cutoff: float = 2.0,
@@ -42,15 +62,16 @@ def prepare_capture(path, height: float, mass: float, sex: str = "male", model=N
     anthropometric tables and ``mass`` [kg] (unless ``model`` is given) → stance (detected, or the override file
     ``stance_override``) → joint coordinates (low-pass ``cutoff`` [Hz], noise-adaptive denoising unless
     ``denoise`` is False). Raises a :class:`~warpgait.errors.WarpgaitError` naming the file when the capture has
-    fewer than ``min_contacts`` foot contacts."""
+    fewer than ``min_contacts`` foot contacts. ``path``: a recording file, a list of files (several sensors of one
+    walk on a common clock, fused first by :func:`warpgait.capture.fusion.fuse_captures`; its report in
+    ``fusion``) or a Capture."""
     from .capture.calibrate import calibrate
     from .capture.clean import clean
     from .capture.motion import capture_qpos
     from .capture.personal import personal_model
-    from .capture.readers import read_capture
     from .capture.stance import detect_stance, load_stance_override
 
-    raw = read_capture(path)
+    raw, fusion = _read(path)
     cleaned = clean(raw, dt=dt)
     calibrated, cal = calibrate(cleaned, height)
     segments = None
@@ -60,10 +81,10 @@ def prepare_capture(path, height: float, mass: float, sex: str = "male", model=N
     qpos = capture_qpos(calibrated, model, cutoff=cutoff, denoise=denoise)
     contacts = sum(1 for s in ("left", "right") for f in range(1, len(stance[s])) if stance[s][f] and not stance[s][f - 1])
     if contacts < min_contacts:
-        raise WarpgaitError(f"{path}: the capture is too short: {contacts} foot contact(s) found, at least "
-                            f"{min_contacts} needed ({calibrated.time[-1]:.2f} s)")
+        raise WarpgaitError(f"{capture_label(path)}: the capture is too short: {contacts} foot contact(s) found, at "
+                            f"least {min_contacts} needed ({calibrated.time[-1]:.2f} s)")
     report = {"rows_read": raw.report.get("rows_read"), "rows_dropped": raw.report.get("rows_dropped"),
               "frames": int(calibrated.num_frames), "duration_s": float(calibrated.time[-1]),
               "frame": cal.to_dict()}
-    return PreparedCapture(str(path), calibrated, cal, model, segments, stance, qpos, report, dict(raw.report),
-                           dict(cleaned.report), raw.frame)
+    return PreparedCapture(capture_label(path), calibrated, cal, model, segments, stance, qpos, report,
+                           dict(raw.report), dict(cleaned.report), raw.frame, fusion)
