@@ -255,11 +255,20 @@ def read_ntu_skeleton(path, fps: float = 30.0) -> Capture:
 
 
 def read_capture(path) -> Capture:
-    """Read any supported Kinect v2 recording, chosen by content (warpgait CSV magic line), extension
-    (``.skeleton`` → NTU) or else the pathological TSV layout."""
+    """Read any supported recording, chosen by content (warpgait CSV magic line), extension (``.skeleton`` →
+    NTU, ``.c3d`` / ``.trc`` → gait-lab markers, :mod:`warpgait.capture.gaitlab`) or else the pathological TSV
+    layout."""
     p = Path(path)
     if p.suffix.lower() == ".skeleton":
         return read_ntu_skeleton(p)
+    if p.suffix.lower() == ".c3d":
+        from .gaitlab import read_c3d
+
+        return read_c3d(p)
+    if p.suffix.lower() == ".trc":
+        from .gaitlab import read_trc
+
+        return read_trc(p)
     lines = _open_lines(p)
     if lines and lines[0].strip() == WARPGAIT_CSV_MAGIC:
         return read_warpgait_csv(p)

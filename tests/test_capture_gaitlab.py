@@ -1,0 +1,281 @@
+"""Gait-lab input: C3D (ezc3d) and TRC markers → landmarks, force plates, subject mass/height; on synthetic files
+written here, and on the shared BTK/OpenSim sample trials when ``../shared/data`` is present."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from warpgait.capture.forceplates import (assign_feet, body_weight_check, c3d_force_plates, read_grf_mot)
+from warpgait.capture.gaitlab import read_c3d, read_trc, subject_of
+from warpgait.capture.readers import read_capture
+from warpgait.capture.recording import CaptureError
+
+ezc3d = pytest.importorskip("ezc3d")
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
+RATE, ARATE, F = 100.0, 1000.0, 120
+MASS, HEIGHT = 70.0, 1.75
+KNEE_W, ANKLE_W, MARKER_D = 0.10, 0.07, 0.014
+
+
+def _walk():
+    """Synthetic Z-up lab walk along +X at 1.2 m/s: true joint centres (m) and Plug-in-Gait markers (mm)."""
+    t = np.arange(F) / RATE
+    x = 1.2 * t
+    J = {}
+    pelvis_y = np.zeros(F)
+    pw, pd = 0.25, 0.16
+    for S, sy in (("L", 1.0), ("R", -1.0)):  # +Y is the subject's left when walking along +X with Z up
+        ph = 2 * np.pi * 1.0 * t + (0 if S == "L" else np.pi)
+        swing = 0.15 * np.sin(ph)
+        J[f"{S}HIP"] = np.stack([x - (0.24 * pd + 0.0099), pelvis_y + sy * (0.33 * pw + 0.0073),
+                                 np.full(F, 0.95 - 0.30 * pw - 0.0109)], 1)
+        J[f"{S}KNEEC"] = J[f"{S}HIP"] + np.stack([swing, 0 * t, np.full(F, -0.43)], 1)
+        J[f"{S}ANKC"] = J[f"{S}KNEEC"] + np.stack([swing, 0 * t, np.full(F, -0.42)], 1)
+        J[f"{S}TOEM"] = J[f"{S}ANKC"] + np.array([0.14, 0.0, -0.04])
+    o = np.stack([x, np.zeros(F), np.full(F, 0.95)], 1)
+    m = {"LASI": o + [0, pw / 2, 0], "RASI": o + [0, -pw / 2, 0], "LPSI": o + [-pd, 0.05, 0.0],
+         "RPSI": o + [-pd, -0.05, 0.0]}
+    for S, sy in (("L", 1.0), ("R", -1.0)):
+        m[f"{S}KNE"] = J[f"{S}KNEEC"] + [0, sy * (KNEE_W + MARKER_D) / 2, 0]
+        m[f"{S}ANK"] = J[f"{S}ANKC"] + [0, sy * (ANKLE_W + MARKER_D) / 2, 0]
+        m[f"{S}TOE"] = J[f"{S}TOEM"]
+        m[f"{S}HEE"] = J[f"{S}ANKC"] + [-0.06, 0, -0.03]
+        m[f"{S}SHO"] = o + [0, sy * 0.19, 0.50]
+        m[f"{S}ELB"] = o + [0, sy * 0.21, 0.22]
+        m[f"{S}WRA"] = o + [0.05, sy * 0.22, -0.03]
+        m[f"{S}WRB"] = o + [0.05, sy * 0.18, -0.03]
+        m[f"{S}FIN"] = o + [0.07, sy * 0.2, -0.10]
+        m[f"{S}FHD"] = o + [0.08, sy * 0.06, 0.78]
+        m[f"{S}BHD"] = o + [-0.08, sy * 0.06, 0.78]
+    m["C7"], m["CLAV"] = o + [-0.08, 0, 0.55], o + [0.06, 0, 0.52]
+    m["T10"], m["STRN"] = o + [-0.1, 0, 0.35], o + [0.1, 0, 0.38]
+    return t, J, m
+
+
+def _write_c3d(path, markers, plate=True, cal_type=2, drop=()):
+    """A C3D with the markers (mm) and one TYPE-2 plate (600 × 400 mm at x 0.3–0.9 m) loaded by a constant
+    700 N vertical reaction at COP (0.55, 0.12) m with the right foot on it."""
+    c = ezc3d.c3d()
+    labels = [k for k in markers if k not in drop]
+    c["parameters"]["POINT"]["RATE"]["value"] = [RATE]
+    c["parameters"]["POINT"]["LABELS"]["value"] = labels
+    pts = np.ones((4, len(labels), F))
+    for i, k in enumerate(labels):
+        pts[:3, i] = markers[k].T * 1000.0
+    c["data"]["points"] = pts
+    c.add_parameter("POINT", "UNITS", ["mm"])
+    c.add_parameter("PROCESSING", "Bodymass", [MASS])
+    c.add_parameter("PROCESSING", "Height", [HEIGHT * 1000.0])
+    for S in "LR":
+        c.add_parameter("PROCESSING", f"{S}KneeWidth", [KNEE_W * 1000])
+        c.add_parameter("PROCESSING", f"{S}AnkleWidth", [ANKLE_W * 1000])
+    c.add_parameter("PROCESSING", "Marker Diameter", [MARKER_D * 1000])
+    if plate:
+        n = int(F * ARATE / RATE)
+        c["parameters"]["ANALOG"]["RATE"]["value"] = [ARATE]
+        c["parameters"]["ANALOG"]["LABELS"]["value"] = ["Fx1", "Fy1", "Fz1", "Mx1", "My1", "Mz1"]
+        # plate frame (C3D convention, Z down): X = c1 - c2, Y = c1 - c4 from the corners below
+        corners = np.array([[900, 400, 0], [300, 400, 0], [300, 0, 0], [900, 0, 0]], float)  # mm, lab
+        ax, ay = corners[0] - corners[1], corners[0] - corners[3]
+        R = np.stack([ax / np.linalg.norm(ax), ay / np.linalg.norm(ay),
+                      np.cross(ax, ay) / np.linalg.norm(np.cross(ax, ay))], 1)
+        centre = corners.mean(0)
+        origin = np.array([0.0, 0.0, -40.0])  # mm, transducer → surface centre in the plate frame
+        load = np.zeros(n)
+        load[(np.arange(n) > 200) & (np.arange(n) < 800)] = 1.0
+        f_lab = np.array([30.0, 0.0, 700.0])  # reaction on the subject, N
+        cop_lab = np.array([550.0, 120.0, 0.0])  # mm
+        f_pl = R.T @ f_lab
+        cop_pl = R.T @ (cop_lab - centre)  # on the surface (z = 0)
+        m_surface = np.cross(cop_pl, f_pl)  # no free moment
+        m_origin = m_surface - np.cross(f_pl, origin)
+        a = np.zeros((1, 6, n))
+        a[0, :3] = f_pl[:, None] * load
+        a[0, 3:] = m_origin[:, None] * load
+        c["data"]["analogs"] = a
+        c.add_parameter("FORCE_PLATFORM", "USED", 1)  # a plain int: ezc3d stores int lists as floats
+        c.add_parameter("FORCE_PLATFORM", "TYPE", cal_type)
+        c.add_parameter("FORCE_PLATFORM", "CORNERS", corners.T[:, :, None])
+        c.add_parameter("FORCE_PLATFORM", "ORIGIN", origin[:, None])
+        c.add_parameter("FORCE_PLATFORM", "CHANNEL", [[1], [2], [3], [4], [5], [6]])
+    c.write(str(path))
+    return path
+
+
+def test_c3d_joint_centres_units_axes_subject(tmp_path):
+    t, J, m = _walk()
+    cap = read_c3d(_write_c3d(tmp_path / "walk.c3d", m))
+    assert cap.frame == "z_up_floor" and cap.report["units"] == "mm"
+    assert cap.report["subject"]["mass_kg"] == MASS and cap.report["subject"]["height_m"] == pytest.approx(HEIGHT)
+    assert cap.report["landmarks"]["marker_set"] == "plug-in-gait"
+    np.testing.assert_allclose(cap.time, t, atol=1e-9)
+    for S, side in (("L", "Left"), ("R", "Right")):
+        np.testing.assert_allclose(cap.joint(f"Hip{side}"), J[f"{S}HIP"], atol=1e-4)  # Harrington exactly
+        np.testing.assert_allclose(cap.joint(f"Knee{side}"), J[f"{S}KNEEC"], atol=2e-3)  # width offset
+        np.testing.assert_allclose(cap.joint(f"Ankle{side}"), J[f"{S}ANKC"], atol=2e-3)
+    assert (cap.tracking[:, :21] > 0).all()
+    assert subject_of(tmp_path / "walk.c3d")["mass_kg"] == MASS
+    assert read_capture(tmp_path / "walk.c3d").report["format"] == "c3d"
+
+
+def test_c3d_force_plate_cop_and_foot(tmp_path):
+    t, J, m = _walk()
+    path = _write_c3d(tmp_path / "walk.c3d", m)
+    fp = c3d_force_plates(path)
+    pl = fp.plates[0]
+    on = pl.loaded()
+    np.testing.assert_allclose(pl.force[on], np.broadcast_to([30.0, 0.0, 700.0], (on.sum(), 3)), atol=1e-6)
+    np.testing.assert_allclose(pl.cop[on], np.broadcast_to([0.55, 0.12, 0.0], (on.sum(), 3)), atol=1e-6)
+    np.testing.assert_allclose(pl.free_moment[on], 0.0, atol=1e-6)
+    # resampled to the point rate, and in another frame
+    r = pl.resampled(np.arange(F) / RATE)
+    assert r.force.shape == (F, 3)
+    cap = read_c3d(path)
+    # the right foot passes nearest (0.55, 0.12)? put it there: shift the right foot's landmarks
+    k = [cap.joint_names.index(n) for n in ("AnkleRight", "FootRight")]
+    cap.positions[:, k, :2] = [0.53, 0.12]
+    assign = assign_feet(fp, cap)
+    assert assign and all(a["foot"] == "right" for a in assign) and pl.foot == "right"
+
+
+def test_c3d_bad_inputs(tmp_path):
+    t, J, m = _walk()
+    with pytest.raises(CaptureError, match=r"nolasi\.c3d: pelvis markers missing: LASI"):
+        read_c3d(_write_c3d(tmp_path / "nolasi.c3d", m, plate=False, drop=("LASI",)))
+    with pytest.raises(CaptureError, match=r"noknee\.c3d: leg markers missing: LKNE"):
+        read_c3d(_write_c3d(tmp_path / "noknee.c3d", m, plate=False, drop=("LKNE",)))
+    with pytest.raises(CaptureError, match=r"type4\.c3d: force plate 1: TYPE 4 needs a 6×6 FORCE_PLATFORM:CAL_MATRIX"):
+        c3d_force_plates(_write_c3d(tmp_path / "type4.c3d", m, cal_type=4))
+    good = _write_c3d(tmp_path / "good.c3d", m)
+    cut = tmp_path / "cut.c3d"
+    cut.write_bytes(good.read_bytes()[:700])
+    with pytest.raises(CaptureError, match=r"cut\.c3d: ") as e:
+        read_c3d(cut)
+    assert "\n" not in str(e.value)
+
+
+def _write_trc(path, markers, rate=RATE, truncate=False):
+    labels = list(markers)
+    n = next(iter(markers.values())).shape[0]
+    lines = [f"PathFileType\t4\t(X/Y/Z)\t{path.name}",
+             "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames",
+             f"{rate:.2f}\t{rate:.2f}\t{n}\t{len(labels)}\tmm\t{rate:.2f}\t1\t{n}",
+             "Frame#\tTime\t" + "\t\t\t".join(labels) + "\t\t",
+             "\t\t" + "\t".join(f"{a}{i + 1}" for i in range(len(labels)) for a in "XYZ"), ""]
+    for f in range(n if not truncate else n - 5):
+        cells = [str(f + 1), f"{f / rate:.5f}"]
+        for k in labels:
+            p = markers[k][f]
+            cells += ["", "", ""] if not np.all(np.isfinite(p)) else [f"{v * 1000:.3f}" for v in p]
+        lines.append("\t".join(cells))
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _opensim_markers(m):
+    """The Plug-in-Gait markers renamed to the OpenSim gait2354 set, axes to OpenSim's (X fwd, Y up, Z right)."""
+    ren = {"LASI": "L.ASIS", "RASI": "R.ASIS", "SHO": "Acromium", "ELB": "Elbow", "TOE": "Toe.Tip", "HEE": "Heel"}
+    out = {}
+    for k, v in m.items():
+        v = np.stack([v[:, 0], v[:, 2], -v[:, 1]], 1)  # lab Z-up (Y left) → Y-up (Z right)
+        if k in ren:
+            out[ren[k]] = v
+        elif k[0] in "LR" and k[1:] in ren:
+            out[f"{k[0]}.{ren[k[1:]]}"] = v
+        elif k[0] in "LR" and k[1:] == "WRA":
+            out[f"{k[0]}.Wrist.Lat"] = v
+        elif k[0] in "LR" and k[1:] == "WRB":
+            out[f"{k[0]}.Wrist.Med"] = v
+        elif k == "STRN":
+            out["Sternum"] = v
+    back = 0.5 * (m["LPSI"] + m["RPSI"])
+    out["V.Sacral"] = np.stack([back[:, 0], back[:, 2], -back[:, 1]], 1)
+    return out
+
+
+def test_trc_static_cast_units_axes(tmp_path):
+    t, J, m = _walk()
+    osm = _opensim_markers(m)
+    # knee/ankle lateral+medial markers only in the static trial; thigh/shank clusters in both
+    static, walk = {}, {}
+    for S, sy in (("L", 1.0), ("R", -1.0)):
+        for seg, jc, w in (("Knee", "KNEEC", KNEE_W), ("Ankle", "ANKC", ANKLE_W)):
+            c = J[f"{S}{jc}"]
+            for tag, s2 in (("Lat", 1), ("Med", -1)):
+                static[f"{S}.{seg}.{tag}"] = c + [0, s2 * sy * w / 2, 0]
+        for seg, jc, names in (("Thigh", "KNEEC", ("Upper", "Front", "Rear")), ("Shank", "ANKC", ("Upper", "Front", "Rear"))):
+            c = J[f"{S}{jc}"]
+            for n, off in zip(names, ([0, sy * 0.08, 0.2], [0.07, sy * 0.03, 0.12], [-0.07, sy * 0.03, 0.1])):
+                walk[f"{S}.{seg}.{n}"] = c + off
+    to_y = (lambda v: np.stack([v[:, 0], v[:, 2], -v[:, 1]], 1))
+    walk = {**osm, **{k: to_y(v) for k, v in walk.items()}}
+    static = {k: np.repeat(v[:1], 10, axis=0) for k, v in {**walk, **{k: to_y(v) for k, v in static.items()}}.items()}
+    _write_trc(tmp_path / "s01_static.trc", static)
+    p = _write_trc(tmp_path / "s01_walk.trc", walk)
+    cap = read_trc(p)
+    assert cap.frame == "y_up_floor" and cap.report["static_trial"].endswith("s01_static.trc")
+    assert cap.report["landmarks"]["marker_set"] == "opensim-gait2354"
+    assert "L.Knee.Med" in cap.report["landmarks"]["static_markers_added"]
+    for S, side in (("L", "Left"), ("R", "Right")):
+        np.testing.assert_allclose(cap.joint(f"Knee{side}"), to_y(J[f"{S}KNEEC"]), atol=1e-3)
+        np.testing.assert_allclose(cap.joint(f"Ankle{side}"), to_y(J[f"{S}ANKC"]), atol=1e-3)
+    with pytest.raises(CaptureError, match=r"cut\.trc: .*NumFrames"):
+        read_trc(_write_trc(tmp_path / "cut.trc", walk, truncate=True), static=None)
+
+
+def test_grf_mot_bad_and_good(tmp_path):
+    p = tmp_path / "g.mot"
+    rows = ["g", "version=1", "nRows=3", "nColumns=7", "inDegrees=yes", "endheader",
+            "time\tground_force_r_vx\tground_force_r_vy\tground_force_r_vz\tground_force_r_px\tground_force_r_py"
+            "\tground_force_r_pz"]
+    data = ["0\t1\t700\t0\t0.5\t0\t0.1", "0.01\t1\t700\t0\t0.5\t0\t0.1", "0.02\t1\t700\t0\t0.5\t0\t0.1"]
+    p.write_text("\n".join(rows + data) + "\n")
+    fp = read_grf_mot(p)
+    assert fp.plates[0].foot == "right" and fp.up == 1
+    np.testing.assert_allclose(fp.plates[0].cop[0], [0.5, 0, 0.1])
+    p.write_text("\n".join(rows + data[:2]) + "\n")
+    with pytest.raises(CaptureError, match=r"g\.mot: 2 data rows, the header says nRows=3"):
+        read_grf_mot(p)
+
+
+# ---- the shared sample trials ------------------------------------------------------------------------------
+
+needs_shared = pytest.mark.skipif(not (SHARED / "c3d-gaitlab").is_dir() or not (SHARED / "opensim-walk").is_dir(),
+                                  reason="../shared/data (gait-lab samples) not present")
+
+
+@needs_shared
+@pytest.mark.parametrize("name,mass,height", [("FunctionalWalk.c3d", 60.0, 1.68), ("PiG_Motion3_FF.c3d", 74.0, 1.76)])
+def test_shared_c3d_plates_body_weight(name, mass, height):
+    path = SHARED / "c3d-gaitlab" / name
+    cap = read_c3d(path)
+    assert cap.report["subject"]["mass_kg"] == mass and cap.report["subject"]["height_m"] == pytest.approx(height)
+    assert cap.frame == "z_up_floor"
+    fp = c3d_force_plates(path)
+    ez = ezc3d.c3d(str(path), extract_forceplat_data=True)["data"]["platform"]
+    for pl, e in zip(fp.plates, ez):  # ezc3d's own ForcePlatform module agrees
+        np.testing.assert_allclose(pl.force, e["force"].T, atol=1e-6)
+        on = pl.loaded()
+        np.testing.assert_allclose(pl.cop[on], e["center_of_pressure"].T[on] * 1e-3, atol=1e-6)
+    bw = body_weight_check(fp, cap, mass)
+    assert bw["method"] == "steps" and abs(bw["rel_error"]) < 0.03
+    assert all(a["distance_m"] < 0.15 < a["other_m"] for a in assign_feet(fp, cap))
+
+
+@needs_shared
+@pytest.mark.parametrize("trc,mot", [("gait2354_subject01/subject01_walk1.trc", "gait2354_subject01/subject01_walk1_grf.mot"),
+                                     ("rajagopal2016_walk/motion_capture_walk.trc", "rajagopal2016_walk/grf_walk.mot")])
+def test_shared_opensim_body_weight_and_feet(trc, mot):
+    cap = read_trc(SHARED / "opensim-walk" / trc)
+    assert cap.frame == "y_up_floor" and cap.report["subject"]["mass_kg"] > 70
+    fp = read_grf_mot(SHARED / "opensim-walk" / mot)
+    file_feet = [p.foot for p in fp.plates]
+    assign = assign_feet(fp, cap)
+    assert [p.foot for p in fp.plates] == file_feet  # the nearest foot is the one the file names
+    assert all(a["distance_m"] < a["other_m"] for a in assign)
+    assert all(a["distance_m"] < 0.15 < a["other_m"] for a in assign if a["t1"] - a["t0"] > 0.1)
+    bw = body_weight_check(fp, cap, cap.report["subject"]["mass_kg"])
+    assert bw["method"] == "steps" and abs(bw["rel_error"]) < 0.03
