@@ -122,7 +122,25 @@ def read_pathological_tsv(path) -> Capture:
         times.append(v[0])
         frames.append(xyz)
         states.append(np.full(len(JOINTS), TRACKED))
-    return _finish(path, times, frames, states, "z_up_floor", dropped, "pathological-tsv")
+    times, wraps = unwrap_minute_clock(times)
+    cap = _finish(path, times, frames, states, "z_up_floor", dropped, "pathological-tsv")
+    cap.report["clock_wraps"] = wraps
+    return cap
+
+
+#: a timestamp this much [s] below the previous row's is the dataset's seconds-within-the-minute clock wrapping
+CLOCK_WRAP_DROP = 30.0
+
+
+def unwrap_minute_clock(times) -> tuple:
+    """(times (F,) [s] in file order with 60 s added after each wrap of a seconds-within-the-minute clock, the
+    number of wraps). The pathological-gait dataset's timestamps run e.g. 59.98 → 0.013: sorting them would put
+    the walk's end before its start."""
+    t = np.asarray(times, float)
+    if len(t) < 2:
+        return t, 0
+    wrapped = np.diff(t) < -CLOCK_WRAP_DROP
+    return t + 60.0 * np.concatenate([[0], np.cumsum(wrapped)]), int(wrapped.sum())
 
 
 def read_warpgait_csv(path) -> Capture:
@@ -154,7 +172,7 @@ def read_warpgait_csv(path) -> Capture:
         if np.any(~np.isin(st, (0, 1, 2))):
             raise CaptureError(f"{path}: line {lineno}: tracking states must be 0, 1 or 2")
         xyz = np.stack([v[1::4], v[2::4], v[3::4]], axis=1)
-        bad = _bad_value(np.concatenate([[v[0]], xyz[st > 0].ravel()]))
+        bad = _bad_value(xyz[st > 0].ravel()) or (None if math.isfinite(v[0]) else "bad time")
         if bad is not None:
             dropped.append({"line": lineno, "reason": bad})
             continue

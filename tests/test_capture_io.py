@@ -78,6 +78,26 @@ def test_pathological_tsv_drops_corrupt_rows(tmp_path):
     assert cap.num_frames == 87 and cap.frame == "z_up_floor"
 
 
+def test_timestamps_beyond_20_s_and_the_minute_clock(tmp_path):
+    """A capture's clock is not a coordinate: a warpgait CSV recorded from t = 25 s keeps every row (the 20 m
+    coordinate limit once dropped them), and the pathological dataset's seconds-within-the-minute clock is continued
+    across its wrap (59.98 → 0.01 s), not sorted into a walk whose end comes first."""
+    cap = synthetic_walk()
+    cap.time = cap.time + 25.0
+    back = read_warpgait_csv(write_warpgait_csv(cap, tmp_path / "late.csv"))
+    assert back.num_frames == cap.num_frames and back.report["rows_dropped"] == 0
+    np.testing.assert_allclose(back.time, cap.time, atol=1e-6)
+    tsv = synthetic_walk(camera=False)
+    y0 = tsv.positions[:, INDEX["SpineBase"], 1].copy()
+    tsv.time = np.mod(tsv.time + 59.0, 60.0)  # 59.0 … 59.97, then 0.0 … 1.97
+    p = tmp_path / "wrap.csv"
+    write_tsv(p, tsv)
+    back = read_pathological_tsv(p)
+    assert back.report["clock_wraps"] == 1 and np.all(np.diff(back.time) > 0)
+    np.testing.assert_allclose(back.time - back.time[0], np.arange(tsv.num_frames) / 30.0, atol=1e-3)
+    np.testing.assert_allclose(back.positions[:, INDEX["SpineBase"], 1], y0, atol=1e-5)  # still in walk order
+
+
 def test_ntu_skeleton(tmp_path):
     cap = synthetic_walk(frames=5)
     lines = ["5"]
