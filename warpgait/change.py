@@ -8,7 +8,10 @@ the ankle, off the shank's COM, is represented with its COM shift and parallel-a
 1. **hypotheses** (:func:`rank_hypotheses`): every candidate segment (those with an allowance: where weights can
    hang) × a few positions along it, each carrying the whole weighed difference (or, without weighed masses, the
    segment's allowance; never more than the allowance), plus the null hypothesis — each with its own fitted initial state, all in one batch per
-   generation; ranked by the loss over the whole duration;
+   generation; ranked by the loss over the whole duration, averaged over ``hypothesis_chaos_samples`` starts no
+   capture could tell apart (:func:`chaos_starts`): one walk's loss scatters by its chaotic SD, as much as
+   neighbouring hypotheses differ (measured: a wrist weight's forearm and trunk hypotheses swapped places between
+   two CMA-ES seeds of their initial-state fits);
 2. **joint fit** (:func:`fit_change`): the masses and positions of the top ``top`` segments by CMA-ES (with the
    weighed difference the masses are water-filled within the segments' allowances: their sum is exact; more
    segments are taken in rank order while the top ones' allowances cannot hold the difference), every other
@@ -122,15 +125,18 @@ def rank_hypotheses(base, controller, target: Target, cfg, candidates, total_add
         X = np.array([r.x_best for r in res])
     else:
         P = _Hypotheses(base, rows)
-    P.block = 1
     full = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt, cfg.duration,
                          device=cfg.device)
-    loss = full(X).loss
+    K = max(1, int(cfg.hypothesis_chaos_samples)) if state is not None else 1
+    P.block = K
+    losses = full(chaos_starts(X, K, 0, X.shape[1], cfg.cma.seed)).loss.reshape(len(rows), K)
+    loss = losses.mean(axis=1)
     null = float(loss[0])
     out = []
-    for r, l, x in zip(rows, loss, X):
+    for r, l, ls, x in zip(rows, loss, losses, X):
         out.append({"body": r["body"], "kg": r["kg"], "position": r["position"], "loss": float(l),
-                    "loss_removed": null - float(l), "state_x": x.tolist() if state is not None else None})
+                    "loss_removed": null - float(l), "loss_sd": float(np.std(ls, ddof=1)) if K > 1 else None,
+                    "state_x": x.tolist() if state is not None else None})
     return sorted(out, key=lambda r: r["loss"])
 
 
@@ -192,12 +198,21 @@ def loss_chaos_sd(evaluator, x, params, body_dim: int, seed: int = 0,
     segments. A walk is chaotic (contact events switch), so the loss of nearly the same body and start scatters by
     this much; a model with more segments must lower the loss by a margin of it to be kept. Returns (SD, the
     number of evaluations)."""
-    rng = np.random.default_rng(seed + 7919)
-    X = np.repeat(np.asarray(x, float)[None], samples, axis=0)
-    cols = np.arange(body_dim, X.shape[1]) if X.shape[1] > body_dim else np.arange(X.shape[1] // 2, X.shape[1])
-    X[:, cols] = np.clip(X[:, cols] + size * rng.standard_normal((samples, len(cols))), 0.0, 1.0)
-    loss = evaluator(X).loss
+    x = np.asarray(x, float)
+    cols = (body_dim, x.size) if x.size > body_dim else (x.size // 2, x.size)
+    loss = evaluator(chaos_starts(x[None], samples, *cols, seed, size)).loss
     return float(np.std(loss, ddof=1)), samples
+
+
+def chaos_starts(X, samples: int, lo: int, hi: int, seed: int = 0, size: float = CHAOS_PERTURBATION) -> np.ndarray:
+    """Each row of X (N, n) repeated ``samples`` times (rows n·samples … (n+1)·samples − 1), columns [lo, hi) —
+    the initial-state parameters — moved by ``size`` × N(0, 1) (normalized units, clipped to [0, 1]); with one
+    sample, X itself. See :func:`loss_chaos_sd`."""
+    X = np.repeat(np.atleast_2d(np.asarray(X, float)), samples, axis=0)
+    if samples > 1 and hi > lo:
+        rng = np.random.default_rng(seed + 7919)
+        X[:, lo:hi] = np.clip(X[:, lo:hi] + size * rng.standard_normal((len(X), hi - lo)), 0.0, 1.0)
+    return X
 
 
 def fit_change(label: str, base, controller, target: Target, cfg, candidates=None, total_added: float | None = None,
@@ -316,4 +331,4 @@ def fit_change(label: str, base, controller, target: Target, cfg, candidates=Non
                      bool(ev_best.fell[0]), ev_best.recording, plain.target, best_x, P.names, initial, selection)
 
 
-__all__ = ["loss_chaos_sd", "rank_hypotheses", "hypothesis_rows", "top_segments", "fit_change", "ChangeFit", "HYPOTHESIS_POSITIONS"]
+__all__ = ["loss_chaos_sd", "chaos_starts", "rank_hypotheses", "hypothesis_rows", "top_segments", "fit_change", "ChangeFit", "HYPOTHESIS_POSITIONS"]

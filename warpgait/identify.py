@@ -70,6 +70,7 @@ class IdentifyConfig:
     initial_state_generations: int = 30
     hypothesis_state_generations: int = 15  # initial-state fit of each single-segment hypothesis
     hypothesis_state_popsize: int = 8
+    hypothesis_chaos_samples: int = 8  # each hypothesis scored as the mean loss over this many indistinguishable starts
     change: str = "sparse"  # "sparse" (hypotheses + point masses + bootstrap) or "free" (the report's form)
     change_top: int = 3  # segments kept from the hypothesis ranking
     change_generations: int = 40
@@ -98,7 +99,8 @@ class IdentifyConfig:
                 "initial_state": self.initial_state, "initial_state_seconds": self.initial_state_seconds,
                 "initial_state_generations": self.initial_state_generations,
                 "hypothesis_state_generations": self.hypothesis_state_generations,
-                "hypothesis_state_popsize": self.hypothesis_state_popsize, "change": self.change,
+                "hypothesis_state_popsize": self.hypothesis_state_popsize,
+                "hypothesis_chaos_samples": self.hypothesis_chaos_samples, "change": self.change,
                 "change_top": self.change_top, "change_generations": self.change_generations,
                 "change_popsize": self.change_popsize, "change_sigma0": self.change_sigma0,
                 "change_select": self.change_select, "change_margin": self.change_margin,
@@ -153,7 +155,8 @@ class IdentifyConfig:
                                       f"(known: {', '.join(ADJUSTMENT_NAMES)})")
                 c.calibrate = tuple(v)
             elif k in ("calibrate_generations", "initial_state_generations", "change_generations", "change_top",
-                       "bootstrap", "change_popsize", "hypothesis_state_generations", "hypothesis_state_popsize"):
+                       "bootstrap", "change_popsize", "hypothesis_state_generations", "hypothesis_state_popsize",
+                       "hypothesis_chaos_samples"):
                 if k == "change_popsize" and v is None:
                     continue
                 low = {"bootstrap": 0, "change_popsize": 2, "hypothesis_state_popsize": 2}.get(k, 1)
