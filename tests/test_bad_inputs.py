@@ -131,6 +131,7 @@ CONFIGS = {
     "change_select_bad": ('change_select = "greedy"\n', "change_select"),
     "change_margin_neg": ("change_margin = -1\n", "change_margin"),
     "change_margin_nan": ("change_margin = nan\n", "change_margin"),
+    "hypothesis_chaos_samples_zero": ("hypothesis_chaos_samples = 0\n", "hypothesis_chaos_samples"),
     "dt_zero": ("dt = 0\n", "dt"),
     "dt_str": ('dt = "fast"\n', "dt"),
     "record_dt_not_multiple": ("dt = 0.001\nrecord_dt = 0.0415\n", "record_dt"),

@@ -160,6 +160,23 @@ def test_threaded_cpu_batches_equal_one_engine(walk, monkeypatch):
         cpu_threads()
 
 
+def test_chaos_starts_perturb_only_the_initial_state_columns():
+    """The indistinguishable starts of the hypothesis ranking and the chaotic-SD measurement: each row repeated,
+    only the initial-state columns moved (by ~1 % of their range), inside [0, 1]; one sample is the row itself."""
+    from warpgait.change import CHAOS_PERTURBATION, chaos_starts
+
+    X = np.array([[0.2, 0.5, 0.5, 1.0], [0.9, 0.0, 0.3, 0.7]])
+    S = chaos_starts(X, 8, 1, 4, seed=3)
+    assert S.shape == (16, 4)
+    np.testing.assert_array_equal(S[:8, 0], 0.2)
+    np.testing.assert_array_equal(S[8:, 0], 0.9)
+    moved = S[:, 1:] - np.repeat(X, 8, axis=0)[:, 1:]
+    assert 0.3 * CHAOS_PERTURBATION < np.std(moved[S[:, 1:] % 1 != 0]) < 3 * CHAOS_PERTURBATION
+    assert S.min() >= 0 and S.max() <= 1
+    np.testing.assert_array_equal(chaos_starts(X, 1, 1, 4), X)
+    np.testing.assert_array_equal(chaos_starts(X, 8, 1, 4, seed=3), S)  # reproducible
+
+
 def test_step_bootstrap_weights():
     from warpgait.uncertainty import replica_summary, step_bootstrap_weights, step_segments
 
