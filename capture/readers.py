@@ -274,8 +274,9 @@ def read_ntu_skeleton(path, fps: float = 30.0) -> Capture:
 
 def read_capture(path) -> Capture:
     """Read any supported recording, chosen by content (warpgait CSV magic line), extension (``.skeleton`` →
-    NTU, ``.c3d`` / ``.trc`` → gait-lab markers, :mod:`warpgait.capture.gaitlab`) or else the pathological TSV
-    layout."""
+    NTU, ``.c3d`` / ``.trc`` → gait-lab markers, :mod:`warpgait.capture.gaitlab`; ``.bvh``,
+    :mod:`warpgait.capture.bvh`; ``.amc`` (its ``.asf`` beside it) or ``.asf`` (its one ``.amc`` beside it),
+    :mod:`warpgait.capture.asfamc`) or else the pathological TSV layout."""
     p = Path(path)
     if p.suffix.lower() == ".skeleton":
         return read_ntu_skeleton(p)
@@ -287,6 +288,14 @@ def read_capture(path) -> Capture:
         from .gaitlab import read_trc
 
         return read_trc(p)
+    if p.suffix.lower() == ".bvh":
+        from .bvh import read_bvh
+
+        return read_bvh(p)
+    if p.suffix.lower() in (".amc", ".asf"):
+        from .asfamc import read_amc, read_asf
+
+        return read_amc(p) if p.suffix.lower() == ".amc" else read_asf(p)
     lines = _open_lines(p)
     if lines and lines[0].strip() == WARPGAIT_CSV_MAGIC:
         return read_warpgait_csv(p)
