@@ -381,3 +381,22 @@ def test_cmu_walk(tmp_path):
     assert bvh.report["unit"] == "cm"
     np.testing.assert_allclose(bvh.positions, cap.positions, atol=1e-6)
     assert list(JOINTS) == list(bvh.joint_names)
+    # and with the joint names of the CMU BVH conversions (LeftUpLeg, LeftHand = the wrist, LeftFingerBase, …)
+    import re
+
+    text = (tmp_path / "35_01.bvh").read_text()
+    text = re.sub(r"\b(JOINT|ROOT) (\w+)", lambda m: f"{m[1]} {CMU_BVH_NAMES.get(m[2], m[2])}", text)
+    (tmp_path / "named.bvh").write_text(text)
+    named = read_capture(tmp_path / "named.bvh")
+    np.testing.assert_allclose(named.positions, cap.positions, atol=1e-6)
+    assert named.report["landmarks"]["joints_used"]["WristLeft"] == "LeftHand"
+
+
+CMU_BVH_NAMES = {"root": "Hips", "lhipjoint": "LHipJoint", "lfemur": "LeftUpLeg", "ltibia": "LeftLeg",
+                 "lfoot": "LeftFoot", "ltoes": "LeftToeBase", "lowerback": "LowerBack", "upperback": "Spine",
+                 "thorax": "Spine1", "lowerneck": "Neck", "upperneck": "Neck1", "head": "Head",
+                 "lclavicle": "LeftShoulder", "lhumerus": "LeftArm", "lradius": "LeftForeArm", "lwrist": "LeftHand",
+                 "lhand": "LeftPalm", "lfingers": "LeftFingerBase", "lthumb": "LThumb"}
+CMU_BVH_NAMES.update({"r" + k[1:]: v.replace("Left", "Right").replace("LHip", "RHip").replace("LThumb", "RThumb")
+                      for k, v in CMU_BVH_NAMES.items() if k.startswith("l") and k != "lowerback"
+                      and k != "lowerneck"})
