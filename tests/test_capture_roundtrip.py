@@ -144,7 +144,8 @@ def test_converted_controller_walks_the_round_trip_capture(tmp_path, simulated):
     assert s["simulation"]["duration_s"] >= cap.time[-1] + 10.0 - 0.1
     track = s["conversion"]["tracking"]
     assert track[-1]["rms_angle_error_rad"] <= track[0]["rms_angle_error_rad"]
-    for f in ("model.json", "model.usda", "controller.json", "captured.usda", "simulated.usda", "compare.usda"):
+    for f in ("model.json", "model.usda", "controller.json", "captured.usda", "simulated.usda", "compare.usda",
+              "compare.gif"):
         assert (out / f).stat().st_size > 0
 
 

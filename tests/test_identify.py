@@ -345,7 +345,8 @@ def test_optimize_end_to_end_and_resume(tmp_path, monkeypatch):
     s = json.loads((out / "summary.json").read_text())
     for f in ("config.toml", "versions.json", "inputs.json", "fit_healthy.json", "fit_pathological.usda",
               "difference.csv", "loss.png", "dmass.png", "angles_healthy.png", "compare_pathological.usda",
-              "report.md", "checkpoints/healthy.ckpt", "checkpoints/pathological-change.ckpt"):
+              "compare_healthy.gif", "compare_pathological.gif", "report.md", "checkpoints/healthy.ckpt",
+              "checkpoints/pathological-change.ckpt"):
         assert (out / f).stat().st_size > 0, f
     assert {r["body"] for r in s["difference"]} >= {"shank_r", "trunk"} and s["fits"]["healthy"]["generations"] == 3
     assert s["fits"]["healthy"]["total_mass_kg"] == pytest.approx(70.0, abs=1e-9)

@@ -351,6 +351,12 @@ def cmd_capture(args) -> int:
                   offset=(1.0, 0.0, 0.0))
     add_character(stage, model, "/World/Simulated", body_pos=rec.body_pos[0], body_quat=rec.body_quat[0])
     save_stage(stage, files["compare_usd"])
+    from .animation import try_write_comparison_gif
+
+    animation = try_write_comparison_gif(run / "compare.gif", model, cap_pos, rec.body_pos[0], args.dt,
+                                         title="captured vs simulated")
+    if "error" not in animation:
+        files["compare_gif"] = run / "compare.gif"
     summary = {
         "command": "capture", "options": _options(args), "input": files_in[0] if len(files_in) == 1 else files_in,
         "rows_read": raw_report.get("rows_read"), "rows_dropped": raw_report.get("rows_dropped"),
@@ -362,7 +368,8 @@ def cmd_capture(args) -> int:
         "model": {"total_mass_kg": model.total_mass, "masses_kg": {b.name: b.mass for b in model.bodies},
                   "segment_lengths_m": segments},
         "conversion": conv, "simulation": walk,
-        "outputs": {k: str(v) for k, v in files.items()}, "wall_time_s": time.perf_counter() - t0,
+        "outputs": {k: str(v) for k, v in files.items()}, "animation": animation,
+        "wall_time_s": time.perf_counter() - t0,
     }
     if prepared.fusion is not None:
         summary["fusion"] = prepared.fusion
@@ -582,10 +589,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     c = sub.add_parser("capture", help="Kinect v2 recording → personal model, controller, USD",
                        description="Read a Kinect v2 recording (pathological-gait TSV, warpgait Kinect CSV or NTU "
-                                   ".skeleton), clean and calibrate it, build the personal model, detect stance, "
-                                   "convert it into a SIMBICON controller and simulate it; writes model.json/.usda, "
-                                   "controller.json, capture_clean.npz, captured.usda, simulated.usda, compare.usda "
-                                   "(side by side) and summary.json.")
+                                   ".skeleton; also C3D/TRC markers, BVH, CMU .amc/.asf), clean and calibrate it, "
+                                   "build the personal model, detect stance, convert it into a SIMBICON controller "
+                                   "and simulate it; writes model.json/.usda, controller.json, capture_clean.npz, "
+                                   "captured.usda, simulated.usda, compare.usda (side by side), compare.gif "
+                                   "(captured vs simulated stick figures) and summary.json.")
     c.add_argument("file", nargs="+", metavar="FILE",
                    help="the recording; several files (or one comma-separated list) are the sensors of one walk on "
                         "a common clock (e.g. the six SkeletonData1..6 files of a pathological-gait walk): their "

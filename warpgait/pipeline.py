@@ -14,6 +14,7 @@ Run folder::
     difference.csv         Δmass and Δinertia per segment with 1-σ uncertainty
     loss.png, dmass.png, angles_*.png
     compare_*.usda         captured and best simulated motion side by side
+    compare_*.gif          the same as a stick-figure animation (side and front view, captured grey, simulated red)
     report.md, summary.json
 
 Everything is written atomically; the preparation (capture pipeline, conversion) is cached in the folder, and each
@@ -293,12 +294,14 @@ def _load_preparation(run: Path, names: tuple) -> tuple:
 
 def write_run_outputs(run: Path, inputs: dict, cfg: IdentifyConfig, ctrl_info: dict, calib, result: dict,
                       t_start: float) -> dict:
-    """Fitted models (JSON, USD), difference.csv, plots, captured-vs-simulated USD, summary.json, report.md."""
+    """Fitted models (JSON, USD), difference.csv, plots, captured-vs-simulated USD and GIF, summary.json, report.md."""
     from .export.usd import add_character, export_model_usd, new_stage, save_stage
     from .initial_state import sideways_drift
+    from .animation import try_write_comparison_gif
     from .report import markdown_report, plot_angle_overlays, plot_dmass, plot_loss
 
     fits, diff = result["fits"], result["difference"]
+    animations = {}
     for key, fit in fits.items():
         fit.model.save_json(run / f"fit_{key}.json")
         export_model_usd(fit.model, run / f"fit_{key}.usda", name=f"fit_{key}")
@@ -311,6 +314,8 @@ def write_run_outputs(run: Path, inputs: dict, cfg: IdentifyConfig, ctrl_info: d
                       physics=False, offset=(1.0, 0.0, 0.0))
         add_character(stage, fit.model, "/World/Simulated", body_pos=rec.body_pos[0], body_quat=rec.body_quat[0])
         save_stage(stage, run / f"compare_{key}.usda")
+        animations[key] = try_write_comparison_gif(run / f"compare_{key}.gif", fit.model, tgt.body_pos,
+                                                   rec.body_pos[0], cfg.record_dt, title=f"{key}: captured vs simulated")
     plot_loss({k: f.history for k, f in fits.items()}, run / "loss.png")
     plot_dmass(diff, run / "dmass.png")
     change = fits["pathological"]
@@ -333,7 +338,7 @@ def write_run_outputs(run: Path, inputs: dict, cfg: IdentifyConfig, ctrl_info: d
         **({"fusion": ctrl_info["fusion"]} if ctrl_info.get("fusion") else {}),
         "difference": diff,
         "largest_dmass_body": max(diff, key=lambda r: abs(r["dmass_kg"]))["body"],
-        "uncertainty": result["uncertainty"],
+        "uncertainty": result["uncertainty"], "animations": animations,
         "versions": versions(), "wall_time_s": time.perf_counter() - t_start, "run_folder": str(run),
     }
     atomic_write_json(run / "summary.json", summary)

@@ -144,7 +144,11 @@ def markdown_report(summary: dict, path) -> Path:
     if drift:
         lines += ["", "Sideways drift of the best simulated walk against its capture [m/s]: " + ", ".join(
             f"{k} {d['difference_mps']:+.4f}" for k, d in drift.items())]
+    anims = summary.get("animations") or {}
+    failed = [f"{k} not written ({a['error']})" for k, a in anims.items() if a.get("error")]
     lines += ["", f"Uncertainty: {summary.get('uncertainty', '')}.", "", "Plots: `loss.png`, `dmass.png`, "
               "`angles_healthy.png`, `angles_pathological.png`. USD: `compare_healthy.usda`, "
-              "`compare_pathological.usda`.", ""]
+              "`compare_pathological.usda`. Animations (captured grey, simulated red): "
+              + (", ".join(f"`compare_{k}.gif`" for k, a in anims.items() if not a.get("error")) or "none")
+              + (f" — {'; '.join(failed)}" if failed else "") + ".", ""]
     return atomic_write_text(path, "\n".join(lines))
