@@ -223,16 +223,44 @@ def test_sparse_change_finds_the_weight_and_covers_it(walk):
     assert sd is not None and np.isfinite(sd)
     assert abs(d["shank_r"]["dmass_kg"] - 2.3) <= max(2 * sd, 0.23)
     assert sum(r["mass_pathological_kg"] for r in d.values()) == pytest.approx(truth.total_mass, abs=1e-9)
-    # the parsimonious decision: a sparse model (one segment holds 2.3 kg) fitted beside the joint one, the joint
-    # one kept only when it beats the sparse by the margin of the loss's measured chaotic spread
+    # the parsimonious decision: sparse models (one segment holds 2.3 kg) fitted beside the joint one, the joint one
+    # kept only when it beats the best sparse one by the margin of the loss's measured chaotic spread
     sel = ch.selection
-    assert sel["sparse_segments"] == ["shank_r"] and len(sel["joint_segments"]) == 2
+    assert sel["sparse_candidates"][0] == ["shank_r"] and len(sel["joint_segments"]) == 2
     assert sel["chaos_sd"] > 0 and sel["threshold"] == pytest.approx(cfg.change_margin * sel["chaos_sd"])
-    joint_kept = sel["loss_joint"] < sel["loss_sparse"] - sel["threshold"]
-    assert sel["chosen"] == ("joint" if joint_kept else "sparse")
-    if not joint_kept:  # the whole weighed difference on the one segment, nothing elsewhere
-        assert d["shank_r"]["dmass_kg"] == pytest.approx(2.3, abs=1e-6)
-        assert max(abs(r["dmass_kg"]) for b, r in d.items() if b != "shank_r") < 1e-6
+    joint_kept = sel["loss_joint"] < min(sel["loss_sparse"]) - sel["threshold"]
+    assert (sel["chosen"] == "joint") == joint_kept
+    assert sum(sel["replica_choices"].values()) == sel["replicas"] == cfg.bootstrap
+    if not joint_kept:  # the whole weighed difference on one segment, nothing elsewhere
+        one = sel["chosen_segments"][0]
+        assert d[one]["dmass_kg"] == pytest.approx(2.3, abs=1e-6)
+        assert max(abs(r["dmass_kg"]) for b, r in d.items() if b != one) < 1e-6
+
+
+def test_sparse_candidates_are_the_hypotheses_the_ranking_cannot_tell_apart():
+    """The single-segment models fitted before the choice: the top segment, and each other selected segment that
+    can hold the weighed difference alone and whose ranking loss is within the margin (in standard errors of the
+    means over the chaos samples) of the top one's; several segments when one cannot hold it; none when the fewest
+    segments are all of them."""
+    from types import SimpleNamespace
+
+    from warpgait.change import sparse_candidates
+    from warpgait.params import REPORT_ALLOWANCE
+
+    cfg = SimpleNamespace(change_margin=2.0, hypothesis_chaos_samples=8)
+    ranked = [{"body": "trunk", "loss": 188.3, "loss_sd": 0.9}, {"body": "forearm_r", "loss": 188.7, "loss_sd": 1.4},
+              {"body": "trunk", "loss": 189.0, "loss_sd": 1.0}, {"body": None, "loss": 193.2, "loss_sd": 1.4},
+              {"body": "shank_l", "loss": 194.6, "loss_sd": 1.5}]
+    selected = ["trunk", "forearm_r", "shank_l"]
+    # forearm_r: 0.4 above, 2 SE = 2·sqrt((0.81 + 1.96) / 8) = 1.18 -> fitted too; shank_l 6.3 above -> not
+    assert sparse_candidates(ranked, selected, 1.5, REPORT_ALLOWANCE, cfg) == [[0], [1]]
+    # 2.3 kg: the forearm's 1.5 kg allowance cannot hold it alone
+    assert sparse_candidates(ranked, selected, 2.3, REPORT_ALLOWANCE, cfg) == [[0]]
+    # 13.3 kg needs all three: no sparse model
+    assert sparse_candidates(ranked, selected, 13.3, REPORT_ALLOWANCE, cfg) == []
+    # without chaos samples (no SD) only exact ties are candidates
+    flat = [dict(r, loss_sd=None) for r in ranked]
+    assert sparse_candidates(flat, selected, 1.5, REPORT_ALLOWANCE, cfg) == [[0]]
 
 
 def test_selected_segments_can_hold_the_weighed_difference():

@@ -19,9 +19,10 @@ the ankle, off the shank's COM, is represented with its COM shift and parallel-a
    and, with ``initial_state``, the capture's initial state fitted jointly with them, starting from the best
    hypothesis (whose own initial state was fitted in the ranking: a state fitted for the unchanged body would
    absorb part of the weight's effect on the first steps and favour "no change");
-   With ``change_select = "parsimonious"`` (default) the *sparse* model — the fewest top-ranked segments whose
-   allowances hold the weighed difference (one, for a single weight) — is fitted beside the joint one in the same
-   batch, and the joint model is kept only when it lowers the loss by more than ``change_margin`` × the loss's
+   With ``change_select = "parsimonious"`` (default) the *sparse* models (:func:`sparse_candidates`) — the fewest
+   top-ranked segments whose allowances hold the weighed difference (one, for a single weight), and each other
+   selected segment that the ranking cannot tell apart from the top one — are fitted beside the joint one in the
+   same batch; the best sparse model is kept, and the joint model only when it lowers the loss by more than ``change_margin`` × the loss's
    chaotic spread (:func:`loss_chaos_sd`): on noisy captures the joint fit's extra freedom explains noise by moving
    part of a weight onto another segment (measured: a wrist weight ranked first on the forearm, then fitted
    jointly as 1.24 kg on the trunk and 0.17 kg on the forearm); every bootstrap replica makes the same decision on
@@ -33,6 +34,7 @@ the ankle, off the shank's COM, is represented with its COM shift and parallel-a
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -190,6 +192,32 @@ CHAOS_PERTURBATION = 0.01
 CHAOS_SAMPLES = 16
 
 
+def sparse_candidates(ranked: list, selected: list, total_added, allowance: dict, cfg) -> list:
+    """The parsimonious models of :func:`fit_change`, as lists of indices into ``selected``: the fewest top-ranked
+    segments that hold the weighed difference; when that is one segment, also every other selected segment that
+    can hold it alone and whose best hypothesis' loss is within ``change_margin`` standard errors of the top
+    one's (each loss a mean over ``hypothesis_chaos_samples`` starts, :func:`rank_hypotheses`) — hypotheses the
+    ranking cannot tell apart are each fitted before the choice. None when the fewest segments are all of them."""
+    need = total_added or 0.0
+    k_sparse = len(top_segments(ranked, 1, need, allowance))
+    if k_sparse >= len(selected):
+        return []
+    out = [list(range(k_sparse))]
+    if k_sparse > 1:
+        return out
+    best = {b: next(r for r in ranked if r["body"] == b) for b in selected}
+    top = best[selected[0]]
+    K = max(1, int(cfg.hypothesis_chaos_samples))
+    for j, b in enumerate(selected[1:], 1):
+        r = best[b]
+        if total_added and allowance.get(b, 0.0) < need - 1e-9:
+            continue
+        se = math.sqrt(((top.get("loss_sd") or 0.0) ** 2 + (r.get("loss_sd") or 0.0) ** 2) / K)
+        if r["loss"] - top["loss"] <= cfg.change_margin * se:
+            out.append([j])
+    return out
+
+
 def loss_chaos_sd(evaluator, x, params, body_dim: int, seed: int = 0,
                   samples: int = CHAOS_SAMPLES, size: float = CHAOS_PERTURBATION) -> tuple:
     """The loss's chaotic spread at ``x`` [loss units]: its SD over ``samples`` starts that no capture could tell
@@ -261,48 +289,61 @@ def fit_change(label: str, base, controller, target: Target, cfg, candidates=Non
     tgt = target.resampled(cfg.record_dt, cfg.duration)
     R = max(1, cfg.bootstrap + 1)
     weights = step_bootstrap_weights(tgt.stance, R, seed=cfg.cma.seed)
-    # the parsimonious model: the fewest top-ranked segments that can hold the difference, fitted beside the joint
-    # model of all selected segments, in the same batch (replicas [0, R) sparse, [R, 2R) joint)
-    k_sparse = len(top_segments(ranked, 1, total_added or 0.0, allowance))
-    nested = cfg.change_select == "parsimonious" and k_sparse < k
-    blocks = 2 * R if nested else R
+    # the parsimonious models — the fewest top-ranked segments that can hold the difference and, for a single
+    # segment, every other selected one whose ranking loss is within the margin of its own — fitted beside the joint
+    # model of all selected segments, in the same batch (model m owns replicas [m·R, (m+1)·R); the joint one last)
+    models = [list(range(k))]
+    if cfg.change_select == "parsimonious":
+        models = sparse_candidates(ranked, selected, total_added, allowance, cfg) + models
+    M = len(models)
     ev = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt, cfg.duration,
-                       device=cfg.device, frame_weights=np.concatenate([weights] * (blocks // R)))
+                       device=cfg.device, frame_weights=np.concatenate([weights] * M))
 
-    def sparse_rows(X):
+    def restricted(X, m):
+        """Rows X of model m: no mass on its segments' complement; a single segment j takes column 0's share
+        (the top segment's, which the start fills) — with weighed masses the share does not matter."""
         X = np.array(X, float)
-        X[:, :k_sparse] = np.maximum(X[:, :k_sparse], 1e-6)  # (all-zero shares would be equal shares)
-        X[:, k_sparse:k] = 0.0  # no mass on the segments beyond the sparse model's
+        seg = models[m]
+        if len(seg) == k:
+            return X
+        if seg != list(range(len(seg))):
+            X[:, seg[0]] = X[:, 0]
+        X[:, seg] = np.maximum(X[:, seg], 1e-6)  # (all-zero shares would be equal shares)
+        X[:, [j for j in range(k) if j not in seg]] = 0.0
         return X
 
     def evaluate(X):
-        if nested:
-            X = np.array(X, float)
-            half = len(X) // 2
-            X[:half] = sparse_rows(X[:half])
+        X = np.array(X, float)
+        rows = len(X) // M
+        for m in range(M - 1):
+            X[m * rows:(m + 1) * rows] = restricted(X[m * rows:(m + 1) * rows], m)
         return ev(X).loss
 
     cma = replace(cfg.cma, popsize=cfg.change_popsize, generations=cfg.change_generations, sigma0=cfg.change_sigma0)
     ck = Path(checkpoint_dir) / f"{label}-change.ckpt" if checkpoint_dir else None
-    results = minimize_replicas(evaluate, x0, blocks, cma, checkpoint=ck, progress=progress, label=f"{label}-change")
+    fits = minimize_replicas(evaluate, x0, M * R, cma, checkpoint=ck, progress=progress, label=f"{label}-change")
     plain = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt, cfg.duration,
                           device=cfg.device)
+    names_of = ["+".join(selected[j] for j in seg) for seg in models[:-1]] + ["joint"]
+    choice = [M - 1] * R
     selection = {"method": cfg.change_select, "joint_segments": list(selected), "chosen": "joint"}
     extra_evaluations = 0
-    if nested:
-        sparse, joint = results[:R], results[R:]
-        chaos_sd, n_chaos = loss_chaos_sd(plain, sparse_rows(sparse[0].x_best[None])[0], P, A.dim, cfg.cma.seed)
-        extra_evaluations = n_chaos
+    if M > 1:
+        f = np.array([r.f_best for r in fits]).reshape(M, R)
+        best_sparse = np.argmin(f[:-1], axis=0)  # per replica
+        m0 = int(best_sparse[0])
+        chaos_sd, extra_evaluations = loss_chaos_sd(plain, restricted(fits[m0 * R].x_best[None], m0)[0], P, A.dim,
+                                                    cfg.cma.seed)
         threshold = cfg.change_margin * chaos_sd
-        use_joint = [j.f_best < s.f_best - threshold for s, j in zip(sparse, joint)]
-        results = [j if u else s for s, j, u in zip(sparse, joint, use_joint)]
-        selection.update({"sparse_segments": list(selected[:k_sparse]), "loss_sparse": float(sparse[0].f_best),
-                          "loss_joint": float(joint[0].f_best), "chaos_sd": chaos_sd, "margin": cfg.change_margin,
-                          "threshold": threshold, "chosen": "joint" if use_joint[0] else "sparse",
-                          "replicas_joint": int(sum(use_joint[1:])), "replicas": R - 1})
-        chosen_x = [r.x_best if u else sparse_rows(r.x_best[None])[0] for r, u in zip(results, use_joint)]
-    else:
-        chosen_x = [r.x_best for r in results]
+        choice = [M - 1 if f[-1, r] < f[best_sparse[r], r] - threshold else int(best_sparse[r]) for r in range(R)]
+        counts = {n: int(sum(c == m for c in choice[1:])) for m, n in enumerate(names_of)}
+        selection.update({"sparse_candidates": [[selected[j] for j in seg] for seg in models[:-1]],
+                          "loss_sparse": f[:-1, 0].tolist(), "loss_joint": float(f[-1, 0]), "chaos_sd": chaos_sd,
+                          "margin": cfg.change_margin, "threshold": threshold, "chosen": names_of[choice[0]],
+                          "chosen_segments": [selected[j] for j in models[choice[0]]],
+                          "replica_choices": {n: c for n, c in counts.items() if c}, "replicas": R - 1})
+    results = [fits[choice[r] * R + r] for r in range(R)]
+    chosen_x = [restricted(res.x_best[None], choice[r])[0] for r, res in enumerate(results)]
     body_x = [x[:A.dim] for x in chosen_x]
     dm = np.array([A.added(x[None])[0][0] for x in body_x])  # (R, k)
     full = np.zeros((R, len(names)))
@@ -326,9 +367,9 @@ def fit_change(label: str, base, controller, target: Target, cfg, candidates=Non
                      {n: summary[n]["sd"] for n in names} if summary else None,
                      {n: summary[n]["distinguishable"] for n in names} if summary else None,
                      position, float(ev_best.loss[0]), ev_best.term_dict(0), history,
-                     sum(r.evaluations for r in (sparse + joint if nested else results)) + len(ranked)
-                     + extra_evaluations, sum(r.wall_s for r in (sparse + joint if nested else results)), full,
+                     sum(r.evaluations for r in fits) + len(ranked) + extra_evaluations,
+                     sum(r.wall_s for r in fits), full,
                      bool(ev_best.fell[0]), ev_best.recording, plain.target, best_x, P.names, initial, selection)
 
 
-__all__ = ["loss_chaos_sd", "chaos_starts", "rank_hypotheses", "hypothesis_rows", "top_segments", "fit_change", "ChangeFit", "HYPOTHESIS_POSITIONS"]
+__all__ = ["sparse_candidates", "loss_chaos_sd", "chaos_starts", "rank_hypotheses", "hypothesis_rows", "top_segments", "fit_change", "ChangeFit", "HYPOTHESIS_POSITIONS"]

@@ -135,11 +135,12 @@ def markdown_report(summary: dict, path) -> Path:
                          f"({h['loss_removed']:+.4g})")
         sel = ch.get("selection") or {}
         if "loss_sparse" in sel:
-            lines += ["", f"Model choice: {', '.join(sel['sparse_segments'])} alone (loss {sel['loss_sparse']:.4g}) "
-                      f"against {', '.join(sel['joint_segments'])} jointly ({sel['loss_joint']:.4g}); the joint "
-                      f"model is kept only below {sel['loss_sparse'] - sel['threshold']:.4g} ({sel['margin']:g} × "
-                      f"the loss's chaotic SD {sel['chaos_sd']:.3g}): **{sel['chosen']}**; "
-                      f"{sel['replicas_joint']} of {sel['replicas']} bootstrap replicas chose the joint model."]
+            alone = "; ".join(f"{'+'.join(c)} alone {l:.4g}" for c, l in zip(sel["sparse_candidates"], sel["loss_sparse"]))
+            lines += ["", f"Model choice: {alone}; {', '.join(sel['joint_segments'])} jointly {sel['loss_joint']:.4g}. "
+                      f"The joint model is kept only when it beats the best single model by more than "
+                      f"{sel['threshold']:.3g} ({sel['margin']:g} × the loss's chaotic SD {sel['chaos_sd']:.3g}): "
+                      f"**{sel['chosen']}**. Bootstrap replicas' choices: "
+                      + ", ".join(f"{n} {c}" for n, c in sel["replica_choices"].items()) + f" (of {sel['replicas']})."]
     drift = summary.get("sideways_drift")
     if drift:
         lines += ["", "Sideways drift of the best simulated walk against its capture [m/s]: " + ", ".join(
