@@ -168,6 +168,9 @@ def run_twin(add_mass, noise_cm: float = 0.0, seeds: int = 1, cfg: IdentifyConfi
                      "healthy_fit_minus_start_kg": None if h_model is None else
                      {n: h_model.model.body(n).mass - start.body(n).mass for n in names},
                      "selected": getattr(fit, "selected", None), "position": getattr(fit, "position", None),
+                     "selection": getattr(fit, "selection", None),
+                     "hypotheses": [{k: h[k] for k in ("body", "position", "kg", "loss", "loss_sd")}
+                                    for h in (getattr(fit, "hypotheses", None) or [])[:8]],
                      "loss": fit.loss, "fell": fit.fell, "evaluations": fit.evaluations
                      + (0 if healthy is not None or h_model is None else h_model.evaluations),
                      "wall_s": time.perf_counter() - t1, "largest_body": largest, "relative_error": rel,
