@@ -329,9 +329,10 @@ def write_run_outputs(run: Path, inputs: dict, cfg: IdentifyConfig, ctrl_info: d
                      "inertias_kgm2": {b.name: b.inertia.tolist() for b in f.model.bodies}} for k, f in fits.items()},
         "initial_states": {k: (v.to_dict() if v is not None else None) for k, v in result["initial_states"].items()},
         "change": None if not hasattr(change, "selected") else {
-            "method": "sparse: single-segment hypotheses ranked in one batch, the top segments fitted jointly as "
-                      "point masses (mass, position along the segment) with the initial state, and the fewest "
-                      "segments that hold the difference kept unless the joint fit beats them by the margin",
+            "method": "sparse: single-segment hypotheses ranked in one batch (each its mean loss over "
+                      "indistinguishable starts); the top segments fitted jointly, and beside them each single "
+                      "model the ranking cannot tell apart, as point masses (mass, position along the segment) with "
+                      "the initial state; the best single model kept unless the joint fit beats it by the margin",
             "hypotheses": change.hypotheses, "selected": change.selected, "position_fraction": change.position,
             "initial_state": change.initial_state, "selection": change.selection},
         "sideways_drift": {k: sideways_drift(f.recording, f.target) for k, f in fits.items()},
