@@ -83,15 +83,10 @@ def _tokens(lines):
 
 def parse_bvh(path) -> tuple:
     """(joints list of :class:`BvhJoint` in hierarchy order, motion (F, C) float, frame time [s]) of a BVH file."""
+    from .readers import _open_lines
+
     path = Path(path)
-    try:
-        lines = path.read_text(encoding="utf-8", errors="strict").splitlines()
-    except FileNotFoundError:
-        raise CaptureError(f"{path}: no such file") from None
-    except UnicodeDecodeError as e:
-        raise CaptureError(f"{path}: not a text file ({e.reason} at byte {e.start})") from None
-    except OSError as e:
-        raise CaptureError(f"{path}: cannot read ({e.strerror})") from None
+    lines = _open_lines(path)
     toks = _tokens(lines)
     last = [len(lines)]
 

@@ -123,6 +123,25 @@ class MarkerSet:
         return self.get(CENTRAL[what], what)
 
 
+def landmark_table(frames: int, methods: dict) -> tuple:
+    """(positions (F, 25, 3) NaN, tracking (F, 25) untracked, ``put(name, value (F, 3) | None, state, method)``)
+    for building the 25 landmarks joint by joint: ``put`` writes a landmark, tracked where it is finite, and
+    records how it was found in ``methods``."""
+    P = np.full((frames, len(JOINTS), 3), np.nan)
+    st = np.full((frames, len(JOINTS)), NOT_TRACKED, np.int8)
+    idx = {n: i for i, n in enumerate(JOINTS)}
+
+    def put(name, value, state=TRACKED, method=None):
+        if value is None:
+            return
+        P[:, idx[name]] = value
+        st[:, idx[name]] = np.where(np.all(np.isfinite(value), axis=1), state, NOT_TRACKED)
+        if method:
+            methods[name] = method
+
+    return P, st, put
+
+
 def detect_marker_set(labels) -> str:
     """'plug-in-gait', 'opensim-gait2354', 'opensim-rajagopal' or 'unknown' from the labels present."""
     low = {str(x).strip().lower() for x in labels}
@@ -247,17 +266,8 @@ def landmarks_from_markers(markers: dict, source: str = "", widths: dict | None 
     if static is not None:
         report["static_markers_added"] = add_static_markers(ms, MarkerSet(static, source))
     marker_d = widths.get("MarkerDiameter", DEFAULT_MARKER_DIAMETER)
-    P = np.full((F, len(JOINTS), 3), np.nan)
-    st = np.full((F, len(JOINTS)), NOT_TRACKED, np.int8)
+    P, st, put = landmark_table(F, report["methods"])
     idx = {n: i for i, n in enumerate(JOINTS)}
-
-    def put(name, value, state=TRACKED, method=None):
-        if value is None:
-            return
-        P[:, idx[name]] = value
-        st[:, idx[name]] = np.where(np.all(np.isfinite(value), axis=1), state, NOT_TRACKED)
-        if method:
-            report["methods"][name] = method
 
     o, X, Y, Z, pw, pd = _pelvis(ms, source)
     report["pelvis_width_m"], report["pelvis_depth_m"] = pw, pd

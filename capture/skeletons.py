@@ -53,8 +53,8 @@ import re
 
 import numpy as np
 
-from .kinect import INFERRED, JOINTS, NOT_TRACKED, TRACKED
-from .markers import HAND_LENGTH, _medial, _unit
+from .kinect import INFERRED, JOINTS, TRACKED
+from .markers import HAND_LENGTH, _medial, _unit, landmark_table
 from .recording import Capture, CaptureError
 
 #: candidate length units [m per file unit]; detect_unit picks the one making the stature closest to 1.7 m
@@ -142,18 +142,9 @@ def landmarks_from_joints(joints: dict, ends: dict, source: str = "") -> tuple:
     missing."""
     js = _Joints(joints, ends)
     F = next(iter(joints.values())).shape[0]
-    P = np.full((F, len(JOINTS), 3), np.nan)
-    st = np.full((F, len(JOINTS)), NOT_TRACKED, np.int8)
-    idx = {n: i for i, n in enumerate(JOINTS)}
     methods = {}
-
-    def put(name, value, state=TRACKED, method=None):
-        if value is None:
-            return
-        P[:, idx[name]] = value
-        st[:, idx[name]] = np.where(np.all(np.isfinite(value), axis=1), state, NOT_TRACKED)
-        if method:
-            methods[name] = method
+    P, st, put = landmark_table(F, methods)
+    idx = {n: i for i, n in enumerate(JOINTS)}
 
     side_name = {"L": "Left", "R": "Right"}
     missing = []
