@@ -45,6 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .readers import _is_float, _open_lines
 from .recording import Capture, CaptureError
 from .skeletons import detect_unit, skeleton_capture
 
@@ -83,8 +84,6 @@ def _tokens(lines):
 
 def parse_bvh(path) -> tuple:
     """(joints list of :class:`BvhJoint` in hierarchy order, motion (F, C) float, frame time [s]) of a BVH file."""
-    from .readers import _open_lines
-
     path = Path(path)
     lines = _open_lines(path)
     toks = _tokens(lines)
@@ -212,14 +211,6 @@ def parse_bvh(path) -> tuple:
     if n_frames < 2:
         raise CaptureError(f"{path}: line {last[0]}: {n_frames} frame(s); need a motion")
     return joints, motion, frame_time
-
-
-def _is_float(s: str) -> bool:
-    try:
-        float(s)
-        return True
-    except ValueError:
-        return False
 
 
 def bvh_forward_kinematics(joints: list, motion: np.ndarray) -> tuple:
