@@ -84,7 +84,8 @@ def cpu_threads() -> int:
     """Threads a CPU batch is split over: ``WARPGAIT_CPU_THREADS`` when set (1 = none), else the cores this
     process may use. Warp runs a CPU launch on the calling thread and releases the GIL while it runs, so the
     worlds of one batch split into contiguous chunks, each its own engine on its own thread, run in parallel
-    (measured 1.94× on 2 cores) with results identical to one engine's: worlds never interact."""
+    (bench/cpu_threads.py: 1.3–1.5× on the 2-core development machine) with results identical to one engine's:
+    worlds never interact."""
     from .errors import OptionError
 
     text = os.environ.get("WARPGAIT_CPU_THREADS")
