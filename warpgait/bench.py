@@ -452,9 +452,11 @@ def bench_generation(worlds=(20,), device="cpu", duration=4.0, dt=1.0 / 1200.0, 
         f = ev(X).loss
         es.tell(list(X), f.tolist())
         gen = time.perf_counter() - t
-        eng_lam = ev.engine(lam)[0]
-        block = {"block_dim": eng_lam.world_block_dim()}
-        if eng_lam.device.is_cuda and block["block_dim"] != 256:  # the same batch with Warp's default block size
+        block = {"block_dim": None}
+        if eng.device.is_cuda:  # (on the CPU the batch is split over threads, no block size)
+            eng_lam = ev.engine(lam)[0]
+            block["block_dim"] = eng_lam.world_block_dim()
+        if eng.device.is_cuda and block["block_dim"] != 256:  # the same batch with Warp's default block size
             eng_lam.block_dim = 256
             t = time.perf_counter()
             ev(X)
@@ -470,7 +472,7 @@ def bench_generation(worlds=(20,), device="cpu", duration=4.0, dt=1.0 / 1200.0, 
         rows.append({"popsize": lam, "generation_s": gen, "simulated_s_per_generation": lam * duration,
                      "one_at_a_time_s": single, "one_at_a_time_timed": k, "ratio": single / gen,
                      "parameters": P.dim, "dt": dt, "loss": loss_cfg.preset + ("-norms" if loss_cfg.sum_norms else ""),
-                     "cpu_threads": len(ev._chunks(lam, False)) if eng_lam.device.is_cpu else None, **block})
+                     "cpu_threads": len(ev._chunks(lam, False)) if eng.device.is_cpu else None, **block})
         if mjwarp:
             from .bench_mjwarp import mjwarp_rate
             from .standard import standing_qpos

@@ -355,9 +355,9 @@ def fit_change(label: str, base, controller, target: Target, cfg, candidates=Non
     ev_best = plain(best_x[None], record=True)
     model = P.models(best_x[None])[0]
     model.name = label
-    dm0, pos = A.added(body_x[0][None])
-    position = {b: float(np.dot(pos[0][j], A.ends[j]) / np.dot(A.ends[j], A.ends[j]))
-                for j, b in enumerate(selected) if dm0[0, j] > 1e-9}
+    pos = A.added(body_x[0][None])[1][0]
+    position = {b: float(np.dot(pos[j], A.ends[j]) / np.dot(A.ends[j], A.ends[j]))
+                for j, b in enumerate(selected) if dm[0, j] > 1e-9}
     initial = None
     if P is not A:
         initial = {"best_hypothesis": dict(zip(P.state.names, P.state.offsets(state_x[None])[0].tolist())),
