@@ -1,1 +1,1 @@
-"""Exporters: MJCF (MuJoCo) and USD (UsdPhysics + time-sampled motion)."""
+"""Exporters: MJCF (MuJoCo), USD (UsdPhysics + time-sampled motion) and OpenSim (.osim model + .mot motion)."""
