@@ -1,19 +1,25 @@
-"""Real Kinect v2 files through `warpgait capture`'s pipeline: does each converted controller walk?
+"""Real Kinect v2 captures through `warpgait capture`'s pipeline: does each converted controller walk, and how closely
+does it track the captured joint angles?
 
-For every file of the Kinect v2 pathological-gait sample (shared/data/kinect2-pathological: one subject, 6 gaits
-× 2 walks × 6 sensors = 72 files) this runs what `warpgait capture FILE --height 1.70 --mass 65` runs, with its
-defaults (resampling 1/24 s, male de Leva table, automatic stance, 6 iterative-learning iterations): read → clean
-→ calibrate → personal model → stance → conversion → simulation of the personal model with the converted
-controller for the capture's duration + 10 s. A file "walks" when the conversion succeeds and the simulated walk is
-not terminated (fall, body contact) within that time; `walks_capture_duration` is the same over the capture's
-duration only. Writes bench/results/kinect_pathological.json (per file and per gait), the file the README cites.
+Units: every file of the Kinect v2 pathological-gait sample (shared/data/kinect2-pathological: one subject, 6 gaits
+× 2 walks × 6 sensors = 72 files) alone, and each of its 12 walks fused from its six sensors
+(:func:`warpgait.capture.fusion.fuse_captures`). Each runs what `warpgait capture FILE[,FILE…] --height 1.70
+--mass 65` runs, with its defaults (resampling 1/24 s, male de Leva table, automatic stance, the walk calibration,
+6 iterative-learning iterations): read (→ fuse) → clean → calibrate → personal model → stance → conversion →
+simulation of the personal model with the converted controller for the capture's duration + 10 s. A unit "walks"
+when the conversion succeeds and the simulated walk is not terminated (fall, body contact) within that time;
+``walks_capture_duration`` is the same over the capture's duration only. ``tracking_rms_rad``: per joint, the
+time-aligned RMS difference between simulated and captured joint angles over the capture from the start frame
+(:func:`warpgait.walk_calibration.joint_tracking_rms`). Writes bench/results/kinect_pathological.json (per unit,
+rewritten after each, so a rerun resumes) and kinect_pathological.md (the table the README cites).
 
-    python bench/kinect_pathological.py [--data DIR] [--jobs N] [--out FILE]
+    python bench/kinect_pathological.py [--data DIR] [--jobs N] [--out FILE] [--only normal,lurch] [--no-fused]
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import glob
 import json
 import os
@@ -24,33 +30,40 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 
+import numpy as np
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 DEFAULT_DATA = os.path.join(HERE, "..", "..", "shared", "data", "kinect2-pathological")
 HEIGHT, MASS, EXTRA_S, ITERATIONS, RESAMPLE_DT = 1.70, 65.0, 10.0, 6, 1 / 24
 
 
-def run_file(path: str) -> dict:
+def run_file(path, calibration_generations: int = 20) -> dict:
+    """One unit: a file, or a list of files of one walk (fused); ``calibration_generations`` as ``convert``'s."""
     from warpgait import Engine, SimOptions
-    from warpgait.capture.calibrate import calibrate
-    from warpgait.capture.clean import clean
-    from warpgait.capture.personal import personal_model
-    from warpgait.capture.readers import read_capture
-    from warpgait.capture.stance import detect_stance
     from warpgait.convert import convert
     from warpgait.errors import WarpgaitError
     from warpgait.gait import walk_summary
+    from warpgait.prepare import prepare_capture
 
-    name = os.path.basename(path)
-    gait = re.sub(r"\d+$", "", os.path.basename(os.path.dirname(path)).split("_", 1)[1])
-    row = {"file": name, "gait": gait}
+    files = path if isinstance(path, list) else [path]
+    name = os.path.basename(files[0]) if len(files) == 1 else os.path.basename(os.path.dirname(files[0])) + " (fused)"
+    gait = re.sub(r"\d+$", "", os.path.basename(os.path.dirname(files[0])).split("_", 1)[1])
+    row = {"file": name, "gait": gait, "fused": len(files) > 1}
     t0 = time.perf_counter()
     try:
-        calibrated, _ = calibrate(clean(read_capture(path), dt=RESAMPLE_DT), HEIGHT)
-        model, _ = personal_model(calibrated, HEIGHT, MASS, "male", name="personal")
-        controller, q0, v0, conv = convert(calibrated, model, detect_stance(calibrated), iterations=ITERATIONS)
+        prepared = prepare_capture(files if len(files) > 1 else files[0], HEIGHT, MASS, "male", dt=RESAMPLE_DT,
+                                   min_contacts=0)
+        calibrated, model = prepared.calibrated, prepared.model
+        if prepared.fusion:
+            fu = prepared.fusion
+            row["fusion"] = {"sensors": len(fu["inputs"]), "duration_s": fu["duration_s"],
+                             "noise_before_median_m": fu["noise_before_median_m"],
+                             "noise_after_median_m": fu["noise_after_median_m"]}
+        controller, q0, v0, conv = convert(calibrated, model, prepared.stance, iterations=ITERATIONS,
+                                           calibration_generations=calibration_generations)
     except WarpgaitError as e:  # CaptureError included: too few steps, too short
-        row.update(converted=False, error=str(e).replace(path, name), walks=False, walks_capture_duration=False,
-                   wall_s=round(time.perf_counter() - t0, 1))
+        row.update(converted=False, error=str(e).replace(os.path.dirname(files[0]) + os.sep, ""), walks=False,
+                   walks_capture_duration=False, wall_s=round(time.perf_counter() - t0, 1))
         return row
     duration = float(calibrated.time[-1])
     eng = Engine(model, SimOptions(), controller=controller)
@@ -58,13 +71,69 @@ def run_file(path: str) -> dict:
     eng.set_controller_state(stance=conv["start_stance"], phase=0.0)
     s = walk_summary(eng.simulate(duration + EXTRA_S, record_dt=RESAMPLE_DT))
     t_end = s["termination_time_s"]
-    row.update(converted=True, capture_s=round(duration, 3), steps_found=conv["steps"],
+    track = conv["tracking_rms_rad"]
+    row.update(converted=True, capture_s=round(duration, 3), steps_found=conv["steps"], rescued=conv["rescued"],
+               start_time_s=round(conv["start_time_s"], 3),
                terminated=s["terminated"], termination_reason=s["termination_reason"],
                termination_time_s=None if t_end is None else round(float(t_end), 3),
                walks=not s["terminated"],
                walks_capture_duration=not s["terminated"] or float(t_end) >= duration,
+               tracking_rms_rad={k: round(v, 4) for k, v in track.items()},
+               tracking_rms_mean_rad=round(float(np.mean(list(track.values()))), 4),
+               calibration=conv["calibration"] and {k: round(v, 4) for k, v in conv["calibration"]["settings"].items()},
                wall_s=round(time.perf_counter() - t0, 1))
     return row
+
+
+def units(data: str, only=None, fused: bool = True) -> list:
+    walks = sorted(d for d in glob.glob(os.path.join(data, "*")) if os.path.isdir(d))
+    if only:
+        walks = [d for d in walks if any(g in os.path.basename(d) for g in only)]
+    out = [f for d in walks for f in sorted(glob.glob(os.path.join(d, "*.csv")))]
+    if fused:
+        out += [sorted(glob.glob(os.path.join(d, "*.csv"))) for d in walks]
+    return [u for u in out if u]
+
+
+def unit_name(u) -> str:
+    return os.path.basename(u) if isinstance(u, str) else os.path.basename(os.path.dirname(u[0])) + " (fused)"
+
+
+def summarize(rows: list) -> dict:
+    """Per gait and kind (single file / fused): counts and the tracking RMS of hips, knees and ankles."""
+    out = {}
+    for r in rows:
+        g = out.setdefault(("fused " if r["fused"] else "") + r["gait"],
+                           {"units": 0, "converted": 0, "walks": 0, "walks_capture_duration": 0, "rescued": 0,
+                            "not_converted": {}, "_track": []})
+        g["units"] += 1
+        for k in ("converted", "walks", "walks_capture_duration", "rescued"):
+            g[k] += bool(r.get(k))
+        if not r["converted"]:
+            why = ("too few steps" if "step(s); need at least" in r["error"] else
+                   "no walking controller found" if "no controller found that walks" in r["error"] else "other")
+            g["not_converted"][why] = g["not_converted"].get(why, 0) + 1
+        if r.get("walks_capture_duration"):
+            g["_track"].append(r["tracking_rms_rad"])
+    for g in out.values():
+        tr = g.pop("_track")
+        g["tracking_rms_median_rad"] = {j: round(float(np.median([t[f"{j}_l"] for t in tr] + [t[f"{j}_r"] for t in tr])), 3)
+                                        for j in ("hip", "knee", "ankle")} if tr else None
+    return out
+
+
+def markdown(out: dict) -> str:
+    head = ("| gait | units | converted | walks capture + 10 s | walks the capture | rescued (template fell) | "
+            "tracking RMS hip / knee / ankle [rad] (median) | not converted |\n|---|---|---|---|---|---|---|---|")
+    lines = [head]
+    for gait, g in sorted(out["summary"].items(), key=lambda kv: (kv[0].startswith("fused"), kv[0])):
+        t = g["tracking_rms_median_rad"]
+        lines.append(f"| {gait} | {g['units']} | {g['converted']} | {g['walks']} | {g['walks_capture_duration']} | "
+                     f"{g['rescued']} | " + (f"{t['hip']:.2f} / {t['knee']:.2f} / {t['ankle']:.2f}" if t else "–")
+                     + " | " + (", ".join(f"{k}: {v}" for k, v in g["not_converted"].items()) or "–") + " |")
+    return ("# Kinect v2 pathological gaits through `warpgait capture` (bench/kinect_pathological.py)\n\n"
+            f"{out['what']}. Commit {out['commit']}; {out['wall_s']:.0f} s on {out['machine']}.\n\n"
+            + "\n".join(lines) + "\n")
 
 
 def main(argv=None) -> int:
@@ -72,60 +141,68 @@ def main(argv=None) -> int:
     ap.add_argument("--data", default=DEFAULT_DATA, help="the kinect2-pathological folder")
     ap.add_argument("--jobs", type=int, default=1, help="worker processes (one file each)")
     ap.add_argument("--out", default=os.path.join(HERE, "results", "kinect_pathological.json"))
+    ap.add_argument("--only", help="comma-separated gait names (folder name parts) to run")
+    ap.add_argument("--no-fused", action="store_true", help="single files only")
+    ap.add_argument("--calibration-generations", type=int, default=20,
+                    help="the walk calibration's generations (0: the conversion without it, for comparison)")
     args = ap.parse_args(argv)
-    files = sorted(glob.glob(os.path.join(args.data, "*", "*.csv")))
-    if not files:
+    todo = units(args.data, args.only.split(",") if args.only else None, not args.no_fused)
+    if not todo:
         print(f"no *.csv files under {args.data}", file=sys.stderr)
         return 2
+    previous = {}
+    if os.path.exists(args.out):
+        previous = {r["file"]: r for r in json.load(open(args.out)).get("files", [])}
     t0 = time.perf_counter()
-    rows = []
+    rows = [previous[unit_name(u)] for u in todo if unit_name(u) in previous]
+    wall0 = sum(r["wall_s"] for r in rows)
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        for row in pool.map(run_file, files):
+        for row in pool.map(functools.partial(run_file, calibration_generations=args.calibration_generations),
+                            [u for u in todo if unit_name(u) not in previous]):
             rows.append(row)
             print(json.dumps(row), flush=True)
-    gaits = {}
-    for r in rows:
-        g = gaits.setdefault(r["gait"], {"files": 0, "converted": 0, "walks": 0, "walks_capture_duration": 0,
-                                         "not_converted": {}})
-        g["files"] += 1
-        for k in ("converted", "walks", "walks_capture_duration"):
-            g[k] += bool(r[k])
-        if not r["converted"]:
-            why = ("too few steps" if "step(s); need at least" in r["error"] else
-                   "the template falls from every step onset" if "falls from every step onset" in r["error"] else
-                   "other")
-            g["not_converted"][why] = g["not_converted"].get(why, 0) + 1
-    abnormal = [r for r in rows if r["gait"] != "normal"]
+            write(args.out, rows, args, wall0 + time.perf_counter() - t0)
+    out = write(args.out, rows, args, wall0 + time.perf_counter() - t0)
+    with open(os.path.splitext(args.out)[0] + ".md", "w") as f:
+        f.write(markdown(out))
+    print(markdown(out))
+    return 0
+
+
+def write(path: str, rows: list, args, wall: float) -> dict:
+    """The results file (atomically), summary included; returns its content."""
+    from warpgait.runfolder import atomic_write_json
+
     def git(*a):
         try:
             return subprocess.run(["git", *a], cwd=HERE, capture_output=True, text=True).stdout
         except OSError:
             return ""
-    commit = git("rev-parse", "HEAD").strip() or None
-    modified = [line[3:] for line in git("status", "--porcelain", "--untracked-files=no").splitlines() if line]
     import warp
+
+    single = [r for r in rows if not r["fused"]]
+    abnormal = [r for r in single if r["gait"] != "normal"]
     out = {
         "bench": "kinect_pathological",
-        "what": "warpgait capture's pipeline and defaults on every file; walks = converted and not terminated "
-                "within the capture's duration + 10 s",
+        "what": "warpgait capture's pipeline and defaults on every file and on every walk fused from its six sensors; "
+                "walks = converted and not terminated within the capture's duration + 10 s",
         "height_m": HEIGHT, "mass_kg": MASS, "extra_seconds": EXTRA_S, "iterations": ITERATIONS,
+        "calibration_generations": args.calibration_generations,
         "resample_dt": RESAMPLE_DT, "data": os.path.relpath(os.path.abspath(args.data), os.path.join(HERE, "..")),
-        "commit": commit, "modified_tracked_files": modified,
-        "python": platform.python_version(), "warp": warp.__version__,
-        "machine": platform.machine(), "wall_s": round(time.perf_counter() - t0, 1),
-        "summary": {"normal": gaits.get("normal"),
-                    "abnormal": {"files": len(abnormal), "walks": sum(r["walks"] for r in abnormal),
-                                 "walks_capture_duration": sum(r["walks_capture_duration"] for r in abnormal),
-                                 "converted": sum(r["converted"] for r in abnormal)},
-                    "per_gait": gaits},
+        "commit": git("rev-parse", "HEAD").strip() or None,
+        "modified_tracked_files": [line[3:] for line in git("status", "--porcelain", "--untracked-files=no").splitlines()
+                                   if line],
+        "python": platform.python_version(), "warp": warp.__version__, "machine": platform.machine(),
+        "cpu_count": os.cpu_count(), "wall_s": round(wall, 1),
+        "totals": {"abnormal_files": len(abnormal), "abnormal_walks_capture_duration":
+                   sum(r["walks_capture_duration"] for r in abnormal),
+                   "abnormal_walks": sum(r["walks"] for r in abnormal)},
+        "summary": summarize(rows),
         "files": rows,
     }
-    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    with open(args.out, "w") as f:
-        json.dump(out, f, indent=1)
-        f.write("\n")
-    print(json.dumps(out["summary"], indent=1))
-    return 0
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    atomic_write_json(path, out)
+    return out
 
 
 if __name__ == "__main__":

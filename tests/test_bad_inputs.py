@@ -179,6 +179,7 @@ def numeric_cases():
         ("export-model",): {"--height": ["0", "nan", "9", "-1.7"], "--mass": ["0", "nan", "1e6"]},
         tuple(CAP): {"--dt": ["0", "-1", "nan", "5"], "--cutoff": ["0", "-2", "nan", "100"],
                      "--iterations": ["-1", "1000"], "--extra-seconds": ["-1", "nan", "1e9"],
+                     "--calibration-generations": ["-1", "1e9", "x"],
                      "--height": ["0", "nan", "3"], "--mass": ["0", "nan", "1000"]},
         tuple(OPT): {"--popsize": ["0", "-4", "1"], "--generations": ["-1"], "--seed": ["x"],
                      "--restarts": ["-1"], "--sigma0": ["0", "-0.1", "nan", "50"], "--duration": ["0", "-1", "nan"],

@@ -307,6 +307,8 @@ def cmd_capture(args) -> int:
                           f"got {args.cutoff}")
     if not (0 <= args.iterations <= 100):
         raise OptionError(f"--iterations: must be in 0–100, got {args.iterations}")
+    if not (0 <= args.calibration_generations <= 500):
+        raise OptionError(f"--calibration-generations: must be in 0–500, got {args.calibration_generations}")
     if not (0 <= args.extra_seconds <= 600):
         raise OptionError(f"--extra-seconds: must be in 0–600 s, got {args.extra_seconds}")
     check_out_folder(args.out)
@@ -316,12 +318,14 @@ def cmd_capture(args) -> int:
                                stance_override=args.stance, denoise=not args.no_denoise, min_contacts=0)
     calibrated, cal, model, segments = prepared.calibrated, prepared.calibration, prepared.model, prepared.segments
     stance, qpos_capture, raw_report, cleaning = prepared.stance, prepared.qpos, prepared.raw_report, prepared.cleaning
-    controller, q0, v0, conv = convert(calibrated, model, stance, iterations=args.iterations)
+    controller, q0, v0, conv = convert(calibrated, model, stance, iterations=args.iterations,
+                                       calibration_generations=args.calibration_generations)
     run = new_run_folder("capture", args.out)
     files = {"cleaned": run / "capture_clean.npz", "model_json": run / "model.json", "model_usd": run / "model.usda",
              "controller": run / "controller.json", "captured_usd": run / "captured.usda",
              "simulated_usd": run / "simulated.usda", "compare_usd": run / "compare.usda",
-             "recording": run / "simulated.npz"}
+             "recording": run / "simulated.npz", "model_osim": run / "model.osim",
+             "captured_mot": run / "captured.mot", "simulated_mot": run / "simulated.mot"}
     atomic_save_npz(files["cleaned"], time=calibrated.time, positions=calibrated.positions,
                     tracking=calibrated.tracking, qpos=qpos_capture, stance_left=stance["left"],
                     stance_right=stance["right"], joint_names=np.array(calibrated.joint_names))
@@ -329,6 +333,10 @@ def cmd_capture(args) -> int:
     from .export.usd import export_model_usd, export_motion_usd
 
     export_model_usd(model, files["model_usd"])
+    from .export.opensim import export_model_osim, export_motion_mot
+
+    export_model_osim(model, files["model_osim"])
+    export_motion_mot(model, calibrated.time, qpos_capture, files["captured_mot"], name="captured")
     controller.save(files["controller"])
     # captured motion: the personal model posed by the capture's joint rotations
     poses = [forward_kinematics(model, q) for q in qpos_capture]
@@ -341,7 +349,11 @@ def cmd_capture(args) -> int:
     engine.set_controller_state(stance=conv["start_stance"], phase=0.0)
     rec = engine.simulate(seconds, record_dt=args.dt)
     rec.save_npz(files["recording"])
+    export_motion_mot(model, rec.time[0], rec.qpos[0], files["simulated_mot"], name="simulated")
     walk = walk_summary(rec)
+    from .walk_calibration import joint_tracking_rms
+
+    tracking = joint_tracking_rms(model, qpos_capture, calibrated.time, conv["start_frame"], rec)
     stage = new_stage(files["captured_usd"], fps=fps, frames=len(cap_pos))
     add_character(stage, model, "/World/Captured", body_pos=cap_pos, body_quat=cap_quat, physics=False)
     save_stage(stage, files["captured_usd"])
@@ -368,6 +380,9 @@ def cmd_capture(args) -> int:
         "model": {"total_mass_kg": model.total_mass, "masses_kg": {b.name: b.mass for b in model.bodies},
                   "segment_lengths_m": segments},
         "conversion": conv, "simulation": walk,
+        "tracking_rms_rad": {"joints": tracking, "what": "time-aligned RMS difference between the simulated and the "
+                             "captured joint angles (qpos of captured.usda) from the start frame to the capture's "
+                             "end (geodesic angle for the ball-jointed hips)"},
         "outputs": {k: str(v) for k, v in files.items()}, "animation": animation,
         "wall_time_s": time.perf_counter() - t0,
     }
@@ -377,7 +392,10 @@ def cmd_capture(args) -> int:
     print(f"{prepared.path}: {raw_report.get('rows_dropped')} row(s) dropped, up {cal.up_axis}, forward "
           f"{cal.forward_axis}, {conv['steps']} steps; converted walk "
           + (f"terminated ({walk['termination_reason']}) at {walk['termination_time_s']:.2f} s"
-             if walk["terminated"] else f"walked {walk['duration_s']:.1f} s") + f"; wrote {run}/")
+             if walk["terminated"] else f"walked {walk['duration_s']:.1f} s")
+          + "; tracking RMS hip/knee/ankle " + "/".join(f"{(tracking[j + '_l'] + tracking[j + '_r']) / 2:.2f}"
+                                                      for j in ("hip", "knee", "ankle"))
+          + f" rad; wrote {run}/")
     return 0
 
 
@@ -611,6 +629,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--stance", help="stance override JSON {\"left\": [[t0, t1], ...], \"right\": [...]} [s]")
     c.add_argument("--iterations", type=int, default=6,
                    help="iterative-learning iterations moving the walk's targets toward the capture (default 6)")
+    c.add_argument("--calibration-generations", type=int, default=20,
+                   help="CMA-ES generations of the walk calibration (blend toward the capture, step time, feedback, "
+                        "target offsets, initial velocity; 12 candidates each; 0 = off; default 20)")
     c.add_argument("--extra-seconds", type=float, default=10.0,
                    help="simulate this long beyond the capture's duration [s] (default 10)")
     c.add_argument("--out", help="run folder (default: a new folder under usd_out/)")

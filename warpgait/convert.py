@@ -35,7 +35,17 @@ from .capture.recording import Capture, CaptureError
 from .controller import Controller, resolve_joint
 from .kinematics import forward_kinematics
 from .model import Model, quat_to_matrix
+from .walk_calibration import steps_ended_by_contact
 from .walks import canonical_walk
+
+#: steps a capture needs: one step (two contacts, one of each foot) gives every trajectory's curve over a step and
+#: the step time; the reverse-stance state mirrors it for the other side. More steps average out noise and the
+#: difference between the sides (an asymmetric gait's steps average into one curve).
+MIN_STEPS = 1
+#: step onsets a rescue calibration tries (those the template survived longest) before the conversion gives up
+RESCUE_STARTS = 3
+#: the calibrated walk must go on this long past the capture's end [s] (checked in one batch of its best candidates)
+VERIFY_EXTRA_S = 10.0
 
 
 def _heading_rotations(R_pelvis: np.ndarray) -> np.ndarray:
@@ -115,6 +125,13 @@ def component_curves(R: dict, model: Model, steps: list, controller: Controller,
     return out
 
 
+def _knot_values(controller: Controller) -> dict:
+    """{trajectory index: (knots, n_components)} angles of state 0's components, offset and scale folded in (every
+    component on the same knots)."""
+    return {ti: np.stack([[c.offset + c.scale * k[1] for k in c.knots] for c in t.components], 1)
+            for ti, t in enumerate(controller.states[0].trajectories)}
+
+
 def _set_knots(controller: Controller, grid: np.ndarray, values: dict) -> None:
     for ti, t in enumerate(controller.states[0].trajectories):
         for k, comp in enumerate(t.components):
@@ -146,16 +163,25 @@ def recording_steps(rec, world: int = 0) -> list:
 
 def convert(capture: Capture, model: Model, stance: dict, template: Controller | None = None, knots: int = 6,
             cutoff: float = 2.0, iterations: int = 8, sim_seconds: float = 6.0, options=None, device="cpu",
-            duration_margins=(1.0, 1.03, 1.06, 1.1)) -> tuple:
+            duration_margins=(1.0, 1.03, 1.06, 1.1), calibration_generations: int = 20,
+            calibration_popsize: int = 12) -> tuple:
     """(Controller, initial qpos (nq,), initial qvel (nv,), report) from a calibrated capture. The report's
     ``start_stance`` is the stance to start the controller in (``Engine.set_controller_state``).
 
     Trajectories start at the template's (a controller that walks) and move toward the captured joint angles
-    by iterative learning control: each iteration simulates candidates with step sizes 0.25, 0.5 and 1 of the
+    by iterative learning control: each iteration simulates candidates with step sizes 0.05, 0.1, 0.25, 0.5 and 1 of the
     remaining difference between the captured and the *simulated* step-averaged angles (PD tracking lags, so
-    the targets must lead the motion), in one batch, and keeps the best candidate that walks for
-    ``sim_seconds`` without terminating. ``iterations=0`` gives the template's trajectories with the capture's
+    the targets must lead the motion), in one batch, and keeps the best candidate that walks the capture's
+    duration + :data:`VERIFY_EXTRA_S` without terminating. ``iterations=0`` gives the template's trajectories with the capture's
     step time; the report says how far the simulated angles are from the captured ones.
+
+    Between the two, ``calibration_generations`` generations of batched CMA-ES
+    (:func:`warpgait.walk_calibration.calibrate_walk`, ``calibration_popsize`` candidates per generation, 0 = off)
+    tune the blend toward the captured curves, the step duration, the feedback gains, the pelvis and leg target
+    offsets and the initial velocity for walking and time-aligned tracking of hips, knees and ankles. It also
+    rescues captures from which the template falls at every step onset (pathological gaits): it then starts from
+    the onset the template survived longest. The report's ``calibration`` and ``tracking_rms_rad`` (per joint,
+    over the capture from the start frame) say what it found.
     """
     from .engine import Engine
     from .errors import WarpgaitError
@@ -164,8 +190,9 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     if len(template.states) != 1:
         raise CaptureError("the converter needs a one-state (reverse-stance) template controller")
     steps = steps_from_stance(capture.time, stance)
-    if len(steps) < 2:
-        raise CaptureError(f"{capture.source}: found {len(steps)} step(s); need at least 2 to build a walk")
+    if len(steps) < MIN_STEPS:
+        raise CaptureError(f"{capture.source}: found {len(steps)} step(s); need at least {MIN_STEPS} to build a walk "
+                           "(a step: a foot's contact to the other foot's next contact, ≥ 3 frames apart)")
     grid = np.linspace(0.0, 1.0, knots)
     target = {ti: v[0] for ti, v in component_curves(segment_rotations(capture, model), model, steps, template,
                                                      grid).items()}
@@ -197,30 +224,67 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     eng.reset(np.array([states[k][0] for k, _ in trials]), np.array([states[k][1] for k, _ in trials]))
     eng.set_controller_state(stance=[starts[k][1] for k, _ in trials], phase=0.0)
     trial = eng.simulate(sim_seconds, record_dt=1 / 240)
-    feet_idx = [model.joint_index("ankle_l"), model.joint_index("ankle_r")]
-    scores = []
+    scores, survived = [], []
     for w, (k, mg) in enumerate(trials):
-        if trial.terminated[w].any():
+        term = np.nonzero(trial.terminated[w])[0]
+        survived.append(trial.time[w][term[0]] if len(term) else sim_seconds)
+        if len(term):
             continue
-        change = np.nonzero(np.diff(trial.stance[w]) != 0)[0][2:] + 1
-        feet = trial.contact_body == np.array(feet_idx)[trial.stance[w][change]][:, None]  # (n, C)
-        loaded = [trial.contact_force[w, i:i + 3, feet[n], 1].sum(-1).max() > 20.0 for n, i in enumerate(change)]
-        by_contact = float(np.mean(loaded)) if len(change) else 0.0
-        scores.append((-by_contact, mg, w))
-    if not scores:
+        scores.append((-steps_ended_by_contact(model, trial, w), mg, w))
+    rescued = not scores
+    if rescued and calibration_generations <= 0:
         raise WarpgaitError(f"{capture.source}: the template controller falls from every step onset of the capture "
-                            f"({len(starts)} tried)")
-    by_contact, margin, w = min(scores)
-    k = trials[w][0]
+                            f"({len(starts)} tried) and the calibration is off")
+    if rescued:  # the (onset, margin) trials the template survived longest, one per onset: calibrated in turn
+        tries, onsets = [], set()
+        for w in np.argsort(survived, kind="stable")[::-1]:
+            if starts[trials[w][0]][0] not in onsets:
+                onsets.add(starts[trials[w][0]][0])
+                tries.append(int(w))
+        tries = tries[:RESCUE_STARTS]
+    else:
+        tries = [min(scores)[2]]
+    # a kept walk must go on VERIFY_EXTRA_S past the capture's end (from any start frame: what `capture` simulates)
+    verify = max(sim_seconds, float(capture.time[-1]) + VERIFY_EXTRA_S)
+    calibration, found = None, []
+    for w in tries:
+        k, margin = trials[w]
+        if calibration_generations <= 0:
+            break
+        from .walk_calibration import calibrate_walk
+
+        cal = calibrate_walk(model, template, grid, values, target, float(step_time * trials[w][1]),
+                             (*states[k], starts[k][1]), qpos_seg, capture.time, starts[k][0], options=options,
+                             device=device, generations=calibration_generations, popsize=calibration_popsize,
+                             sim_seconds=sim_seconds, verify_seconds=verify)
+        found.append((cal.walks, cal.survived_s, -cal.objective, w, cal))
+        if cal.walks:
+            break
+    if found:
+        walks, survived_s, _, w_cal, cal = max(found, key=lambda f: f[:3])
+        if walks or rescued:
+            if survived_s < sim_seconds:
+                raise WarpgaitError(f"{capture.source}: no controller found that walks {sim_seconds:g} s from the "
+                                    f"capture's step onsets: the template falls from all {len(starts)} and the "
+                                    f"calibration from the {len(tries)} it survived longest found none "
+                                    f"({cal.evaluations} candidates each; best {survived_s:.2f} s)")
+            calibration, tries = cal, [w_cal]
+    w = tries[0]
+    k, margin = trials[w]
     first, first_side, start_pose = starts[k]
     qpos, qvel = states[k]
     template.states[0].duration = float(step_time * margin)
+    by_contact = 0.0 if rescued else min(scores)[0]
+    if calibration is not None:
+        template = calibration.controller
+        qvel = qvel * calibration.settings["initial_velocity"]
+        values = _knot_values(template)
 
     history = []
 
     def candidates(vals, err):
         out = []
-        for alpha in (0.25, 0.5, 1.0):
+        for alpha in (0.05, 0.1, 0.25, 0.5, 1.0):
             c = copy.deepcopy(template)
             _set_knots(c, grid, {ti: vals[ti] + alpha * err[ti] for ti in vals})
             out.append((alpha, c))
@@ -230,7 +294,7 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
         eng = Engine(model, options, device=device, worlds=len(controllers), controller=controllers)
         eng.reset(qpos, qvel)
         eng.set_controller_state(stance=first_side, phase=0.0)
-        return eng.simulate(sim_seconds, record_dt=1 / 120)
+        return eng.simulate(verify, record_dt=1 / 120)  # a candidate is kept only if it walks that long
 
     def curves_of(rec, w):
         st = recording_steps(rec, w)[1:]
@@ -267,11 +331,32 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     _set_knots(template, grid, values)
     template.validate(joint_names=model.joint_names)
     report = {"steps": len(steps), "step_durations_s": durations, "step_time_s": float(step_time),
-              "state_duration_s": template.states[0].duration, "duration_margin": float(margin),
+              "state_duration_s": template.states[0].duration, "duration_margin": float(template.states[0].duration / step_time),
               "steps_ended_by_contact": float(-by_contact),
               "start_frame": int(first), "start_stance": first_side, "start_pose": start_pose, "start_time_s": float(capture.time[first]),
-              "tracking": history}
+              "tracking": history, "rescued": bool(rescued),
+              "calibration": None if calibration is None else {
+                  "settings": calibration.settings, "objective": calibration.objective,
+                  "generations": calibration.generations, "evaluations": calibration.evaluations,
+                  "tracking_rms_rad": calibration.tracking_rms_rad, "walked_s": calibration.survived_s,
+                  "verified_s": verify, "verified": calibration.walks},
+              "calibration_kept": calibration is not None}
+    report["tracking_rms_rad"] = _final_tracking(model, template, qpos, qvel, first_side, qpos_seg, capture.time,
+                                                 first, sim_seconds, options, device)
     return template, qpos, qvel, report
+
+
+def _final_tracking(model, controller, qpos, qvel, side, captured_qpos, time, first, seconds, options, device) -> dict:
+    """Per-joint time-aligned tracking RMS [rad] of the final controller over the capture (see
+    :func:`warpgait.walk_calibration.joint_tracking_rms`)."""
+    from .engine import Engine
+    from .walk_calibration import joint_tracking_rms
+
+    eng = Engine(model, options, device=device, controller=controller)
+    eng.reset(qpos, qvel)
+    eng.set_controller_state(stance=side, phase=0.0)
+    rec = eng.simulate(max(seconds, float(time[-1] - time[first])), record_dt=1 / 240)
+    return joint_tracking_rms(model, captured_qpos, time, first, rec)
 
 
 def initial_state(model: Model, time: np.ndarray, qpos_all: np.ndarray, frame: int) -> tuple:

@@ -91,7 +91,8 @@ def _controller_source(spec: str | None, healthy_cap):
     controller, _q0, _v0, conv = convert(healthy_cap.calibrated, healthy_cap.model, healthy_cap.stance)
     return controller, {"source": "converted from the healthy capture",
                         "conversion": {k: conv[k] for k in ("steps", "state_duration_s", "start_frame",
-                                                            "start_stance", "tracking")}}
+                                                            "start_stance", "tracking", "tracking_rms_rad",
+                                                            "rescued", "calibration")}}
 
 
 def run_optimize(healthy, pathological, height: float, mass: float, sex: str = "male",
@@ -294,7 +295,9 @@ def _load_preparation(run: Path, names: tuple) -> tuple:
 
 def write_run_outputs(run: Path, inputs: dict, cfg: IdentifyConfig, ctrl_info: dict, calib, result: dict,
                       t_start: float) -> dict:
-    """Fitted models (JSON, USD), difference.csv, plots, captured-vs-simulated USD and GIF, summary.json, report.md."""
+    """Fitted models (JSON, USD, OpenSim .osim), difference.csv, plots, captured-vs-simulated USD and GIF, the
+    simulated motions as OpenSim .mot, summary.json, report.md."""
+    from .export.opensim import export_model_osim, export_motion_mot
     from .export.usd import add_character, export_model_usd, new_stage, save_stage
     from .initial_state import sideways_drift
     from .animation import try_write_comparison_gif
@@ -305,9 +308,11 @@ def write_run_outputs(run: Path, inputs: dict, cfg: IdentifyConfig, ctrl_info: d
     for key, fit in fits.items():
         fit.model.save_json(run / f"fit_{key}.json")
         export_model_usd(fit.model, run / f"fit_{key}.usda", name=f"fit_{key}")
+        export_model_osim(fit.model, run / f"fit_{key}.osim")
     _write_difference_csv(run / "difference.csv", diff)
     for key, fit in fits.items():
         rec, tgt = fit.recording, fit.target
+        export_motion_mot(fit.model, rec.time[0], rec.qpos[0], run / f"simulated_{key}.mot", name=f"simulated_{key}")
         plot_angle_overlays(fit.model, tgt, rec, run / f"angles_{key}.png")
         stage = new_stage(run / f"compare_{key}.usda", fps=1.0 / cfg.record_dt, frames=tgt.num_frames)
         add_character(stage, fit.model, "/World/Captured", body_pos=tgt.body_pos, body_quat=tgt.body_quat,

@@ -1,0 +1,143 @@
+"""The converter's walk calibration (warpgait/walk_calibration.py): settings, their application to a controller, the
+tracking measure, and the rescue of captures from which the template falls (issue 14)."""
+
+import copy
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from warpgait import Engine, SimOptions
+from warpgait.capture.calibrate import calibrate
+from warpgait.capture.clean import clean
+from warpgait.capture.personal import personal_model
+from warpgait.capture.stance import detect_stance
+from warpgait.capture.synthetic import synthetic_kinect
+from warpgait.controller import Component, Trajectory
+from warpgait.convert import _template_values, convert
+from warpgait.kinematics import _axis_angle
+from warpgait.model import matrix_to_quat
+from warpgait.walk_calibration import (SETTINGS, apply_settings, joint_tracking_rms, settings_from_unit,
+                                       unit_from_settings)
+from warpgait.walks import canonical_walk, fwalk, walk_initial_state
+
+
+def test_settings_round_trip_and_template_point():
+    s = {n: lo + 0.3 * (hi - lo) for n, (lo, hi, _) in SETTINGS.items()}
+    assert settings_from_unit(unit_from_settings(s)) == pytest.approx(s)
+    neutral = settings_from_unit(unit_from_settings({}))
+    assert neutral == pytest.approx({n: v0 for n, (_, _, v0) in SETTINGS.items()})
+    assert settings_from_unit(np.full(len(SETTINGS), 7.0)) == pytest.approx({n: hi for n, (_, hi, _) in SETTINGS.items()})
+
+
+def test_apply_settings_blends_scales_and_offsets():
+    tmpl = canonical_walk()
+    grid = np.linspace(0.0, 1.0, 6)
+    tv = _template_values(tmpl, grid)
+    cap = {ti: v + 0.2 for ti, v in tv.items()}
+    s = settings_from_unit(unit_from_settings({}))
+    same = apply_settings(tmpl, s, grid, tv, cap, 0.6)
+    assert same.states[0].duration == pytest.approx(0.6)
+    for ti, t in enumerate(same.states[0].trajectories):
+        for k, comp in enumerate(t.components):
+            assert [v for _, v in comp.knots] == pytest.approx(tv[ti][:, k])
+    s.update(blend_legs=1.0, blend_arms=0.5, duration=1.2, sagittal_feedback=2.0, coronal_feedback=0.0,
+             stance_ankle_feedback=3.0, swing_knee_offset=0.3, pelvis_pitch=-0.1)
+    c = apply_settings(tmpl, s, grid, tv, cap, 0.5)
+    by = {t.joint: (ti, t) for ti, t in enumerate(c.states[0].trajectories)}
+    t0 = {t.joint: t for t in tmpl.states[0].trajectories}
+    assert c.states[0].duration == pytest.approx(0.6)
+    ti, knee = by["SWING_knee"]
+    assert [v for _, v in knee.components[0].knots] == pytest.approx(cap[ti][:, 0])  # legs: all the way
+    assert knee.components[0].offset == pytest.approx(0.3)
+    ti, shoulder = by["STANCE_shoulder"]
+    assert [v for _, v in shoulder.components[1].knots] == pytest.approx(tv[ti][:, 1] + 0.1)  # arms: half way
+    assert by["root"][1].components[0].offset == pytest.approx(-0.1)
+    hip, hip0 = by["SWING_hip"][1].components, t0["SWING_hip"].components
+    assert hip[1].feedback.cd == pytest.approx(2.0 * hip0[1].feedback.cd)  # sagittal (projection on Z)
+    assert hip[2].feedback.cv == 0.0  # coronal × 0
+    ank, ank0 = by["STANCE_ankle"][1].components[0], t0["STANCE_ankle"].components[0]
+    assert ank.feedback.cd == pytest.approx(6.0 * ank0.feedback.cd)  # sagittal × stance-ankle factor
+    c.validate()
+
+
+def test_joint_tracking_rms_hand_values(walk):
+    model = walk[0]
+    F = 50
+    time = np.arange(F) / 24.0
+    cap = np.repeat(model.zero_qpos()[None], F, 0)
+    sim = cap.copy()
+    qs = model.q_starts()
+    knee, hip = model.joint_index("knee_l"), model.joint_index("hip_r")
+    sim[:, qs[knee]] += 0.1
+    sim[:, qs[hip]:qs[hip] + 4] = matrix_to_quat(_axis_angle([1.0, 0.0, 0.0], 0.2))
+    start = 10
+    rec = SimpleNamespace(time=(time[start:] - time[start])[None], qpos=sim[None, start:],
+                          terminated=np.zeros((1, F - start), bool))
+    out = joint_tracking_rms(model, cap, time, start, rec)
+    assert out["knee_l"] == pytest.approx(0.1)
+    assert out["hip_r"] == pytest.approx(0.2)
+    assert out["ankle_l"] == pytest.approx(0.0, abs=1e-12)
+    # a walk that terminated is compared only up to its end: the later frames' error does not count
+    sim2 = cap.copy()
+    sim2[start + 20:, qs[knee]] += 1.0
+    term = np.zeros((1, F - start), bool)
+    term[0, 20:] = True
+    rec2 = SimpleNamespace(time=rec.time, qpos=sim2[None, start:], terminated=term)
+    assert joint_tracking_rms(model, cap, time, start, rec2)["knee_l"] == pytest.approx(1.0 / np.sqrt(21))
+
+
+def _pipeline(model, rec, seed=3):
+    cap = synthetic_kinect(model, rec.time[0], rec.body_pos[0], rec.body_quat[0], noise=0.015, seed=seed)
+    calibrated, _ = calibrate(clean(cap), 1.75)
+    personal, _ = personal_model(calibrated, 1.75, 70.0)
+    return calibrated, personal, detect_stance(calibrated)
+
+
+def _walks(personal, controller, q0, v0, report, seconds):
+    eng = Engine(personal, SimOptions(), controller=controller)
+    eng.reset(q0, v0)
+    eng.set_controller_state(stance=report["start_stance"], phase=0.0)
+    return not eng.simulate(seconds, record_dt=1 / 24).terminated[0].any()
+
+
+def test_rescue_when_the_template_falls_from_every_onset(simulated):
+    """fwalk (Cartwheel's numbers) falls on the standard model within a second: from a capture of the canonical
+    walk, the calibration must still find a controller that walks, and say it rescued the conversion."""
+    model, rec = simulated
+    calibrated, personal, stance = _pipeline(model, rec)
+    with pytest.raises(Exception, match="falls from every step onset"):
+        convert(calibrated, personal, stance, template=fwalk(), iterations=0, calibration_generations=0)
+    controller, q0, v0, report = convert(calibrated, personal, stance, template=fwalk(), iterations=0)
+    assert report["rescued"] and report["calibration"]["evaluations"] > 0
+    assert _walks(personal, controller, q0, v0, report, float(calibrated.time[-1]) + 4.0)
+    assert all(np.isfinite(v) and v < 1.0 for v in report["tracking_rms_rad"].values())
+
+
+def test_calibration_improves_tracking_of_a_trendelenburg_like_walk(walk):
+    """A walk with a pelvis drop and a trunk lean toward the stance side, made by the controller itself (a root roll
+    and a spine lean trajectory), through synthetic Kinect and the pipeline: it converts, walks the capture's
+    duration + 4 s, and the calibration tracks the hips, knees and ankles closer than the template's settings."""
+    model = walk[0]
+    c = copy.deepcopy(canonical_walk())
+    st = c.states[0]
+    root = next(t for t in st.trajectories if t.joint == "root")
+    root.components.append(Component([0.0, 0.0, 1.0], [[0.0, 0.0], [0.3, 0.06], [0.7, 0.06], [1.0, 0.0]],
+                                      reverse_on="right"))
+    spine = next(t for t in st.trajectories if t.joint == "spine")
+    spine.components[2].knots = [[0.0, 0.0], [0.4, -0.08], [1.0, 0.0]]
+    assert isinstance(spine, Trajectory)
+    c.validate()
+    eng = Engine(model, SimOptions(), controller=c)
+    eng.reset(*walk_initial_state(model, c))
+    rec = eng.simulate(6.0, record_dt=1 / 120)
+    assert not rec.terminated[0].any()
+    roll = Rotation.from_quat(rec.body_quat[0][:, 0][:, [1, 2, 3, 0]]).as_euler("YXZ")[:, 2]
+    assert np.ptp(roll) > 0.12  # the pelvis drops and rises ≥ 7° per step (the canonical walk: a few degrees)
+    calibrated, personal, stance = _pipeline(model, rec, seed=5)
+    _, _, _, plain = convert(calibrated, personal, stance, iterations=0, calibration_generations=0)
+    controller, q0, v0, report = convert(calibrated, personal, stance, iterations=0)
+    assert _walks(personal, controller, q0, v0, report, float(calibrated.time[-1]) + 4.0)
+    before, after = np.mean(list(plain["tracking_rms_rad"].values())), np.mean(list(report["tracking_rms_rad"].values()))
+    assert after < before, (before, after)

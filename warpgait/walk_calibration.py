@@ -1,0 +1,264 @@
+"""Capture-specific calibration of a converted SIMBICON walk: batched CMA-ES over a few controller settings.
+
+The converter (:mod:`warpgait.convert`) gives every trajectory component a knot curve. Pathological captures
+(large trunk lean, pelvis drop, stiff knees, slow asymmetric steps) often fall with either the template's curves
+or the captured ones; normal captures walk with the template's curves but do not look like the capture. This
+stage searches, per capture, the settings that make the personal model *walk* and *track the captured joint
+angles*, all candidates of a generation simulated in one batch:
+
+============================  =================  ==============================================================
+setting                       range              meaning
+============================  =================  ==============================================================
+``blend_legs``                0 … 1.2            fraction of the way from the template's to the captured curves:
+``blend_arms``                0 … 1.2            hips, knees, ankles / shoulders, elbows, wrists /
+``blend_trunk``               0 … 1.2            spine, neck, pelvis (root)
+``duration``                  0.9 … 1.4          × the measured step time: the state's expected duration
+``sagittal_feedback``         0 … 3              × every feedback gain (cd, cv) projected on the walking axis
+``coronal_feedback``          0 … 3              × every feedback gain projected sideways
+``stance_ankle_feedback``     0 … 3              × the stance ankle's feedback gains (on top of sagittal)
+``pelvis_pitch``              −0.3 … 0.3 rad     added to the pelvis's world pitch target
+``swing_hip_offset``          −0.4 … 0.4 rad     added to the swing hip's sagittal target
+``swing_knee_offset``         −0.3 … 0.6 rad     added to the swing knee's target
+``stance_knee_offset``        −0.2 … 0.4 rad     added to the stance knee's target
+``stance_ankle_offset``       −0.3 … 0.3 rad     added to the stance ankle's target
+``initial_velocity``          0 … 1              × the capture's finite-difference initial velocities
+============================  =================  ==============================================================
+
+Objective per candidate (lower is better): a candidate that terminates (fall, body contact) within
+``sim_seconds`` scores 10 + 10·(1 − t_end / sim_seconds); one that walks scores the mean over hips, knees and
+ankles of the time-aligned RMS joint-angle error over the capture (:func:`joint_tracking_rms`), in radians, plus
+:data:`CLOCK_PENALTY` × the fraction of its steps ended by the state's clock rather than the swing foot's contact
+(:func:`steps_ended_by_contact`; such steps are a classic cause of falls, research notes §A.3).
+The search starts at the template's settings (blends 0, scales 1, offsets 0), so it can only improve on the
+converter's first walking candidate.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+
+from .controller import Controller
+
+#: name → (low, high, template value) of the calibrated settings (see the module docstring)
+SETTINGS = {
+    "blend_legs": (0.0, 1.2, 0.0),
+    "blend_arms": (0.0, 1.2, 0.0),
+    "blend_trunk": (0.0, 1.2, 0.0),
+    "duration": (0.9, 1.4, 1.0),
+    "sagittal_feedback": (0.0, 3.0, 1.0),
+    "coronal_feedback": (0.0, 3.0, 1.0),
+    "stance_ankle_feedback": (0.0, 3.0, 1.0),
+    "pelvis_pitch": (-0.3, 0.3, 0.0),
+    "swing_hip_offset": (-0.4, 0.4, 0.0),
+    "swing_knee_offset": (-0.3, 0.6, 0.0),
+    "stance_knee_offset": (-0.2, 0.4, 0.0),
+    "stance_ankle_offset": (-0.3, 0.3, 0.0),
+    "initial_velocity": (0.0, 1.0, 1.0),
+}
+SETTING_NAMES = tuple(SETTINGS)
+#: objective added per unit fraction of steps ended by the state's clock instead of the swing foot's contact [rad]
+CLOCK_PENALTY = 0.5
+#: joints whose tracking the objective and the reports measure
+TRACKED_JOINTS = ("hip_l", "hip_r", "knee_l", "knee_r", "ankle_l", "ankle_r")
+_GROUPS = {"legs": ("hip", "knee", "ankle"), "arms": ("shoulder", "elbow", "wrist"), "trunk": ("spine", "neck", "root")}
+
+
+def _group(joint: str) -> str:
+    base = joint.split("_", 1)[1] if joint.startswith(("SWING_", "STANCE_")) else joint.rsplit("_", 1)[0]
+    return next((g for g, names in _GROUPS.items() if base in names or joint in names), "trunk")
+
+
+def settings_from_unit(u: np.ndarray) -> dict:
+    """Settings from a point of the unit cube (clipped)."""
+    u = np.clip(np.asarray(u, float), 0.0, 1.0)
+    return {n: lo + (hi - lo) * float(x) for (n, (lo, hi, _)), x in zip(SETTINGS.items(), u)}
+
+
+def unit_from_settings(settings: dict) -> np.ndarray:
+    return np.array([(settings.get(n, v0) - lo) / (hi - lo) for n, (lo, hi, v0) in SETTINGS.items()])
+
+
+def apply_settings(template: Controller, settings: dict, grid: np.ndarray, template_values: dict,
+                   captured_values: dict, step_time: float) -> Controller:
+    """A copy of ``template`` (one state) with knots blended toward the captured curves, the state's duration,
+    feedback scales and target offsets of ``settings``. ``template_values``/``captured_values``: {trajectory
+    index: (len(grid), n_components) angles [rad]} (:func:`warpgait.convert.component_curves`'s layout)."""
+    c = copy.deepcopy(template)
+    state = c.states[0]
+    state.duration = float(step_time * settings["duration"])
+    for ti, t in enumerate(state.trajectories):
+        a = settings[f"blend_{_group(t.joint)}"]
+        vals = template_values[ti] + a * (captured_values[ti] - template_values[ti])
+        for k, comp in enumerate(t.components):
+            comp.knots = [[float(p), float(v)] for p, v in zip(grid, vals[:, k])]
+            comp.offset, comp.scale = 0.0, 1.0
+            fb = comp.feedback
+            if fb is not None:
+                ax = np.abs(np.asarray(fb.axis, float))
+                s = settings["sagittal_feedback"] * ax[2] + settings["coronal_feedback"] * ax[0]
+                if t.joint == "STANCE_ankle":
+                    s *= settings["stance_ankle_feedback"]
+                fb.cd, fb.cv = fb.cd * s, fb.cv * s
+        sagittal = _sagittal_component(t)
+        if sagittal is None:
+            continue
+        offset = {"root": settings["pelvis_pitch"], "SWING_hip": settings["swing_hip_offset"],
+                  "SWING_knee": settings["swing_knee_offset"], "STANCE_knee": settings["stance_knee_offset"],
+                  "STANCE_ankle": settings["stance_ankle_offset"]}.get(t.joint, 0.0)
+        t.components[sagittal].offset = float(offset)
+    return c
+
+
+def _sagittal_component(t) -> int | None:
+    """Index of the component of ``t`` about the lateral (X) axis, or None."""
+    for k, comp in enumerate(t.components):
+        if abs(abs(comp.axis[0]) - 1.0) < 1e-9:
+            return k
+    return None
+
+
+def steps_ended_by_contact(model, rec, world: int = 0, skip: int = 2) -> float:
+    """Fraction of a recording's stance changes (after the first ``skip``) at which the new stance foot carries
+    vertical load (> 20 N within 3 frames): steps ended by the swing foot's contact, not by the state's clock
+    (research notes §A.3, causes 1 and 2). 0 when there are none."""
+    feet_idx = np.array([model.joint_index("ankle_l"), model.joint_index("ankle_r")])
+    change = np.nonzero(np.diff(rec.stance[world]) != 0)[0][skip:] + 1
+    if not len(change):
+        return 0.0
+    feet = rec.contact_body == feet_idx[rec.stance[world][change]][:, None]  # (n, C)
+    return float(np.mean([rec.contact_force[world, i:i + 3, feet[n], 1].sum(-1).max() > 20.0
+                          for n, i in enumerate(change)]))
+
+
+def _joint_angle_error(joint, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(F,) angle [rad] between two series of one joint's coordinates: the geodesic angle between orientations
+    for ball (and free: its rotation part) joints, the norm of the angle differences otherwise."""
+    if joint.type in ("ball", "free"):
+        k = 3 if joint.type == "free" else 0
+        qa, qb = a[:, k:k + 4], b[:, k:k + 4]
+        dot = np.abs(np.sum(qa * qb, -1)) / (np.linalg.norm(qa, axis=-1) * np.linalg.norm(qb, axis=-1))
+        return 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))
+    return np.linalg.norm(a - b, axis=-1)
+
+
+def joint_tracking_rms(model, captured_qpos: np.ndarray, capture_time: np.ndarray, start_frame: int, rec,
+                       world: int = 0, joints=TRACKED_JOINTS) -> dict:
+    """{joint: RMS [rad]} of the difference between the simulated and the captured joint angles, time-aligned: the
+    simulation started at capture frame ``start_frame`` and is compared at every later capture frame it reached
+    before terminating (nearest recorded frame). ``captured_qpos``: (F, nq) the capture on the model's joints
+    (:func:`warpgait.capture.motion.capture_qpos`); ``rec``: a :class:`~warpgait.recording.Recording`. Ball
+    joints (hips) compare orientations (geodesic angle), hinges and universal joints their angles."""
+    time = rec.time[world] if rec.time.ndim == 2 else rec.time
+    term = np.nonzero(rec.terminated[world])[0]
+    t_end = time[term[0]] if len(term) else time[-1]
+    t_cap = capture_time[start_frame:] - capture_time[start_frame]
+    t_cap = t_cap[t_cap <= t_end + 1e-9]
+    if len(t_cap) == 0:
+        return {j: float("nan") for j in joints}
+    idx = np.clip(np.searchsorted(time, t_cap - 1e-9), 0, len(time) - 1)
+    sim = rec.qpos[world][idx]
+    cap = captured_qpos[start_frame:start_frame + len(t_cap)]
+    qs = model.q_starts()
+    out = {}
+    for j in joints:
+        i = model.joint_index(j)
+        jt = model.bodies[i].joint
+        sl = slice(qs[i], qs[i] + jt.nq)
+        out[j] = float(np.sqrt(np.mean(_joint_angle_error(jt, sim[:, sl], cap[:, sl]) ** 2)))
+    return out
+
+
+@dataclass
+class Calibration:
+    """The result of :func:`calibrate_walk`."""
+
+    controller: Controller
+    settings: dict
+    objective: float
+    walks: bool
+    tracking_rms_rad: dict
+    generations: int
+    evaluations: int
+    history: list  # per generation: best objective so far
+    survived_s: float  # how long the returned candidate walked in its last simulation [s]
+
+
+def calibrate_walk(model, template: Controller, grid: np.ndarray, template_values: dict, captured_values: dict,
+                   step_time: float, start: tuple, captured_qpos: np.ndarray, capture_time: np.ndarray, start_frame: int,
+                   options=None, device="cpu", generations: int = 30, popsize: int = 16, sim_seconds: float = 6.0,
+                   sigma0: float = 0.25, seed: int = 1, verify_seconds: float | None = None,
+                   verify_top: int = 8) -> Calibration:
+    """CMA-ES over :data:`SETTINGS` (see the module docstring); ``start`` = (qpos, qvel, stance side) of the walk's
+    initial state, whose velocities the ``initial_velocity`` setting scales. One engine batch per generation.
+
+    A walk that survives the search's ``sim_seconds`` can still fall later. With ``verify_seconds``, the
+    ``verify_top`` best distinct walking candidates of the whole search walk that long in one more batch, and the
+    best-tracking one that does not fall is returned (none: the one that walked longest, ``walks`` False)."""
+    import cma
+
+    from .engine import Engine
+
+    q0, v0, side = start
+    x0 = unit_from_settings({})
+    es = cma.CMAEvolutionStrategy(x0, sigma0, {"bounds": [0.0, 1.0], "popsize": popsize, "seed": seed,
+                                               "verbose": -9, "maxiter": generations})
+    best = (np.inf, x0, None, None)
+    history = []
+    evaluations = 0
+
+    def run(units: list, seconds: float = sim_seconds):
+        settings = [settings_from_unit(u) for u in units]
+        ctrls = [apply_settings(template, s, grid, template_values, captured_values, step_time) for s in settings]
+        eng = Engine(model, options, device=device, worlds=len(ctrls), controller=ctrls)
+        eng.reset(np.repeat(q0[None], len(ctrls), 0), np.array([v0 * s["initial_velocity"] for s in settings]))
+        eng.set_controller_state(stance=side, phase=0.0)
+        rec = eng.simulate(seconds, record_dt=1 / 240)
+        scores, tracks = [], []
+        for w in range(len(ctrls)):
+            term = np.nonzero(rec.terminated[w])[0]
+            track = joint_tracking_rms(model, captured_qpos, capture_time, start_frame, rec, w)
+            if len(term):
+                scores.append(10.0 + 10.0 * (1.0 - rec.time[w][term[0]] / seconds))
+            else:  # steps must end at the swing foot's contact, not by the clock (the converter's rule)
+                scores.append(float(np.mean(list(track.values())))
+                              + CLOCK_PENALTY * (1.0 - steps_ended_by_contact(model, rec, w)))
+            tracks.append(track)
+        return scores, ctrls, settings, tracks
+
+    def survived(score: float, seconds: float) -> float:
+        return seconds if score < 10.0 else seconds * (2.0 - score / 10.0)
+
+    # the template's own settings first: the search reports an improvement over them or keeps them
+    scores, ctrls, settings, tracks = run([x0])
+    evaluations += 1
+    best = (scores[0], x0, ctrls[0], tracks[0])
+    archive = [(scores[0], tuple(x0))]
+    while not es.stop():
+        xs = es.ask()
+        scores, ctrls, settings, tracks = run(xs)
+        evaluations += len(xs)
+        es.tell(xs, scores)
+        archive += [(sc, tuple(np.asarray(x))) for sc, x in zip(scores, xs)]
+        k = int(np.argmin(scores))
+        if scores[k] < best[0]:
+            best = (scores[k], np.asarray(xs[k]), ctrls[k], tracks[k])
+        history.append(float(best[0]))
+    objective, x, ctrl, track = best
+    walks, seconds = bool(objective < 10.0), survived(objective, sim_seconds)
+    if verify_seconds and verify_seconds > sim_seconds and walks:
+        top = sorted({x for sc, x in archive if sc < 10.0}, key=lambda x: min(sc for sc, y in archive if y == x))
+        xs = [np.array(x) for x in top[:verify_top]]
+        scores, ctrls, _, tracks = run(xs, verify_seconds)
+        evaluations += len(xs)
+        k = int(np.argmin(scores))
+        objective, x, ctrl, track, walks = scores[k], xs[k], ctrls[k], tracks[k], bool(scores[k] < 10.0)
+        seconds = survived(objective, verify_seconds)
+    return Calibration(ctrl, settings_from_unit(x), float(objective), walks, track, len(history), evaluations,
+                       history, float(seconds))
+
+
+__all__ = ["SETTINGS", "SETTING_NAMES", "TRACKED_JOINTS", "Calibration", "apply_settings", "calibrate_walk",
+           "joint_tracking_rms", "settings_from_unit", "unit_from_settings"]
