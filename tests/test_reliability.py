@@ -138,7 +138,7 @@ def test_a_failed_run_folder_is_marked_failed(tmp_path):
     # a capture whose conversion fails after the folder exists: the folder says failed, no summary.json
     short = tmp_path / "short.csv"
     lines = Path(SAMPLE_HEALTHY).read_text().splitlines()
-    short.write_text("\n".join(lines[:3 + 30]) + "\n")  # 1.25 s: too few steps to convert
+    short.write_text("\n".join(lines[:3 + 14]) + "\n")  # 0.6 s: no step (one foot's contact to the other's)
     out2 = tmp_path / "cap"
     rc, err = run(["capture", str(short), "--height", "1.75", "--mass", "70", "--iterations", "0",
                    "--extra-seconds", "0", "--out", str(out2)])
