@@ -241,11 +241,13 @@ def test_real_normal_gait_converted_controllers_walk_the_capture():
     from warpgait.gait import walk_summary
 
     files = sorted(glob.glob(os.path.join(PATHOLOGICAL, "human1_normal*", "*.csv")))
-    for f in files:
+    for k, f in enumerate(files):
         calibrated, _ = calibrate(clean(read_capture(f)), height=1.70)
         model, seg = personal_model(calibrated, 1.70, 65.0)
         assert 0.3 < seg["thigh"]["length"] < 0.5 and 0.3 < seg["shank"]["length"] < 0.5
-        controller, q0, v0, report = convert(calibrated, model, detect_stance(calibrated), iterations=4)
+        # the walk calibration (~40 s a file) on the first file only: bench/kinect_pathological.py runs it on all
+        controller, q0, v0, report = convert(calibrated, model, detect_stance(calibrated), iterations=4,
+                                             calibration_generations=20 if k == 0 else 0)
         eng = Engine(model, SimOptions(), controller=controller)
         eng.reset(q0, v0)
         eng.set_controller_state(stance=report["start_stance"], phase=0.0)

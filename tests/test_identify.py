@@ -344,6 +344,7 @@ def test_optimize_end_to_end_and_resume(tmp_path, monkeypatch):
     assert r.returncode == 0, r.stderr
     s = json.loads((out / "summary.json").read_text())
     for f in ("config.toml", "versions.json", "inputs.json", "fit_healthy.json", "fit_pathological.usda",
+              "fit_pathological.osim", "simulated_healthy.mot",
               "difference.csv", "loss.png", "dmass.png", "angles_healthy.png", "compare_pathological.usda",
               "compare_healthy.gif", "compare_pathological.gif", "report.md", "checkpoints/healthy.ckpt",
               "checkpoints/pathological-change.ckpt"):

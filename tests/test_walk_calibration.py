@@ -109,7 +109,8 @@ def test_rescue_when_the_template_falls_from_every_onset(simulated):
     calibrated, personal, stance = _pipeline(model, rec)
     with pytest.raises(Exception, match="falls from every step onset"):
         convert(calibrated, personal, stance, template=fwalk(), iterations=0, calibration_generations=0)
-    controller, q0, v0, report = convert(calibrated, personal, stance, template=fwalk(), iterations=0)
+    controller, q0, v0, report = convert(calibrated, personal, stance, template=fwalk(), iterations=0,
+                                         calibration_generations=12)
     assert report["rescued"] and report["calibration"]["evaluations"] > 0
     assert _walks(personal, controller, q0, v0, report, float(calibrated.time[-1]) + 4.0)
     assert all(np.isfinite(v) and v < 1.0 for v in report["tracking_rms_rad"].values())
