@@ -35,7 +35,7 @@ from .capture.recording import Capture, CaptureError
 from .controller import Controller, resolve_joint
 from .kinematics import forward_kinematics
 from .model import Model, quat_to_matrix
-from .walk_calibration import steps_ended_by_contact
+from .walk_calibration import calibrate_walk, joint_tracking_rms, steps_ended_by_contact
 from .walks import canonical_walk
 
 #: steps a capture needs: one step (two contacts, one of each foot) gives every trajectory's curve over a step and
@@ -246,28 +246,27 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
         tries = [min(scores)[2]]
     # a kept walk must go on VERIFY_EXTRA_S past the capture's end (from any start frame: what `capture` simulates)
     verify = max(sim_seconds, float(capture.time[-1]) + VERIFY_EXTRA_S)
-    calibration, found = None, []
-    for w in tries:
+    # calibrated in turn from each try (a rescue: until one walks); the best result (walks, walked longest, tracks
+    # closest) is kept when it walks verify s — or, for a rescue, when it walks at least sim_seconds
+    results = []
+    for w in tries if calibration_generations > 0 else []:
         k, margin = trials[w]
-        if calibration_generations <= 0:
-            break
-        from .walk_calibration import calibrate_walk
-
-        cal = calibrate_walk(model, template, grid, values, target, float(step_time * trials[w][1]),
+        cal = calibrate_walk(model, template, grid, values, target, float(step_time * margin),
                              (*states[k], starts[k][1]), qpos_seg, capture.time, starts[k][0], options=options,
                              device=device, generations=calibration_generations, popsize=calibration_popsize,
                              sim_seconds=sim_seconds, verify_seconds=verify)
-        found.append((cal.walks, cal.survived_s, -cal.objective, w, cal))
+        results.append((cal, w))
         if cal.walks:
             break
-    if found:
-        walks, survived_s, _, w_cal, cal = max(found, key=lambda f: f[:3])
-        if walks or rescued:
-            if survived_s < sim_seconds:
-                raise WarpgaitError(f"{capture.source}: no controller found that walks {sim_seconds:g} s from the "
-                                    f"capture's step onsets: the template falls from all {len(starts)} and the "
-                                    f"calibration from the {len(tries)} it survived longest found none "
-                                    f"({cal.evaluations} candidates each; best {survived_s:.2f} s)")
+    calibration = None
+    if results:
+        cal, w_cal = max(results, key=lambda r: (r[0].walks, r[0].survived_s, -r[0].objective))
+        if rescued and cal.survived_s < sim_seconds:
+            raise WarpgaitError(f"{capture.source}: no controller found that walks {sim_seconds:g} s from the "
+                                f"capture's step onsets: the template falls from all {len(starts)} and the "
+                                f"calibration from the {len(tries)} it survived longest found none "
+                                f"({cal.evaluations} candidates each; best {cal.survived_s:.2f} s)")
+        if cal.walks or rescued:
             calibration, tries = cal, [w_cal]
     w = tries[0]
     k, margin = trials[w]
@@ -339,8 +338,7 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
                   "settings": calibration.settings, "objective": calibration.objective,
                   "generations": calibration.generations, "evaluations": calibration.evaluations,
                   "tracking_rms_rad": calibration.tracking_rms_rad, "walked_s": calibration.survived_s,
-                  "verified_s": verify, "verified": calibration.walks},
-              "calibration_kept": calibration is not None}
+                  "verified_s": verify, "verified": calibration.walks}}
     report["tracking_rms_rad"] = _final_tracking(model, template, qpos, qvel, first_side, qpos_seg, capture.time,
                                                  first, sim_seconds, options, device)
     return template, qpos, qvel, report
@@ -350,7 +348,6 @@ def _final_tracking(model, controller, qpos, qvel, side, captured_qpos, time, fi
     """Per-joint time-aligned tracking RMS [rad] of the final controller over the capture (see
     :func:`warpgait.walk_calibration.joint_tracking_rms`)."""
     from .engine import Engine
-    from .walk_calibration import joint_tracking_rms
 
     eng = Engine(model, options, device=device, controller=controller)
     eng.reset(qpos, qvel)

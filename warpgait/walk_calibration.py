@@ -151,7 +151,7 @@ def joint_tracking_rms(model, captured_qpos: np.ndarray, capture_time: np.ndarra
     before terminating (nearest recorded frame). ``captured_qpos``: (F, nq) the capture on the model's joints
     (:func:`warpgait.capture.motion.capture_qpos`); ``rec``: a :class:`~warpgait.recording.Recording`. Ball
     joints (hips) compare orientations (geodesic angle), hinges and universal joints their angles."""
-    time = rec.time[world] if rec.time.ndim == 2 else rec.time
+    time = rec.time[world]
     term = np.nonzero(rec.terminated[world])[0]
     t_end = time[term[0]] if len(term) else time[-1]
     t_cap = capture_time[start_frame:] - capture_time[start_frame]
@@ -205,9 +205,7 @@ def calibrate_walk(model, template: Controller, grid: np.ndarray, template_value
     x0 = unit_from_settings({})
     es = cma.CMAEvolutionStrategy(x0, sigma0, {"bounds": [0.0, 1.0], "popsize": popsize, "seed": seed,
                                                "verbose": -9, "maxiter": generations})
-    best = (np.inf, x0, None, None)
     history = []
-    evaluations = 0
 
     def run(units: list, seconds: float = sim_seconds):
         settings = [settings_from_unit(u) for u in units]
@@ -226,22 +224,23 @@ def calibrate_walk(model, template: Controller, grid: np.ndarray, template_value
                 scores.append(float(np.mean(list(track.values())))
                               + CLOCK_PENALTY * (1.0 - steps_ended_by_contact(model, rec, w)))
             tracks.append(track)
-        return scores, ctrls, settings, tracks
+        return scores, ctrls, tracks
 
     def survived(score: float, seconds: float) -> float:
         return seconds if score < 10.0 else seconds * (2.0 - score / 10.0)
 
     # the template's own settings first: the search reports an improvement over them or keeps them
-    scores, ctrls, settings, tracks = run([x0])
-    evaluations += 1
+    scores, ctrls, tracks = run([x0])
+    evaluations = 1
     best = (scores[0], x0, ctrls[0], tracks[0])
-    archive = [(scores[0], tuple(x0))]
+    archive = {tuple(x0): scores[0]}  # every distinct candidate → its score
     while not es.stop():
         xs = es.ask()
-        scores, ctrls, settings, tracks = run(xs)
+        scores, ctrls, tracks = run(xs)
         evaluations += len(xs)
         es.tell(xs, scores)
-        archive += [(sc, tuple(np.asarray(x))) for sc, x in zip(scores, xs)]
+        for sc, x in zip(scores, xs):
+            archive[tuple(np.asarray(x))] = min(sc, archive.get(tuple(np.asarray(x)), np.inf))
         k = int(np.argmin(scores))
         if scores[k] < best[0]:
             best = (scores[k], np.asarray(xs[k]), ctrls[k], tracks[k])
@@ -249,9 +248,9 @@ def calibrate_walk(model, template: Controller, grid: np.ndarray, template_value
     objective, x, ctrl, track = best
     walks, seconds = bool(objective < 10.0), survived(objective, sim_seconds)
     if verify_seconds and verify_seconds > sim_seconds and walks:
-        top = sorted({x for sc, x in archive if sc < 10.0}, key=lambda x: min(sc for sc, y in archive if y == x))
+        top = sorted((x for x, sc in archive.items() if sc < 10.0), key=archive.get)
         xs = [np.array(x) for x in top[:verify_top]]
-        scores, ctrls, _, tracks = run(xs, verify_seconds)
+        scores, ctrls, tracks = run(xs, verify_seconds)
         evaluations += len(xs)
         k = int(np.argmin(scores))
         objective, x, ctrl, track, walks = scores[k], xs[k], ctrls[k], tracks[k], bool(scores[k] < 10.0)
