@@ -12,7 +12,10 @@ healthy fit; Δ vs the healthy fit; the weighed masses given; the initial state 
   wrist, vest (where real weights sit: the shank's far end, the forearm's far end, the chest surface);
 * ``other-preset`` — the other loss preset; cases shank, trunk, forearm, all;
 * ``unweighed`` — without the weighed masses; cases shank, trunk, forearm, all;
-* ``noise-free`` — exact targets from the truth's own state, Δ vs the start model; cases shank, trunk, forearm.
+* ``noise-free`` — exact targets from the truth's own state, Δ vs the start model; cases shank, trunk, forearm;
+* ``plates`` — the default with simulated force plates under both feet (the truth's ground reaction + 10 N
+  noise per component and frame, ``warpgait.twin.make_target``), so the loss's ``grf`` term counts; cases shank,
+  trunk, forearm, all.
 
     python bench/twin_table.py --variant default --seeds 0-4 --workers 8 --out bench/results/twin_tables
     python bench/twin_table.py --summary bench/results/twin_tables
@@ -39,7 +42,7 @@ CASES = {"shank": [("shank_r", 2.3, None)], "trunk": [("trunk", 9.5, None)], "fo
          "ankle": [("shank_r", 2.3, ANKLE)], "wrist": [("forearm_r", 1.5, WRIST)], "vest": [("trunk", 9.5, CHEST)]}
 VARIANT_CASES = {"default": ["shank", "trunk", "forearm", "all", "ankle", "wrist", "vest"],
                  "other-preset": ["shank", "trunk", "forearm", "all"], "unweighed": ["shank", "trunk", "forearm", "all"],
-                 "noise-free": ["shank", "trunk", "forearm"]}
+                 "noise-free": ["shank", "trunk", "forearm"], "plates": ["shank", "trunk", "forearm", "all"]}
 
 
 def config(variant: str, args):
@@ -84,7 +87,9 @@ def run_unit(variant: str, seed: int, cases: list, args, out: Path) -> str:
     for case in todo:  # the file is rewritten after each case, so an interrupted unit keeps what it finished
         r = run_twin(CASES[case], noise, 1, cfg, progress=False, log=lines.append, reference=reference,
                      healthy_fits=healthy, weighed=variant != "unweighed",
-                     initial="truth" if variant == "noise-free" else args.initial, seed0=seed)
+                     initial="truth" if variant == "noise-free" else args.initial, seed0=seed,
+                     checkpoint_dir=(Path(args.checkpoints) / path.stem / case) if args.checkpoints else None,
+                     plates=variant == "plates")
         results[case] = r
         atomic_write_json(path, {"variant": variant + args.tag, "seed": seed, "initial": args.initial,
                                  "top": args.top, "set": args.set or [], "cases": results, "log": lines,
@@ -224,6 +229,9 @@ def main(argv=None) -> int:
                    help="override an IdentifyConfig field, e.g. healthy_symmetric=true (repeatable)")
     p.add_argument("--healthy-from", metavar="DIR",
                    help="reuse the healthy fits recorded in an earlier results folder (same variant and seed)")
+    p.add_argument("--checkpoints", metavar="DIR",
+                   help="checkpoint every fit's generations under DIR/<unit>/<case>/, so a unit killed mid-case "
+                        "resumes there (same result)")
     p.add_argument("--tag", default="", help="suffix of the variant's name in file names and tables")
     p.add_argument("--out", default="bench/results/twin_tables")
     p.add_argument("--summary", metavar="DIR")

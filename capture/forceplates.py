@@ -97,6 +97,28 @@ class ForcePlates:
         return np.sum([p.force[:, self.up] for p in self.plates], axis=0)
 
 
+def interval_mean(time: np.ndarray, values: np.ndarray, at: np.ndarray, width: float) -> np.ndarray:
+    """The mean of a sampled signal over each interval (t − ``width``, t] for t in ``at`` [s]: ``values`` (T, ...)
+    at ``time`` (T,) taken as piecewise constant, each sample holding over the interval since the previous one
+    (a force plate's samples; a simulation's interval-mean frames). This is the force a simulation records per
+    frame (its impulse over the frame / the frame's time), so plates and simulation compare like for like. NaN
+    where an interval reaches outside (time[0], time[-1]] or holds a NaN sample."""
+    time = np.asarray(time, float)
+    at = np.asarray(at, float)
+    v = np.asarray(values, float).reshape(len(time), -1)
+    dt = np.diff(time)
+    cum = np.concatenate([np.zeros((1, v.shape[1])), np.cumsum(np.nan_to_num(v[1:]) * dt[:, None], axis=0)])
+    bad = np.concatenate([np.zeros((1, v.shape[1]), int), np.cumsum(~np.isfinite(v[1:]), axis=0)])  # per column
+    lo, hi = at - width, at
+    out = np.stack([np.interp(hi, time, cum[:, k]) - np.interp(lo, time, cum[:, k]) for k in range(v.shape[1])], 1)
+    out /= width
+    i_lo = np.clip(np.searchsorted(time, lo + 1e-9, side="right"), 1, len(time) - 1)  # the first sample inside
+    i_hi = np.clip(np.searchsorted(time, hi - 1e-9, side="left"), 0, len(time) - 1)  # the sample that covers t
+    out[(lo < time[0] - 1e-9) | (hi > time[-1] + 1e-9)] = np.nan
+    out[bad[i_hi] > bad[i_lo - 1]] = np.nan
+    return out.reshape((len(at),) + np.asarray(values).shape[1:])
+
+
 def _param(group, name, default=None):
     v = group.get(name)
     return default if v is None else v["value"]
@@ -413,3 +435,56 @@ def body_weight_check(plates: ForcePlates, capture: Capture | None = None, mass:
         res["rel_error"] = float(m / mass - 1)
         res["rel_error_uncorrected"] = float(impulse / T / G / mass - 1)
     return res
+
+
+def foot_ground_forces(plates: ForcePlates, capture: Capture, frame_time: np.ndarray, width: float,
+                       rotation: np.ndarray | None = None, time_offset: float = 0.0) -> tuple:
+    """The ground reaction on each foot, measured, on a capture's frame grid: (F, 2, 3) [N] (left, right) and a
+    report. ``capture``: the raw trial in the plates' lab frame and clock; ``frame_time`` (F,) [s] the frames'
+    times on that clock minus ``time_offset`` (a cleaned capture's time starts at its first kept frame:
+    ``time_offset`` = that frame's raw time); each frame gets the plates' mean over (t − ``width``, t] (what the
+    simulation records, :func:`interval_mean`); ``rotation``: the lab → calibrated frame rotation (the
+    calibration's ``R``; forces are not scaled).
+
+    Per foot and plate sample: a foot in kinematic stance (:func:`kinematic_stance`) whose stance loads a plate
+    assigned to it (:func:`assign_feet`, per loading) carries that plate's force throughout the stance; a foot in
+    swing carries zero (a measurement too: it touches nothing); a foot on the ground off the plates is unknown,
+    NaN — so is every frame outside the plates' recording."""
+    frame_time = np.asarray(frame_time, float)
+    if not plates.plates:
+        return np.full((len(frame_time), 2, 3), np.nan), {"plates": 0, "measured_fraction": [0.0, 0.0]}
+    t = plates.plates[0].time
+    loadings = assign_feet(plates, capture)
+    stance_k = kinematic_stance(capture)
+    by_name = {p.name: p for p in plates.plates}
+    per_foot = np.zeros((len(t), 2, 3))
+    known = np.zeros((len(t), 2), bool)
+    for i, foot in enumerate(("left", "right")):
+        kin = np.interp(t, capture.time, stance_k[foot].astype(float), left=np.nan, right=np.nan) > 0.5
+        on_plate = np.zeros(len(t), bool)
+        for ld in loadings:
+            if ld["foot"] != foot:
+                continue
+            pl = by_name[ld["plate"]]
+            run = (t >= ld["t0"]) & (t <= ld["t1"])
+            on_plate |= run
+            per_foot[run, i] += pl.force[run]
+        known[:, i] = ~kin  # swing: zero force, known
+        for a, b in _runs(kin):  # a kinematic stance that loads a plate is that plate's stance throughout
+            if on_plate[a:b].any():
+                known[a:b, i] = True
+                edge = np.zeros(len(t), bool)  # its low-load edges (below the loading threshold) too
+                edge[a:b] = ~on_plate[a:b]
+                for name in {ld["plate"] for ld in loadings
+                             if ld["foot"] == foot and ld["t1"] >= t[a] and ld["t0"] <= t[b - 1]}:
+                    per_foot[edge, i] += by_name[name].force[edge]
+        known[:, i] &= np.isfinite(per_foot[:, i]).all(1)
+    per_foot[~known] = np.nan
+    if rotation is not None:
+        per_foot = per_foot @ np.asarray(rotation, float).T
+    out = interval_mean(t, per_foot.reshape(len(t), 6), frame_time + time_offset, width).reshape(-1, 2, 3)
+    measured = np.isfinite(out).all(-1)
+    report = {"plates": len(plates.plates), "source": plates.source, "loadings": loadings,
+              "measured_fraction": [float(measured[:, 0].mean()), float(measured[:, 1].mean())],
+              "frames": int(len(frame_time)), "width_s": float(width)}
+    return out, report

@@ -3,7 +3,7 @@
 ``loss_integrand_kernel`` runs one thread per (world, frame): it measures the nine error norms ‖E_m(t)‖ of the
 simulated frame against the target frame, maps each through 1 − exp(−c_m‖E_m‖) and adds it, times the frame's
 trapezoid weight [s] and the world's frame weight (1 unless a bootstrap reweights frames), into
-``integral[w, m]``. ``loss_finalize_kernel`` (one thread per world) applies the threshold and weight of each term,
+``integral[w, m]`` (a tenth term, ``grf``, below). ``loss_finalize_kernel`` (one thread per world) applies the threshold and weight of each term,
 {x}_H = max(0, x − H), and the fall rule (a fallen world's loss is ``fall_loss`` and its terms are zero).
 
 Two forms of the nine error measures (``LossParams.form``):
@@ -27,6 +27,10 @@ Two forms of the nine error measures (``LossParams.form``):
   [m]; effort — the joint-torque norm over actuated DOFs [N·m] (no target); slide — root-sum-square of the
   horizontal speeds of contact points loaded in two consecutive frames [m/s]; skip — 1 where the simulated stance
   side differs from the target's (target −1: unknown, ignored). Fall: the controller terminated the world.
+
+Both forms add ``grf`` (warpgait's, not the report's): Σ over feet with a measured force of the ground reaction
+on the foot — the recorded interval-mean contact force summed over its points — minus the target's, in body
+weights (× ``grf_scale`` = 1 / (M g)); zero where the target has none.
 """
 
 import warp as wp
@@ -50,11 +54,13 @@ class TargetArrays:
     frames: wp.array(dtype=wp.int32)  # (W,) frames that count (t ≤ tmax)
     com_pos: wp.array2d(dtype=vec3)  # (W, F) whole-body COM of the target with the start model's masses [m]
     frame_weight: wp.array2d(dtype=real)  # (W, F) multiplies each frame's share of the integrals (1 = plain)
+    grf: wp.array3d(dtype=vec3)  # (W, F, 2) measured ground reaction on the left and right foot [N]
+    grf_valid: wp.array3d(dtype=wp.int32)  # (W, F, 2) 1 where that force was measured
 
 
 @wp.struct
 class LossParams:
-    """Per-term constants, (9,) each, in the order pos, vel, head, local, angvel, end, effort, slide, skip."""
+    """Per-term constants, (10,) each, in the order pos, vel, head, local, angvel, end, effort, slide, skip, grf."""
 
     weight: wp.array(dtype=real)  # W_m
     threshold: wp.array(dtype=real)  # H_m [s]
@@ -66,6 +72,7 @@ class LossParams:
     form: wp.int32  # FORM_WARPGAIT or FORM_REPORT
     sum_norms: wp.int32  # report form: 0 the norm of each sum of difference vectors (literal), 1 the sum of norms
     target_com: wp.int32  # report form: 0 the target's COM from the start model's masses (literal), 1 the candidate's
+    grf_scale: real  # 1 / (reference mass · g) [1/N]
 
 
 @wp.func
@@ -87,14 +94,35 @@ def joint_rotation(quats: wp.array3d(dtype=vec4), w: int, f: int, i: int, parent
     return quat_mul(quat_conj(quats[w, f, parent]), quats[w, f, i])
 
 
-vec9 = wp.types.vector(length=9, dtype=real)
+NUM_TERMS = 10
+vecT = wp.types.vector(length=NUM_TERMS, dtype=real)
+
+
+@wp.func
+def foot_force(m: ModelArrays, rec: RecordArrays, w: int, f: int, foot: int) -> vec3:
+    """The ground reaction on body ``foot`` at frame ``f`` [N]: its contact points' interval-mean forces."""
+    acc = vec3()
+    for k in range(m.contact_body.shape[0]):
+        if m.contact_body[k] == foot:
+            acc += rec.contact_force_mean[w, f, k]
+    return acc
+
+
+@wp.func
+def grf_error(m: ModelArrays, rec: RecordArrays, tgt: TargetArrays, lp: LossParams, w: int, f: int) -> real:
+    """‖E_grf‖ [body weights]: Σ over the feet whose force the target measured of the force difference."""
+    s = ZERO
+    for k in range(2):
+        if tgt.grf_valid[w, f, k] != 0:
+            s += wp.length(foot_force(m, rec, w, f, lp.feet[k]) - tgt.grf[w, f, k])
+    return s * lp.grf_scale
 
 
 @wp.func
 def warpgait_errors(m: ModelArrays, rec: RecordArrays, tgt: TargetArrays, lp: LossParams, w: int, f: int,
-                    f0: int, f1: int, dt: real) -> vec9:
+                    f0: int, f1: int, dt: real) -> vecT:
     """‖E_m‖ of :data:`FORM_WARPGAIT` (module docstring) at frame ``f``; ``f0``, ``f1`` the difference pair."""
-    e = vec9()
+    e = vecT()
 
     # root: position, velocity, heading
     e[0] = wp.length(rec.body_pos[w, f, 0] - tgt.body_pos[w, f, 0])
@@ -228,9 +256,9 @@ def accumulate(total: vec3, norms: real, d: vec3) -> vec3:
 
 @wp.func
 def report_errors(m: ModelArrays, rec: RecordArrays, tgt: TargetArrays, lp: LossParams, w: int, f: int,
-                  f0: int, f1: int, dt: real) -> vec9:
+                  f0: int, f1: int, dt: real) -> vecT:
     """‖E_m‖ of :data:`FORM_REPORT` (module docstring, the report's eqs. 16–24) at frame ``f``."""
-    e = vec9()
+    e = vecT()
     norms = real(lp.sum_norms)
     nb = m.body_parent.shape[0]
     nj = real(nb - 1)
@@ -299,12 +327,13 @@ def loss_integrand_kernel(m: ModelArrays, rec: RecordArrays, tgt: TargetArrays, 
         h = HALF * h
     f1 = wp.min(f + 1, nf - 1)
     f0 = f1 - 1
-    e = vec9()
+    e = vecT()
     if lp.form == FORM_REPORT:
         e = report_errors(m, rec, tgt, lp, w, f, f0, f1, dt)
     else:
         e = warpgait_errors(m, rec, tgt, lp, w, f, f0, f1, dt)
-    for t in range(9):
+    e[9] = grf_error(m, rec, tgt, lp, w, f)
+    for t in range(NUM_TERMS):
         wp.atomic_add(integral, w, t, h * (ONE - wp.exp(-lp.scale[t] * e[t])))
 
 
@@ -324,7 +353,7 @@ def loss_finalize_kernel(rec: RecordArrays, tgt: TargetArrays, lp: LossParams, i
                 down = 1
     fell[w] = down
     s = ZERO
-    for t in range(9):
+    for t in range(NUM_TERMS):
         v = ZERO
         if down == 0:
             v = lp.weight[t] * wp.max(integral[w, t] - lp.threshold[t], ZERO)

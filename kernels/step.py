@@ -27,6 +27,7 @@ class RecordArrays:
     com_vel: wp.array2d(dtype=vec3)  # (W, F) [m/s]
     contact_pos: wp.array3d(dtype=vec3)  # (W, F, C) contact points in world [m]
     contact_force: wp.array3d(dtype=vec3)  # (W, F, C) ground force on the point [N]
+    contact_force_mean: wp.array3d(dtype=vec3)  # (W, F, C) its mean over the interval ending at the frame [N]
     contact_depth: wp.array3d(dtype=real)  # (W, F, C) penetration [m] (>0 in contact)
     # controller (zero-size when there is none)
     stance: wp.array2d(dtype=wp.int32)  # (W, F) 0 left, 1 right
@@ -50,12 +51,23 @@ def evaluate(w: int, m: ModelArrays, opt: Options, st: StateArrays, ctl: Control
 
 
 @wp.func
+def accumulate_impulse(w: int, m: ModelArrays, scr: Scratch, h: real):
+    """Add the ground forces of the last evaluation, times ``h`` [s], to each contact point's impulse (the
+    recorded mean force over a frame interval is the impulse / its time: what a force plate measures, free of
+    the compliant contact's step-to-step chatter)."""
+    for k in range(m.contact_body.shape[0]):
+        scr.contact_impulse[w, k] = scr.contact_impulse[w, k] + h * scr.contact_force[w, k]
+
+
+@wp.func
 def euler_step(w: int, m: ModelArrays, opt: Options, st: StateArrays, ctl: ControlArrays, scr: Scratch,
                c: ControllerArrays, cs: ControllerState):
     """Semi-implicit (symplectic) Euler, MuJoCo's ``Euler``: qvel += qacc·dt, then positions with the new
     qvel. Joint spring-dampers (PD, damping, limits) are implicit per DOF (see :func:`joint_forces`)."""
     evaluate(w, m, opt, st, ctl, scr, c, cs, 1, opt.dt)
     dt = opt.dt
+    accumulate_impulse(w, m, scr, dt)
+    scr.impulse_time[w] = scr.impulse_time[w] + dt
     nv = st.qvel.shape[1]
     for j in range(nv):
         st.qvel[w, j] = st.qvel[w, j] + scr.qacc[w, j] * dt
@@ -89,6 +101,7 @@ def rk4_step(w: int, m: ModelArrays, opt: Options, st: StateArrays, ctl: Control
             b = real(1.0) / real(3.0)
         if stage == 2:
             c_next = ONE
+        accumulate_impulse(w, m, scr, b * dt)  # the RK4 quadrature of the step's impulse
         for j in range(nv):
             rk.vsum[w, j] = rk.vsum[w, j] + b * st.qvel[w, j]
             rk.asum[w, j] = rk.asum[w, j] + b * scr.qacc[w, j]
@@ -98,6 +111,7 @@ def rk4_step(w: int, m: ModelArrays, opt: Options, st: StateArrays, ctl: Control
                 st.qvel[w, j] = rk.v0[w, j] + c_next * dt * scr.qacc[w, j]
     for j in range(nv):
         st.qvel[w, j] = rk.v0[w, j] + dt * rk.asum[w, j]
+    scr.impulse_time[w] = scr.impulse_time[w] + dt
     integrate_positions(w, m, rk.q0, rk.vsum, dt, st.qpos)
     st.time[w] = st.time[w] + dt
 
@@ -159,6 +173,12 @@ def record_kernel(m: ModelArrays, opt: Options, st: StateArrays, ctl: ControlArr
         rec.contact_pos[w, frame, k] = scr.pos[w, b] + scr.rot[w, b] * m.contact_pos[k]
         rec.contact_force[w, frame, k] = scr.contact_force[w, k]
         rec.contact_depth[w, frame, k] = scr.contact_depth[w, k]
+        mean = scr.contact_force[w, k]  # frame 0 (or no step since the last frame): the instantaneous force
+        if frame > 0 and scr.impulse_time[w] > ZERO:
+            mean = scr.contact_impulse[w, k] / scr.impulse_time[w]
+        rec.contact_force_mean[w, frame, k] = mean
+        scr.contact_impulse[w, k] = vec3()
+    scr.impulse_time[w] = ZERO
     if c.enabled != 0:
         rec.stance[w, frame] = cs.stance[w]
         rec.fsm_state[w, frame] = cs.fsm_state[w]

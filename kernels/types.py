@@ -131,6 +131,8 @@ class Scratch:
     qacc: wp.array2d(dtype=real)  # (W, nv) generalized acceleration (MuJoCo layout)
     contact_force: wp.array2d(dtype=vec3)  # (W, C) ground force on each contact point [N], world
     contact_depth: wp.array2d(dtype=real)  # (W, C) penetration [m] (>0 in contact)
+    contact_impulse: wp.array2d(dtype=vec3)  # (W, C) ∫ ground force dt since the last recorded frame [N·s]
+    impulse_time: wp.array(dtype=real)  # (W,) time that impulse covers [s]
 
 
 @wp.struct

@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from warpgait.capture.forceplates import (assign_feet, body_weight_check, c3d_force_plates, read_grf_mot)
+from warpgait.capture.forceplates import (ForcePlates, PlateLoad, assign_feet, body_weight_check, c3d_force_plates,
+                                          foot_ground_forces, interval_mean, read_grf_mot)
 from warpgait.capture.gaitlab import read_c3d, read_trc, subject_of
 from warpgait.capture.readers import read_capture
 from warpgait.capture.recording import CaptureError
@@ -139,6 +140,46 @@ def test_c3d_force_plate_cop_and_foot(tmp_path):
     cap.positions[:, k, :2] = [0.53, 0.12]
     assign = assign_feet(fp, cap)
     assert assign and all(a["foot"] == "right" for a in assign) and pl.foot == "right"
+
+
+def test_foot_ground_forces_stance_swing_and_off_plate():
+    """Left foot standing on a plate for 1 s, then swinging; the right foot swings, then stands off the plates:
+    left = the plate's force (interval means, rotated into the calibrated frame), then 0; right = 0, then unknown.
+    The interval mean is exact for piecewise-constant samples and NaN where an interval holds a NaN sample."""
+    from warpgait.capture.recording import Capture
+
+    t = np.arange(0, 2.0001, 0.01)  # marker clock, Z up
+    names = ("AnkleLeft", "FootLeft", "AnkleRight", "FootRight")
+    P = np.zeros((len(t), 4, 3))
+    moving = np.clip(t - 1.0, 0, None) * 2.0  # the left foot leaves at 1 s at 2 m/s
+    P[:, 0, 0] = P[:, 1, 0] = moving
+    P[:, 1, 0] += 0.15
+    P[:, 2:, 0] = (np.minimum(t, 1.0) * 2.0)[:, None] + np.array([0.0, 0.15])  # the right foot lands at 1 s
+    P[:, 2:, 1] = -0.2
+    cap = Capture(t, P, np.full((len(t), 4), 2, np.int8), "z_up_floor", names, "synthetic")
+    ta = np.arange(0, 2.0001, 0.001)  # plate clock (same origin)
+    f = np.zeros((len(ta), 3))
+    f[ta <= 0.95, 2] = 600.0
+    f[ta <= 0.95, 0] = 30.0
+    cop = np.where(f[:, 2:3] > 20, np.array([0.07, 0.0, 0.0]), np.nan)
+    plates = ForcePlates([PlateLoad("plate1", ta, f, cop, np.zeros(len(ta)))], "synthetic", up=2)
+    frames = np.arange(0.0, 1.9, 1 / 24)
+    R = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])  # lab (x fwd, y left, z up) → (left, up, fwd)
+    g, rep = foot_ground_forces(plates, cap, frames - 0.05, 1 / 24, rotation=R, time_offset=0.05)
+    at = frames  # raw-clock times of the frames
+    early = (at > 1 / 24 + 1e-9) & (at < 0.9)
+    np.testing.assert_allclose(g[early, 0], np.broadcast_to([0.0, 600.0, 30.0], (early.sum(), 3)), atol=1e-9)
+    late = at > 1.35
+    np.testing.assert_allclose(g[late, 0], 0.0, atol=1e-9)  # swing: known zero
+    assert np.isnan(g[late, 1]).all()  # standing off the plates: unknown
+    np.testing.assert_allclose(g[early & (at < 0.7), 1], 0.0, atol=1e-9)
+    assert np.isnan(g[0]).all()  # the interval before the plates' first sample
+    assert rep["plates"] == 1 and rep["loadings"][0]["foot"] == "left"
+    v = np.arange(10.0)
+    v[4] = np.nan
+    m = interval_mean(np.arange(10.0), v, np.array([3.0, 5.0, 7.0]), 2.0)
+    np.testing.assert_allclose(m[[0, 2]], [2.5, 6.5])
+    assert np.isnan(m[1])
 
 
 def test_c3d_bad_inputs(tmp_path):

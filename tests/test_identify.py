@@ -69,7 +69,7 @@ def reference_loss(model, rec, w, tgt: Target, cfg: LossConfig):
     def rel(Qa):
         return _quat_mul(_conj(Qa[:, par[1:]]), Qa[:, 1:])
 
-    E = np.zeros((F, 9))
+    E = np.zeros((F, len(TERMS)))
     E[:, 0] = np.linalg.norm(P[:, 0] - Pt[:, 0], axis=-1)
     E[:, 1] = np.linalg.norm((P[f1, 0] - P[f0, 0]) / RD - (Pt[f1, 0] - Pt[f0, 0]) / RD, axis=-1)
     hs, ht = heading(Q[:, 0]), heading(Qt[:, 0])

@@ -6,7 +6,7 @@ import pytest
 from conftest import heading_frame, reference_integral
 
 from warpgait.errors import OptionError
-from warpgait.loss import (REPORT_SCALE, REPORT_THRESHOLD, REPORT_WEIGHT, TERMS, LossConfig, Target,
+from warpgait.loss import (REPORT_SCALE, REPORT_TERMS, REPORT_THRESHOLD, REPORT_WEIGHT, TERMS, LossConfig, Target,
                            body_com_trajectory)
 
 RD = 1 / 24
@@ -57,7 +57,7 @@ def report_reference(model, rec, w, tgt: Target, cfg: LossConfig, candidate=None
         (lambda d: np.linalg.norm(d.sum(-2), axis=-1))
     ct = body_com_trajectory(model if cfg.target_com == "start" else candidate, Pt, Qt)
     cs = rec.com_pos[w, :F]
-    E = np.zeros((F, 9))
+    E = np.zeros((F, len(TERMS)))
     E[:, 0] = np.linalg.norm(cs - ct, axis=-1)
     E[:, 1] = np.linalg.norm((cs[f1] - cs[f0]) - (ct[f1] - ct[f0]), axis=-1) / RD
 
@@ -212,8 +212,9 @@ def test_report_skip_and_fall(walk):
     total2, terms2, fell2 = _device_loss(eng2, dev2, [tgt2, tgt2], LossConfig.report(), reference_model=model)
     assert fell2.tolist() == [False, True]
     cfg = LossConfig.report()
-    worst = 100.0 + sum(cfg.weight[t] * max(tgt2.duration - cfg.threshold[t], 0.0) for t in TERMS)
+    worst = 100.0 + sum(cfg.weight[t] * max(tgt2.duration - cfg.threshold[t], 0.0) for t in REPORT_TERMS)
     assert cfg.fall_value(tgt2.duration) == pytest.approx(worst)  # above any loss of a walk that stays up
+    assert cfg.fall_value(tgt2.duration, ground_forces=True) == pytest.approx(worst + 10.0 * tgt2.duration)
     assert total2[1] == pytest.approx(worst) and not terms2[1].any() and total2[0] < worst
     assert LossConfig.report(fall_loss=100.0).fall_value(4.0) == 100.0
 
@@ -231,3 +232,92 @@ def test_report_preset_from_toml_table():
                        ({"sum_norms": 1}, "sum_norms")):
         with pytest.raises(OptionError, match=field):
             LossConfig.from_dict(bad)
+
+
+def test_recorded_mean_contact_force_is_the_interval_impulse(walk):
+    """Each recorded frame's mean contact force is the impulse of the steps since the previous frame / their time
+    (exactly the box mean of the forces every step applied), and the feet's mean forces obey impulse–momentum:
+    ∫ΣF dt − M g T = M Δv of the COM (vertical)."""
+    from warpgait.engine import Engine, SimOptions
+
+    model, c, q0, v0 = walk
+    eng = Engine(model, SimOptions(dt=DT), controller=c)
+    eng.reset(q0, v0)
+    fine = eng.simulate(1.0, DT)
+    eng.reset(q0, v0)
+    coarse = eng.simulate(1.0, RD)
+    n = round(RD / DT)
+    ff = fine.foot_forces(mean=False)[0]
+    fc = coarse.foot_forces()[0]
+    box = np.stack([ff[n * (i - 1):n * i].mean(0) for i in range(1, fc.shape[0])])
+    np.testing.assert_allclose(fc[1:], box, atol=1e-9 * np.abs(box).max())
+    np.testing.assert_allclose(fc[0], coarse.foot_forces(mean=False)[0, 0], atol=1e-12)
+    T = coarse.time[0, -1] - coarse.time[0, 0]
+    impulse = fc[1:, :, 1].sum() * RD  # every step's force × dt, the interval means times their length
+    M = model.total_mass
+    dv = coarse.com_vel[0, -1, 1] - coarse.com_vel[0, 0, 1]
+    assert impulse - M * 9.81 * T == pytest.approx(M * dv, abs=2e-3 * M * 9.81 * T)
+
+
+def test_grf_term_hand_value(two_worlds, tmp_path):
+    """The grf term, by hand: a target whose left-foot force is the simulation's own plus a constant 70 N
+    (right foot: not measured) scores W·T·(1 − exp(−c·70 / (M g))) in world 0; a target without ground forces
+    scores 0 and keeps the nine-term fall value; world 1 (+2.3 kg) differs from the start model's forces."""
+    eng, dev, rec = two_worlds
+    model = eng.model
+    cfg = LossConfig()
+    base = Target.from_recording(rec, 0, ground_forces=True)
+    assert base.has_ground_forces and base.grf.shape == (base.num_frames, 2, 3)
+    shifted = Target(**{**base.__dict__, "grf": base.grf.copy()})
+    shifted.grf[:, 0] += np.array([0.0, 70.0, 0.0])
+    shifted.grf[:, 1] = np.nan
+    plain = Target.from_recording(rec, 0)
+    total, terms, fell = _device_loss(eng, dev, [shifted, base], cfg, reference_model=model)
+    k = TERMS.index("grf")
+    E = 70.0 / (model.total_mass * 9.81)
+    assert terms[0, k] == pytest.approx(cfg.weight["grf"] * base.duration * (1 - np.exp(-cfg.scale["grf"] * E)),
+                                        rel=1e-9)
+    assert terms[1, k] > 0.05  # the heavier world pushes harder on the ground than the start model did
+    _, terms_plain, _ = _device_loss(eng, dev, [plain, plain], cfg, reference_model=model)
+    assert not terms_plain[:, k].any()
+    np.testing.assert_allclose(terms_plain[:, :k], terms[:, :k], rtol=1e-9, atol=1e-9)  # the nine report terms are untouched
+    assert cfg.fall_value(4.0, ground_forces=True) == pytest.approx(cfg.fall_value(4.0) + cfg.weight["grf"] * 4.0)
+    for t in (shifted, plain):  # the ground forces survive resampling, alignment and the NPZ round trip
+        r = t.resampled(RD)
+        assert (r.grf is None) == (t.grf is None)
+    r = shifted.resampled(RD)
+    np.testing.assert_allclose(r.grf[:, 0], shifted.grf[:, 0], atol=1e-6)
+    assert np.isnan(r.grf[:, 1]).all()
+    turned = shifted.body_pos[:, 0] @ np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]).T
+    a = shifted.aligned_to(turned)  # a quarter turn about +Y: the forces turn with the bodies
+    np.testing.assert_allclose(a.grf[:, 0], shifted.grf[:, 0] @ np.array([[0, 0, 1], [0, 1, 0], [-1, 0, 0]]).T,
+                               atol=1e-6)
+    back = Target.load_npz(shifted.save_npz(tmp_path / "t.npz"))
+    np.testing.assert_array_equal(back.grf, shifted.grf)
+    assert Target.load_npz(plain.save_npz(tmp_path / "p.npz")).grf is None
+
+
+def test_simulated_plates_tell_the_heavier_body(walk):
+    """Twin force plates (:func:`warpgait.twin.make_target`): the truth's ground reaction per foot with seeded
+    noise; the grf term of the truth's own body is the noise floor, the start model's (2.3 kg lighter) is larger,
+    and the vertical impulse carries the truth's weight."""
+    from warpgait.engine import Engine
+    from warpgait.identify import IdentifyConfig
+    from warpgait.loss import DeviceLoss
+    from warpgait.twin import make_target
+
+    model, c, q0, v0 = walk
+    cfg = IdentifyConfig(duration=1.5, dt=DT)
+    truth = model.with_added_mass("trunk", 9.5)
+    tgt = make_target(model, truth, c, q0, v0, cfg, 0.0, plates=True, plate_noise_n=10.0)
+    again = make_target(model, truth, c, q0, v0, cfg, 0.0, plates=True, plate_noise_n=10.0)
+    np.testing.assert_array_equal(tgt.grf, again.grf)  # seeded
+    assert tgt.grf.shape == (tgt.num_frames, 2, 3) and np.isfinite(tgt.grf).all()
+    vertical = tgt.grf[1:, :, 1].sum(1).mean()
+    assert vertical == pytest.approx(truth.total_mass * 9.81, rel=0.06)
+    eng = Engine([truth, model], cfg.sim_options(), controller=c)
+    eng.reset(tgt.qpos0, tgt.qvel0)
+    dl = DeviceLoss(eng, [tgt, tgt], cfg.loss, cfg.record_dt, reference_model=model)
+    _, terms, fell = dl(eng.simulate_on_device(dl.seconds, cfg.record_dt))
+    k = TERMS.index("grf")
+    assert not fell.any() and terms[1, k] > 1.5 * terms[0, k] > 0

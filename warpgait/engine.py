@@ -279,7 +279,8 @@ class Engine:
                     ("pA", T.vec6), ("U", T.mat63), ("Dinv", T.mat33), ("u", T.vec3), ("a", T.vec6)]
         per_dof = ("tau", "tau_ctrl", "ctrl_kp", "ctrl_kd", "arm", "qacc")
         self.scratch = alloc(T.Scratch(), [(n, (W, B), d) for n, d in per_body] + [(n, (W, nv), T.real) for n in per_dof]
-                             + [("contact_force", (W, C), T.vec3), ("contact_depth", (W, C), T.real)])
+                             + [("contact_force", (W, C), T.vec3), ("contact_depth", (W, C), T.real),
+                                ("contact_impulse", (W, C), T.vec3), ("impulse_time", W, T.real)])
         rk4 = self.options.integrator == "rk4"  # RK4 work arrays only when used
         self.rk4 = alloc(T.RK4Arrays(), [("q0", (W, nq) if rk4 else (1, 1), T.real)]
                          + [(n, (W, nv) if rk4 else (1, 1), T.real) for n in ("v0", "vsum", "asum")])
@@ -306,6 +307,8 @@ class Engine:
         self.state.time.zero_()
         self.state.contact_active.zero_()
         self.state.contact_anchor.zero_()
+        self.scratch.contact_impulse.zero_()
+        self.scratch.impulse_time.zero_()
         if self.controllers is not None:
             cs = self.controller_state
             cs.fsm_state.assign(self._start_state)
@@ -470,7 +473,7 @@ class Engine:
         """Bytes the recording of ``frames`` frames of every world needs on the device (the host copy of
         :meth:`simulate` needs as much again)."""
         B, C = self.num_bodies, self.num_contacts
-        per_frame = 8 * (1 + self.nq + 2 * self.nv + 7 * B + 6 + 7 * C) + (4 * 2 + 8 + 32 * B + 4
+        per_frame = 8 * (1 + self.nq + 2 * self.nv + 7 * B + 6 + 10 * C) + (4 * 2 + 8 + 32 * B + 4
                                                                           if self.controllers is not None else 0)
         return int(frames) * self.num_worlds * per_frame
 
@@ -507,6 +510,7 @@ class Engine:
         rec.com_vel = wp.zeros((W, F), dtype=T.vec3, device=dev)
         rec.contact_pos = wp.zeros((W, F, C), dtype=T.vec3, device=dev)
         rec.contact_force = wp.zeros((W, F, C), dtype=T.vec3, device=dev)
+        rec.contact_force_mean = wp.zeros((W, F, C), dtype=T.vec3, device=dev)
         rec.contact_depth = wp.zeros((W, F, C), dtype=T.real, device=dev)
         Wc, Fc, Bc = (W, F, B) if self.controllers is not None else (0, 0, 0)
         rec.stance = wp.zeros((Wc, Fc), dtype=wp.int32, device=dev)

@@ -2,11 +2,13 @@
 
     Ē = Σ_m W_m · { ∫₀^tmax 1 − exp(−c_m ‖E_m(t)‖) dt }_{H_m},   {x}_H = max(0, x − H)
 
-over the nine terms ``pos, vel, head, local, angvel, end, effort, slide, skip``, integrated with the trapezoid rule
+over the nine terms ``pos, vel, head, local, angvel, end, effort, slide, skip`` (and warpgait's tenth, ``grf``,
+where the target has measured ground forces), integrated with the trapezoid rule
 over the recorded frames up to the target's duration tmax; the threshold H [s] applies after integration (an
 integral below H costs nothing). A fallen world costs ``fall_loss`` and nothing else: the report's 100, or, with
 ``fall_loss = "auto"`` (the report preset's default), 100 more than the largest loss a walk that stays up can
-score over the target's duration T, 100 + Σ_m W_m·max(T − H_m, 0) — the report calls the fall loss "very large",
+score over the target's duration T, 100 + Σ_m W_m·max(T − H_m, 0) (``grf`` counted only for a target with
+ground forces) — the report calls the fall loss "very large",
 and with its Table 1 a 4 s walk that stays up can cost ~600, so a literal 100 would rank a fall above a poor walk
 and CMA-ES would learn to fall.
 
@@ -25,6 +27,12 @@ definitions in :mod:`warpgait.kernels.loss`); the default (no preset given, ``Lo
   0.2 rad of heading, 0.5 rad of joint angles, 5 rad/s, 20 cm of end effectors, 500 N·m, 0.5 m/s of foot
   sliding, one frame of wrong stance).
 
+``grf`` (not the report's; both presets): the ground reaction on each foot — the simulation's mean contact
+force over each frame interval (what a force plate filtered to the frame rate measures) against the target's
+measured one — E = Σ over feet with a measurement of ‖F_sim − F_target‖ / (M g) [body weights], M the reference
+model's mass (a constant: a heavier candidate pushes harder); W 10, H 0, c 5 (a fifth of the body weight saturates
+to 1 − e⁻¹). It is zero for a target without ground forces (:attr:`Target.grf`).
+
 Every W, H, c is configurable per term on top of the preset (see :meth:`LossConfig.from_dict`). All terms are
 computed on the device for every world at once (:class:`DeviceLoss`).
 """
@@ -40,24 +48,27 @@ from .errors import OptionError, WarpgaitError
 from .kinematics import forward_kinematics
 from .model import Model, matrix_to_quat
 
-TERMS = ("pos", "vel", "head", "local", "angvel", "end", "effort", "slide", "skip")
+TERMS = ("pos", "vel", "head", "local", "angvel", "end", "effort", "slide", "skip", "grf")
+#: the report's nine terms (``grf`` is warpgait's, used where a target has ground forces)
+REPORT_TERMS = TERMS[:9]
 TERM_UNITS = {"pos": "m", "vel": "m/s", "head": "rad", "local": "rad", "angvel": "rad/s", "end": "m",
-              "effort": "N·m", "slide": "m/s", "skip": "1"}
+              "effort": "N·m", "slide": "m/s", "skip": "1", "grf": "body weights"}
+GRAVITY = 9.81  # m/s², the grf term's body weight
 REPORT_TERM_UNITS = dict(TERM_UNITS, local="m", effort="N·m/kg")
 PRESETS = ("warpgait", "report")
 #: the report's Table 1
 REPORT_WEIGHT = {"pos": 10.0, "vel": 10.0, "head": 50.0, "local": 10.0, "angvel": 10.0, "end": 15.0, "effort": 1.0,
-                 "slide": 30.0, "skip": 20.0}
+                 "slide": 30.0, "skip": 20.0, "grf": 10.0}
 REPORT_THRESHOLD = {"pos": 0.1, "vel": 0.2, "head": 0.35, "local": 0.2, "angvel": 0.3, "end": 0.2, "effort": 0.0,
-                    "slide": 0.1, "skip": 0.0}
+                    "slide": 0.1, "skip": 0.0, "grf": 0.0}
 REPORT_SCALE = {"pos": 2.0, "vel": 5.0, "head": 1.5, "local": 10.0, "angvel": 15.0, "end": 10.0, "effort": 0.5,
-                "slide": 15.0, "skip": 40.0}
+                "slide": 15.0, "skip": 40.0, "grf": 5.0}
 REPORT_END_BODIES = ("foot_l", "foot_r", "hand_l", "hand_r")
 FEET = ("foot_l", "foot_r")
 DEFAULT_WEIGHT = {"pos": 1.0, "vel": 1.0, "head": 1.0, "local": 2.0, "angvel": 1.0, "end": 2.0, "effort": 0.1,
-                  "slide": 0.5, "skip": 1.0}
+                  "slide": 0.5, "skip": 1.0, "grf": 2.0}
 DEFAULT_SCALE = {"pos": 10.0, "vel": 2.0, "head": 5.0, "local": 2.0, "angvel": 0.2, "end": 5.0, "effort": 0.002,
-                 "slide": 2.0, "skip": 1.0}
+                 "slide": 2.0, "skip": 1.0, "grf": 5.0}
 DEFAULT_THRESHOLD = {t: 0.0 for t in TERMS}
 DEFAULT_END_BODIES = ("head", "hand_l", "hand_r", "foot_l", "foot_r")
 
@@ -92,10 +103,12 @@ class LossConfig:
         return LossConfig(weight=dict(DEFAULT_WEIGHT), threshold=dict(DEFAULT_THRESHOLD), scale=dict(DEFAULT_SCALE),
                           end_bodies=DEFAULT_END_BODIES, fall_loss=100.0, preset="warpgait", sum_norms=False, **kw)
 
-    def fall_value(self, duration: float) -> float:
-        """The loss of a fallen world for a target of ``duration`` [s]."""
+    def fall_value(self, duration: float, ground_forces: bool = False) -> float:
+        """The loss of a fallen world for a target of ``duration`` [s] (``ground_forces``: the target has them,
+        so the ``grf`` term counts)."""
         if self.fall_loss == "auto":
-            return 100.0 + sum(self.weight[t] * max(duration - self.threshold[t], 0.0) for t in TERMS)
+            terms = TERMS if ground_forces else REPORT_TERMS
+            return 100.0 + sum(self.weight[t] * max(duration - self.threshold[t], 0.0) for t in terms)
         return float(self.fall_loss)
 
     @staticmethod
@@ -177,6 +190,9 @@ class Target:
         start_stance: the controller's stance side at t = 0 (0 left, 1 right).
         start_phase: the controller's phase at t = 0 (0 = the step's first instant; a target that starts a little
             after a foot contact starts its controller that far into the step).
+        grf: (F, 2, 3) ground reaction on the left and right foot [N], each frame the mean over the interval
+            since the previous frame (force plates filtered to the frame rate); NaN where that foot's force was
+            not measured (off the plates); None: no ground forces (the ``grf`` loss term is then zero).
     """
 
     time: np.ndarray
@@ -189,6 +205,11 @@ class Target:
     meta: dict = field(default_factory=dict)
     start_stance: int = 0
     start_phase: float = 0.0
+    grf: np.ndarray | None = None
+
+    @property
+    def has_ground_forces(self) -> bool:
+        return self.grf is not None and bool(np.isfinite(self.grf).any())
 
     @property
     def num_frames(self) -> int:
@@ -203,12 +224,15 @@ class Target:
         return float(self.time[-1])
 
     @staticmethod
-    def from_recording(rec, world: int = 0, name: str = "simulated") -> "Target":
-        """The motion of one world of a :class:`~warpgait.recording.Recording` (starting from its first frame)."""
+    def from_recording(rec, world: int = 0, name: str = "simulated", ground_forces: bool = False) -> "Target":
+        """The motion of one world of a :class:`~warpgait.recording.Recording` (starting from its first frame);
+        ``ground_forces``: with its feet's interval-mean ground forces as :attr:`grf` (exact simulated plates)."""
         stance = rec.stance[world] if rec.stance.size else np.full(rec.num_frames, -1)
+        grf = rec.foot_forces(FEET)[world].copy() if ground_forces else None
         return Target(rec.time[world] - rec.time[world, 0], rec.body_pos[world].copy(), rec.body_quat[world].copy(),
                       np.asarray(stance, np.int32).copy(), rec.qpos[world, 0].copy(), rec.qvel[world, 0].copy(),
-                      name=name, meta={"source": "recording"}, start_stance=int(stance[0]) if stance[0] >= 0 else 0)
+                      name=name, meta={"source": "recording"}, start_stance=int(stance[0]) if stance[0] >= 0 else 0,
+                      grf=grf)
 
     @staticmethod
     def from_qpos(model: Model, time: np.ndarray, qpos: np.ndarray, stance: np.ndarray, qpos0, qvel0,
@@ -239,8 +263,13 @@ class Target:
         quat = (1 - a) * q0 + a * q1
         quat /= np.linalg.norm(quat, axis=-1, keepdims=True)
         near = np.clip(np.round(np.interp(t, self.time, np.arange(len(self.time)))).astype(int), 0, len(self.time) - 1)
+        grf = None
+        if self.grf is not None:  # linear; NaN (not measured) where a neighbour that counts is
+            on_frame = a[:, 0, 0] < 1e-12
+            grf = (1 - a) * self.grf[idx] + a * self.grf[idx + 1]
+            grf[on_frame] = self.grf[idx[on_frame]]
         return Target(t, pos, quat, self.stance[near].copy(), self.qpos0, self.qvel0, self.name, dict(self.meta),
-                      self.start_stance, self.start_phase)
+                      self.start_stance, self.start_phase, grf)
 
     def aligned_to(self, pelvis: np.ndarray) -> "Target":
         """This target moved rigidly onto a reference pelvis trajectory ``pelvis`` (F', 3) [m] sampled on the same
@@ -272,14 +301,17 @@ class Target:
         v0 = self.qvel0.copy()
         v0[:3] = Ry @ v0[:3]
         meta = dict(self.meta, aligned={"yaw_rad": float(-ang), "shift_m": [float(shift[0]), dy, float(shift[1])]})
-        return Target(self.time, pos, quat, self.stance, q0, v0, self.name, meta, self.start_stance, self.start_phase)
+        grf = None if self.grf is None else self.grf @ Ry.T
+        return Target(self.time, pos, quat, self.stance, q0, v0, self.name, meta, self.start_stance, self.start_phase,
+                      grf)
 
     def save_npz(self, path) -> Path:
         import json
 
         from .runfolder import atomic_save_npz
+        extra = {} if self.grf is None else {"grf": self.grf}
         return atomic_save_npz(path, time=self.time, body_pos=self.body_pos, body_quat=self.body_quat,
-                               stance=self.stance, qpos0=self.qpos0, qvel0=self.qvel0,
+                               stance=self.stance, qpos0=self.qpos0, qvel0=self.qvel0, **extra,
                                meta=np.array(json.dumps({"name": self.name, "start_stance": self.start_stance,
                                                          "start_phase": self.start_phase,
                                                          **self.meta})))
@@ -299,14 +331,16 @@ class Target:
                     raise ValueError("meta is not a JSON object")
                 t = Target(z["time"], z["body_pos"], z["body_quat"], z["stance"], z["qpos0"], z["qvel0"],
                            name=meta.pop("name", path.stem), start_stance=int(meta.pop("start_stance", 0)),
-                           start_phase=float(meta.pop("start_phase", 0.0)), meta=meta)
+                           start_phase=float(meta.pop("start_phase", 0.0)), meta=meta,
+                           grf=z["grf"] if "grf" in z.files else None)
         except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile, zlib.error) as e:
             raise WarpgaitError(f"{path}: not a warpgait target ({type(e).__name__}: {e})") from None
         F = len(t.time)
         if (F < 2 or t.body_pos.shape[:1] != (F,) or t.body_quat.shape[:2] != t.body_pos.shape[:2]
                 or t.body_pos.shape[2:] != (3,) or t.body_quat.shape[2:] != (4,) or len(t.stance) != F
                 or not all(np.all(np.isfinite(a)) for a in (t.time, t.body_pos, t.body_quat, t.qpos0, t.qvel0))
-                or np.any(np.diff(t.time) <= 0)):
+                or np.any(np.diff(t.time) <= 0)
+                or (t.grf is not None and (t.grf.shape != (F, 2, 3) or np.isinf(t.grf).any()))):
             raise WarpgaitError(f"{path}: not a warpgait target (inconsistent shapes, non-finite values or a "
                                 "time axis that does not increase)")
         return t
@@ -356,10 +390,10 @@ class DeviceLoss:
 
     ``targets``: one :class:`Target` per world (on the recording grid: ``dt`` = record_dt). The target arrays are
     uploaded once; :meth:`__call__` takes the :class:`~warpgait.kernels.step.RecordArrays` of
-    :meth:`Engine.simulate_on_device` and returns ``(total (W,), terms (W, 9), fell (W,) bool)``.
+    :meth:`Engine.simulate_on_device` and returns ``(total (W,), terms (W, 10), fell (W,) bool)`` (terms in :data:`TERMS` order).
 
     ``reference_model``: the masses the target's COM is computed with (report preset, ``target_com = "start"``;
-    default the engine's first model). ``frame_weights`` (W, F): multiplies each frame's share of the time
+    default the engine's first model); its total mass × g is the ``grf`` term's body weight. ``frame_weights`` (W, F): multiplies each frame's share of the time
     integrals (default 1; a bootstrap over gait cycles reweights frames, see :mod:`warpgait.uncertainty`).
     """
 
@@ -406,6 +440,15 @@ class DeviceLoss:
         if fw.shape != (W, F) or not np.all(np.isfinite(fw)) or np.any(fw < 0):
             raise OptionError(f"frame_weights: expected finite weights >= 0 of shape ({W}, {F}), got {fw.shape}")
         ta.frame_weight = wp.array(fw, dtype=real, device=dev)
+        grf = np.zeros((W, F, 2, 3))
+        grf_valid = np.zeros((W, F, 2), np.int32)
+        for w, t in enumerate(targets):
+            if t.grf is not None:
+                ok = np.isfinite(t.grf).all(-1)
+                grf[w, :t.num_frames] = np.where(ok[..., None], t.grf, 0.0)
+                grf_valid[w, :t.num_frames] = ok
+        ta.grf = wp.array(grf, dtype=vec3, device=dev)
+        ta.grf_valid = wp.array(grf_valid, dtype=wp.int32, device=dev)
         self.target_arrays = ta
         for b in config.end_bodies:
             if b not in names:
@@ -416,11 +459,14 @@ class DeviceLoss:
         lp.scale = wp.array([config.scale[t] for t in TERMS], dtype=real, device=dev)
         lp.end_bodies = wp.array([names.index(b) for b in config.end_bodies], dtype=wp.int32, device=dev)
         feet = [names.index(b) for b in FEET if b in names]
+        if len(feet) != 2 and any(t.has_ground_forces for t in targets):
+            raise OptionError(f"target ground forces (grf): the model needs bodies {' and '.join(FEET)}")
         if config.preset == "report" and len(feet) != 2:
             raise OptionError(f"[loss].preset = \"report\": the model needs bodies {' and '.join(FEET)} (slide, skip)")
         lp.feet = wp.array(feet if len(feet) == 2 else [0, 0], dtype=wp.int32, device=dev)
         lp.record_dt = float(record_dt)
-        self.fall_values = np.array([config.fall_value(t.duration) for t in targets])
+        lp.grf_scale = 1.0 / (ref.total_mass * GRAVITY)
+        self.fall_values = np.array([config.fall_value(t.duration, t.has_ground_forces) for t in targets])
         lp.fall_loss = wp.array(self.fall_values, dtype=real, device=dev)
         lp.form = K.FORM_REPORT if config.preset == "report" else K.FORM_WARPGAIT
         lp.sum_norms = 1 if config.sum_norms else 0
@@ -452,4 +498,4 @@ class DeviceLoss:
         return self.total.numpy().copy(), self.terms.numpy().copy(), self.fell.numpy().astype(bool)
 
 
-__all__ = ["TERMS", "TERM_UNITS", "PRESETS", "LossConfig", "Target", "DeviceLoss", "body_com_trajectory", "stance_side"]
+__all__ = ["TERMS", "REPORT_TERMS", "TERM_UNITS", "PRESETS", "LossConfig", "Target", "DeviceLoss", "body_com_trajectory", "stance_side"]

@@ -27,6 +27,7 @@ import platform
 import time
 from pathlib import Path
 
+import numpy as np
 
 from .errors import OptionError, WarpgaitError
 from .identify import (IdentifyConfig, calibrate_controller, capture_target, identify_pair, prepare_capture,
@@ -341,6 +342,7 @@ def write_run_outputs(run: Path, inputs: dict, cfg: IdentifyConfig, ctrl_info: d
             "hypotheses": change.hypotheses, "selected": change.selected, "position_fraction": change.position,
             "initial_state": change.initial_state, "selection": change.selection},
         "sideways_drift": {k: sideways_drift(f.recording, f.target) for k, f in fits.items()},
+        "ground_forces": {k: _ground_force_summary(f.target) for k, f in fits.items()},
         **({"fusion": ctrl_info["fusion"]} if ctrl_info.get("fusion") else {}),
         "difference": diff,
         "largest_dmass_body": max(diff, key=lambda r: abs(r["dmass_kg"]))["body"],
@@ -350,6 +352,16 @@ def write_run_outputs(run: Path, inputs: dict, cfg: IdentifyConfig, ctrl_info: d
     atomic_write_json(run / "summary.json", summary)
     markdown_report(summary, run / "report.md")
     return summary
+
+
+def _ground_force_summary(target) -> dict | None:
+    """Whether a target's loss had measured ground forces (the ``grf`` term), and over how many frames per foot."""
+    if target is None or not target.has_ground_forces:
+        return None
+    known = np.isfinite(target.grf).all(-1)
+    return {"frames": int(target.num_frames), "measured_frames": {"left": int(known[:, 0].sum()),
+                                                                  "right": int(known[:, 1].sum())},
+            "source": target.meta.get("plates", {}).get("source", "force plates")}
 
 
 def _check_weighed(weighed, mass: float, where: str = "--weighed") -> dict | None:

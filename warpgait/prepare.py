@@ -6,6 +6,7 @@ Used by ``warpgait capture`` and ``warpgait optimize`` alike, so both read a fil
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -34,6 +35,7 @@ class PreparedCapture:
     cleaning: dict | None = None
     raw_frame: str | None = None
     fusion: dict | None = None
+    ground_forces: np.ndarray | None = None  # (F, 2, 3) measured ground reaction per foot [N], calibrated frame
 
 
 def capture_label(path) -> str:
@@ -57,14 +59,19 @@ def _read(path) -> tuple:
 
 def prepare_capture(path, height: float, mass: float, sex: str = "male", model=None, cutoff: float = 2.0,
                     dt: float = 1.0 / 24.0, stance_override=None, denoise: bool = True,
-                    min_contacts: int = 2) -> PreparedCapture:
+                    min_contacts: int = 2, grf="auto") -> PreparedCapture:
     """Read → clean (resampled to ``dt`` [s]) → calibrate (scaled to ``height`` [m]) → personal model from the
     anthropometric tables and ``mass`` [kg] (unless ``model`` is given) → stance (detected, or the override file
     ``stance_override``) → joint coordinates (low-pass ``cutoff`` [Hz], noise-adaptive denoising unless
     ``denoise`` is False). Raises a :class:`~warpgait.errors.WarpgaitError` naming the file when the capture has
     fewer than ``min_contacts`` foot contacts. ``path``: a recording file, a list of files (several sensors of one
     walk on a common clock, fused first by :func:`warpgait.capture.fusion.fuse_captures`; its report in
-    ``fusion``) or a Capture."""
+    ``fusion``) or a Capture.
+
+    ``grf``: the measured ground reaction per foot (``ground_forces``, on the calibrated frames, each the mean over
+    the frame's interval, NaN where a foot's force is not known — see
+    :func:`warpgait.capture.forceplates.foot_ground_forces`): ``"auto"`` reads a C3D trial's force plates when it
+    has any; a path reads an OpenSim GRF ``.mot`` file on the capture's clock; None: none."""
     from .capture.calibrate import calibrate
     from .capture.clean import clean
     from .capture.motion import capture_qpos
@@ -86,5 +93,25 @@ def prepare_capture(path, height: float, mass: float, sex: str = "male", model=N
     report = {"rows_read": raw.report.get("rows_read"), "rows_dropped": raw.report.get("rows_dropped"),
               "frames": int(calibrated.num_frames), "duration_s": float(calibrated.time[-1]),
               "frame": cal.to_dict()}
+    forces = None
+    plates = _force_plates(path, raw, grf)
+    if plates is not None and plates.plates:
+        from .capture.forceplates import foot_ground_forces
+
+        forces, report["ground_forces"] = foot_ground_forces(
+            plates, raw, calibrated.time, dt, rotation=cal.rotation, time_offset=float(cleaned.report["kept"][0]))
     return PreparedCapture(capture_label(path), calibrated, cal, model, segments, stance, qpos, report,
-                           dict(raw.report), dict(cleaned.report), raw.frame, fusion)
+                           dict(raw.report), dict(cleaned.report), raw.frame, fusion, forces)
+
+
+def _force_plates(path, raw, grf):
+    """The trial's force plates (module ``capture.forceplates``) per ``grf`` (see :func:`prepare_capture`)."""
+    from .capture.forceplates import c3d_force_plates, read_grf_mot
+
+    if grf is None or grf is False:
+        return None
+    if grf == "auto":
+        if isinstance(path, (str, Path)) and Path(path).suffix.lower() == ".c3d":
+            return c3d_force_plates(path)
+        return None
+    return read_grf_mot(grf)

@@ -17,7 +17,9 @@ body_pos           (W, F, B, 3)  body-frame origins [m]
 body_quat          (W, F, B, 4)  body orientations (w, x, y, z)
 com_pos, com_vel   (W, F, 3)     whole-body centre of mass [m] and its velocity [m/s]
 contact_pos        (W, F, C, 3)  contact points [m]
-contact_force      (W, F, C, 3)  ground force on each contact point [N]
+contact_force      (W, F, C, 3)  ground force on each contact point [N] at the frame's instant
+contact_force_mean (W, F, C, 3)  its mean over the interval since the previous frame (impulse / time) [N]:
+                                 what a force plate filtered to the frame rate measures (frame 0: instantaneous)
 contact_depth      (W, F, C)     penetration below y = 0 [m] (> 0 in contact)
 contact_body       (C,)          body index of each contact point
 contact_normal     (3,)          ground normal (0, 1, 0) of every contact
@@ -43,7 +45,10 @@ import numpy as np
 from .errors import WarpgaitError
 
 ARRAYS = ("time", "qpos", "qvel", "tau", "body_pos", "body_quat", "com_pos", "com_vel", "contact_pos",
-          "contact_force", "contact_depth", "stance", "fsm_state", "phase", "target", "terminated")
+          "contact_force", "contact_force_mean", "contact_depth", "stance", "fsm_state", "phase", "target",
+          "terminated")
+#: arrays a file written before they existed may lack, and what stands in for them
+OPTIONAL_ARRAYS = {"contact_force_mean": "contact_force"}
 
 
 def coordinate_names(model) -> tuple:
@@ -77,6 +82,7 @@ class Recording:
     com_vel: np.ndarray
     contact_pos: np.ndarray
     contact_force: np.ndarray
+    contact_force_mean: np.ndarray
     contact_depth: np.ndarray
     stance: np.ndarray
     fsm_state: np.ndarray
@@ -128,6 +134,18 @@ class Recording:
             return np.zeros(fy.shape[:2] + (0,), bool)
         return np.stack([(fy[..., self.contact_body == b] > 0).any(-1) for b in bodies], axis=-1)
 
+    def foot_forces(self, feet=("foot_l", "foot_r"), mean: bool = True) -> np.ndarray:
+        """(W, F, len(feet), 3) ground reaction on each foot [N]: the sum over its contact points of the
+        interval-mean force (``mean``, what a force plate under that foot measures) or the instantaneous one."""
+        names = self.body_names
+        force = self.contact_force_mean if mean else self.contact_force
+        out = np.zeros(force.shape[:2] + (len(feet), 3))
+        for i, foot in enumerate(feet):
+            if foot not in names:
+                raise WarpgaitError(f"foot_forces: the recording has no body {foot!r}")
+            out[:, :, i] = force[:, :, self.contact_body == names.index(foot)].sum(2)
+        return out
+
     def save_npz(self, path) -> Path:
         from .runfolder import atomic_save_npz
         return atomic_save_npz(path, **{n: getattr(self, n) for n in ARRAYS}, contact_body=self.contact_body,
@@ -139,10 +157,11 @@ class Recording:
         path = Path(path)
         try:
             with np.load(path, allow_pickle=False) as z:
-                missing = [n for n in ARRAYS + ("contact_body", "meta") if n not in z.files]
+                missing = [n for n in ARRAYS + ("contact_body", "meta")
+                           if n not in z.files and n not in OPTIONAL_ARRAYS]
                 if missing:
                     raise WarpgaitError(f"{path}: not a warpgait recording (missing arrays: {', '.join(missing)})")
-                data = {n: z[n] for n in ARRAYS}
+                data = {n: z[n] if n in z.files else z[OPTIONAL_ARRAYS[n]] for n in ARRAYS}
                 return Recording(**data, contact_body=z["contact_body"], meta=json.loads(str(z["meta"])))
         except (OSError, ValueError) as e:
             raise WarpgaitError(f"{path}: cannot read recording ({e})") from None

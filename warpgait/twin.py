@@ -41,22 +41,37 @@ def truth_model(start, add_mass):
     return m
 
 
+#: the simulated force plates' noise per force component and frame [N] (white; a plate filtered to the frame rate
+#: is better than this, its calibration and crosstalk errors are of this order)
+PLATE_NOISE_N = 10.0
+
+
 def make_target(start, truth, controller, q0, v0, cfg: IdentifyConfig, noise_cm: float = 0.0, seed: int = 0,
-                height: float = 1.75, workdir: Path | None = None, initial: str = "truth") -> Target:
+                height: float = 1.75, workdir: Path | None = None, initial: str = "truth",
+                plates: bool = False, plate_noise_n: float = PLATE_NOISE_N) -> Target:
     """The truth's walk as a target (exact, or routed through synthetic Kinect + the capture pipeline). With
     noise, ``initial = "capture"`` starts the target as ``warpgait optimize`` starts a capture: ``start_settle``
     after the first foot contact the capture shows past :data:`CAPTURE_LEAD` s, from the state the capture pipeline
     estimates there (:func:`warpgait.convert.initial_state`), with the controller that far into its step
     (:func:`~warpgait.identify.start_after_contact`), mapped into the simulation frame by the same registration;
-    ``"truth"`` starts at the capture's first frame from the truth's exact state."""
+    ``"truth"`` starts at the capture's first frame from the truth's exact state.
+
+    ``plates``: the target gets simulated force plates (:attr:`Target.grf`): the truth's ground reaction on each
+    foot, the mean over each target frame's interval (as the engine records it) plus white noise of
+    ``plate_noise_n`` N per component and frame (seeded), under both feet over the whole walk (an instrumented
+    walkway or treadmill)."""
     from .engine import Engine
 
     seconds = cfg.duration or 4.0
     eng = Engine(truth, cfg.sim_options(), controller=controller, device=cfg.device)
     eng.reset(q0, v0)
+    rng = np.random.default_rng(10_000 + seed)
     if noise_cm <= 0:
         rec = eng.simulate(seconds + 0.5, record_dt=cfg.record_dt)
-        return Target.from_recording(rec, name="truth").resampled(cfg.record_dt, seconds)
+        tgt = Target.from_recording(rec, name="truth", ground_forces=plates).resampled(cfg.record_dt, seconds)
+        if plates:
+            tgt.grf = tgt.grf + rng.normal(0.0, plate_noise_n, tgt.grf.shape)
+        return tgt
     import tempfile
 
     from .capture.readers import write_warpgait_csv
@@ -100,6 +115,13 @@ def make_target(start, truth, controller, q0, v0, cfg: IdentifyConfig, noise_cm:
         tgt.start_phase = phase
     else:
         tgt.start_stance = int(hi.stance[0, 0])
+    if plates:
+        from .capture.forceplates import interval_mean
+
+        at = pc.calibrated.time[k] + tgt.time  # the capture's clock is the simulation's (synthetic Kinect)
+        tgt.grf = interval_mean(hi.time[0], hi.foot_forces()[0], at, cfg.record_dt)
+        tgt.grf = tgt.grf + rng.normal(0.0, plate_noise_n, tgt.grf.shape)
+        tgt.meta["plates"] = {"noise_n": plate_noise_n, "source": "simulated (the truth's contact forces)"}
     return tgt
 
 
@@ -115,13 +137,17 @@ def calibrated_to_world(points: np.ndarray, calibration, world_to_camera: dict) 
 def run_twin(add_mass, noise_cm: float = 0.0, seeds: int = 1, cfg: IdentifyConfig | None = None,
              height: float = 1.75, mass: float = 70.0, progress: bool = True, log=print,
              reference: str = "start", healthy_fits: dict | None = None, weighed: bool = True,
-             initial: str = "truth", seed0: int = 0) -> dict:
+             initial: str = "truth", seed0: int = 0, checkpoint_dir=None, plates: bool = False,
+             plate_noise_n: float = PLATE_NOISE_N) -> dict:
     """Recover the truth's added masses with the identification method (:func:`~warpgait.identify.identify_pair`)
     for ``seeds`` seeds: per segment the recovered Δmass against ``reference`` — ``"healthy"``: the unweighted
     model's own walk (with its own noise) is fitted first and the weighted walk is explained from that fit, as
     ``warpgait optimize`` does; ``"start"``: the weighted walk alone, from the standard model. ``weighed``: pass
     the weighed masses (start mass; start + Σ added). ``healthy_fits``: a dict reused across calls with the same
-    settings (seed → the healthy BodyFit), so experiments over several weight cases fit each healthy walk once."""
+    settings (seed → the healthy BodyFit), so experiments over several weight cases fit each healthy walk once.
+    ``checkpoint_dir``: each seed's stages checkpoint under ``checkpoint_dir/seed<k>/`` every generation, so an
+    interrupted experiment resumes where it stopped (with the same result). ``plates``: the targets carry
+    simulated force plates (:func:`make_target`), so the loss's ``grf`` term counts."""
     if reference not in ("start", "healthy"):
         raise OptionError(f"--reference: expected 'start' or 'healthy', got {reference!r}")
     from .identify import identify_pair
@@ -139,7 +165,7 @@ def run_twin(add_mass, noise_cm: float = 0.0, seeds: int = 1, cfg: IdentifyConfi
     t0 = time.perf_counter()
     for s in range(seed0, seed0 + seeds):
         target = make_target(start, truth, controller, q0, v0, cfg, noise_cm, seed=100 + s, height=height,
-                             initial=initial)
+                             initial=initial, plates=plates, plate_noise_n=plate_noise_n)
         c = replace(cfg, cma=replace(cfg.cma, seed=cfg.cma.seed + s))
         t1 = time.perf_counter()
         targets = {"pathological": target}
@@ -149,9 +175,12 @@ def run_twin(add_mass, noise_cm: float = 0.0, seeds: int = 1, cfg: IdentifyConfi
                 healthy = healthy_fits[s]
             else:
                 targets["healthy"] = make_target(start, start, controller, q0, v0, cfg, noise_cm, seed=200 + s,
-                                                 height=height, initial=initial)
+                                                 height=height, initial=initial, plates=plates,
+                                                 plate_noise_n=plate_noise_n)
         w = {"healthy": start.total_mass, "pathological": truth.total_mass} if weighed else None
-        out = identify_pair(start, controller, targets, c, weighed=w, progress=progress, log=log, healthy=healthy)
+        ck = None if checkpoint_dir is None else Path(checkpoint_dir) / f"seed{s}"
+        out = identify_pair(start, controller, targets, c, weighed=w, progress=progress, log=log, healthy=healthy,
+                            checkpoint_dir=ck)
         if reference == "healthy" and healthy is None and healthy_fits is not None:
             healthy_fits[s] = out["fits"]["healthy"]
         h_model = (healthy or out["fits"].get("healthy"))
@@ -184,7 +213,8 @@ def run_twin(add_mass, noise_cm: float = 0.0, seeds: int = 1, cfg: IdentifyConfi
             f"{max([abs(rec[n]) for n in names if n not in weighted] + [0.0]):.3f} kg")
     return {"add_mass": [{"body": b, "kg": kg, "pos": None if p is None else list(p)} for b, kg, p in add_mass],
             "noise_cm": noise_cm, "seeds": seeds, "seed0": seed0, "reference": reference, "weighed": weighed,
-            "initial": initial, "truth_added_kg": {n: v for n, v in true_add.items() if v},
+            "initial": initial, "plates": plates, "plate_noise_n": plate_noise_n if plates else None,
+            "truth_added_kg": {n: v for n, v in true_add.items() if v},
             "runs": rows, "config": cfg.to_dict(), "wall_s": time.perf_counter() - t0,
             "evaluations": sum(r["evaluations"] for r in rows)}
 
