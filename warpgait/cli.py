@@ -557,6 +557,17 @@ def cmd_optimize(args) -> int:
     return 0
 
 
+# ---- sweep -------------------------------------------------------------------------------------------
+
+def cmd_sweep(args) -> int:
+    from .sweep import run
+
+    table = run(args.spec, address=args.address, out=args.out, device=args.device, serial=args.serial,
+                num_cpus=args.cpus, gpus_per_fit=args.gpus_per_fit,
+                progress=None if args.quiet else (lambda line: print(line, flush=True)))
+    return 0 if all(r["state"] == "done" for r in table.rows) else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="warpgait", description="Physics-based gait characters: batched Featherstone engine in Warp, "
                                              "SIMBICON control, CMA-ES body-model identification.")
@@ -702,6 +713,26 @@ def build_parser() -> argparse.ArgumentParser:
     o.add_argument("--no-progress", action="store_true", help="no progress bar")
     o.add_argument("--out", help="run folder (default: a new folder under usd_out/)")
     o.set_defaults(func=cmd_optimize)
+    w = sub.add_parser("sweep", help="many fits from one TOML file, as Ray tasks (resumable, GPU-aware)",
+                       description="Run the fits of a sweep file (twin experiments, optimize runs on captures or batch "
+                                   "conversions; a product of axes or an explicit list) as Ray tasks, each into its own "
+                                   "folder with its checkpoints; writes results.csv/.md, a plot per axis and "
+                                   "summary.json. Rerunning skips finished fits; a fit whose worker died is retried "
+                                   "and resumes from its checkpoints. Needs Ray: pip install warpgait[cluster]. "
+                                   "See docs/sweep.md.")
+    w.add_argument("spec", metavar="SPEC.toml", help="the sweep file")
+    w.add_argument("--address", metavar="auto|HOST:PORT",
+                   help="join a running Ray cluster (default: a local Ray with this machine's cores)")
+    w.add_argument("--cpus", type=int, help="CPU cores of the local Ray (default: all of this machine's)")
+    w.add_argument("--device", choices=("cpu", "cuda"),
+                   help="cuda: every fit asks Ray for a GPU (or [sweep].gpus_per_fit of one); default [sweep].device")
+    w.add_argument("--gpus-per-fit", type=float, metavar="G",
+                   help="GPUs per fit with --device cuda (e.g. 0.25 packs four fits on a GPU; default 1)")
+    w.add_argument("--serial", action="store_true", help="no Ray: run the fits one after another in this process")
+    w.add_argument("--quiet", action="store_true", help="no progress lines")
+    w.add_argument("--out", help="sweep folder (default [sweep].out, else usd_out/sweep-<name>); rerun with the same "
+                                 "folder to continue")
+    w.set_defaults(func=cmd_sweep)
     return p
 
 

@@ -1,0 +1,221 @@
+"""warpgait sweep on a local Ray with 2 CPUs: the same numbers as the fits run alone, a killed worker's fit retried
+to the same result, reruns skipping done fits, one-line spec errors, and the sharded generation evaluator bit for
+bit equal to one process. The twins are tiny (0.6–1 s walks, a few small generations) but run the real method."""
+
+from __future__ import annotations
+
+import copy
+import json
+import logging
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+ray = pytest.importorskip("ray")
+
+from warpgait.errors import OptionError, WarpgaitError  # noqa: E402
+from warpgait.sweep import load_spec, run, task_options  # noqa: E402
+
+#: the smallest IdentifyConfig that still runs the whole sparse change search (hypotheses, change fit)
+TINY = {"duration": 0.6, "initial_state": False, "bootstrap": 0, "change_top": 1, "change_generations": 2,
+        "change_popsize": 4, "hypothesis_state_generations": 1, "hypothesis_state_popsize": 2,
+        "hypothesis_chaos_samples": 1, "cma": {"popsize": 4, "generations": 2, "sigma0": 0.1},
+        "parameters": {"mass_only": True}}
+
+
+def spec(axes=None, fits=None, config=None, **sweep):
+    d = {"sweep": {"kind": "twin", "name": "t", "progress_interval": 2.0, **sweep},
+         "base": {"noise_cm": 0.0, "weighed": False, "config": copy.deepcopy(config or TINY)}}
+    if axes is not None:
+        d["axes"] = axes
+    if fits is not None:
+        d["fits"] = fits
+    return d
+
+
+def direct(case: str, seed: int, config: dict) -> dict:
+    """The same twin fit run alone in this process, without Ray and without the sweep's code."""
+    from warpgait.identify import IdentifyConfig
+    from warpgait.sweep import TWIN_CASES
+    from warpgait.twin import run_twin
+
+    cfg = IdentifyConfig.from_dict(config)
+    cfg.device = "cpu"
+    return run_twin(TWIN_CASES[case], 0.0, 1, cfg, progress=False, log=lambda *a: None, reference="start",
+                    weighed=False, initial="truth", seed0=seed)
+
+
+def numbers(run_row: dict) -> dict:
+    """What a fit found (everything but wall times)."""
+    return {k: run_row[k] for k in ("recovered_kg", "sd_kg", "loss", "fell", "evaluations", "selected", "position",
+                                    "hypotheses", "largest_body")}
+
+
+@pytest.fixture(scope="module")
+def session():
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level=logging.ERROR)
+    yield ray
+    ray.shutdown()
+
+
+def test_six_fit_sweep_matches_fits_run_alone_and_rerun_skips(session, tmp_path):
+    lines = []
+    s = spec(axes={"case": ["shank", "forearm", "trunk"], "seed": [0, 1]})
+    table = run(s, out=tmp_path / "sw", progress=lines.append)
+    assert len(table) == 6 and all(r["state"] == "done" for r in table)
+    for r in table:
+        stored = json.loads((tmp_path / "sw" / "fits" / r["fit"] / "result.json").read_text())
+        alone = direct(r["case"], int(r["seed"]), TINY)
+        assert numbers(stored["result"]["runs"][0]) == numbers(alone["runs"][0]), r["fit"]
+        assert r["dmass_shank_r_kg"] == alone["runs"][0]["recovered_kg"]["shank_r"]
+        assert stored["host"] and stored["attempt"] == 1
+    # outputs: table, plots per axis, summary
+    out = tmp_path / "sw"
+    for name in ("results.csv", "results.md", "plot_case.png", "plot_seed.png", "summary.json", "sweep.toml"):
+        assert (out / name).is_file(), name
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["done"] == 6 and summary["failed"] == 0 and summary["executor"] == "ray"
+    assert (out / "results.csv").read_text().splitlines()[0].startswith("fit,case,seed,state,attempts,wall_s")
+    assert any("done" in line and "ETA" in line for line in lines)
+    # rerun: nothing runs again, the same table
+    mtimes = {p: p.stat().st_mtime_ns for p in out.glob("fits/*/result.json")}
+    lines.clear()
+    again = run(s, out=out, progress=lines.append)
+    assert "6 done before, 0 to run" in lines[0]
+    assert {p: p.stat().st_mtime_ns for p in out.glob("fits/*/result.json")} == mtimes
+    assert [r["dmass_shank_r_kg"] for r in again] == [r["dmass_shank_r_kg"] for r in table]
+    # a fit folder made with other parameters is never taken for this fit's
+    changed = spec(axes={"case": ["shank", "forearm", "trunk"], "seed": [0, 1]},
+                   config={**TINY, "change_generations": 3})
+    with pytest.raises(OptionError, match="made with other parameters"):
+        run(changed, out=out, progress=None)
+
+
+def test_killed_worker_is_retried_and_resumes_to_the_same_result(session, tmp_path):
+    from warpgait.optimize import _CK_TAG
+    from warpgait.runfolder import read_sealed
+
+    cfg = {**TINY, "duration": 1.0, "change_generations": 40}
+    s = spec(fits=[{"id": "victim", "case": "shank", "seed": 3}], config=cfg, retries=2)
+    folder = tmp_path / "sw" / "fits" / "victim"
+    out = {}
+    th = threading.Thread(target=lambda: out.setdefault("table", run(s, out=tmp_path / "sw", progress=None)))
+    th.start()
+    ck = folder / "checkpoints" / "seed3" / "pathological-change.ckpt"
+    deadline = time.time() + 240
+    killed = None
+    while time.time() < deadline and th.is_alive():
+        try:
+            gens = len(json.loads(read_sealed(ck, _CK_TAG, ValueError, "checkpoint"))["generations"])
+        except (ValueError, OSError):
+            gens = 0
+        if gens >= 3:
+            st = json.loads((folder / "status.json").read_text())
+            assert st["state"] == "running" and st["attempt"] == 1
+            killed = st["pid"]
+            os.kill(killed, signal.SIGKILL)
+            break
+        time.sleep(0.05)
+    th.join(300)
+    assert killed is not None, "the fit finished before it could be killed"
+    row = out["table"].row("victim")
+    assert row["state"] == "done" and row["attempts"] == 2
+    stored = json.loads((folder / "result.json").read_text())
+    assert stored["resumed_from"] == ["checkpoints/seed3/pathological-change.ckpt"]
+    assert "attempt 2" in (folder / "log.txt").read_text()
+    alone = direct("shank", 3, cfg)
+    assert numbers(stored["result"]["runs"][0]) == numbers(alone["runs"][0])
+
+
+def test_sharded_generation_is_bit_identical_to_one_process(session):
+    from warpgait.engine import SimOptions
+    from warpgait.loss import LossConfig, Target
+    from warpgait.optimize import CMAConfig, minimize
+    from warpgait.params import BodyParameters, ParameterSpec
+    from warpgait.population import BodyEvaluator
+    from warpgait.standard import standard_human
+    from warpgait.sweep import ShardedEvaluator, shard_edges
+    from warpgait.walks import canonical_walk, walk_initial_state
+    from warpgait.engine import Engine
+
+    assert shard_edges(7, 3) == [(0, 2), (2, 5), (5, 7)] and shard_edges(1, 4) == [(0, 1)]
+    model = standard_human()
+    ctrl = canonical_walk()
+    opts = SimOptions(dt=1 / 1200)
+    q0, v0 = walk_initial_state(model, ctrl, options=opts, device="cpu")
+    eng = Engine(model.with_added_mass("shank_r", 2.3), opts, controller=ctrl, device="cpu")
+    eng.reset(q0, v0)
+    target = Target.from_recording(eng.simulate(1.0, record_dt=1 / 24), name="t").resampled(1 / 24, 0.6)
+    P = BodyParameters(model, ParameterSpec(mass_only=True))
+    args = (P, ctrl, target, opts, LossConfig(), 1 / 24, 0.6)
+    X = np.random.default_rng(0).uniform(0, 1, (7, P.dim))
+    one = BodyEvaluator(*args, device="cpu", threads=1)
+    with ShardedEvaluator(*args, device="cpu", shards=2) as sharded:
+        assert len(set(sharded.pids())) == 2 and os.getpid() not in sharded.pids()
+        a, b = one(X), sharded(X)
+        assert np.array_equal(a.loss, b.loss) and np.array_equal(a.terms, b.terms) and np.array_equal(a.fell, b.fell)
+        cfg = CMAConfig(popsize=6, generations=2, seed=4, sigma0=0.1)
+        r1 = minimize(lambda Z: one(Z).loss, P.x0, cfg, progress=False)
+        r2 = minimize(sharded.losses, P.x0, cfg, progress=False)
+    assert np.array_equal(r1.x_best, r2.x_best) and r1.f_best == r2.f_best
+    assert [h["best"] for h in r1.history] == [h["best"] for h in r2.history]
+
+
+def test_gpu_tasks_ask_for_gpus_and_refuse_a_cluster_without_them(session, tmp_path):
+    s = load_spec(spec(axes={"case": ["shank"]}, device="cuda", gpus_per_fit=0.25, cpus_per_fit=2, retries=4))
+    assert task_options(s) == {"num_cpus": 2, "num_gpus": 0.25, "max_retries": 4, "retry_exceptions": False}
+    assert task_options(load_spec(spec(axes={"case": ["shank"]})))["num_gpus"] == 0
+    with pytest.raises(WarpgaitError, match="asks for 0.5 GPU.*cluster has 0"):
+        run(spec(axes={"case": ["shank"]}), out=tmp_path / "g", device="cuda", gpus_per_fit=0.5, progress=None)
+
+
+@pytest.mark.parametrize("bad, field", [
+    ({"sweep": {"name": "x"}}, "[sweep].kind: missing"),
+    ({"sweep": {"kind": "fit"}}, "[sweep].kind: expected one of twin, optimize, convert"),
+    ({"sweep": {"kind": "twin", "retires": 2}}, "[sweep].retires: unknown option"),
+    ({"sweep": {"kind": "twin", "gpus_per_fit": 1.5}}, "[sweep].gpus_per_fit: expected a fraction"),
+    ({"sweep": {"kind": "twin"}, "axes": {"seed": 3}}, "[axes].seed: expected a non-empty list"),
+    ({"sweep": {"kind": "twin"}, "axes": {"seeds": [1]}}, "[axes].seeds: not a parameter of a twin fit"),
+    ({"sweep": {"kind": "twin"}, "axes": {"case": ["knee"]}}, "case: unknown case 'knee'"),
+    ({"sweep": {"kind": "twin"}, "base": {"case": "shank", "config": {"cma": {"popsize": 1}}}, "axes": {"seed": [0]}},
+     "config.cma.popsize: expected a whole number >= 2"),
+    ({"sweep": {"kind": "twin"}, "base": {"case": "shank", "noise_cm": 30}, "axes": {"seed": [0]}},
+     "noise_cm: expected a landmark noise in 0–20 cm"),
+    ({"sweep": {"kind": "twin"}, "base": {"case": "shank"}}, "no fits"),
+    ({"sweep": {"kind": "twin"}, "fits": [{"id": "a", "case": "shank"}, {"id": "a", "case": "trunk"}]},
+     "two fits have the id 'a'"),
+    ({"sweep": {"kind": "optimize"}, "fits": [{"pathological": "nope.csv", "healthy": "nope.csv"}]},
+     "healthy: capture file not found"),
+    ({"sweep": {"kind": "convert"}, "fits": [{"file": []}]}, "file: expected a file name"),
+    ({"sweep": {"kind": "twin"}, "grid": {}}, "grid: unknown table"),
+])
+def test_spec_errors_name_the_field(bad, field):
+    with pytest.raises(OptionError) as e:
+        load_spec(bad)
+    assert field in str(e.value) and "\n" not in str(e.value)
+
+
+def test_cli_errors_are_one_line_with_exit_code_2(tmp_path, capsys, monkeypatch):
+    from warpgait.cli import main
+
+    f = tmp_path / "bad.toml"
+    f.write_text('[sweep]\nkind = "twin"\n[axes]\nseed = [0, 1\n')
+    assert main(["sweep", str(f)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"warpgait sweep: error: {f}: not valid TOML") and "\n" not in err
+    f.write_text('[sweep]\nkind = "twin"\n[base]\ncase = "shank"\n[axes]\nseed = [0]\n')
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if Ray were not installed
+    assert main(["sweep", str(f), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "pip install warpgait[cluster]" in err and "\n" not in err
+
+
+def test_import_warpgait_does_not_import_ray():
+    code = "import sys, warpgait, warpgait.sweep, warpgait.cli; sys.exit('ray' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 0

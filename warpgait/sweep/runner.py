@@ -1,0 +1,355 @@
+"""The sweep driver: checks the spec, prepares the fit folders, runs the fits not yet done (Ray tasks, or in this
+process one after another), reports progress, and writes the table, the plots and ``summary.json``.
+
+Sweep folder::
+
+    sweep.toml           the spec of the last run (as given)
+    fits.json            the fits: id, axis labels, parameters
+    fits/<id>/           one folder per fit (warpgait.sweep.fits)
+    results.csv, results.md, plot_<axis>.png, summary.json
+
+Ray: every fit is one task asking for ``cpus_per_fit`` CPUs (and ``gpus_per_fit`` GPUs with device cuda). Ray
+retries a task whose worker died up to ``retries`` times (``max_retries``; errors raised by the fit itself only with
+``retry_errors``), and the retried fit resumes from its folder. Ctrl-C cancels the tasks (their workers are
+stopped), writes the table of what finished and, when this call started Ray, shuts it down.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import logging
+import os
+import platform
+import time
+from pathlib import Path
+
+from ..errors import OptionError, WarpgaitError
+from ..runfolder import RUN_MARKER, atomic_write_json, atomic_write_text, mark_done, mark_running
+from .fits import completed, read_json, run_fit, write_status
+from .spec import SweepSpec, check_device, check_gpus, load_spec
+from .table import Table, plot_axes, write_table
+
+RAY_HINT = "pip install warpgait[cluster]"
+
+
+def import_ray():
+    """The ``ray`` module, or a one-line :class:`WarpgaitError` saying how to install it."""
+    try:
+        import ray
+    except ImportError:
+        raise WarpgaitError(f"sweeps run on Ray, which is not installed: {RAY_HINT} (or pip install 'ray>=2.9'), "
+                            "or run the fits in this process with --serial") from None
+    return ray
+
+
+def sweep_folder(spec: SweepSpec) -> Path:
+    """The sweep's folder: [sweep] out (or --out), else usd_out/sweep-<name>; refused when it is a file or holds
+    another command's run."""
+    out = Path(spec.options["out"] or f"usd_out/sweep-{spec.name}")
+    if out.exists() and not out.is_dir():
+        raise OptionError(f"--out {out}: exists and is not a folder")
+    marker = read_json(out / RUN_MARKER) if out.is_dir() else None
+    if out.is_dir() and (marker is not None or (out / "summary.json").exists()):
+        if not isinstance(marker, dict) or marker.get("command") != "sweep":
+            raise OptionError(f"--out {out}: holds another warpgait run (not a sweep); give a new folder")
+    return out.resolve()
+
+
+def task_options(spec: SweepSpec) -> dict:
+    """The Ray resources and retry policy of every fit's task."""
+    o = spec.options
+    cuda = o["device"] == "cuda"
+    return {"num_cpus": o["cpus_per_fit"], "num_gpus": o["gpus_per_fit"] if cuda else 0,
+            "max_retries": o["retries"], "retry_exceptions": bool(o["retry_errors"])}
+
+
+def fit_threads(spec: SweepSpec) -> int:
+    o = spec.options
+    return int(o["threads"] or max(1, round(o["cpus_per_fit"])))
+
+
+def _prepare(spec: SweepSpec, out: Path) -> tuple:
+    """Fit folders (fit.json) and which fits are done already. A fit folder made with other parameters is refused."""
+    out.mkdir(parents=True, exist_ok=True)
+    mark_running(out, "sweep")
+    if spec.source:
+        atomic_write_text(out / "sweep.toml", Path(spec.source).read_text(encoding="utf-8"))
+    else:
+        import tomli_w
+
+        atomic_write_text(out / "sweep.toml", tomli_w.dumps(_toml_clean(spec.raw)))
+    atomic_write_json(out / "fits.json", [{"id": f.id, "labels": f.labels, "params": f.params} for f in spec.fits])
+    done, todo = {}, []
+    for f in spec.fits:
+        folder = out / "fits" / f.id
+        digest = f.digest(spec.kind)
+        meta = read_json(folder / "fit.json")
+        if meta is not None and meta.get("digest") != digest:
+            raise OptionError(f"{folder}: holds fit {f.id} made with other parameters; give a new --out (or delete "
+                              "that folder to refit it)")
+        if meta is None:
+            atomic_write_json(folder / "fit.json", {"id": f.id, "kind": spec.kind, "digest": digest,
+                                                   "labels": f.labels, "params": f.params})
+        r = completed(folder, digest)
+        if r is not None:
+            done[f.id] = r
+        else:
+            todo.append(f)
+    return done, todo
+
+
+def _toml_clean(d):
+    if isinstance(d, dict):
+        return {k: _toml_clean(v) for k, v in d.items() if v is not None}
+    if isinstance(d, list):
+        return [_toml_clean(v) for v in d]
+    return d
+
+
+class _Progress:
+    """Counts and progress lines: done / running / failed / queued, ETA from this run's finishing rate."""
+
+    def __init__(self, total: int, before: int, todo: int, out: Path, say, interval: float):
+        self.total, self.before, self.todo, self.out, self.say, self.interval = total, before, todo, out, say, interval
+        self.t0 = time.perf_counter()
+        self.finished = 0
+        self.failed = 0
+        self.last = self.t0
+
+    def running(self, pending_ids) -> int:
+        n = 0
+        for fid in pending_ids:
+            st = read_json(self.out / "fits" / fid / "status.json")
+            n += isinstance(st, dict) and st.get("state") == "running"
+        return n
+
+    def line(self, pending_ids, event: str = "") -> None:
+        el = time.perf_counter() - self.t0
+        left = self.todo - self.finished - self.failed
+        done = self.finished + self.failed
+        eta = f"ETA {_duration(el / done * left)}" if done and left else ("ETA –" if left else "")
+        run = self.running(pending_ids)
+        self.say(f"sweep: {self.before + self.finished}/{self.total} done ({self.before} before), {run} running, "
+                 f"{self.failed} failed, {max(0, left - run)} queued; {_duration(el)} elapsed"
+                 + (f", {eta}" if eta else "") + (f" — {event}" if event else ""))
+        self.last = time.perf_counter()
+
+    def due(self) -> bool:
+        return time.perf_counter() - self.last >= self.interval
+
+
+def _duration(s: float) -> str:
+    s = int(round(s))
+    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else (f"{s // 60}m{s % 60:02d}s" if s >= 60 else f"{s}s")
+
+
+def run(spec, address: str | None = None, out=None, device: str | None = None, serial: bool = False,
+        num_cpus: int | None = None, gpus_per_fit: float | None = None, progress=print) -> Table:
+    """Run the sweep ``spec`` (a TOML file path or a dict of its tables) and return its results table
+    (:class:`~warpgait.sweep.table.Table`, one row per fit; also written to the sweep folder).
+
+    ``address``: a Ray cluster to join (``"auto"`` or ``"HOST:PORT"``); default: the Ray session this process has
+    already started, else a local Ray with ``num_cpus`` (default: this machine's cores). ``serial``: no Ray, the
+    fits one after another in this process. ``out``, ``device``, ``gpus_per_fit`` override the spec's [sweep]
+    options. ``progress``: called with each progress line (None: quiet)."""
+    sp = load_spec(spec, out)
+    if device is not None:
+        sp.options["device"] = check_device(device, "--device")
+    if gpus_per_fit is not None:
+        sp.options["gpus_per_fit"] = check_gpus(gpus_per_fit, "--gpus-per-fit")
+    if serial and address is not None:
+        raise OptionError("--serial runs the fits in this process: it takes no --address")
+    if num_cpus is not None and (isinstance(num_cpus, bool) or not isinstance(num_cpus, int) or num_cpus < 1):
+        raise OptionError(f"--cpus: expected a whole number >= 1, got {num_cpus!r}")
+    say = progress or (lambda *_: None)
+    ray = None if serial else import_ray()  # before any folder is made: a missing Ray is an input error
+    out_dir = sweep_folder(sp)
+    done_before, todo = _prepare(sp, out_dir)
+    say(f"sweep {sp.name}: {len(sp.fits)} {sp.kind} fits, {len(done_before)} done before, {len(todo)} to run; "
+        f"folder {out_dir}")
+    t0 = time.perf_counter()
+    results, failures = {}, {}
+    info = {"executor": "serial" if serial else "ray", "threads_per_fit": None if serial else fit_threads(sp)}
+    interrupted = False
+    try:
+        if todo and serial:
+            _run_serial(sp, out_dir, todo, results, failures, _Progress(len(sp.fits), len(done_before), len(todo),
+                                                                        out_dir, say, sp.options["progress_interval"]))
+        elif todo:
+            info.update(_run_ray(ray, sp, out_dir, todo, results, failures, address, num_cpus,
+                                 _Progress(len(sp.fits), len(done_before), len(todo), out_dir, say,
+                                           sp.options["progress_interval"])))
+    except KeyboardInterrupt:
+        interrupted = True
+    table = _finish(sp, out_dir, done_before, results, failures, info, time.perf_counter() - t0, interrupted)
+    if interrupted:
+        say(f"sweep {sp.name}: interrupted; {sum(r['state'] == 'done' for r in table.rows)}/{len(table)} fits done "
+            f"are kept in {out_dir} (run the same sweep again to continue)")
+        raise KeyboardInterrupt
+    n_failed = len(failures)
+    say(f"sweep {sp.name}: {len(table) - n_failed}/{len(table)} fits done"
+        + (f", {n_failed} failed (see results.md)" if n_failed else "") + f"; wrote {out_dir}/")
+    return table
+
+
+def _run_serial(sp, out_dir, todo, results, failures, prog) -> None:
+    for f in todo:
+        folder = out_dir / "fits" / f.id
+        try:
+            results[f.id] = run_fit(sp.kind, f.id, f.digest(sp.kind), f.params, folder, sp.options["device"],
+                                    sp.options["threads"])
+            prog.finished += 1
+            prog.line([], f"{f.id} done in {results[f.id]['wall_s']:.0f} s")
+        except WarpgaitError as e:
+            failures[f.id] = str(e)
+            prog.failed += 1
+            prog.line([], f"{f.id} failed: {e}")
+
+
+def _ray_fit(kind, fit_id, digest, params, folder, device, threads):
+    """The Ray task of one fit (a module-level function, so that workers import it from warpgait)."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    return run_fit(kind, fit_id, digest, params, folder, device, threads)
+
+
+def _start_ray(ray, address, num_cpus) -> tuple:
+    """(started by this call, cluster description)."""
+    started = False
+    if address is not None:
+        if num_cpus is not None:
+            raise OptionError("--cpus is for a local Ray; a cluster joined with --address has its own")
+        if ray.is_initialized():
+            raise WarpgaitError("Ray is already initialized in this process; call without address to use it")
+        try:
+            ray.init(address=address, log_to_driver=False, logging_level=logging.ERROR)
+        except (ConnectionError, ValueError, RuntimeError) as e:
+            raise WarpgaitError(f"--address {address}: cannot join the Ray cluster ({str(e).splitlines()[0]})") from None
+        started = True
+    elif not ray.is_initialized():
+        n = num_cpus or (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
+        ray.init(num_cpus=n, include_dashboard=False, log_to_driver=False, logging_level=logging.ERROR,
+                 configure_logging=True)
+        started = True
+    res = ray.cluster_resources()
+    return started, {"address": address or ("local" if started else "existing session"),
+                     "nodes": len([n for n in ray.nodes() if n.get("Alive")]), "cpus": res.get("CPU", 0),
+                     "gpus": res.get("GPU", 0)}
+
+
+def _run_ray(ray, sp, out_dir, todo, results, failures, address, num_cpus, prog) -> dict:
+    from ray.exceptions import RayError, RayTaskError
+
+    started, cluster = _start_ray(ray, address, num_cpus)
+    pending = {}
+    try:
+        opts = task_options(sp)
+        if opts["num_gpus"] and cluster["gpus"] < opts["num_gpus"]:
+            raise WarpgaitError(f"--device cuda: each fit asks for {opts['num_gpus']:g} GPU(s) and the Ray cluster "
+                                f"has {cluster['gpus']:g}")
+        if cluster["cpus"] < opts["num_cpus"]:
+            raise WarpgaitError(f"[sweep].cpus_per_fit: each fit asks for {opts['num_cpus']:g} CPUs and the Ray "
+                                f"cluster has {cluster['cpus']:g}")
+        prog.say(f"sweep {sp.name}: Ray {cluster['address']}, {cluster['nodes']} node(s), {cluster['cpus']:g} CPUs, "
+                 f"{cluster['gpus']:g} GPUs; each fit {opts['num_cpus']:g} CPU"
+                 + (f", {opts['num_gpus']:g} GPU" if opts["num_gpus"] else "") + f", {fit_threads(sp)} thread(s), "
+                 f"{opts['max_retries']} retries")
+        remote = ray.remote(_ray_fit)
+        for f in todo:
+            ref = remote.options(name=f"warpgait-fit:{f.id}", **opts).remote(
+                sp.kind, f.id, f.digest(sp.kind), f.params, str(out_dir / "fits" / f.id), sp.options["device"],
+                fit_threads(sp))
+            pending[ref] = f
+        prog.line([f.id for f in pending.values()], "started")
+        while pending:
+            wait = max(0.05, prog.interval - (time.perf_counter() - prog.last))
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=wait)
+            for ref in ready:
+                f = pending.pop(ref)
+                try:
+                    results[f.id] = ray.get(ref)
+                    prog.finished += 1
+                    event = f"{f.id} done in {results[f.id]['wall_s']:.0f} s" + (
+                        f" (attempt {results[f.id]['attempt']})" if results[f.id]["attempt"] > 1 else "")
+                except RayTaskError as e:
+                    cause = e.cause if getattr(e, "cause", None) is not None else e
+                    failures[f.id] = (str(cause).splitlines() or [type(cause).__name__])[0]
+                    prog.failed += 1
+                    event = f"{f.id} failed: {failures[f.id]}"
+                except RayError as e:  # the worker died more often than retries allow, or the node was lost
+                    failures[f.id] = f"{type(e).__name__}: {(str(e).splitlines() or [''])[0]}"
+                    write_status(out_dir / "fits" / f.id, "failed", error=failures[f.id])
+                    prog.failed += 1
+                    event = f"{f.id} failed: {failures[f.id]}"
+                prog.line([g.id for g in pending.values()], event)
+            if not ready and prog.due():
+                prog.line([g.id for g in pending.values()])
+    except KeyboardInterrupt:
+        prog.say(f"sweep {sp.name}: Ctrl-C: cancelling {len(pending)} unfinished fit(s) …")
+        for ref in pending:
+            try:
+                ray.cancel(ref, force=True)
+            except Exception:  # noqa: BLE001 - a task that finished meanwhile cannot be cancelled
+                pass
+        for f in pending.values():
+            st = read_json(out_dir / "fits" / f.id / "status.json")
+            if isinstance(st, dict) and st.get("state") == "running":
+                write_status(out_dir / "fits" / f.id, "interrupted", error="interrupted (Ctrl-C)")
+        raise
+    finally:
+        if started:
+            ray.shutdown()
+    return {"ray": cluster, "task_options": task_options(sp)}
+
+
+def _finish(sp, out_dir, done_before, results, failures, info, wall, interrupted) -> Table:
+    rows = []
+    for f in sp.fits:
+        r = results.get(f.id) or done_before.get(f.id)
+        row = {"fit": f.id, **f.labels}
+        if r is not None:
+            row.update(state="done", attempts=r.get("attempt"), wall_s=r.get("wall_s"), **r["metrics"])
+        else:
+            st = read_json(out_dir / "fits" / f.id / "status.json") or {}
+            state = "failed" if f.id in failures else ("interrupted" if interrupted else "not run")
+            row.update(state=state, attempts=st.get("attempt"), wall_s=None,
+                       error=failures.get(f.id) or st.get("error"))
+        rows.append(row)
+    table = Table(rows)
+    outputs = write_table(table, out_dir)
+    try:
+        outputs["plots"] = plot_axes(table, sp.axes or _implicit_axes(sp), sp.metric, out_dir)
+    except Exception as e:  # noqa: BLE001 - a plot never fails a sweep; the summary says why it is missing
+        outputs["plots"] = {"error": f"{type(e).__name__}: {e}"}
+    counts = {"fits": len(rows), "done": sum(r["state"] == "done" for r in rows), "done_before": len(done_before),
+              "done_now": len(results), "failed": len(failures),
+              "not_finished": sum(r["state"] in ("interrupted", "not run") for r in rows)}
+    summary = {"command": "sweep", "name": sp.name, "kind": sp.kind, "spec": sp.source, "folder": str(out_dir),
+               "state": "interrupted" if interrupted else ("done" if not failures else "done with failures"),
+               **counts, "options": sp.options, "axes": sp.axes, "metric": sp.metric, **info,
+               "wall_s": wall, "finished": _dt.datetime.now().isoformat(timespec="seconds"), "host": platform.node(),
+               "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+               "outputs": outputs, "table": rows}
+    from ..pipeline import versions
+
+    summary["versions"] = versions()
+    try:
+        import ray
+
+        summary["versions"]["ray"] = ray.__version__
+    except ImportError:
+        pass
+    atomic_write_json(out_dir / "summary.json", summary)
+    if not interrupted:
+        mark_done(out_dir, "sweep")
+    return table
+
+
+def _implicit_axes(sp) -> dict:
+    """For an explicit fit list: every label that takes more than one value, its values in order of appearance."""
+    axes = {}
+    for f in sp.fits:
+        for k, v in f.labels.items():
+            axes.setdefault(k, [])
+            if v not in axes[k]:
+                axes[k].append(v)
+    return {k: v for k, v in axes.items() if len(v) > 1}
