@@ -167,6 +167,21 @@ def test_sharded_generation_is_bit_identical_to_one_process(session):
     assert [h["best"] for h in r1.history] == [h["best"] for h in r2.history]
 
 
+def test_a_failing_fit_is_recorded_not_retried_and_the_others_go_on(session, tmp_path):
+    junk = tmp_path / "junk.csv"
+    junk.write_text("not,a,capture\n1,2\n")
+    s = {"sweep": {"kind": "convert", "name": "c", "retries": 3},
+         "base": {"height": 1.7, "mass": 65.0}, "fits": [{"id": "junk", "file": str(junk)}]}
+    table = run(s, out=tmp_path / "c", progress=None)
+    row = table.row("junk")
+    assert row["state"] == "failed" and row["attempts"] == 1 and "\n" not in row["error"]
+    assert row["error"].startswith("fit junk: ") and str(junk) in row["error"]
+    st = json.loads((tmp_path / "c" / "fits" / "junk" / "status.json").read_text())
+    assert st["state"] == "failed" and st["attempt"] == 1
+    summary = json.loads((tmp_path / "c" / "summary.json").read_text())
+    assert summary["failed"] == 1 and summary["state"] == "done with failures"
+
+
 def test_gpu_tasks_ask_for_gpus_and_refuse_a_cluster_without_them(session, tmp_path):
     s = load_spec(spec(axes={"case": ["shank"]}, device="cuda", gpus_per_fit=0.25, cpus_per_fit=2, retries=4))
     assert task_options(s) == {"num_cpus": 2, "num_gpus": 0.25, "max_retries": 4, "retry_exceptions": False}
