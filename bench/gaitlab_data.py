@@ -62,12 +62,18 @@ def one(path: Path, mot: Path | None, convert: bool) -> dict:
     # calibration and personal model
     if subj["height_m"] and subj["mass_kg"]:
         try:
-            prep = prepare_capture(path, subj["height_m"], subj["mass_kg"], min_contacts=0 if r["static"] else 2)
+            prep = prepare_capture(path, subj["height_m"], subj["mass_kg"], min_contacts=0 if r["static"] else 2,
+                                   grf="auto" if mot is None else mot)
             cal = prep.calibration
             r["calibration"] = {"measured_stature_m": cal.measured_height, "file_height_m": subj["height_m"],
                                 "stature_rel_error": cal.measured_height / subj["height_m"] - 1,
                                 "scale": cal.scale, "up_axis": cal.up_axis, "forward_axis": cal.forward_axis,
-                                "model_mass_kg": prep.model.total_mass}
+                                "model_mass_kg": prep.model.total_mass,
+                                "treadmill_speed_m_s": cal.treadmill_speed * cal.scale,
+                                "upper_body_synthesized": bool(lm.get("upper_body", {}).get("synthesized"))}
+            gf = prep.report.get("ground_forces")
+            if gf:  # the loss's grf term: per foot, the share of the capture's frames with a known ground force
+                r["ground_forces_measured_fraction"] = gf["measured_fraction"]
         except Exception as e:  # noqa: BLE001
             r["calibration_error"] = str(e)
     if convert and not r["static"] and "calibration" in r:
@@ -89,6 +95,18 @@ def one(path: Path, mot: Path | None, convert: bool) -> dict:
                         walks_capture_duration=bool(sim and not sim.get("terminated")))
         r["conversion"] = conv
     return r
+
+
+def _fractions(f) -> str:
+    return "—" if not f else f"{100 * f[0]:.0f} % / {100 * f[1]:.0f} %"
+
+
+def _setup(cal: dict) -> str:
+    if not cal:
+        return "—"
+    belt = cal.get("treadmill_speed_m_s") or 0.0
+    return (f"treadmill {belt:.2f} m/s" if belt else "overground") + (
+        ", upper body synthesized" if cal.get("upper_body_synthesized") else "")
 
 
 def main(argv=None) -> int:
@@ -114,7 +132,8 @@ def main(argv=None) -> int:
     (res / "gaitlab_data.json").write_text(json.dumps({"trials": rows}, indent=1, default=str) + "\n")
     md = ["# Gait-lab sample trials (bench/gaitlab_data.py)", "",
           "| trial | markers | mass (file) | height (file) | measured stature | model mass | plates: method | "
-          "mass from GRF | GRF error | `warpgait capture` |", "|---|---|---|---|---|---|---|---|---|---|"]
+          "mass from GRF | GRF error | ground force known (L / R frames) | treadmill / upper body | "
+          "`warpgait capture` |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         cal, bw, conv = r.get("calibration") or {}, r.get("body_weight") or {}, r.get("conversion")
         stat = (f"{cal['measured_stature_m']:.3f} m ({cal['stature_rel_error']:+.1%})" if cal
@@ -131,7 +150,7 @@ def main(argv=None) -> int:
             cv = f"exit {conv['exit_code']}: {conv['last_line'][-120:]}"
         md.append(f"| {r['file']} | {r.get('marker_set', '—')} | {r.get('mass_kg')} | {r.get('height_m')} | {stat} | "
                   f"{cal.get('model_mass_kg', '—') if cal else '—'} | {r.get('plates', 0)}: {bw.get('method', '—')} | "
-                  f"{bws} | {err} | {cv} |")
+                  f"{bws} | {err} | {_fractions(r.get('ground_forces_measured_fraction'))} | {_setup(cal)} | {cv} |")
     (res / "gaitlab_data.md").write_text("\n".join(md) + "\n")
     return 0
 

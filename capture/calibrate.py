@@ -4,7 +4,8 @@
    reported as the detected up axis (``+z`` for the floor-aligned pathological files, ``+y`` for Kinect camera
    space).
 2. **Forward and tilt**: the least-squares line through the SpineBase trajectory (principal direction, oriented
-   along the motion) is the walking direction; the up vector is made orthogonal to it, which removes the tilt
+   along the motion) is the walking direction (a treadmill walk, whose pelvis stays in place, is first made the
+   equivalent overground walk: see :func:`treadmill_belt`); the up vector is made orthogonal to it, which removes the tilt
    of the floor or sensor about the left axis. Left = up × forward. The rotation has determinant +1: a camera
    recording of a subject walking toward the sensor (facing −Z) becomes a 180° rotation about Y, never a
    reflection.
@@ -47,11 +48,14 @@ class Calibration:
     heading_deg: float  # walking direction about the up axis, from the source's forward axis
     measured_height: float  # [m] before scaling
     height: float  # [m] the real height given
+    treadmill_speed: float = 0.0  # [m/s, source units] belt speed added along forward (0: overground)
+    standing: bool = False  # a static trial: forward from the feet's direction
 
     def to_dict(self) -> dict:
         return {"rotation": self.rotation.tolist(), "origin": self.origin.tolist(), "scale": self.scale,
                 "up_axis": self.up_axis, "forward_axis": self.forward_axis, "tilt_deg": self.tilt_deg,
-                "heading_deg": self.heading_deg, "measured_height_m": self.measured_height, "height_m": self.height}
+                "heading_deg": self.heading_deg, "measured_height_m": self.measured_height, "height_m": self.height,
+                "treadmill_speed_m_s": self.treadmill_speed * self.scale, "standing": self.standing}
 
     def apply(self, points: np.ndarray) -> np.ndarray:
         return self.scale * (np.asarray(points) - self.origin) @ self.rotation.T
@@ -76,6 +80,60 @@ def _steady(capture: Capture, x: np.ndarray) -> np.ndarray:
     return lowpass(x, fs, 2.0)
 
 
+#: [m/s] the slowest belt a treadmill walk is recognized by (slower: a static trial)
+MIN_BELT_SPEED = 0.3
+
+
+def treadmill_belt(capture: Capture, up: np.ndarray) -> tuple:
+    """(speed [m/s, capture units], direction (3,)) of a treadmill belt under a walk whose pelvis stays in place.
+    The direction is the principal horizontal direction of the ankles' motion relative to SpineBase, oriented the
+    way the toes point (Foot − Ankle). The speed is the one that makes the stance foot stand still: over a grid of
+    0–3 m/s (5 mm/s), the speed v minimizing the median over frames of the slowest horizontal speed, with v added
+    along the direction, of the four foot landmarks (Ankle, Foot; low-passed at 6 Hz) — a stance foot's heel
+    (heel rocker) or toe (toe rocker) is still on the ground, and the belt carries it backward. Measured on the
+    embedded Kinect samples made into treadmill walks: −6 % and −3 % of the true speed (Kinect noise; 0.01–0.03
+    m/s on the overground originals). A treadmill walk is the overground walk seen from a frame moving at the
+    belt speed (the belt's drag on a stance foot is a ground reaction like any other), so the calibration adds
+    that motion back."""
+    from .motion import lowpass
+
+    t = capture.time
+    up = np.asarray(up, float) / np.linalg.norm(up)
+    base = capture.joint("SpineBase")
+
+    def horizontal(v):
+        return v - (v @ up)[..., None] * up
+
+    rel = np.concatenate([horizontal(capture.joint(f"Ankle{s}") - base) for s in ("Left", "Right")])
+    rel = rel[np.all(np.isfinite(rel), axis=1)]
+    if len(rel) < 10:
+        return 0.0, np.zeros(3)
+    _, _, vt = np.linalg.svd(rel - rel.mean(0), full_matrices=False)
+    d = horizontal(vt[0])
+    d /= np.linalg.norm(d)
+    toes = np.concatenate([horizontal(capture.joint(f"Foot{s}") - capture.joint(f"Ankle{s}")) @ d
+                           for s in ("Left", "Right")])
+    if np.nanmedian(toes) < 0:
+        d = -d
+    try:
+        fs = sample_rate(capture)
+    except CaptureError:
+        fs = None
+    vel = []
+    for j in ("AnkleLeft", "FootLeft", "AnkleRight", "FootRight"):
+        p = capture.joint(j)
+        if fs is not None and len(t) >= 16 and np.all(np.isfinite(p)):
+            p = np.stack([lowpass(p[:, k], fs, 6.0) for k in range(3)], 1)
+        vel.append(horizontal(np.gradient(p, t, axis=0)))
+    vel = np.stack(vel, 1)  # (F, 4, 3)
+    vel = vel[np.all(np.isfinite(vel), axis=(1, 2))]
+    if len(vel) < 10:
+        return 0.0, d
+    grid = np.arange(0.0, 3.0, 0.005)
+    cost = [np.median(np.min(np.linalg.norm(vel + g * d, axis=-1), axis=1)) for g in grid]
+    return float(grid[int(np.argmin(cost))]), d
+
+
 def measured_stature(capture: Capture) -> float:
     """Stature [capture units] from posture-independent segment lengths (see the module docstring), each a
     noise-corrected median distance (:func:`warpgait.capture.noise.segment_length`)."""
@@ -91,8 +149,10 @@ def measured_stature(capture: Capture) -> float:
     return (legs + seg("SpineBase", "SpineShoulder") + 2 * seg("SpineShoulder", "Head")) / (1 - ANKLE_HEIGHT_FRACTION)
 
 
-def calibrate(capture: Capture, height: float, foot_joint_height: float = 0.03) -> tuple:
-    """(calibrated Capture in the ``character`` frame, :class:`Calibration`)."""
+def calibrate(capture: Capture, height: float, foot_joint_height: float = 0.03, allow_standing: bool = False) -> tuple:
+    """(calibrated Capture in the ``character`` frame, :class:`Calibration`). ``allow_standing``: a trial that
+    neither travels nor walks on a treadmill (a static calibration trial) is calibrated with forward = the
+    direction the toes point (median Foot − Ankle), instead of refused."""
     if not (0.5 < height < 2.6):
         raise CaptureError(f"{capture.source}: height {height} m is outside 0.5–2.6 m")
     P = capture.positions
@@ -113,9 +173,32 @@ def calibrate(capture: Capture, height: float, foot_joint_height: float = 0.03) 
     if np.dot(base[ok][-1] - base[ok][0], fwd) < 0:
         fwd = -fwd
     travel = float(np.dot(base[ok][-1] - base[ok][0], fwd))
+    belt = 0.0
+    standing = False
     if travel < 0.3:
-        raise CaptureError(f"{capture.source}: the subject moves only {travel:.2f} m; a walk is needed to find "
-                           "the walking direction")
+        belt, belt_dir = treadmill_belt(capture, up0)
+        if belt < MIN_BELT_SPEED and not allow_standing:
+            raise CaptureError(f"{capture.source}: the subject moves only {travel:.2f} m and its feet show no "
+                               f"treadmill belt (stance feet move {belt:.2f} m/s); a walk is needed to find the "
+                               "walking direction")
+    if travel < 0.3 and belt < MIN_BELT_SPEED:  # a standing (static) trial: forward is where the toes point
+        standing = True
+        toes = np.concatenate([capture.joint(f"Foot{s}") - capture.joint(f"Ankle{s}") for s in ("Left", "Right")])
+        toes = toes[np.all(np.isfinite(toes), axis=1)]
+        fwd = np.median(toes, axis=0) if len(toes) else np.full(3, np.nan)
+        fwd = fwd - np.dot(fwd, up0) * up0
+        if not np.all(np.isfinite(fwd)) or np.linalg.norm(fwd) < 1e-3:
+            raise CaptureError(f"{capture.source}: a standing trial whose feet give no forward direction")
+        fwd /= np.linalg.norm(fwd)
+    elif travel < 0.3:
+        # the equivalent overground walk: every point carried forward at the belt speed
+        P = P + belt * (capture.time - capture.time[0])[:, None, None] * belt_dir
+        capture = Capture(capture.time, P, capture.tracking, capture.frame, capture.joint_names, capture.source,
+                          dict(capture.report), capture.source_time)
+        base = capture.joint("SpineBase")
+        c = base[ok] - base[ok].mean(0)
+        _, _, vt = np.linalg.svd(c, full_matrices=False)
+        fwd = vt[0] if np.dot(vt[0], belt_dir) > 0 else -vt[0]
     up = up0 - np.dot(up0, fwd) * fwd
     up /= np.linalg.norm(up)
     left = np.cross(up, fwd)
@@ -137,7 +220,7 @@ def calibrate(capture: Capture, height: float, foot_joint_height: float = 0.03) 
     heading = float(np.degrees(np.arctan2(np.dot(np.cross(ref, fwd), up), np.dot(ref, fwd))))
     cal = Calibration(rotation=R, origin=origin, scale=float(scale), up_axis=_axis_label(up0),
                       forward_axis=fwd_label, tilt_deg=tilt, heading_deg=heading, measured_height=float(measured),
-                      height=float(height))
+                      height=float(height), treadmill_speed=float(belt), standing=standing)
     out = Capture(capture.time.copy(), cal.apply(P), capture.tracking.copy(), "character", capture.joint_names,
                   capture.source, dict(capture.report, calibration=cal.to_dict()), capture.source_time)
     # sanity: the left hip must end up on the character's left (+X); otherwise the recording is mirrored

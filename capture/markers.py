@@ -363,6 +363,63 @@ def landmarks_from_markers(markers: dict, source: str = "", widths: dict | None 
         put(f"HandTip{s}", wrist + 1.6 * (hand - wrist), INFERRED, "inferred")
         side_dir = _medial(ml_left, hand - wrist, S)
         put(f"Thumb{s}", wrist + 0.6 * (hand - wrist) + 0.04 * side_dir, INFERRED, "inferred")
+    if not (st[:, idx["SpineShoulder"]] > 0).any():  # a lower-body marker set: no trunk, head or arm markers
+        report["upper_body"] = synthesize_upper_body(P, st, put, idx)
     report["markers_used"] = dict(ms.used)
     report["landmarks_missing"] = [n for n in JOINTS if not (st[:, idx[n]] > 0).any()]
     return P, st, report
+
+
+#: de Leva (1996, male) lengths [mm] of the segments a synthesized upper body is built from, and the thigh + shank
+#: it is scaled by: trunk MIDH→CERV, head+neck CERV→VERT, upper arm, forearm; the biacromial half-width (~0.115 ×
+#: stature, anthropometric surveys) and the Kinect hand landmark's distance from the wrist (mid-hand)
+UPPER_BODY_MM = {"legs": 422.2 + 434.0, "trunk": 531.9, "head_neck": 242.9, "upper_arm": 281.7, "forearm": 268.9,
+                 "shoulder_half_width": 200.0, "hand": 43.1}
+
+
+def synthesize_upper_body(P: np.ndarray, st: np.ndarray, put, idx: dict) -> dict:
+    """Place the trunk, head and arms of a trial that has leg and pelvis markers only (Plug-in Gait lower body):
+    a rigid upright trunk on SpineBase, the head above it and the arms hanging at its sides, turning with the
+    pelvis's heading about the vertical; lengths are de Leva's proportions (:data:`UPPER_BODY_MM`) scaled by the
+    trial's own thigh + shank length. Every such landmark is *inferred* (tracking state 1); the walk's upper body
+    is then a passive rider, which is what the trial can tell. The vertical is the legs' mean direction (ankle
+    → hip, medians over the trial: legs swing symmetrically about it); the heading is the hip axis's horizontal
+    direction per frame. Returns the report entry."""
+    def joint(n):
+        return P[:, idx[n]]
+
+    legs = []
+    for s in ("Left", "Right"):
+        legs.append(np.nanmedian(np.linalg.norm(joint(f"Hip{s}") - joint(f"Knee{s}"), axis=-1))
+                    + np.nanmedian(np.linalg.norm(joint(f"Knee{s}") - joint(f"Ankle{s}"), axis=-1)))
+    unit_m = float(np.nanmean(legs)) / UPPER_BODY_MM["legs"]  # metres per de Leva millimetre
+    up = np.nanmedian(0.5 * (joint("HipLeft") + joint("HipRight")) - 0.5 * (joint("AnkleLeft") + joint("AnkleRight")),
+                      axis=0)
+    if not np.all(np.isfinite(up)) or not np.isfinite(unit_m):
+        return {"synthesized": False, "reason": "the legs give no vertical or length"}
+    up = up / np.linalg.norm(up)
+    right = joint("HipRight") - joint("HipLeft")
+    right = right - (right @ up)[:, None] * up
+    right /= np.linalg.norm(right, axis=-1, keepdims=True)
+    L = {k: v * unit_m for k, v in UPPER_BODY_MM.items()}
+    base = joint("SpineBase")
+    how = "synthesized: lower-body marker set (de Leva proportions on the pelvis)"
+    sps = base + L["trunk"] * up
+    head = sps + 0.5 * L["head_neck"] * up
+    put("SpineShoulder", sps, INFERRED, how)
+    put("SpineMid", base + 0.5 * L["trunk"] * up, INFERRED, how)
+    put("Head", head, INFERRED, how)
+    put("Neck", 0.5 * (sps + head), INFERRED, how)
+    for s, sign in (("Left", -1.0), ("Right", 1.0)):
+        shoulder = sps + sign * L["shoulder_half_width"] * right
+        elbow = shoulder - L["upper_arm"] * up
+        wrist = elbow - L["forearm"] * up
+        hand = wrist - L["hand"] * up
+        put(f"Shoulder{s}", shoulder, INFERRED, how)
+        put(f"Elbow{s}", elbow, INFERRED, how)
+        put(f"Wrist{s}", wrist, INFERRED, how)
+        put(f"Hand{s}", hand, INFERRED, how)
+        put(f"HandTip{s}", wrist + 1.6 * (hand - wrist), INFERRED, how)
+        put(f"Thumb{s}", wrist + 0.6 * (hand - wrist) - sign * 0.04 * right, INFERRED, how)
+    return {"synthesized": True, "method": how, "scale_m_per_de_leva_mm": unit_m,
+            "trunk_m": L["trunk"], "vertical": up.tolist()}

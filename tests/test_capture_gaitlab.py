@@ -320,3 +320,60 @@ def test_shared_opensim_body_weight_and_feet(trc, mot):
     assert all(a["distance_m"] < 0.15 < a["other_m"] for a in assign if a["t1"] - a["t0"] > 0.1)
     bw = body_weight_check(fp, cap, cap.report["subject"]["mass_kg"])
     assert bw["method"] == "steps" and abs(bw["rel_error"]) < 0.03
+
+
+def test_lower_body_marker_set_gets_a_synthesized_upper_body():
+    """Plug-in Gait lower body (no trunk, head or arm markers): the trunk, head and hanging arms are placed on the
+    pelvis with de Leva's proportions of the trial's own leg length, upright, all *inferred*."""
+    from warpgait.capture.markers import UPPER_BODY_MM, landmarks_from_markers
+
+    t, J, m = _walk()
+    lower = {k: v for k, v in m.items() if k[1:] not in ("SHO", "ELB", "WRA", "WRB", "FIN", "FHD", "BHD")
+             and k not in ("C7", "CLAV", "T10", "STRN")}
+    P, st, rep = landmarks_from_markers(lower, "lower.c3d",
+                                        {"LKneeWidth": KNEE_W, "RKneeWidth": KNEE_W, "LAnkleWidth": ANKLE_W,
+                                         "RAnkleWidth": ANKLE_W, "MarkerDiameter": MARKER_D})
+    from warpgait.capture.kinect import INDEX, INFERRED
+
+    assert rep["upper_body"]["synthesized"] and rep["landmarks_missing"] == []
+    legs = np.mean([np.linalg.norm(J[f"{S}HIP"] - J[f"{S}KNEEC"], axis=1).mean()
+                    + np.linalg.norm(J[f"{S}KNEEC"] - J[f"{S}ANKC"], axis=1).mean() for S in "LR"])
+    trunk = P[:, INDEX["SpineShoulder"]] - P[:, INDEX["SpineBase"]]
+    np.testing.assert_allclose(np.linalg.norm(trunk, axis=1), legs * UPPER_BODY_MM["trunk"] / UPPER_BODY_MM["legs"],
+                               rtol=0.02)
+    assert (trunk[:, 2] / np.linalg.norm(trunk, axis=1) > 0.99).all()  # upright (Z up)
+    for name in ("SpineShoulder", "Head", "ShoulderLeft", "WristRight", "HandLeft"):
+        assert (st[:, INDEX[name]] == INFERRED).all(), name
+    left = P[:, INDEX["ShoulderLeft"]] - P[:, INDEX["ShoulderRight"]]
+    assert (left[:, 1] > 0.25).all()  # the left shoulder on the subject's left (+Y when walking along +X)
+    assert (P[:, INDEX["WristLeft"], 2] < P[:, INDEX["ElbowLeft"], 2]).all()  # arms hang
+
+
+def test_treadmill_walk_becomes_the_overground_walk():
+    """The embedded healthy sample seen from a frame moving with it (a treadmill walk: the pelvis stays in place)
+    calibrates to the overground walk: the belt speed within 10 % of the walking speed, the same frame; a trial
+    that neither travels nor shows a belt is refused naming both."""
+    from warpgait.capture.calibrate import calibrate
+    from warpgait.capture.clean import clean
+    from warpgait.capture.recording import Capture
+    from warpgait.pipeline import SAMPLE_HEALTHY
+
+    cap = clean(read_capture(SAMPLE_HEALTHY))
+    ground, cal0 = calibrate(cap, 1.75)
+    fwd = cal0.rotation[2]
+    b, t = cap.joint("SpineBase"), cap.time
+    v = float(np.dot(b[-1] - b[0], fwd) / (t[-1] - t[0]))
+    moving = Capture(t, cap.positions - (t - t[0])[:, None, None] * v * fwd, cap.tracking, cap.frame,
+                     cap.joint_names, "treadmill", dict(cap.report), cap.source_time)
+    out, cal = calibrate(moving, 1.75)
+    assert cal.treadmill_speed == pytest.approx(v, rel=0.10) and cal0.treadmill_speed == 0.0
+    assert cal.to_dict()["treadmill_speed_m_s"] == pytest.approx(cal.treadmill_speed * cal.scale)
+    np.testing.assert_allclose(cal.rotation, cal0.rotation, atol=0.05)
+    d = out.joint("SpineBase") - ground.joint("SpineBase")
+    assert np.abs(d[:, :2]).max() < 0.03  # left and up: the same walk
+    speed = np.polyfit(out.time, out.joint("SpineBase")[:, 2], 1)[0]
+    assert speed == pytest.approx(np.polyfit(ground.time, ground.joint("SpineBase")[:, 2], 1)[0], rel=0.10)
+    still = Capture(t, np.broadcast_to(cap.positions[:1], cap.positions.shape).copy(), cap.tracking, cap.frame,
+                    cap.joint_names, "static.tsv", {}, None)
+    with pytest.raises(CaptureError, match=r"static\.tsv: the subject moves only 0\.00 m and its feet show no treadmill"):
+        calibrate(still, 1.75)

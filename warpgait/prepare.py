@@ -64,7 +64,7 @@ def prepare_capture(path, height: float, mass: float, sex: str = "male", model=N
     anthropometric tables and ``mass`` [kg] (unless ``model`` is given) → stance (detected, or the override file
     ``stance_override``) → joint coordinates (low-pass ``cutoff`` [Hz], noise-adaptive denoising unless
     ``denoise`` is False). Raises a :class:`~warpgait.errors.WarpgaitError` naming the file when the capture has
-    fewer than ``min_contacts`` foot contacts. ``path``: a recording file, a list of files (several sensors of one
+    fewer than ``min_contacts`` foot contacts (0: a static trial is accepted, its forward from the feet). ``path``: a recording file, a list of files (several sensors of one
     walk on a common clock, fused first by :func:`warpgait.capture.fusion.fuse_captures`; its report in
     ``fusion``) or a Capture.
 
@@ -80,7 +80,7 @@ def prepare_capture(path, height: float, mass: float, sex: str = "male", model=N
 
     raw, fusion = _read(path)
     cleaned = clean(raw, dt=dt)
-    calibrated, cal = calibrate(cleaned, height)
+    calibrated, cal = calibrate(cleaned, height, allow_standing=min_contacts == 0)
     segments = None
     if model is None:
         model, segments = personal_model(calibrated, height, mass, sex, name="personal")
