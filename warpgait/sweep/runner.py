@@ -230,6 +230,8 @@ def _start_ray(ray, address, num_cpus) -> tuple:
         ray.init(num_cpus=n, include_dashboard=False, log_to_driver=False, logging_level=logging.ERROR,
                  configure_logging=True)
         started = True
+    elif num_cpus is not None:
+        raise OptionError("--cpus: Ray is already running in this process with its own CPUs")
     res = ray.cluster_resources()
     return started, {"address": address or ("local" if started else "existing session"),
                      "nodes": len([n for n in ray.nodes() if n.get("Alive")]), "cpus": res.get("CPU", 0),
