@@ -185,7 +185,7 @@ def numeric_cases():
                      "--restarts": ["-1"], "--sigma0": ["0", "-0.1", "nan", "50"], "--duration": ["0", "-1", "nan"],
                      "--dt": ["0", "-1", "nan"], "--cutoff": ["0", "-1", "nan"], "--bootstrap": ["-1"],
                      "--height": ["nan", "0"], "--mass": ["nan", "0"], "--weighed": ["x,y", "70", "70,5000", "-1,70"],
-                     "--horizons": ["0", "x", "-1"]},
+                     "--horizons": ["0", "x", "-1"], "--grf": ["no_such_file.mot,", "a.mot,b.mot,c.mot"]},
         ("bench", "engine"): {"--worlds": ["0", "abc", "-1", "1,,2"], "--repeat": ["0", "x"], "--seconds": ["0", "x"]},
         ("bench", "walk"): {"--worlds": ["0", "abc"], "--seconds": ["-1"]},
         ("bench", "generation"): {"--worlds": ["0", "abc", "1"]},
@@ -195,7 +195,7 @@ def numeric_cases():
     }
     for prefix, opts in options.items():
         for opt, values in opts.items():
-            extra = [] if opt in ("--weighed", "--horizons") else [v for v in bad_any if not (opt == "--worlds" and v == "1,2")]
+            extra = [] if opt in ("--weighed", "--horizons", "--grf") else [v for v in bad_any if not (opt == "--worlds" and v == "1,2")]
             for v in values + extra:
                 out.append(([*prefix, opt, v], opt))
     return out

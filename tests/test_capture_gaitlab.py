@@ -377,3 +377,22 @@ def test_treadmill_walk_becomes_the_overground_walk():
                     cap.joint_names, "static.tsv", {}, None)
     with pytest.raises(CaptureError, match=r"static\.tsv: the subject moves only 0\.00 m and its feet show no treadmill"):
         calibrate(still, 1.75)
+
+
+@needs_shared
+def test_shared_ground_forces_reach_the_target():
+    """A treadmill trial with per-foot GRF (OpenSim subject01): the prepared capture's per-foot forces cover nearly
+    every frame, carry the body weight, and the optimize target starts with them."""
+    from warpgait.identify import capture_target
+    from warpgait.prepare import prepare_capture
+
+    base = SHARED / "opensim-walk" / "gait2354_subject01"
+    pc = prepare_capture(base / "subject01_walk1.trc", 1.8034, 72.6, grf=base / "subject01_walk1_grf.mot")
+    assert pc.calibration.treadmill_speed * pc.calibration.scale == pytest.approx(1.1, abs=0.15)
+    assert min(pc.report["ground_forces"]["measured_fraction"]) > 0.9
+    g = pc.ground_forces
+    both = np.isfinite(g).all((1, 2))
+    assert g[both][:, :, 1].sum(1).mean() == pytest.approx(72.6 * 9.81, rel=0.03)
+    t = capture_target(pc, settle=0.2)
+    assert t.has_ground_forces and t.grf.shape == (t.num_frames, 2, 3)
+    np.testing.assert_array_equal(t.grf, g[t.meta["start_frame"]:])

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -87,6 +88,27 @@ def parse_weighed(text: str | None, mode: str = "two-capture") -> dict | None:
             except ValueError:
                 raise OptionError(f"--weighed: {key} mass {p!r} is not a number") from None
     return out or None
+
+
+def parse_grf(text: str | None, no_plates: bool = False, mode: str = "two-capture") -> dict:
+    """``--grf HEALTHY.mot,PATHOLOGICAL.mot`` (either may be empty; single-capture: one file) and ``--no-plates`` →
+    {"healthy": path | "auto" | None, "pathological": …}: a file is read as the capture's ground forces, "auto"
+    reads a C3D capture's own plates, None reads none."""
+    default = None if no_plates else "auto"
+    out = {"healthy": default, "pathological": default}
+    if not text:
+        return out
+    parts = [p.strip() for p in str(text).split(",")]
+    if mode == "single-capture" and len(parts) == 1:
+        parts = ["", parts[0]]
+    if len(parts) != 2:
+        raise OptionError(f"--grf: expected HEALTHY.mot,PATHOLOGICAL.mot (either may be empty), got {text!r}")
+    for key, p in zip(("healthy", "pathological"), parts):
+        if p:
+            if not Path(p).is_file():
+                raise OptionError(f"--grf: {key} ground-force file not found: {p}")
+            out[key] = p
+    return out
 
 
 def merge_dicts(a: dict, b: dict) -> dict:

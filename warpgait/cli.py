@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from .arguments import OneLineParser as _Parser
-from .arguments import as_float_list, merge_dicts, parse_add_mass, parse_seconds_list, parse_weighed, record_substeps
+from .arguments import (as_float_list, merge_dicts, parse_add_mass, parse_grf, parse_seconds_list, parse_weighed,
+                        record_substeps)
 from .errors import OptionError, WarpgaitError
 
 
@@ -437,7 +438,7 @@ def cmd_bench(args) -> int:
 #: optimize options that a resumed run takes from its run folder instead
 RESUME_IGNORES = ("config", "popsize", "generations", "seed", "restarts", "sigma0", "duration", "dt", "cutoff",
                   "mass_only", "symmetric", "bodies", "staged", "horizons", "calibrate", "weighed", "change",
-                  "bootstrap", "preset", "device", "controller", "height", "mass", "out")
+                  "bootstrap", "preset", "device", "controller", "height", "mass", "out", "grf", "no_plates")
 
 
 def _check_option(flag: str, value: dict) -> None:
@@ -545,7 +546,8 @@ def cmd_optimize(args) -> int:
     else:
         cfg, healthy, patho, height, mass, sex = _optimize_config(args)
         s = run_optimize(healthy, patho, height, mass, sex, cfg, out=args.out, controller=args.controller,
-                         mode=args.mode, progress=not args.no_progress, weighed=parse_weighed(args.weighed, args.mode))
+                         mode=args.mode, progress=not args.no_progress, weighed=parse_weighed(args.weighed, args.mode),
+                         grf=parse_grf(args.grf, args.no_plates, args.mode))
     top = max(s["difference"], key=lambda r: abs(r["dmass_kg"]))
     if not args.resume and args.healthy is None and args.pathological is None:
         row = next(r for r in s["difference"] if r["body"] == "shank_r")
@@ -701,6 +703,11 @@ def build_parser() -> argparse.ArgumentParser:
     o.add_argument("--weighed", metavar="HEALTHY_KG,PATHOLOGICAL_KG",
                    help="the person's weighed total mass for each capture (the person; the person + hung weights): "
                         "each fit's segment masses then sum to it exactly (either may be left empty)")
+    o.add_argument("--grf", metavar="HEALTHY.mot,PATHOLOGICAL.mot",
+                   help="measured ground reaction forces of the captures (OpenSim GRF .mot on the capture's clock; "
+                        "either may be empty): the loss's grf term then counts (C3D captures use their own force "
+                        "plates without this)")
+    o.add_argument("--no-plates", action="store_true", help="ignore the captures' force plates")
     o.add_argument("--change", choices=("sparse", "free"),
                    help="how the pathological walk is explained: sparse (default: single-segment hypotheses, then "
                         "point masses on the top segments, bootstrap uncertainty) or free (every segment refitted, "

@@ -98,10 +98,13 @@ def _controller_source(spec: str | None, healthy_cap):
 
 def run_optimize(healthy, pathological, height: float, mass: float, sex: str = "male",
                  cfg: IdentifyConfig | None = None, out=None, resume=None, controller: str | None = None,
-                 mode: str = "two-capture", progress: bool = True, log=print, weighed: dict | None = None) -> dict:
+                 mode: str = "two-capture", progress: bool = True, log=print, weighed: dict | None = None,
+                 grf: dict | None = None) -> dict:
     """The whole pipeline (see the module docstring); returns the summary dict. ``weighed``: the person's weighed
     total masses [kg], ``{"healthy": …, "pathological": …}`` (either optional): each fit's segment masses then sum
-    to it (:func:`~warpgait.identify.identify_pair`).
+    to it (:func:`~warpgait.identify.identify_pair`). ``grf``: each capture's measured ground forces,
+    ``{"healthy": path | "auto" | None, …}`` (default "auto": a C3D capture's own force plates; a path: an OpenSim
+    GRF .mot; None: none) — where there are any, the loss's ``grf`` term counts.
 
     Stages: :func:`check_inputs` (every option and file checked) → :func:`prepare_run` (captures → start model,
     controller, targets) → :func:`create_run` (the run folder, its inputs and the cached preparation; with
@@ -112,7 +115,8 @@ def run_optimize(healthy, pathological, height: float, mass: float, sex: str = "
         run, inputs, cfg = open_run(resume, log)
         prepared = prepare_run(run, inputs, cfg, log)
     else:  # every input is read and checked before the run folder is made
-        inputs, cfg = check_inputs(healthy, pathological, height, mass, sex, cfg, out, controller, mode, weighed)
+        inputs, cfg = check_inputs(healthy, pathological, height, mass, sex, cfg, out, controller, mode, weighed,
+                                   grf)
         prepared = prepare_run(None, inputs, cfg, log)
         run = create_run(inputs, cfg, out, log)
         _save_preparation(run, *prepared)
@@ -154,6 +158,8 @@ def open_run(resume, log) -> tuple:
             raise WarpgaitError(f"{run / 'inputs.json'}: field {k!r} is missing or has the wrong type")
     if inputs["mode"] not in ("two-capture", "single-capture"):
         raise WarpgaitError(f"{run / 'inputs.json'}: field 'mode': expected two-capture or single-capture")
+    if not isinstance(inputs.get("grf", {}), dict):
+        raise WarpgaitError(f"{run / 'inputs.json'}: field 'grf': expected a table of ground-force sources")
     inputs["weighed_kg"] = _check_weighed(inputs.get("weighed_kg"), inputs["mass_kg"],
                                           where=f"{run / 'inputs.json'}: field 'weighed_kg'")
     cfg = IdentifyConfig.from_dict(load_config_file(run / "config.toml"), f"{run / 'config.toml'}: config")
@@ -161,7 +167,7 @@ def open_run(resume, log) -> tuple:
     return run, inputs, cfg
 
 
-def check_inputs(healthy, pathological, height, mass, sex, cfg, out, controller, mode, weighed) -> tuple:
+def check_inputs(healthy, pathological, height, mass, sex, cfg, out, controller, mode, weighed, grf=None) -> tuple:
     """(inputs dict, IdentifyConfig) of a new run, every option checked (captures are read by prepare_run)."""
     from .runfolder import check_out_folder
 
@@ -193,8 +199,13 @@ def check_inputs(healthy, pathological, height, mass, sex, cfg, out, controller,
     def name(p):
         return [str(f) for f in p] if isinstance(p, (list, tuple)) else (str(p) if p else None)
 
+    grf = dict({"healthy": "auto", "pathological": "auto"}, **(grf or {}))
+    for k, v in grf.items():
+        if k not in ("healthy", "pathological") or not (v in (None, "auto") or Path(str(v)).is_file()):
+            raise OptionError(f"--grf: {k}: expected a ground-force .mot file, 'auto' or none, got {v!r}")
     inputs = {"healthy": name(healthy), "pathological": name(pathological), "height_m": height,
-              "mass_kg": mass, "sex": sex, "controller": controller, "mode": mode, "weighed_kg": weighed}
+              "mass_kg": mass, "sex": sex, "controller": controller, "mode": mode, "weighed_kg": weighed,
+              "grf": {k: (None if v is None else str(v)) for k, v in grf.items()}}
     return inputs, cfg
 
 
@@ -243,7 +254,9 @@ def _compute_preparation(inputs: dict, cfg: IdentifyConfig, names: tuple, log) -
     mode, height, mass, sex = inputs["mode"], inputs["height_m"], inputs["mass_kg"], inputs["sex"]
     first = inputs[names[0]]
     log(f"preparing {first} …")
-    cap_first = prepare_capture(first, height, mass, sex, cutoff=cfg.cutoff, dt=cfg.record_dt)
+    grf = inputs.get("grf") or {}
+    cap_first = prepare_capture(first, height, mass, sex, cutoff=cfg.cutoff, dt=cfg.record_dt,
+                                grf=grf.get(names[0], "auto"))
     start = cap_first.model
     ctrl, ctrl_info = _controller_source(inputs["controller"], cap_first)
     step = step_duration_of(ctrl)
@@ -251,7 +264,8 @@ def _compute_preparation(inputs: dict, cfg: IdentifyConfig, names: tuple, log) -
     if mode == "two-capture":
         log(f"preparing {inputs['pathological']} …")
         caps["pathological"] = prepare_capture(inputs["pathological"], height, mass, sex, model=start,
-                                               cutoff=cfg.cutoff, dt=cfg.record_dt)
+                                               cutoff=cfg.cutoff, dt=cfg.record_dt,
+                                               grf=grf.get("pathological", "auto"))
     targets = {}
     for k, cap in caps.items():
         if cfg.duration and cap.calibrated.time[-1] + 1e-9 < cfg.duration:
