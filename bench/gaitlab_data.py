@@ -101,11 +101,11 @@ def _fractions(f) -> str:
     return "—" if not f else f"{100 * f[0]:.0f} % / {100 * f[1]:.0f} %"
 
 
-def _setup(cal: dict) -> str:
+def _setup(cal: dict, static: bool) -> str:
     if not cal:
         return "—"
     belt = cal.get("treadmill_speed_m_s") or 0.0
-    return (f"treadmill {belt:.2f} m/s" if belt else "overground") + (
+    return (f"treadmill {belt:.2f} m/s" if belt else "standing" if static else "overground") + (
         ", upper body synthesized" if cal.get("upper_body_synthesized") else "")
 
 
@@ -113,10 +113,14 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", default=str(ROOT.parent / "shared" / "data"))
     ap.add_argument("--no-convert", action="store_true")
+    ap.add_argument("--from-json", action="store_true", help="rewrite the Markdown table from the JSON results")
     args = ap.parse_args(argv)
     data = Path(args.data)
     trials = [(p, None) for p in sorted((data / "c3d-gaitlab").glob("*.c3d"))]
     trials += [(data / "opensim-walk" / a, data / "opensim-walk" / b if b else None) for a, b in OPENSIM]
+    if args.from_json:  # only the tables again, from the committed results
+        write_tables(json.loads((ROOT / "bench" / "results" / "gaitlab_data.json").read_text())["trials"])
+        return 0
     rows = []
     for path, mot in trials:
         if not path.exists():
@@ -130,6 +134,12 @@ def main(argv=None) -> int:
     res = ROOT / "bench" / "results"
     res.mkdir(parents=True, exist_ok=True)
     (res / "gaitlab_data.json").write_text(json.dumps({"trials": rows}, indent=1, default=str) + "\n")
+    write_tables(rows)
+    return 0
+
+
+def write_tables(rows: list) -> None:
+    res = ROOT / "bench" / "results"
     md = ["# Gait-lab sample trials (bench/gaitlab_data.py)", "",
           "| trial | markers | mass (file) | height (file) | measured stature | model mass | plates: method | "
           "mass from GRF | GRF error | ground force known (L / R frames) | treadmill / upper body | "
@@ -150,9 +160,8 @@ def main(argv=None) -> int:
             cv = f"exit {conv['exit_code']}: {conv['last_line'][-120:]}"
         md.append(f"| {r['file']} | {r.get('marker_set', '—')} | {r.get('mass_kg')} | {r.get('height_m')} | {stat} | "
                   f"{cal.get('model_mass_kg', '—') if cal else '—'} | {r.get('plates', 0)}: {bw.get('method', '—')} | "
-                  f"{bws} | {err} | {_fractions(r.get('ground_forces_measured_fraction'))} | {_setup(cal)} | {cv} |")
+                  f"{bws} | {err} | {_fractions(r.get('ground_forces_measured_fraction'))} | {_setup(cal, r['static'])} | {cv} |")
     (res / "gaitlab_data.md").write_text("\n".join(md) + "\n")
-    return 0
 
 
 if __name__ == "__main__":
