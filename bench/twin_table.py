@@ -119,7 +119,9 @@ def reloaded_healthy_fit(folder: Path, variant: str, seed: int) -> dict:
                     b.mass = m0 + dm[b.name]
                     b.inertia = np.asarray(b.inertia, float) * b.mass / m0
                 return {seed: BodyFit("healthy", m, None, float("nan"), {}, [], 0, 0.0, None, [])}
-    raise SystemExit(f"--healthy-from {folder}: no {variant} unit of seed {seed} with a healthy fit")
+    print(f"--healthy-from {folder}: no {variant} unit of seed {seed} with a healthy fit; fitting it", file=sys.stderr,
+          flush=True)
+    return {}
 
 
 def parse_seeds(text: str) -> list:

@@ -70,18 +70,24 @@ def parse_add_mass(text: str) -> tuple:
     return body.strip(), kg, pos
 
 
+def _pair(text: str, mode: str, option: str, expected: str) -> list:
+    """The two comma-separated entries (healthy, pathological) of a per-capture option; in single-capture mode
+    one entry is the pathological capture's."""
+    parts = [p.strip() for p in str(text).split(",")]
+    if mode == "single-capture" and len(parts) == 1:
+        parts = ["", parts[0]]
+    if len(parts) != 2:
+        raise OptionError(f"{option}: expected {expected}, got {text!r}")
+    return parts
+
+
 def parse_weighed(text: str | None, mode: str = "two-capture") -> dict | None:
     """``--weighed HEALTHY,PATHOLOGICAL`` (kg; either may be empty) → {"healthy": kg, "pathological": kg}; in
     single-capture mode one number is the pathological capture's."""
     if not text:
         return None
-    parts = [p.strip() for p in str(text).split(",")]
-    if mode == "single-capture" and len(parts) == 1:
-        parts = ["", parts[0]]
-    if len(parts) != 2:
-        raise OptionError(f"--weighed: expected HEALTHY_KG,PATHOLOGICAL_KG, got {text!r}")
     out = {}
-    for key, p in zip(("healthy", "pathological"), parts):
+    for key, p in zip(("healthy", "pathological"), _pair(text, mode, "--weighed", "HEALTHY_KG,PATHOLOGICAL_KG")):
         if p:
             try:
                 out[key] = float(p)
@@ -98,12 +104,8 @@ def parse_grf(text: str | None, no_plates: bool = False, mode: str = "two-captur
     out = {"healthy": default, "pathological": default}
     if not text:
         return out
-    parts = [p.strip() for p in str(text).split(",")]
-    if mode == "single-capture" and len(parts) == 1:
-        parts = ["", parts[0]]
-    if len(parts) != 2:
-        raise OptionError(f"--grf: expected HEALTHY.mot,PATHOLOGICAL.mot (either may be empty), got {text!r}")
-    for key, p in zip(("healthy", "pathological"), parts):
+    for key, p in zip(("healthy", "pathological"),
+                      _pair(text, mode, "--grf", "HEALTHY.mot,PATHOLOGICAL.mot (either may be empty)")):
         if p:
             if not Path(p).is_file():
                 raise OptionError(f"--grf: {key} ground-force file not found: {p}")

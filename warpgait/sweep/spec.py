@@ -29,6 +29,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..arguments import merge_dicts
 from ..errors import OptionError
 
 KINDS = ("twin", "optimize", "convert")
@@ -239,7 +240,7 @@ def load_spec(spec, out=None) -> SweepSpec:
             params = copy.deepcopy(base)
             labels = {}
             for (axis, _), (label, p) in zip(axis_values, combo):
-                params = _merge(params, p)
+                params = merge_dicts(params, p)
                 labels[axis] = label
             fits.append(Fit(_fit_id(labels), labels, params))
     explicit = raw.get("fits", [])
@@ -253,7 +254,7 @@ def load_spec(spec, out=None) -> SweepSpec:
             raise OptionError(f"{w}.id: use letters, digits and . _ = , + - only, got {fid!r}")
         _check_keys(entry, kind, w)
         labels = {k: _label(v) for k, v in entry.items() if not isinstance(v, (dict, list))}
-        fits.append(Fit(fid or _fit_id(labels) or f"fit{i}", labels, _merge(copy.deepcopy(base), entry)))
+        fits.append(Fit(fid or _fit_id(labels) or f"fit{i}", labels, merge_dicts(copy.deepcopy(base), entry)))
     if not fits:
         raise OptionError(f"{src or 'sweep spec'}: no fits (give [axes] or [[fits]])")
     seen = {}
@@ -292,13 +293,6 @@ def _dotted(key: str, value) -> dict:
     out = value
     for part in reversed(key.split(".")):
         out = {part: out}
-    return out
-
-
-def _merge(a: dict, b: dict) -> dict:
-    out = dict(a)
-    for k, v in b.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
     return out
 
 
