@@ -32,14 +32,8 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
-#: standard 1.75 m model's body-frame points where real weights sit
-ANKLE = (0.0, -0.44257611, 0.0)  # shank_r: the ankle joint (the shank's far end)
-WRIST = (-0.27029006, 0.0, 0.0)  # forearm_r: the wrist joint
-CHEST = (0.0, 0.25, 0.10)  # trunk: the chest surface, 10 cm in front of the spine axis
+from warpgait.twin import TWIN_CASES as CASES  # the weight cases live with the twin experiments
 
-CASES = {"shank": [("shank_r", 2.3, None)], "trunk": [("trunk", 9.5, None)], "forearm": [("forearm_r", 1.5, None)],
-         "all": [("shank_r", 2.3, None), ("trunk", 9.5, None), ("forearm_r", 1.5, None)],
-         "ankle": [("shank_r", 2.3, ANKLE)], "wrist": [("forearm_r", 1.5, WRIST)], "vest": [("trunk", 9.5, CHEST)]}
 VARIANT_CASES = {"default": ["shank", "trunk", "forearm", "all", "ankle", "wrist", "vest"],
                  "other-preset": ["shank", "trunk", "forearm", "all"], "unweighed": ["shank", "trunk", "forearm", "all"],
                  "noise-free": ["shank", "trunk", "forearm"], "plates": ["shank", "trunk", "forearm", "all"]}

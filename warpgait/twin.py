@@ -30,6 +30,20 @@ from .loss import Target
 #: seconds of synthetic capture before a twin target starts when it starts from the capture's own state
 CAPTURE_LEAD = 0.5
 
+#: the standard 1.75 m model's body-frame points where real weights sit
+ANKLE = (0.0, -0.44257611, 0.0)  # shank_r: the ankle joint (the shank's far end)
+WRIST = (-0.27029006, 0.0, 0.0)  # forearm_r: the wrist joint
+CHEST = (0.0, 0.25, 0.10)  # trunk: the chest surface, 10 cm in front of the spine axis
+
+#: the twin tables' weight cases (``bench/twin_table.py``, ``warpgait sweep``): name → [(body, kg, body-frame
+#: position | None for the COM)] — the report's three weights at the segments' COMs, all three, and each where a
+#: real one sits
+TWIN_CASES = {"shank": [("shank_r", 2.3, None)], "trunk": [("trunk", 9.5, None)],
+              "forearm": [("forearm_r", 1.5, None)],
+              "all": [("shank_r", 2.3, None), ("trunk", 9.5, None), ("forearm_r", 1.5, None)],
+              "ankle": [("shank_r", 2.3, ANKLE)], "wrist": [("forearm_r", 1.5, WRIST)],
+              "vest": [("trunk", 9.5, CHEST)]}
+
 
 def truth_model(start, add_mass):
     """The start model with weights [(body, kg, pos | None)] rigidly added."""

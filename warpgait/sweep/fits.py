@@ -29,18 +29,9 @@ from pathlib import Path
 
 from ..errors import WarpgaitError
 from ..runfolder import atomic_write_json
+from ..twin import TWIN_CASES
 
-#: standard 1.75 m model's body-frame points where real weights sit (as bench/twin_table.py)
-ANKLE = (0.0, -0.44257611, 0.0)  # shank_r: the ankle joint (the shank's far end)
-WRIST = (-0.27029006, 0.0, 0.0)  # forearm_r: the wrist joint
-CHEST = (0.0, 0.25, 0.10)  # trunk: the chest surface, 10 cm in front of the spine axis
 
-#: the twin tables' weight cases: name → [(body, kg, body-frame position | None for the COM)]
-TWIN_CASES = {"shank": [("shank_r", 2.3, None)], "trunk": [("trunk", 9.5, None)],
-              "forearm": [("forearm_r", 1.5, None)],
-              "all": [("shank_r", 2.3, None), ("trunk", 9.5, None), ("forearm_r", 1.5, None)],
-              "ankle": [("shank_r", 2.3, ANKLE)], "wrist": [("forearm_r", 1.5, WRIST)],
-              "vest": [("trunk", 9.5, CHEST)]}
 
 
 class FitFailed(WarpgaitError):
