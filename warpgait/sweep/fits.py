@@ -199,8 +199,10 @@ def run_optimize_fit(params: dict, folder: Path, device: str, log) -> tuple:
 
 
 def run_convert_fit(params: dict, folder: Path, device: str, log) -> tuple:
-    """``warpgait capture`` into ``folder/run`` (from the start: a conversion has no checkpoints)."""
-    from ..cli import build_parser
+    """``warpgait capture`` into ``folder/run`` (from the start: a conversion has no checkpoints), run as its own
+    process — the command line is the capture stage's one entry point, and stages do not import the CLI."""
+    import subprocess
+    import sys
 
     run = folder / "run"
     if run.exists():
@@ -212,17 +214,10 @@ def run_convert_fit(params: dict, folder: Path, device: str, log) -> tuple:
             "--extra-seconds", repr(params["extra_seconds"]), "--out", str(run)]
     if not params["denoise"]:
         argv.append("--no-denoise")
-    try:
-        args = build_parser().parse_args(argv)
-    except SystemExit:
-        raise WarpgaitError(f"capture options {argv[1:]}: rejected by the capture command") from None
-    try:
-        args.func(args)
-    except WarpgaitError:
-        from ..runfolder import mark_failed
-
-        mark_failed("capture", "failed")
-        raise
+    p = subprocess.run([sys.executable, "-m", "warpgait.cli", *argv], capture_output=True, text=True)
+    if p.returncode != 0 or not (run / "summary.json").is_file():
+        last = (p.stderr.strip().splitlines() or p.stdout.strip().splitlines() or [f"exit {p.returncode}"])[-1]
+        raise WarpgaitError(f"capture {' '.join(argv[1:])}: {last}")
     s = json.loads((run / "summary.json").read_text())
     sim = s["simulation"]
     rms = s["tracking_rms_rad"]["joints"]
