@@ -193,6 +193,8 @@ def check_inputs(healthy, pathological, height, mass, sex, cfg, out, controller,
         raise OptionError(f"cma.sigma0: {cfg.cma.sigma0:g} is too large for a one-parameter fit (at most 0.25 of "
                           "the normalized range; pycma cannot start one wider)")
     weighed = _check_weighed(weighed, mass)
+    if cfg.duration:  # before the capture pipeline: a duration no recording has fails at once
+        _check_duration_fits(cfg.duration, (healthy, pathological) if mode == "two-capture" else (pathological,))
     if controller:
         load_controller(controller)
     check_out_folder(out)
@@ -366,6 +368,26 @@ def write_run_outputs(run: Path, inputs: dict, cfg: IdentifyConfig, ctrl_info: d
     atomic_write_json(run / "summary.json", summary)
     markdown_report(summary, run / "report.md")
     return summary
+
+
+def _check_duration_fits(duration: float, captures) -> None:
+    """``duration`` [s] against each capture's recorded time span (the sensors of one walk: the longest file's;
+    cleaning can only shorten it). A file that cannot be read is left to the capture pipeline, which names it."""
+    from .capture.readers import read_capture
+    from .errors import WarpgaitError as _Bad
+
+    for cap in captures:
+        files = cap if isinstance(cap, (list, tuple)) else [cap]
+        spans = []
+        for f in files:
+            try:
+                t = read_capture(f).time
+            except _Bad:
+                return
+            spans.append(float(t[-1] - t[0]))
+        if duration > max(spans) + 1e-9:
+            raise OptionError(f"duration: {duration} s is longer than {', '.join(map(str, files))} "
+                              f"({max(spans):.2f} s recorded)")
 
 
 def _ground_force_summary(target) -> dict | None:
