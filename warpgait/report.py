@@ -145,6 +145,12 @@ def markdown_report(summary: dict, path) -> Path:
     if drift:
         lines += ["", "Sideways drift of the best simulated walk against its capture [m/s]: " + ", ".join(
             f"{k} {d['difference_mps']:+.4f}" for k, d in drift.items())]
+    forces = {k: g for k, g in (summary.get("ground_forces") or {}).items() if g}
+    if forces:
+        lines += ["", "Measured ground forces in the loss (the `grf` term), frames with a known force per foot "
+                  "(left / right of all): " + ", ".join(
+                      f"{k} {g['measured_frames']['left']} / {g['measured_frames']['right']} of {g['frames']}"
+                      for k, g in forces.items())]
     anims = summary.get("animations") or {}
     failed = [f"{k} not written ({a['error']})" for k, a in anims.items() if a.get("error")]
     lines += ["", f"Uncertainty: {summary.get('uncertainty', '')}.", "", "Plots: `loss.png`, `dmass.png`, "
