@@ -80,6 +80,27 @@ def _steady(capture: Capture, x: np.ndarray) -> np.ndarray:
     return lowpass(x, fs, 2.0)
 
 
+def _walking_direction(base: np.ndarray, along: np.ndarray | None = None) -> tuple:
+    """(unit direction, travel [capture units]) of the least-squares line through SpineBase samples (N, 3),
+    oriented along the motion (or along ``along``)."""
+    _, _, vt = np.linalg.svd(base - base.mean(0), full_matrices=False)
+    fwd = vt[0]
+    if np.dot(base[-1] - base[0] if along is None else along, fwd) < 0:
+        fwd = -fwd
+    return fwd, float(np.dot(base[-1] - base[0], fwd))
+
+
+def _toes_forward(capture: Capture, up: np.ndarray) -> np.ndarray:
+    """The horizontal direction the toes point (median Foot − Ankle of both feet), for a standing trial."""
+    toes = np.concatenate([capture.joint(f"Foot{s}") - capture.joint(f"Ankle{s}") for s in ("Left", "Right")])
+    toes = toes[np.all(np.isfinite(toes), axis=1)]
+    fwd = np.median(toes, axis=0) if len(toes) else np.full(3, np.nan)
+    fwd = fwd - np.dot(fwd, up) * up
+    if not np.all(np.isfinite(fwd)) or np.linalg.norm(fwd) < 1e-3:
+        raise CaptureError(f"{capture.source}: a standing trial whose feet give no forward direction")
+    return fwd / np.linalg.norm(fwd)
+
+
 #: [m/s] the slowest belt a treadmill walk is recognized by (slower: a static trial)
 MIN_BELT_SPEED = 0.3
 
@@ -167,38 +188,23 @@ def calibrate(capture: Capture, height: float, foot_joint_height: float = 0.03, 
     ok = np.all(np.isfinite(base), axis=1)
     if ok.sum() < 3:
         raise CaptureError(f"{capture.source}: too few SpineBase samples to find the walking direction")
-    c = base[ok] - base[ok].mean(0)
-    _, _, vt = np.linalg.svd(c, full_matrices=False)
-    fwd = vt[0]
-    if np.dot(base[ok][-1] - base[ok][0], fwd) < 0:
-        fwd = -fwd
-    travel = float(np.dot(base[ok][-1] - base[ok][0], fwd))
+    fwd, travel = _walking_direction(base[ok])
     belt = 0.0
     standing = False
     if travel < 0.3:
         belt, belt_dir = treadmill_belt(capture, up0)
-        if belt < MIN_BELT_SPEED and not allow_standing:
+        if belt >= MIN_BELT_SPEED:  # the equivalent overground walk: every point carried forward at the belt speed
+            P = P + belt * (capture.time - capture.time[0])[:, None, None] * belt_dir
+            capture = Capture(capture.time, P, capture.tracking, capture.frame, capture.joint_names, capture.source,
+                              dict(capture.report), capture.source_time)
+            fwd, _ = _walking_direction(capture.joint("SpineBase")[ok], along=belt_dir)
+        elif allow_standing:  # a standing (static) trial: forward is where the toes point
+            standing = True
+            fwd = _toes_forward(capture, up0)
+        else:
             raise CaptureError(f"{capture.source}: the subject moves only {travel:.2f} m and its feet show no "
                                f"treadmill belt (stance feet move {belt:.2f} m/s); a walk is needed to find the "
                                "walking direction")
-    if travel < 0.3 and belt < MIN_BELT_SPEED:  # a standing (static) trial: forward is where the toes point
-        standing = True
-        toes = np.concatenate([capture.joint(f"Foot{s}") - capture.joint(f"Ankle{s}") for s in ("Left", "Right")])
-        toes = toes[np.all(np.isfinite(toes), axis=1)]
-        fwd = np.median(toes, axis=0) if len(toes) else np.full(3, np.nan)
-        fwd = fwd - np.dot(fwd, up0) * up0
-        if not np.all(np.isfinite(fwd)) or np.linalg.norm(fwd) < 1e-3:
-            raise CaptureError(f"{capture.source}: a standing trial whose feet give no forward direction")
-        fwd /= np.linalg.norm(fwd)
-    elif travel < 0.3:
-        # the equivalent overground walk: every point carried forward at the belt speed
-        P = P + belt * (capture.time - capture.time[0])[:, None, None] * belt_dir
-        capture = Capture(capture.time, P, capture.tracking, capture.frame, capture.joint_names, capture.source,
-                          dict(capture.report), capture.source_time)
-        base = capture.joint("SpineBase")
-        c = base[ok] - base[ok].mean(0)
-        _, _, vt = np.linalg.svd(c, full_matrices=False)
-        fwd = vt[0] if np.dot(vt[0], belt_dir) > 0 else -vt[0]
     up = up0 - np.dot(up0, fwd) * fwd
     up /= np.linalg.norm(up)
     left = np.cross(up, fwd)

@@ -342,7 +342,7 @@ def capture_target(cap: PreparedCapture, start_frame: int | None = None, name: s
     qpos[:, 1] += q0[1] - qpos[0, 1]  # the whole motion lowered as its initial state was (feet on the floor)
     t = Target.from_qpos(cap.model, cap.calibrated.time[start_frame:], qpos, side[start_frame:], q0, v0, name=name)
     t.meta.update(source=cap.path, start_frame=int(start_frame), start_time_s=float(cap.calibrated.time[start_frame]))
-    if getattr(cap, "ground_forces", None) is not None:  # measured per foot: the loss's grf term counts
+    if cap.ground_forces is not None:  # measured per foot: the loss's grf term counts
         t.grf = np.array(cap.ground_forces[start_frame:], float)
     t.start_stance = int(side[start_frame]) if side[start_frame] >= 0 else 0
     t.start_phase = phase
