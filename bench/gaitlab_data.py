@@ -141,7 +141,10 @@ def main(argv=None) -> int:
 def write_tables(rows: list) -> None:
     res = ROOT / "bench" / "results"
     md = ["# Gait-lab sample trials (bench/gaitlab_data.py)", "",
-          "| trial | markers | mass (file) | height (file) | measured stature | model mass | plates: method | "
+          "Stature from markers: legs + trunk measured, the head by de Leva's proportion (capture.calibrate); the "
+          "markers are not rescaled (their units are exact): the personal model keeps their lengths and takes the "
+          "file's height, its head the rest.", "",
+          "| trial | markers | mass (file) | height (file) | stature from markers | model mass | plates: method | "
           "mass from GRF | GRF error | ground force known (L / R frames) | treadmill / upper body | "
           "`warpgait capture` |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:

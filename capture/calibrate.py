@@ -9,11 +9,18 @@
    of the floor or sensor about the left axis. Left = up × forward. The rotation has determinant +1: a camera
    recording of a subject walking toward the sensor (facing −Z) becomes a 180° rotation about Y, never a
    reflection.
-3. **Scale** to the given real height. The stature is measured from segment lengths, which do not depend on
-   posture (a walking head is lower than a standing one, and more so in a crouched gait): medians over frames of
-   shank (knee→ankle) + thigh (hip→knee, both sides averaged) + SpineBase→SpineShoulder + 2 × SpineShoulder→Head
-   (the Head joint sits mid-head), divided by 1 − :data:`ANKLE_HEIGHT_FRACTION` (the ankle's height above the
-   sole, as in the standard model).
+3. **Scale** to the given real height (Kinect and animation skeletons, whose size is only nominal: a Kinect
+   skeleton's joints sit inside the body by a person-dependent amount). The stature is measured from segment
+   lengths, which do not depend on posture (a walking head is lower than a standing one, and more so in a
+   crouched gait): medians over frames of shank (knee→ankle) + thigh (hip→knee, both sides averaged) +
+   SpineBase→SpineShoulder + 2 × SpineShoulder→Head (the Head joint sits mid-head), divided by
+   1 − :data:`ANKLE_HEIGHT_FRACTION` (the ankle's height above the sole, as in the standard model).
+   **Gait-lab markers** (C3D, TRC: :data:`TRUE_SCALE_FORMATS`) are *not* rescaled: their joint centres come from
+   markers in the file's stated units, which are exact, so the legs and trunk keep their measured lengths and the
+   personal model's head takes the rest of the given height. Their head landmark is a head-marker centroid (or
+   inferred), not mid-head, so their measured stature — reported beside the given height as a check, and the
+   height where none is given — is (legs + SpineBase→SpineShoulder) / (1 − ankle fraction − de Leva's C7→vertex
+   fraction, :data:`HEAD_FRACTION`).
 4. **Origin** between the feet (FootLeft/FootRight midpoint) in the first frame, on the floor; the floor lies
    ``foot_joint_height`` (default 0.03 m, the Kinect foot joints' height above the sole) below the stance foot's
    level: the median over frames of the lower Foot joint, each foot's height low-passed at 2 Hz (the lower foot
@@ -32,6 +39,10 @@ from .recording import Capture, CaptureError
 
 #: ankle joint height above the sole as a fraction of stature (Drillis & Contini; the standard model's value)
 ANKLE_HEIGHT_FRACTION = 0.039
+#: de Leva's (1996) head + neck, vertex → C7 (cervicale): 242.9 mm of the male reference's 1741 mm stature
+HEAD_FRACTION = 242.9 / 1741.0
+#: capture formats whose landmarks are joint centres from markers in exact units: calibrated without rescaling
+TRUE_SCALE_FORMATS = ("c3d", "trc")
 AXIS_NAMES = ("x", "y", "z")
 
 
@@ -41,7 +52,7 @@ class Calibration:
 
     rotation: np.ndarray  # (3, 3), rows = left, up, forward in source coordinates
     origin: np.ndarray  # (3,) source coordinates [m]
-    scale: float
+    scale: float  # 1 for exact-scale captures (gait-lab markers), else height / measured_height
     up_axis: str  # detected source up axis, e.g. '+z'
     forward_axis: str  # source axis closest to the walking direction, e.g. '+y'
     tilt_deg: float  # angle between the feet→head direction and the corrected up
@@ -55,6 +66,7 @@ class Calibration:
         return {"rotation": self.rotation.tolist(), "origin": self.origin.tolist(), "scale": self.scale,
                 "up_axis": self.up_axis, "forward_axis": self.forward_axis, "tilt_deg": self.tilt_deg,
                 "heading_deg": self.heading_deg, "measured_height_m": self.measured_height, "height_m": self.height,
+                "stature_error": self.measured_height * self.scale / self.height - 1,
                 "treadmill_speed_m_s": self.treadmill_speed * self.scale, "standing": self.standing}
 
     def apply(self, points: np.ndarray) -> np.ndarray:
@@ -156,8 +168,8 @@ def treadmill_belt(capture: Capture, up: np.ndarray) -> tuple:
 
 
 def measured_stature(capture: Capture) -> float:
-    """Stature [capture units] from posture-independent segment lengths (see the module docstring), each a
-    noise-corrected median distance (:func:`warpgait.capture.noise.segment_length`)."""
+    """Stature [capture units] from posture-independent segment lengths (see the module docstring, step 3), each
+    a noise-corrected median distance (:func:`warpgait.capture.noise.segment_length`)."""
     noise = measured_noise(capture)
 
     def seg(a, b):
@@ -167,7 +179,14 @@ def measured_stature(capture: Capture) -> float:
         return length
 
     legs = np.mean([seg(f"Knee{s}", f"Ankle{s}") + seg(f"Hip{s}", f"Knee{s}") for s in ("Left", "Right")])
+    if true_scale(capture):  # a head-marker centroid is not mid-head: the head from de Leva's proportion
+        return (legs + seg("SpineBase", "SpineShoulder")) / (1 - ANKLE_HEIGHT_FRACTION - HEAD_FRACTION)
     return (legs + seg("SpineBase", "SpineShoulder") + 2 * seg("SpineShoulder", "Head")) / (1 - ANKLE_HEIGHT_FRACTION)
+
+
+def true_scale(capture: Capture) -> bool:
+    """Whether the capture's lengths are exact (gait-lab markers in stated units) and keep their scale."""
+    return capture.report.get("format") in TRUE_SCALE_FORMATS
 
 
 def calibrate(capture: Capture, height: float, foot_joint_height: float = 0.03, allow_standing: bool = False) -> tuple:
@@ -213,7 +232,7 @@ def calibrate(capture: Capture, height: float, foot_joint_height: float = 0.03, 
     # floor and scale
     foot_h = np.minimum(_steady(capture, capture.joint("FootLeft") @ up), _steady(capture, capture.joint("FootRight") @ up))
     measured = measured_stature(capture)
-    scale = height / measured
+    scale = 1.0 if true_scale(capture) else height / measured
     floor = float(np.nanmedian(foot_h)) - foot_joint_height / scale
     mid0 = feet[np.nonzero(np.all(np.isfinite(feet), axis=1))[0][0]]
     origin = mid0 - (np.dot(mid0, up) - floor) * up

@@ -396,3 +396,27 @@ def test_shared_ground_forces_reach_the_target():
     t = capture_target(pc, settle=0.2)
     assert t.has_ground_forces and t.grf.shape == (t.num_frames, 2, 3)
     np.testing.assert_array_equal(t.grf, g[t.meta["start_frame"]:])
+
+
+def test_marker_lengths_keep_their_scale(tmp_path):
+    """Gait-lab markers are in exact units: the calibration does not rescale them to the given height (a Kinect
+    skeleton, whose size is nominal, is), and reports the measured stature against it."""
+    from dataclasses import replace
+
+    from warpgait.capture.calibrate import calibrate
+    from warpgait.capture.clean import clean
+
+    _, J, m = _walk()
+    cap = clean(read_c3d(_write_c3d(tmp_path / "walk.c3d", m)))
+    thigh = np.median(np.linalg.norm(J["LKNEEC"] - J["LHIP"], axis=1))
+    out, cal = calibrate(cap, 1.60)
+    assert cal.scale == 1.0
+    got = np.median(np.linalg.norm(out.joint("KneeLeft") - out.joint("HipLeft"), axis=1))
+    assert got == pytest.approx(thigh, abs=3e-3)
+    assert cal.to_dict()["stature_error"] == pytest.approx(cal.measured_height / 1.60 - 1)
+    kinect = replace(cap, report=dict(cap.report, format="kinect2-tsv"))
+    out_k, cal_k = calibrate(kinect, 1.60)
+    assert cal_k.scale == pytest.approx(1.60 / cal_k.measured_height)
+    assert cal_k.to_dict()["stature_error"] == pytest.approx(0.0, abs=1e-12)
+    got_k = np.median(np.linalg.norm(out_k.joint("KneeLeft") - out_k.joint("HipLeft"), axis=1))
+    assert got_k == pytest.approx(thigh * cal_k.scale, abs=3e-3)
