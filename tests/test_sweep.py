@@ -167,6 +167,52 @@ def test_sharded_generation_is_bit_identical_to_one_process(session):
     assert [h["best"] for h in r1.history] == [h["best"] for h in r2.history]
 
 
+def test_sharded_bootstrap_weights_and_a_whole_identification_equal_one_process(session):
+    """Frame-weighted (bootstrap replica) batches cut per shard, and a whole twin identification with
+    ``shards`` — initial-state stages, the hypothesis ranking (whose parameterization changes between calls in the
+    caller), the change fit with bootstrap replicas — gives exactly the numbers of one process."""
+    from warpgait.engine import SimOptions
+    from warpgait.loss import LossConfig, Target
+    from warpgait.params import BodyParameters, ParameterSpec
+    from warpgait.population import BodyEvaluator
+    from warpgait.standard import standard_human
+    from warpgait.sweep import ShardedEvaluator
+    from warpgait.sweep.sharded import ShardPool, close_shared_pools
+    from warpgait.walks import canonical_walk, walk_initial_state
+    from warpgait.engine import Engine
+
+    model = standard_human()
+    ctrl = canonical_walk()
+    opts = SimOptions(dt=1 / 1200)
+    q0, v0 = walk_initial_state(model, ctrl, options=opts, device="cpu")
+    eng = Engine(model.with_added_mass("forearm_r", 1.5), opts, controller=ctrl, device="cpu")
+    eng.reset(q0, v0)
+    target = Target.from_recording(eng.simulate(0.8, record_dt=1 / 24), name="t").resampled(1 / 24, 0.6)
+    P = BodyParameters(model, ParameterSpec(mass_only=True))
+    fw = np.random.default_rng(1).uniform(0, 2, (3, target.num_frames))
+    args = (P, ctrl, target, opts, LossConfig(), 1 / 24, 0.6)
+    X = np.random.default_rng(2).uniform(0, 1, (9, P.dim))
+    one = BodyEvaluator(*args, device="cpu", frame_weights=fw, threads=1)
+    pool = ShardPool(2, device="cpu")
+    try:
+        with ShardedEvaluator(*args, device="cpu", frame_weights=fw, pool=pool) as sharded:
+            a, b = one(X), sharded(X)
+            assert np.array_equal(a.loss, b.loss) and np.array_equal(a.terms, b.terms)
+            with pytest.raises(OptionError, match="equal replica blocks"):
+                sharded(X[:8])
+        assert pool.actors  # a shared pool outlives its evaluators
+    finally:
+        pool.close()
+    cfg = {**TINY, "initial_state": True, "initial_state_generations": 1, "bootstrap": 2, "change_top": 2,
+           "hypothesis_chaos_samples": 2}
+    alone = direct("forearm", 1, cfg)
+    try:
+        spread = direct("forearm", 1, {**cfg, "shards": 2})
+    finally:
+        close_shared_pools()
+    assert numbers(spread["runs"][0]) == numbers(alone["runs"][0])
+
+
 def test_a_failing_fit_is_recorded_not_retried_and_the_others_go_on(session, tmp_path):
     junk = tmp_path / "junk.csv"
     junk.write_text("not,a,capture\n1,2\n")

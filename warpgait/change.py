@@ -100,7 +100,6 @@ def rank_hypotheses(base, controller, target: Target, cfg, candidates, total_add
     state (CMA-ES over the first ``initial_state_seconds``, every hypothesis a replica of one lockstep batch) — a
     state fitted for the unchanged body alone would favour the null hypothesis — and ``state_x`` holds it."""
     from .optimize import minimize_replicas
-    from .population import BodyEvaluator
 
     allowance = resolve_allowance("report" if allowance is None else allowance, base.body_names, base.total_mass,
                                   total_added)
@@ -114,8 +113,7 @@ def rank_hypotheses(base, controller, target: Target, cfg, candidates, total_add
 
         state = InitialStateParameters(base, target.qpos0, target.qvel0)
         P = _Hypotheses(base, rows, state)
-        ev = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt,
-                           min(cfg.initial_state_seconds, target.duration), device=cfg.device)
+        ev = cfg.evaluator(P, controller, target, min(cfg.initial_state_seconds, target.duration))
         cma = replace(cfg.cma, sigma0=0.15, generations=cfg.hypothesis_state_generations, restarts=0,
                       popsize=cfg.hypothesis_state_popsize)
         def evaluate(Xs):
@@ -127,8 +125,7 @@ def rank_hypotheses(base, controller, target: Target, cfg, candidates, total_add
         X = np.array([r.x_best for r in res])
     else:
         P = _Hypotheses(base, rows)
-    full = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt, cfg.duration,
-                         device=cfg.device)
+    full = cfg.evaluator(P, controller, target, cfg.duration)
     K = max(1, int(cfg.hypothesis_chaos_samples)) if state is not None else 1
     P.block = K
     losses = full(chaos_starts(X, K, 0, X.shape[1], cfg.cma.seed)).loss.reshape(len(rows), K)
@@ -250,7 +247,6 @@ def fit_change(label: str, base, controller, target: Target, cfg, candidates=Non
     from pathlib import Path
 
     from .optimize import minimize_replicas
-    from .population import BodyEvaluator
     from .uncertainty import replica_summary, step_bootstrap_weights
 
     names = base.body_names
@@ -296,8 +292,7 @@ def fit_change(label: str, base, controller, target: Target, cfg, candidates=Non
     if cfg.change_select == "parsimonious":
         models = sparse_candidates(ranked, selected, total_added, allowance, cfg) + models
     M = len(models)
-    ev = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt, cfg.duration,
-                       device=cfg.device, frame_weights=np.concatenate([weights] * M))
+    ev = cfg.evaluator(P, controller, target, cfg.duration, frame_weights=np.concatenate([weights] * M))
 
     def restricted(X, m):
         """Rows X of model m: no mass on its segments' complement; a single segment j takes column 0's share
@@ -322,8 +317,7 @@ def fit_change(label: str, base, controller, target: Target, cfg, candidates=Non
     cma = replace(cfg.cma, popsize=cfg.change_popsize, generations=cfg.change_generations, sigma0=cfg.change_sigma0)
     ck = Path(checkpoint_dir) / f"{label}-change.ckpt" if checkpoint_dir else None
     fits = minimize_replicas(evaluate, x0, M * R, cma, checkpoint=ck, progress=progress, label=f"{label}-change")
-    plain = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt, cfg.duration,
-                          device=cfg.device)
+    plain = cfg.evaluator(P, controller, target, cfg.duration)
     names_of = ["+".join(selected[j] for j in seg) for seg in models[:-1]] + ["joint"]
     choice = [M - 1] * R
     selection = {"method": cfg.change_select, "joint_segments": list(selected), "chosen": "joint"}

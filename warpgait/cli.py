@@ -438,7 +438,8 @@ def cmd_bench(args) -> int:
 #: optimize options that a resumed run takes from its run folder instead
 RESUME_IGNORES = ("config", "popsize", "generations", "seed", "restarts", "sigma0", "duration", "dt", "cutoff",
                   "mass_only", "symmetric", "bodies", "staged", "horizons", "calibrate", "weighed", "change",
-                  "bootstrap", "preset", "device", "controller", "height", "mass", "out", "grf", "no_plates")
+                  "bootstrap", "preset", "device", "shards", "controller", "height", "mass", "out", "grf",
+                  "no_plates")
 
 
 def _check_option(flag: str, value: dict) -> None:
@@ -493,7 +494,8 @@ def _optimize_config(args) -> tuple:
         cfg_dict = merge_dicts(cfg_dict, file_cfg)
     overrides = []
     for key, value in (("duration", args.duration), ("dt", args.dt), ("device", args.device),
-                       ("cutoff", args.cutoff), ("change", args.change), ("bootstrap", args.bootstrap)):
+                       ("cutoff", args.cutoff), ("change", args.change), ("bootstrap", args.bootstrap),
+                       ("shards", args.shards)):
         if value is not None:
             overrides.append((f"--{key}", {key: value}))
     for key, value in (("popsize", args.popsize), ("generations", args.generations), ("seed", args.seed),
@@ -535,6 +537,13 @@ def _optimize_config(args) -> tuple:
 
 def cmd_optimize(args) -> int:
     from .pipeline import SAMPLE_TRUTH, run_optimize
+
+    if args.address is not None:
+        if args.shards is None:
+            raise OptionError("--address: the Ray cluster is for --shards N")
+        from .sweep.runner import start_ray, import_ray
+
+        start_ray(import_ray(), args.address, None)
 
     if args.resume:
         given = [f"--{k.replace('_', '-')}" for k in RESUME_IGNORES if getattr(args, k) not in (None, False)]
@@ -716,6 +725,10 @@ def build_parser() -> argparse.ArgumentParser:
     o.add_argument("--preset", choices=("report", "warpgait"), help="loss preset: report (the report's literal terms) or warpgait; default: the report's terms with "
                         "sums of norms (see docs/identification.md)")
     o.add_argument("--device", help="Warp device (cpu, cuda:0)")
+    o.add_argument("--shards", type=int, metavar="N",
+                   help="split every generation's batch over N Ray actors (one engine each; with --device cuda one "
+                        "GPU each) on a local Ray or the cluster of --address; same result (needs warpgait[cluster])")
+    o.add_argument("--address", metavar="auto|HOST:PORT", help="with --shards: the Ray cluster to join")
     o.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run")
     o.add_argument("--no-progress", action="store_true", help="no progress bar")
     o.add_argument("--out", help="run folder (default: a new folder under usd_out/)")

@@ -88,6 +88,9 @@ class IdentifyConfig:
     # model is symmetric): a healthy body's left/right differences are within the capture's noise, and fitting
     # them freely made the change search confuse the legs (docs/identification.md)
     device: str | None = None
+    # Ray actors every batch is split over (warpgait.sweep.ShardedEvaluator, one engine each; with device cuda one
+    # GPU each); None: this process (its CPU threads). Same results either way (bit for bit on the CPU)
+    shards: int | None = None
     cma: CMAConfig = field(default_factory=CMAConfig)
     parameters: ParameterSpec = field(default_factory=ParameterSpec)
     loss: LossConfig = field(default_factory=LossConfig)
@@ -107,7 +110,8 @@ class IdentifyConfig:
                 "bootstrap": self.bootstrap, "healthy_allowance": self.healthy_allowance,
                 "start_settle": self.start_settle, "healthy_joint_state": self.healthy_joint_state,
                 "healthy_symmetric": self.healthy_symmetric,
-                "device": self.device, "cma": self.cma.to_dict(), "parameters": self.parameters.to_dict(),
+                "device": self.device, "shards": self.shards, "cma": self.cma.to_dict(),
+                "parameters": self.parameters.to_dict(),
                 "loss": self.loss.to_dict()}
 
     @staticmethod
@@ -191,6 +195,10 @@ class IdentifyConfig:
                 from .device import check_device_name
 
                 c.device = check_device_name(v, f"{where}.device")
+            elif k == "shards":
+                if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
+                    raise OptionError(f"{where}.shards: expected a whole number >= 1, got {v!r}")
+                c.shards = v
             else:
                 raise OptionError(f"{where}.{k}: unknown option")
         record_substeps(c.record_dt, c.dt, f"{where}.record_dt", "dt")
@@ -209,6 +217,17 @@ class IdentifyConfig:
         from .engine import SimOptions
 
         return SimOptions(dt=self.dt)
+
+    def evaluator(self, params, controller, target, duration: float | None, frame_weights=None):
+        """The batch evaluator of a fit stage: a :class:`~warpgait.population.BodyEvaluator` on ``device``, or with
+        ``shards`` a :class:`~warpgait.sweep.ShardedEvaluator` on the process's shared Ray actors."""
+        args = (params, controller, target, self.sim_options(), self.loss, self.record_dt, duration)
+        if self.shards is None:
+            return BodyEvaluator(*args, device=self.device, frame_weights=frame_weights)
+        from .sweep.sharded import ShardedEvaluator, shared_pool
+
+        return ShardedEvaluator(*args, device=self.device, frame_weights=frame_weights,
+                                pool=shared_pool(self.shards, self.device))
 
 
 @dataclass
@@ -261,8 +280,7 @@ def fit_body(label: str, start_model, controller, target: Target, cfg: IdentifyC
             P = CombinedParameters(P, InitialStateParameters(model, target.qpos0, target.qvel0))
             x = P.x0
         for seconds, sigma0 in schedule:
-            ev = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt, seconds,
-                               device=cfg.device)
+            ev = cfg.evaluator(P, controller, target, seconds)
             part = suffix if seconds == cfg.duration else f"{suffix}-{seconds:g}s"
             ck = Path(checkpoint_dir) / f"{label}{part}.ckpt" if checkpoint_dir else None
             res = minimize(lambda X: ev(X).loss, x, replace(cfg.cma, sigma0=sigma0), checkpoint=ck,

@@ -116,11 +116,10 @@ def fit_initial_state(model, controller, target: Target, cfg, seconds: float = 1
     CMA-ES (``cfg``: an :class:`~warpgait.identify.IdentifyConfig`; its loss and simulation options; CMA-ES with
     σ0 0.15, ``cfg.initial_state_generations`` generations). Returns :class:`InitialStateFit`."""
     from .optimize import minimize
-    from .population import BodyEvaluator
 
     P = InitialStateParameters(model, target.qpos0, target.qvel0)
     horizon = min(seconds, target.duration)
-    ev = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt, horizon, device=cfg.device)
+    ev = cfg.evaluator(P, controller, target, horizon)
     cma = replace(cfg.cma, sigma0=0.15, generations=cfg.initial_state_generations, restarts=0, popsize=None)
     res = minimize(lambda X: ev(X).loss, P.x0, cma, checkpoint=checkpoint, progress=progress, label=label,
                    fall_loss=cfg.loss.fall_value(ev.target.duration))
@@ -130,8 +129,7 @@ def fit_initial_state(model, controller, target: Target, cfg, seconds: float = 1
     off = dict(zip(P.names, P.offsets(res.x_best[None])[0].tolist()))
     out = InitialStateFit(off, before, float(res.f_best), fitted, res.evaluations + 1, horizon)
     if measure_drift:
-        whole = BodyEvaluator(P, controller, target, cfg.sim_options(), cfg.loss, cfg.record_dt, cfg.duration,
-                              device=cfg.device)
+        whole = cfg.evaluator(P, controller, target, cfg.duration)
         both = whole(np.stack([P.x0, res.x_best]), record=True)
         full = whole.target
         out.drift_before = sideways_drift(both.recording, full, 0)

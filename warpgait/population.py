@@ -182,12 +182,21 @@ class BodyEvaluator:
         return world_chunks(n, self.threads if self.threads is not None else cpu_threads())
 
     def __call__(self, X, record: bool = False) -> Evaluation:
+        return self.simulate(*self.candidates(X), record=record)
+
+    def candidates(self, X) -> tuple:
+        """(inertials, start) of the candidates X (N, dim): what their worlds get — ``params.engine_inertials(X)``
+        and ``params.initial_state(X)`` (None: the target's state) — the parameterization's part of a call, on
+        the host; :meth:`simulate` is the engine's."""
         X = np.atleast_2d(np.asarray(X, float))
-        n = len(X)
-        chunks = self._chunks(n, record)
-        inertials = self.params.engine_inertials(X)
         init = getattr(self.params, "initial_state", None)
-        start = init(X) if init is not None else None
+        return self.params.engine_inertials(X), (init(X) if init is not None else None)
+
+    def simulate(self, inertials: tuple, start: tuple | None = None, record: bool = False) -> Evaluation:
+        """Simulate and score one world per candidate: ``inertials`` (mass (N, B), com (N, B, 3), inertia
+        (N, B, 3, 3)) as :meth:`Engine.set_inertial`, ``start`` = (qpos (N, nq), qvel (N, nv)) or None."""
+        n = len(inertials[0])
+        chunks = self._chunks(n, record)
         engines = [self.engine(n, None if len(chunks) == 1 else c) for c in chunks]  # built on this thread
 
         def run(k):

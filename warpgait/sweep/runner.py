@@ -212,7 +212,7 @@ def _ray_fit(kind, fit_id, digest, params, folder, device, threads):
     return run_fit(kind, fit_id, digest, params, folder, device, threads)
 
 
-def _start_ray(ray, address, num_cpus) -> tuple:
+def start_ray(ray, address, num_cpus) -> tuple:
     """(started by this call, cluster description)."""
     started = False
     if address is not None:
@@ -241,7 +241,7 @@ def _start_ray(ray, address, num_cpus) -> tuple:
 def _run_ray(ray, sp, out_dir, todo, results, failures, address, num_cpus, prog) -> dict:
     from ray.exceptions import RayError, RayTaskError
 
-    started, cluster = _start_ray(ray, address, num_cpus)
+    started, cluster = start_ray(ray, address, num_cpus)
     pending = {}
     try:
         opts = task_options(sp)
