@@ -133,6 +133,37 @@ def test_killed_worker_is_retried_and_resumes_to_the_same_result(session, tmp_pa
     assert numbers(stored["result"]["runs"][0]) == numbers(alone["runs"][0])
 
 
+def test_twins_of_one_seed_share_one_healthy_fit(session, tmp_path):
+    """With reference = healthy the twins of a seed explain their walks from one healthy fit, fitted once per seed
+    (a Ray task they wait for; in order with --serial) and giving the numbers of each fit run alone."""
+    from warpgait.identify import IdentifyConfig
+    from warpgait.sweep import TWIN_CASES
+    from warpgait.twin import run_twin
+
+    s = spec(axes={"case": ["shank", "forearm"], "seed": [1]})
+    s["base"].update(reference="healthy")
+    for serial in (False, True):
+        out = tmp_path / ("serial" if serial else "ray")
+        table = run(copy.deepcopy(s), out=out, progress=None, serial=serial)
+        assert all(r["state"] == "done" for r in table)
+        shared = list((out / "healthy").glob("*/healthy.json"))
+        assert len(shared) == 1
+        h = json.loads(shared[0].read_text())
+        for case in ("shank", "forearm"):
+            cfg = IdentifyConfig.from_dict(TINY)
+            cfg.device = "cpu"
+            alone = run_twin(TWIN_CASES[case], 0.0, 1, cfg, progress=False, log=lambda *a: None, reference="healthy",
+                             weighed=False, initial="truth", seed0=1)["runs"][0]
+            fit = next(r for r in table if r["case"] == case)["fit"]
+            got = json.loads((out / "fits" / fit / "result.json").read_text())["result"]
+            assert got["shared_healthy"]["digest"] == h["digest"]
+            row = got["runs"][0]
+            assert row["evaluations"] + h["evaluations"] == alone["evaluations"]
+            keys = [k for k in numbers(alone) if k != "evaluations"]
+            assert {k: row[k] for k in keys} == {k: alone[k] for k in keys}, case
+            assert row["healthy_fit_minus_start_kg"] == alone["healthy_fit_minus_start_kg"]
+
+
 def test_sharded_generation_is_bit_identical_to_one_process(session):
     from warpgait.engine import SimOptions
     from warpgait.loss import LossConfig, Target

@@ -455,6 +455,20 @@ def _with_initial_state(label, model, controller, target, cfg, checkpoint_dir, p
     return fit.target, fit
 
 
+def fit_healthy(start, controller, target, cfg: IdentifyConfig, weighed_kg: float | None = None,
+                checkpoint_dir=None, progress: bool = True, log=print) -> tuple:
+    """(BodyFit, InitialStateFit | None) of the healthy walk: its initial state, then its body (the stage of
+    :func:`identify_pair`, callable alone so that several pathological walks can share one healthy fit)."""
+    tgt, state = _with_initial_state("healthy", start, controller, target, cfg, checkpoint_dir, progress, log)
+    spec = healthy_spec(cfg)
+    if spec.symmetric and not _is_symmetric(start):
+        log("healthy fit: the start model's left and right segments differ; fitting them independently")
+        spec = replace(spec, symmetric=False)
+    fit = fit_body("healthy", start, controller, tgt, cfg, checkpoint_dir, progress, total_mass=weighed_kg,
+                   spec=spec, initial_state=cfg.initial_state and cfg.healthy_joint_state)
+    return fit, state
+
+
 def identify_pair(start, controller, targets: dict, cfg: IdentifyConfig, weighed: dict | None = None,
                   checkpoint_dir=None, progress: bool = True, log=print, healthy: "BodyFit | None" = None) -> dict:
     """The identification method (module docstring) on ``targets`` {"healthy": Target (optional),
@@ -472,15 +486,8 @@ def identify_pair(start, controller, targets: dict, cfg: IdentifyConfig, weighed
         fits["healthy"], states["healthy"] = healthy, None
         base = healthy.model
     elif "healthy" in targets:
-        tgt, states["healthy"] = _with_initial_state("healthy", start, controller, targets["healthy"], cfg,
-                                                     checkpoint_dir, progress, log)
-        spec = healthy_spec(cfg)
-        if spec.symmetric and not _is_symmetric(start):
-            log("healthy fit: the start model's left and right segments differ; fitting them independently")
-            spec = replace(spec, symmetric=False)
-        fits["healthy"] = fit_body("healthy", start, controller, tgt, cfg, checkpoint_dir, progress,
-                                   total_mass=weighed.get("healthy"), spec=spec,
-                                   initial_state=cfg.initial_state and cfg.healthy_joint_state)
+        fits["healthy"], states["healthy"] = fit_healthy(start, controller, targets["healthy"], cfg,
+                                                         weighed.get("healthy"), checkpoint_dir, progress, log)
         base = fits["healthy"].model
     tgt = targets["pathological"]
     if cfg.change != "sparse":  # the sparse change fit fits the initial state jointly with the added masses
@@ -518,6 +525,6 @@ def identify_pair(start, controller, targets: dict, cfg: IdentifyConfig, weighed
     return {"fits": fits, "initial_states": states, "difference": rows, "uncertainty": uncertainty}
 
 
-__all__ = ["IdentifyConfig", "BodyFit", "fit_body", "prepare_capture", "capture_target", "start_after_contact",
+__all__ = ["IdentifyConfig", "BodyFit", "fit_body", "fit_healthy", "prepare_capture", "capture_target", "start_after_contact",
            "step_duration_of", "calibrate_controller",
            "model_difference", "identify_pair", "healthy_spec"]

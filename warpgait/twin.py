@@ -148,6 +148,29 @@ def calibrated_to_world(points: np.ndarray, calibration, world_to_camera: dict) 
     return (p_cam - b) @ np.linalg.inv(A).T
 
 
+def healthy_twin_fit(noise_cm: float = 0.0, seed: int = 0, cfg: IdentifyConfig | None = None, height: float = 1.75,
+                     mass: float = 70.0, progress: bool = True, log=print, weighed: bool = True,
+                     initial: str = "truth", checkpoint_dir=None, plates: bool = False,
+                     plate_noise_n: float = PLATE_NOISE_N):
+    """The healthy fit that :func:`run_twin` (``reference="healthy"``) makes for ``seed``, alone: the same target
+    (the start model's own walk with its own noise), configuration and checkpoints, so that twins of several weight
+    cases can share it (``run_twin(..., healthy_fits={seed: fit})`` then gives the numbers of fitting it in the
+    same call). Returns the :class:`~warpgait.identify.BodyFit`."""
+    from .identify import fit_healthy
+    from .standard import standard_human
+    from .walks import canonical_walk, walk_initial_state
+
+    cfg = cfg or IdentifyConfig()
+    start = standard_human(height, mass)
+    controller = canonical_walk()
+    q0, v0 = walk_initial_state(start, controller, options=cfg.sim_options(), device=cfg.device)
+    target = make_target(start, start, controller, q0, v0, cfg, noise_cm, seed=200 + seed, height=height,
+                         initial=initial, plates=plates, plate_noise_n=plate_noise_n)
+    c = replace(cfg, cma=replace(cfg.cma, seed=cfg.cma.seed + seed))
+    ck = None if checkpoint_dir is None else Path(checkpoint_dir) / f"seed{seed}"
+    return fit_healthy(start, controller, target, c, start.total_mass if weighed else None, ck, progress, log)[0]
+
+
 def run_twin(add_mass, noise_cm: float = 0.0, seeds: int = 1, cfg: IdentifyConfig | None = None,
              height: float = 1.75, mass: float = 70.0, progress: bool = True, log=print,
              reference: str = "start", healthy_fits: dict | None = None, weighed: bool = True,
@@ -345,4 +368,4 @@ def main(argv=None) -> int:
     return 0
 
 
-__all__ = ["run_twin", "make_target", "truth_model", "calibrated_to_world", "main"]
+__all__ = ["run_twin", "healthy_twin_fit", "make_target", "truth_model", "calibrated_to_world", "main"]

@@ -71,9 +71,10 @@ def device_name(device: str) -> str:
 
 
 def run_fit(kind: str, fit_id: str, digest: str, params: dict, folder, device: str = "cpu",
-            threads: int | None = None) -> dict:
+            threads: int | None = None, healthy: dict | None = None) -> dict:
     """Run one fit into ``folder`` (see the module docstring) and return its result record (as ``result.json``).
-    A fit already complete there returns its stored record. Errors are raised after status.json says failed."""
+    A fit already complete there returns its stored record. Errors are raised after status.json says failed.
+    ``healthy``: a twin's shared healthy fit (:func:`run_healthy_fit`'s record)."""
     folder = Path(folder)
     done = completed(folder, digest)
     if done is not None:
@@ -98,7 +99,8 @@ def run_fit(kind: str, fit_id: str, digest: str, params: dict, folder, device: s
             log(f"--- attempt {attempt} on {platform.node()} pid {os.getpid()} at {_now()}"
                 + (f"; resuming from {', '.join(found)}" if found else ""))
             with contextlib.redirect_stdout(logf):
-                result, metrics = _KINDS[kind](params, folder, device_name(device), log)
+                extra = {} if healthy is None else {"healthy": healthy}
+                result, metrics = _KINDS[kind](params, folder, device_name(device), log, **extra)
     except BaseException as e:
         interrupted = isinstance(e, KeyboardInterrupt)
         msg = "interrupted" if interrupted else (str(e).splitlines() or [type(e).__name__])[0]
@@ -140,15 +142,94 @@ def twin_add_mass(params: dict) -> list:
     return [parse_add_mass(a) for a in params["add_mass"]]
 
 
-def run_twin_fit(params: dict, folder: Path, device: str, log) -> tuple:
-    """A twin experiment of one seed (:func:`warpgait.twin.run_twin`), its stages checkpointed in the folder."""
+def run_twin_fit(params: dict, folder: Path, device: str, log, healthy: dict | None = None) -> tuple:
+    """A twin experiment of one seed (:func:`warpgait.twin.run_twin`), its stages checkpointed in the folder.
+    ``healthy``: the shared healthy fit's record (:func:`run_healthy_fit`) to explain the pathological walk from."""
     from ..twin import run_twin
 
     cfg = _identify_config(params, device)
+    shared = None if healthy is None else {params["seed"]: healthy_body_fit(healthy)}
     r = run_twin(twin_add_mass(params), params["noise_cm"], 1, cfg, height=params["height"], mass=params["mass"],
                  progress=False, log=log, reference=params["reference"], weighed=params["weighed"],
-                 initial=params["initial"], seed0=params["seed"], checkpoint_dir=folder / "checkpoints")
+                 initial=params["initial"], seed0=params["seed"], checkpoint_dir=folder / "checkpoints",
+                 healthy_fits=shared)
+    if healthy is not None:
+        r["shared_healthy"] = {"folder": healthy["folder"], "digest": healthy["digest"],
+                               "evaluations": healthy["evaluations"]}
     return r, twin_metrics(r)
+
+
+# ---- the healthy fit twins of one seed share --------------------------------------------------------
+
+#: twin parameters that do not change the healthy fit (the hidden weight)
+CASE_KEYS = ("case", "add_mass")
+
+
+def shares_healthy(kind: str, params: dict) -> bool:
+    """Whether a fit explains its walk from a healthy fit that other fits of the sweep can share."""
+    return kind == "twin" and params.get("reference") == "healthy"
+
+
+def healthy_params(params: dict) -> dict:
+    """What defines a twin's healthy fit: its parameters without the hidden weight."""
+    return {k: v for k, v in params.items() if k not in CASE_KEYS}
+
+
+def healthy_digest(params: dict) -> str:
+    import hashlib
+
+    text = json.dumps({"kind": "twin-healthy", "params": healthy_params(params)}, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def run_healthy_fit(params: dict, folder, device: str = "cpu", threads: int | None = None) -> dict:
+    """The healthy fit of a twin's seed into ``folder`` (``<sweep>/healthy/<digest>/``: ``healthy.json`` written
+    last, atomically, with the fitted model; ``checkpoints/`` every generation, so a killed worker's retry resumes
+    it), or the one already there. Returns its record (JSON-able: it travels to the twins that share it)."""
+    from ..twin import healthy_twin_fit
+
+    folder = Path(folder)
+    digest = healthy_digest(params)
+    done = read_json(folder / "healthy.json")
+    if isinstance(done, dict) and done.get("complete") is True and done.get("digest") == digest:
+        return done
+    folder.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(folder / "params.json", {"digest": digest, "params": healthy_params(params)})
+    saved = os.environ.get("WARPGAIT_CPU_THREADS")
+    if threads is not None:
+        os.environ["WARPGAIT_CPU_THREADS"] = str(threads)
+    t0 = time.perf_counter()
+    try:
+        with open(folder / "log.txt", "a", encoding="utf-8") as logf:
+            def log(*a):
+                print(*a, file=logf, flush=True)
+
+            with contextlib.redirect_stdout(logf):
+                fit = healthy_twin_fit(params["noise_cm"], params["seed"], _identify_config(params, device_name(device)),
+                                       height=params["height"], mass=params["mass"], progress=False, log=log,
+                                       weighed=params["weighed"], initial=params["initial"],
+                                       checkpoint_dir=folder / "checkpoints")
+    finally:
+        if threads is not None:
+            if saved is None:
+                os.environ.pop("WARPGAIT_CPU_THREADS", None)
+            else:
+                os.environ["WARPGAIT_CPU_THREADS"] = saved
+    record = {"complete": True, "digest": digest, "folder": str(folder), "model": fit.model.to_dict(),
+              "loss": fit.loss, "terms": fit.terms, "evaluations": fit.evaluations, "fell": fit.fell,
+              "wall_s": time.perf_counter() - t0, "host": platform.node(), "finished": _now()}
+    atomic_write_json(folder / "healthy.json", record)
+    return record
+
+
+def healthy_body_fit(record: dict):
+    """The :class:`~warpgait.identify.BodyFit` of a :func:`run_healthy_fit` record (its model exactly: JSON
+    floats round-trip)."""
+    from ..identify import BodyFit
+    from ..model import Model
+
+    return BodyFit("healthy", Model.from_dict(record["model"], "shared healthy fit"), None, record["loss"],
+                   record["terms"], [], record["evaluations"], record["wall_s"], None, [], fell=record["fell"])
 
 
 def twin_metrics(r: dict) -> dict:

@@ -25,7 +25,7 @@ from pathlib import Path
 
 from ..errors import OptionError, WarpgaitError
 from ..runfolder import RUN_MARKER, atomic_write_json, atomic_write_text, mark_done, mark_running
-from .fits import completed, read_json, run_fit, write_status
+from .fits import completed, healthy_digest, read_json, run_fit, run_healthy_fit, shares_healthy, write_status
 from .spec import SweepSpec, check_device, check_gpus, load_spec
 from .table import Table, plot_axes, write_table
 
@@ -192,12 +192,25 @@ def run(spec, address: str | None = None, out=None, device: str | None = None, s
     return table
 
 
+def healthy_folder(out_dir: Path, params: dict) -> Path:
+    """Where the healthy fit that twins of one seed share lives: ``<sweep>/healthy/<digest>/``."""
+    return out_dir / "healthy" / healthy_digest(params)
+
+
 def _run_serial(sp, out_dir, todo, results, failures, prog) -> None:
+    shared = {}
     for f in todo:
         folder = out_dir / "fits" / f.id
         try:
+            healthy = None
+            if shares_healthy(sp.kind, f.params):
+                hd = healthy_digest(f.params)
+                if hd not in shared:
+                    shared[hd] = run_healthy_fit(f.params, healthy_folder(out_dir, f.params), sp.options["device"],
+                                                 sp.options["threads"])
+                healthy = shared[hd]
             results[f.id] = run_fit(sp.kind, f.id, f.digest(sp.kind), f.params, folder, sp.options["device"],
-                                    sp.options["threads"])
+                                    sp.options["threads"], healthy)
             prog.finished += 1
             prog.line([], f"{f.id} done in {results[f.id]['wall_s']:.0f} s")
         except WarpgaitError as e:
@@ -206,10 +219,17 @@ def _run_serial(sp, out_dir, todo, results, failures, prog) -> None:
             prog.line([], f"{f.id} failed: {e}")
 
 
-def _ray_fit(kind, fit_id, digest, params, folder, device, threads):
-    """The Ray task of one fit (a module-level function, so that workers import it from warpgait)."""
+def _ray_fit(kind, fit_id, digest, params, folder, device, threads, healthy=None):
+    """The Ray task of one fit (a module-level function, so that workers import it from warpgait); ``healthy``:
+    the shared healthy fit's record (Ray resolves the healthy task's result before starting this one)."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    return run_fit(kind, fit_id, digest, params, folder, device, threads)
+    return run_fit(kind, fit_id, digest, params, folder, device, threads, healthy)
+
+
+def _ray_healthy(params, folder, device, threads):
+    """The Ray task of a healthy fit that several twins share."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    return run_healthy_fit(params, folder, device, threads)
 
 
 def start_ray(ray, address, num_cpus) -> tuple:
@@ -256,11 +276,23 @@ def _run_ray(ray, sp, out_dir, todo, results, failures, address, num_cpus, prog)
                  + (f", {opts['num_gpus']:g} GPU" if opts["num_gpus"] else "") + f", {fit_threads(sp)} thread(s), "
                  f"{opts['max_retries']} retries")
         remote = ray.remote(_ray_fit)
+        healthy_remote = ray.remote(_ray_healthy)
+        shared = {}  # healthy digest → the task fitting it (the twins of one seed wait for it, holding no CPU)
         for f in todo:
+            healthy = None
+            if shares_healthy(sp.kind, f.params):
+                hd = healthy_digest(f.params)
+                if hd not in shared:
+                    shared[hd] = healthy_remote.options(name=f"warpgait-healthy:{hd}", **opts).remote(
+                        f.params, str(healthy_folder(out_dir, f.params)), sp.options["device"], fit_threads(sp))
+                healthy = shared[hd]
             ref = remote.options(name=f"warpgait-fit:{f.id}", **opts).remote(
                 sp.kind, f.id, f.digest(sp.kind), f.params, str(out_dir / "fits" / f.id), sp.options["device"],
-                fit_threads(sp))
+                fit_threads(sp), healthy)
             pending[ref] = f
+        if shared:
+            prog.say(f"sweep {sp.name}: {len(shared)} healthy fit(s) shared by the twins of each seed "
+                     f"({out_dir / 'healthy'})")
         prog.line([f.id for f in pending.values()], "started")
         while pending:
             wait = max(0.05, prog.interval - (time.perf_counter() - prog.last))
