@@ -164,27 +164,33 @@ def test_twins_of_one_seed_share_one_healthy_fit(session, tmp_path):
             assert row["healthy_fit_minus_start_kg"] == alone["healthy_fit_minus_start_kg"]
 
 
-def test_sharded_generation_is_bit_identical_to_one_process(session):
-    from warpgait.engine import SimOptions
+def small_problem(body: str, kg: float, seconds: float):
+    """A mass-only fit problem on the canonical walk: (parameterization, BodyEvaluator arguments) for a target walked
+    ``seconds`` by the standard model with ``kg`` on ``body``, scored over 0.6 s."""
+    from warpgait.engine import Engine, SimOptions
     from warpgait.loss import LossConfig, Target
-    from warpgait.optimize import CMAConfig, minimize
     from warpgait.params import BodyParameters, ParameterSpec
-    from warpgait.population import BodyEvaluator
     from warpgait.standard import standard_human
-    from warpgait.sweep import ShardedEvaluator, shard_edges
     from warpgait.walks import canonical_walk, walk_initial_state
-    from warpgait.engine import Engine
 
-    assert shard_edges(7, 3) == [(0, 2), (2, 5), (5, 7)] and shard_edges(1, 4) == [(0, 1)]
     model = standard_human()
     ctrl = canonical_walk()
     opts = SimOptions(dt=1 / 1200)
     q0, v0 = walk_initial_state(model, ctrl, options=opts, device="cpu")
-    eng = Engine(model.with_added_mass("shank_r", 2.3), opts, controller=ctrl, device="cpu")
+    eng = Engine(model.with_added_mass(body, kg), opts, controller=ctrl, device="cpu")
     eng.reset(q0, v0)
-    target = Target.from_recording(eng.simulate(1.0, record_dt=1 / 24), name="t").resampled(1 / 24, 0.6)
+    target = Target.from_recording(eng.simulate(seconds, record_dt=1 / 24), name="t").resampled(1 / 24, 0.6)
     P = BodyParameters(model, ParameterSpec(mass_only=True))
-    args = (P, ctrl, target, opts, LossConfig(), 1 / 24, 0.6)
+    return P, (P, ctrl, target, opts, LossConfig(), 1 / 24, 0.6)
+
+
+def test_sharded_generation_is_bit_identical_to_one_process(session):
+    from warpgait.optimize import CMAConfig, minimize
+    from warpgait.population import BodyEvaluator
+    from warpgait.sweep import ShardedEvaluator, shard_edges
+
+    assert shard_edges(7, 3) == [(0, 2), (2, 5), (5, 7)] and shard_edges(1, 4) == [(0, 1)]
+    P, args = small_problem("shank_r", 2.3, 1.0)
     X = np.random.default_rng(0).uniform(0, 1, (7, P.dim))
     one = BodyEvaluator(*args, device="cpu", threads=1)
     with ShardedEvaluator(*args, device="cpu", shards=2) as sharded:
@@ -202,26 +208,12 @@ def test_sharded_bootstrap_weights_and_a_whole_identification_equal_one_process(
     """Frame-weighted (bootstrap replica) batches cut per shard, and a whole twin identification with
     ``shards`` — initial-state stages, the hypothesis ranking (whose parameterization changes between calls in the
     caller), the change fit with bootstrap replicas — gives exactly the numbers of one process."""
-    from warpgait.engine import SimOptions
-    from warpgait.loss import LossConfig, Target
-    from warpgait.params import BodyParameters, ParameterSpec
     from warpgait.population import BodyEvaluator
-    from warpgait.standard import standard_human
     from warpgait.sweep import ShardedEvaluator
     from warpgait.sweep.sharded import ShardPool, close_shared_pools
-    from warpgait.walks import canonical_walk, walk_initial_state
-    from warpgait.engine import Engine
 
-    model = standard_human()
-    ctrl = canonical_walk()
-    opts = SimOptions(dt=1 / 1200)
-    q0, v0 = walk_initial_state(model, ctrl, options=opts, device="cpu")
-    eng = Engine(model.with_added_mass("forearm_r", 1.5), opts, controller=ctrl, device="cpu")
-    eng.reset(q0, v0)
-    target = Target.from_recording(eng.simulate(0.8, record_dt=1 / 24), name="t").resampled(1 / 24, 0.6)
-    P = BodyParameters(model, ParameterSpec(mass_only=True))
-    fw = np.random.default_rng(1).uniform(0, 2, (3, target.num_frames))
-    args = (P, ctrl, target, opts, LossConfig(), 1 / 24, 0.6)
+    P, args = small_problem("forearm_r", 1.5, 0.8)
+    fw = np.random.default_rng(1).uniform(0, 2, (3, args[2].num_frames))
     X = np.random.default_rng(2).uniform(0, 1, (9, P.dim))
     one = BodyEvaluator(*args, device="cpu", frame_weights=fw, threads=1)
     pool = ShardPool(2, device="cpu")

@@ -70,6 +70,28 @@ def device_name(device: str) -> str:
     return "cuda:0" if device == "cuda" else "cpu"
 
 
+@contextlib.contextmanager
+def _fit_context(folder: Path, threads: int | None):
+    """A fit's surroundings: ``WARPGAIT_CPU_THREADS`` = ``threads`` (restored after) and the folder's ``log.txt``
+    open for appending; yields ``log(*args)``, and what the fit prints goes there too."""
+    saved = os.environ.get("WARPGAIT_CPU_THREADS")
+    if threads is not None:
+        os.environ["WARPGAIT_CPU_THREADS"] = str(threads)
+    try:
+        with open(Path(folder) / "log.txt", "a", encoding="utf-8") as logf:
+            def log(*a):
+                print(*a, file=logf, flush=True)
+
+            with contextlib.redirect_stdout(logf):
+                yield log
+    finally:
+        if threads is not None:
+            if saved is None:
+                os.environ.pop("WARPGAIT_CPU_THREADS", None)
+            else:
+                os.environ["WARPGAIT_CPU_THREADS"] = saved
+
+
 def run_fit(kind: str, fit_id: str, digest: str, params: dict, folder, device: str = "cpu",
             threads: int | None = None, healthy: dict | None = None) -> dict:
     """Run one fit into ``folder`` (see the module docstring) and return its result record (as ``result.json``).
@@ -87,20 +109,13 @@ def run_fit(kind: str, fit_id: str, digest: str, params: dict, folder, device: s
         found.append("run/ (resumed)")
     write_status(folder, "running", attempt=attempt, pid=os.getpid(), host=platform.node(), started=_now(),
                  resumed_from=found)
-    saved_threads = os.environ.get("WARPGAIT_CPU_THREADS")
-    if threads is not None:
-        os.environ["WARPGAIT_CPU_THREADS"] = str(threads)
     t0 = time.perf_counter()
     try:
-        with open(folder / "log.txt", "a", encoding="utf-8") as logf:
-            def log(*a):
-                print(*a, file=logf, flush=True)
-
+        with _fit_context(folder, threads) as log:
             log(f"--- attempt {attempt} on {platform.node()} pid {os.getpid()} at {_now()}"
                 + (f"; resuming from {', '.join(found)}" if found else ""))
-            with contextlib.redirect_stdout(logf):
-                extra = {} if healthy is None else {"healthy": healthy}
-                result, metrics = _KINDS[kind](params, folder, device_name(device), log, **extra)
+            extra = {} if healthy is None else {"healthy": healthy}
+            result, metrics = _KINDS[kind](params, folder, device_name(device), log, **extra)
     except BaseException as e:
         interrupted = isinstance(e, KeyboardInterrupt)
         msg = "interrupted" if interrupted else (str(e).splitlines() or [type(e).__name__])[0]
@@ -109,12 +124,6 @@ def run_fit(kind: str, fit_id: str, digest: str, params: dict, folder, device: s
         if interrupted or not isinstance(e, WarpgaitError):
             raise
         raise FitFailed(f"fit {fit_id}: {msg}") from None
-    finally:
-        if threads is not None:
-            if saved_threads is None:
-                os.environ.pop("WARPGAIT_CPU_THREADS", None)
-            else:
-                os.environ["WARPGAIT_CPU_THREADS"] = saved_threads
     record = {"complete": True, "fit": fit_id, "kind": kind, "digest": digest, "metrics": metrics,
               "result": result, "attempt": attempt, "resumed_from": found, "host": platform.node(),
               "device": device_name(device), "threads": threads, "wall_s": time.perf_counter() - t0,
@@ -195,26 +204,12 @@ def run_healthy_fit(params: dict, folder, device: str = "cpu", threads: int | No
         return done
     folder.mkdir(parents=True, exist_ok=True)
     atomic_write_json(folder / "params.json", {"digest": digest, "params": healthy_params(params)})
-    saved = os.environ.get("WARPGAIT_CPU_THREADS")
-    if threads is not None:
-        os.environ["WARPGAIT_CPU_THREADS"] = str(threads)
     t0 = time.perf_counter()
-    try:
-        with open(folder / "log.txt", "a", encoding="utf-8") as logf:
-            def log(*a):
-                print(*a, file=logf, flush=True)
-
-            with contextlib.redirect_stdout(logf):
-                fit = healthy_twin_fit(params["noise_cm"], params["seed"], _identify_config(params, device_name(device)),
-                                       height=params["height"], mass=params["mass"], progress=False, log=log,
-                                       weighed=params["weighed"], initial=params["initial"],
-                                       checkpoint_dir=folder / "checkpoints")
-    finally:
-        if threads is not None:
-            if saved is None:
-                os.environ.pop("WARPGAIT_CPU_THREADS", None)
-            else:
-                os.environ["WARPGAIT_CPU_THREADS"] = saved
+    with _fit_context(folder, threads) as log:
+        fit = healthy_twin_fit(params["noise_cm"], params["seed"], _identify_config(params, device_name(device)),
+                               height=params["height"], mass=params["mass"], progress=False, log=log,
+                               weighed=params["weighed"], initial=params["initial"],
+                               checkpoint_dir=folder / "checkpoints")
     record = {"complete": True, "digest": digest, "folder": str(folder), "model": fit.model.to_dict(),
               "loss": fit.loss, "terms": fit.terms, "evaluations": fit.evaluations, "fell": fit.fell,
               "wall_s": time.perf_counter() - t0, "host": platform.node(), "finished": _now()}
