@@ -274,9 +274,6 @@ def test_selected_segments_can_hold_the_weighed_difference():
     assert top_segments(ranked, 3) == ["forearm_r", "shank_r", "shank_l"]
     assert top_segments(ranked, 3, 2.3, REPORT_ALLOWANCE) == ["forearm_r", "shank_r", "shank_l"]
     assert top_segments(ranked, 3, 13.3, REPORT_ALLOWANCE) == ["forearm_r", "shank_r", "shank_l", "trunk"]
-    # both shanks are one kind: the third kind (trunk) is kept too
-    assert top_segments(ranked, 3, pairs=True) == ["forearm_r", "shank_r", "shank_l", "trunk"]
-    assert top_segments(ranked, 2, pairs=True) == ["forearm_r", "shank_r"]
 
 
 def test_allowance_modes():

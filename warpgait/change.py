@@ -139,24 +139,15 @@ def rank_hypotheses(base, controller, target: Target, cfg, candidates, total_add
     return sorted(out, key=lambda r: r["loss"])
 
 
-def segment_kind(body: str) -> str:
-    """A segment's name without its side (``shank_l`` → ``shank``)."""
-    return body[:-2] if body.endswith(("_l", "_r")) else body
-
-
-def top_segments(ranked: list, k: int, need: float = 0.0, allowance: dict | None = None,
-                 pairs: bool = False) -> list:
+def top_segments(ranked: list, k: int, need: float = 0.0, allowance: dict | None = None) -> list:
     """The first ``k`` distinct segments of a ranking (the null hypothesis skipped) — and, when their allowances
-    cannot hold ``need`` kg (the weighed difference), the next ones in rank order until they can. ``pairs``: a
-    segment's left and right count as one of the ``k`` (both taken when both rank before the k-th kind), so a
-    ranking that cannot tell the sides apart does not crowd another segment out."""
+    cannot hold ``need`` kg (the weighed difference), the next ones in rank order until they can."""
     out = []
     allowance = allowance or {}
     for r in ranked:
         if r["body"] is not None and r["body"] not in out:
             out.append(r["body"])
-        n = len({segment_kind(b) for b in out}) if pairs else len(out)
-        if n >= k and sum(allowance.get(b, 0.0) for b in out) >= need - 1e-9:
+        if len(out) >= k and sum(allowance.get(b, 0.0) for b in out) >= need - 1e-9:
             break
     return out
 
@@ -266,7 +257,7 @@ def fit_change(label: str, base, controller, target: Target, cfg, candidates=Non
         candidates = [b for b in names if b in chosen and allowance.get(b, 0.0) > 0]
     ck_h = Path(checkpoint_dir) / f"{label}-hypotheses.ckpt" if checkpoint_dir else None
     ranked = rank_hypotheses(base, controller, target, cfg, candidates, total_added, allowance, progress, ck_h)
-    selected = top_segments(ranked, cfg.change_top, total_added or 0.0, allowance, cfg.change_pairs)
+    selected = top_segments(ranked, cfg.change_top, total_added or 0.0, allowance)
     A = AddedMassParameters(base, selected, allowance, total_added=total_added, positions=True)
     top = next(r for r in ranked if r["body"] == selected[0])
     x0 = A.x0
@@ -375,4 +366,4 @@ def fit_change(label: str, base, controller, target: Target, cfg, candidates=Non
                      bool(ev_best.fell[0]), ev_best.recording, plain.target, best_x, P.names, initial, selection)
 
 
-__all__ = ["sparse_candidates", "loss_chaos_sd", "chaos_starts", "rank_hypotheses", "hypothesis_rows", "top_segments", "segment_kind", "fit_change", "ChangeFit", "HYPOTHESIS_POSITIONS"]
+__all__ = ["sparse_candidates", "loss_chaos_sd", "chaos_starts", "rank_hypotheses", "hypothesis_rows", "top_segments", "fit_change", "ChangeFit", "HYPOTHESIS_POSITIONS"]

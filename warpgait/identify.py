@@ -73,9 +73,6 @@ class IdentifyConfig:
     hypothesis_chaos_samples: int = 8  # each hypothesis scored as the mean loss over this many indistinguishable starts
     change: str = "sparse"  # "sparse" (hypotheses + point masses + bootstrap) or "free" (the report's form)
     change_top: int = 3  # segments kept from the hypothesis ranking
-    # a segment's left and right count as one of the change_top (warpgait.change.top_segments): not the default,
-    # not yet measured on the whole twin table (docs/identification.md)
-    change_pairs: bool = False
     change_generations: int = 40
     change_popsize: int | None = None  # None: pycma's default for 2·change_top parameters
     change_sigma0: float = 0.2
@@ -107,8 +104,7 @@ class IdentifyConfig:
                 "hypothesis_state_generations": self.hypothesis_state_generations,
                 "hypothesis_state_popsize": self.hypothesis_state_popsize,
                 "hypothesis_chaos_samples": self.hypothesis_chaos_samples, "change": self.change,
-                "change_top": self.change_top, "change_pairs": self.change_pairs,
-                "change_generations": self.change_generations,
+                "change_top": self.change_top, "change_generations": self.change_generations,
                 "change_popsize": self.change_popsize, "change_sigma0": self.change_sigma0,
                 "change_select": self.change_select, "change_margin": self.change_margin,
                 "bootstrap": self.bootstrap, "healthy_allowance": self.healthy_allowance,
@@ -179,8 +175,7 @@ class IdentifyConfig:
                 if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
                     raise OptionError(f"{where}.{k}: expected a number > 0, got {v!r}")
                 setattr(c, k, float(v))
-            elif k in ("initial_state", "healthy_allowance", "healthy_joint_state", "healthy_symmetric",
-                       "change_pairs"):
+            elif k in ("initial_state", "healthy_allowance", "healthy_joint_state", "healthy_symmetric"):
                 if not isinstance(v, bool):
                     raise OptionError(f"{where}.{k}: expected true or false, got {v!r}")
                 setattr(c, k, v)
