@@ -142,3 +142,26 @@ def test_calibration_improves_tracking_of_a_trendelenburg_like_walk(walk):
     assert _walks(personal, controller, q0, v0, report, float(calibrated.time[-1]) + 4.0)
     before, after = np.mean(list(plain["tracking_rms_rad"].values())), np.mean(list(report["tracking_rms_rad"].values()))
     assert after < before, (before, after)
+
+
+def test_calibration_goes_on_only_while_nothing_walks():
+    """The search runs its generations and stops there once a candidate walks (the canonical walk's own settings
+    walk: 1 generation); when none walks (a template with no joint stiffness collapses) it goes on up to
+    max_generations."""
+    from warpgait.standard import standard_human
+    from warpgait.walk_calibration import calibrate_walk
+
+    model = standard_human()
+    grid = np.linspace(0.0, 1.0, 6)
+    opts = SimOptions(dt=1 / 1200)
+    for template, expect in ((canonical_walk(), 1), (fwalk(), 3)):
+        if expect == 3:
+            for g in template.gains.values():
+                g.kp, g.kd = 0.0, 1.0
+        q0, v0 = walk_initial_state(model, canonical_walk(), options=opts)
+        values = _template_values(template, grid)
+        t = np.arange(24) / 24
+        cal = calibrate_walk(model, template, grid, values, values, template.states[0].duration, (q0, v0, "left"),
+                             np.repeat(q0[None], len(t), 0), t, 0, options=opts, generations=1, popsize=4,
+                             sim_seconds=1.0, max_generations=3)
+        assert cal.generations == expect and cal.walks == (expect == 1)

@@ -44,6 +44,8 @@ from .walks import canonical_walk
 MIN_STEPS = 1
 #: step onsets a rescue calibration tries (those the template survived longest) before the conversion gives up
 RESCUE_STARTS = 3
+#: a calibration that has found no walking candidate after its generations goes on up to this many times as many
+CALIBRATION_EXTENSION = 3
 #: the calibrated walk must go on this long past the capture's end [s] (checked in one batch of its best candidates)
 VERIFY_EXTRA_S = 10.0
 
@@ -254,7 +256,8 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
         cal = calibrate_walk(model, template, grid, values, target, float(step_time * margin),
                              (*states[k], starts[k][1]), qpos_seg, capture.time, starts[k][0], options=options,
                              device=device, generations=calibration_generations, popsize=calibration_popsize,
-                             sim_seconds=sim_seconds, verify_seconds=verify)
+                             sim_seconds=sim_seconds, verify_seconds=verify,
+                             max_generations=CALIBRATION_EXTENSION * calibration_generations)
         results.append((cal, w))
         if cal.walks:
             break

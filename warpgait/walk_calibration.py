@@ -190,9 +190,13 @@ def calibrate_walk(model, template: Controller, grid: np.ndarray, template_value
                    step_time: float, start: tuple, captured_qpos: np.ndarray, capture_time: np.ndarray, start_frame: int,
                    options=None, device="cpu", generations: int = 30, popsize: int = 16, sim_seconds: float = 6.0,
                    sigma0: float = 0.25, seed: int = 1, verify_seconds: float | None = None,
-                   verify_top: int = 8) -> Calibration:
+                   verify_top: int = 8, max_generations: int | None = None) -> Calibration:
     """CMA-ES over :data:`SETTINGS` (see the module docstring); ``start`` = (qpos, qvel, stance side) of the walk's
     initial state, whose velocities the ``initial_velocity`` setting scales. One engine batch per generation.
+
+    ``generations`` generations are run; when no candidate has walked ``sim_seconds`` by then, the same search goes
+    on, up to ``max_generations`` (default: no more), until one does (pathological captures whose walking settings
+    are rare: measured, a lurch file the 20-generation search missed walks after more).
 
     A walk that survives the search's ``sim_seconds`` can still fall later. With ``verify_seconds``, the
     ``verify_top`` best distinct walking candidates of the whole search walk that long in one more batch, and the
@@ -204,7 +208,7 @@ def calibrate_walk(model, template: Controller, grid: np.ndarray, template_value
     q0, v0, side = start
     x0 = unit_from_settings({})
     es = cma.CMAEvolutionStrategy(x0, sigma0, {"bounds": [0.0, 1.0], "popsize": popsize, "seed": seed,
-                                               "verbose": -9, "maxiter": generations})
+                                               "verbose": -9, "maxiter": max(generations, max_generations or 0)})
     history = []
 
     def run(units: list, seconds: float = sim_seconds):
@@ -245,6 +249,8 @@ def calibrate_walk(model, template: Controller, grid: np.ndarray, template_value
         if scores[k] < best[0]:
             best = (scores[k], np.asarray(xs[k]), ctrls[k], tracks[k])
         history.append(float(best[0]))
+        if len(history) >= generations and best[0] < 10.0:  # the budget is spent and a candidate walks
+            break
     objective, x, ctrl, track = best
     walks, seconds = bool(objective < 10.0), survived(objective, sim_seconds)
     if verify_seconds and verify_seconds > sim_seconds and walks:
