@@ -43,6 +43,9 @@ ANKLE_HEIGHT_FRACTION = 0.039
 HEAD_FRACTION = 242.9 / 1741.0
 #: capture formats whose landmarks are joint centres from markers in exact units: calibrated without rescaling
 TRUE_SCALE_FORMATS = ("c3d", "trc")
+#: largest relative difference between the stature measured from exact-scale markers and the given height (the
+#: estimate reads −8 … −1 % on the shared gait-lab trials): beyond it the height or the file is wrong
+STATURE_TOLERANCE = 0.15
 AXIS_NAMES = ("x", "y", "z")
 
 
@@ -232,6 +235,10 @@ def calibrate(capture: Capture, height: float, foot_joint_height: float = 0.03, 
     # floor and scale
     foot_h = np.minimum(_steady(capture, capture.joint("FootLeft") @ up), _steady(capture, capture.joint("FootRight") @ up))
     measured = measured_stature(capture)
+    if true_scale(capture) and abs(measured / height - 1) > STATURE_TOLERANCE:
+        raise CaptureError(f"{capture.source}: its markers give a stature of {measured:.2f} m, "
+                           f"{100 * (measured / height - 1):+.0f} % of the height {height:.2f} m (more than "
+                           f"±{100 * STATURE_TOLERANCE:.0f} % apart: a wrong height, or another person's file)")
     scale = 1.0 if true_scale(capture) else height / measured
     floor = float(np.nanmedian(foot_h)) - foot_joint_height / scale
     mid0 = feet[np.nonzero(np.all(np.isfinite(feet), axis=1))[0][0]]

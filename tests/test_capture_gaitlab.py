@@ -414,6 +414,10 @@ def test_marker_lengths_keep_their_scale(tmp_path):
     got = np.median(np.linalg.norm(out.joint("KneeLeft") - out.joint("HipLeft"), axis=1))
     assert got == pytest.approx(thigh, abs=3e-3)
     assert cal.to_dict()["stature_error"] == pytest.approx(cal.measured_height / 1.60 - 1)
+    for wrong in (0.75 * cal.measured_height, 1.3 * cal.measured_height):  # a wrong height is refused, named
+        with pytest.raises(CaptureError, match=r"walk\.c3d: its markers give a stature of .* m, [+-]\d+ % of the "
+                                               r"height"):
+            calibrate(cap, wrong)
     kinect = replace(cap, report=dict(cap.report, format="kinect2-tsv"))
     out_k, cal_k = calibrate(kinect, 1.60)
     assert cal_k.scale == pytest.approx(1.60 / cal_k.measured_height)
