@@ -543,7 +543,7 @@ def cmd_optimize(args) -> int:
             raise OptionError("--address: the Ray cluster is for --shards N")
         from .sweep.runner import start_ray, import_ray
 
-        start_ray(import_ray(), args.address, None)
+        start_ray(import_ray("--shards runs", "leave --shards and --address out"), args.address, None)
 
     if args.resume:
         given = [f"--{k.replace('_', '-')}" for k in RESUME_IGNORES if getattr(args, k) not in (None, False)]

@@ -32,13 +32,14 @@ from .table import Table, plot_axes, write_table
 RAY_HINT = "pip install warpgait[cluster]"
 
 
-def import_ray():
-    """The ``ray`` module, or a one-line :class:`WarpgaitError` saying how to install it."""
+def import_ray(what: str = "sweeps run", instead: str = "run the fits in this process with --serial"):
+    """The ``ray`` module, or a one-line :class:`WarpgaitError` saying how to install it (``what`` needs Ray; else
+    do ``instead``)."""
     try:
         import ray
     except ImportError:
-        raise WarpgaitError(f"sweeps run on Ray, which is not installed: {RAY_HINT} (or pip install 'ray>=2.9'), "
-                            "or run the fits in this process with --serial") from None
+        raise WarpgaitError(f"{what} on Ray, which is not installed: {RAY_HINT} (or pip install 'ray>=2.9'), "
+                            f"or {instead}") from None
     return ray
 
 

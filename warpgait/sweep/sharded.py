@@ -103,7 +103,7 @@ class ShardPool:
         from .runner import import_ray
 
         _whole(threads, "threads")
-        ray = import_ray()
+        ray = import_ray("sharded batches (--shards, shards = N) run", "leave shards out (one process)")
         self._ray = ray
         self._started = False
         if not ray.is_initialized():
