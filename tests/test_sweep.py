@@ -298,6 +298,10 @@ def test_cli_errors_are_one_line_with_exit_code_2(tmp_path, capsys, monkeypatch)
     assert main(["sweep", str(f), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip()
     assert "pip install warpgait[cluster]" in err and "\n" not in err
+    assert main(["optimize", "--shards", "2", "--no-progress", "--out", str(tmp_path / "opt")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--shards runs on Ray, which is not installed" in err and "\n" not in err
+    assert not (tmp_path / "opt").exists()
 
 
 def test_import_warpgait_does_not_import_ray():

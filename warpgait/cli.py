@@ -532,6 +532,11 @@ def _optimize_config(args) -> tuple:
         except OptionError as e:
             raise OptionError(f"--bodies: {e}") from None
     check_device_available(cfg.device, "--device" if args.device else "device")
+    if cfg.shards is not None:  # a missing Ray is an input error, before any capture is read
+        from .sweep.runner import import_ray
+
+        import_ray("--shards runs" if args.shards is not None else "the config's shards run",
+                   "leave shards out (one process)")
     return cfg, healthy, patho, height, mass, sex
 
 
