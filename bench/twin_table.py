@@ -155,7 +155,7 @@ def summary(folder: Path) -> str:
                    f"{' / '.join(rels)} % | {within}/{n} (±{100 * tol:.0f} %) | {largest}/{n} | "
                    f"{max(other):.2f} kg | " + (f"{covered[0]}/{covered[1]}" if covered[1] else "–") + " |")
     head = ("| variant | loss | case | truth kg | recovered − truth per seed (weighted segments) | within | "
-            "largest Δ on a weighted segment | largest other |Δ| | truth within ±2 SD |\n"
+            "largest Δ on a weighted segment | largest other \\|Δ\\| | truth within ±2 SD |\n"
             "|---|---|---|---|---|---|---|---|---|")
     return head + "\n" + "\n".join(out)
 
