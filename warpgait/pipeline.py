@@ -374,7 +374,6 @@ def _check_duration_fits(duration: float, captures) -> None:
     """``duration`` [s] against each capture's recorded time span (the sensors of one walk: the longest file's;
     cleaning can only shorten it). A file that cannot be read is left to the capture pipeline, which names it."""
     from .capture.readers import read_capture
-    from .errors import WarpgaitError as _Bad
 
     for cap in captures:
         files = cap if isinstance(cap, (list, tuple)) else [cap]
@@ -382,7 +381,7 @@ def _check_duration_fits(duration: float, captures) -> None:
         for f in files:
             try:
                 t = read_capture(f).time
-            except _Bad:
+            except WarpgaitError:
                 return
             spans.append(float(t[-1] - t[0]))
         if duration > max(spans) + 1e-9:

@@ -103,12 +103,16 @@ def cpu_threads() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def contiguous_chunks(n: int, k: int) -> list:
+    """[(start, stop)] of ``n`` items in ``max(1, k)`` contiguous chunks whose sizes differ by at most one."""
+    edges = np.linspace(0, n, max(1, k) + 1).round().astype(int)
+    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+
+
 def world_chunks(n: int, threads: int) -> list:
     """[(start, stop)] contiguous chunks of ``n`` worlds for ``threads`` threads (at most one per
     :data:`MIN_WORLDS_PER_THREAD` worlds; sizes differ by at most one)."""
-    k = max(1, min(threads, n // MIN_WORLDS_PER_THREAD))
-    edges = np.linspace(0, n, k + 1).round().astype(int)
-    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+    return contiguous_chunks(n, min(threads, n // MIN_WORLDS_PER_THREAD))
 
 
 class BodyEvaluator:

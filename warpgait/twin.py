@@ -148,6 +148,30 @@ def calibrated_to_world(points: np.ndarray, calibration, world_to_camera: dict) 
     return (p_cam - b) @ np.linalg.inv(A).T
 
 
+#: noise seeds of a twin's pathological and healthy captures: these offsets + the twin's seed
+PATHOLOGICAL_NOISE_SEED, HEALTHY_NOISE_SEED = 100, 200
+
+
+def _twin_walk(cfg: IdentifyConfig, height: float, mass: float) -> tuple:
+    """(standard model, canonical walk, its initial qpos, qvel): what every twin starts from."""
+    from .standard import standard_human
+    from .walks import canonical_walk, walk_initial_state
+
+    start = standard_human(height, mass)
+    controller = canonical_walk()
+    q0, v0 = walk_initial_state(start, controller, options=cfg.sim_options(), device=cfg.device)
+    return start, controller, q0, v0
+
+
+def _seed_config(cfg: IdentifyConfig, seed: int) -> IdentifyConfig:
+    """The fit configuration of a twin's seed: CMA-ES seeded with the config's seed + the twin's."""
+    return replace(cfg, cma=replace(cfg.cma, seed=cfg.cma.seed + seed))
+
+
+def _seed_checkpoints(checkpoint_dir, seed: int):
+    return None if checkpoint_dir is None else Path(checkpoint_dir) / f"seed{seed}"
+
+
 def healthy_twin_fit(noise_cm: float = 0.0, seed: int = 0, cfg: IdentifyConfig | None = None, height: float = 1.75,
                      mass: float = 70.0, progress: bool = True, log=print, weighed: bool = True,
                      initial: str = "truth", checkpoint_dir=None, plates: bool = False,
@@ -157,18 +181,13 @@ def healthy_twin_fit(noise_cm: float = 0.0, seed: int = 0, cfg: IdentifyConfig |
     cases can share it (``run_twin(..., healthy_fits={seed: fit})`` then gives the numbers of fitting it in the
     same call). Returns the :class:`~warpgait.identify.BodyFit`."""
     from .identify import fit_healthy
-    from .standard import standard_human
-    from .walks import canonical_walk, walk_initial_state
 
     cfg = cfg or IdentifyConfig()
-    start = standard_human(height, mass)
-    controller = canonical_walk()
-    q0, v0 = walk_initial_state(start, controller, options=cfg.sim_options(), device=cfg.device)
-    target = make_target(start, start, controller, q0, v0, cfg, noise_cm, seed=200 + seed, height=height,
-                         initial=initial, plates=plates, plate_noise_n=plate_noise_n)
-    c = replace(cfg, cma=replace(cfg.cma, seed=cfg.cma.seed + seed))
-    ck = None if checkpoint_dir is None else Path(checkpoint_dir) / f"seed{seed}"
-    return fit_healthy(start, controller, target, c, start.total_mass if weighed else None, ck, progress, log)[0]
+    start, controller, q0, v0 = _twin_walk(cfg, height, mass)
+    target = make_target(start, start, controller, q0, v0, cfg, noise_cm, seed=HEALTHY_NOISE_SEED + seed,
+                         height=height, initial=initial, plates=plates, plate_noise_n=plate_noise_n)
+    return fit_healthy(start, controller, target, _seed_config(cfg, seed), start.total_mass if weighed else None,
+                       _seed_checkpoints(checkpoint_dir, seed), progress, log)[0]
 
 
 def run_twin(add_mass, noise_cm: float = 0.0, seeds: int = 1, cfg: IdentifyConfig | None = None,
@@ -188,22 +207,18 @@ def run_twin(add_mass, noise_cm: float = 0.0, seeds: int = 1, cfg: IdentifyConfi
     if reference not in ("start", "healthy"):
         raise OptionError(f"--reference: expected 'start' or 'healthy', got {reference!r}")
     from .identify import identify_pair
-    from .standard import standard_human
-    from .walks import canonical_walk, walk_initial_state
 
     cfg = cfg or IdentifyConfig()
-    start = standard_human(height, mass)
+    start, controller, q0, v0 = _twin_walk(cfg, height, mass)
     truth = truth_model(start, add_mass)
-    controller = canonical_walk()
-    q0, v0 = walk_initial_state(start, controller, options=cfg.sim_options(), device=cfg.device)
     names = start.body_names
     true_add = {n: truth.body(n).mass - start.body(n).mass for n in names}
     rows = []
     t0 = time.perf_counter()
     for s in range(seed0, seed0 + seeds):
-        target = make_target(start, truth, controller, q0, v0, cfg, noise_cm, seed=100 + s, height=height,
-                             initial=initial, plates=plates, plate_noise_n=plate_noise_n)
-        c = replace(cfg, cma=replace(cfg.cma, seed=cfg.cma.seed + s))
+        target = make_target(start, truth, controller, q0, v0, cfg, noise_cm, seed=PATHOLOGICAL_NOISE_SEED + s,
+                             height=height, initial=initial, plates=plates, plate_noise_n=plate_noise_n)
+        c = _seed_config(cfg, s)
         t1 = time.perf_counter()
         targets = {"pathological": target}
         healthy = None
@@ -211,11 +226,12 @@ def run_twin(add_mass, noise_cm: float = 0.0, seeds: int = 1, cfg: IdentifyConfi
             if healthy_fits is not None and s in healthy_fits:
                 healthy = healthy_fits[s]
             else:
-                targets["healthy"] = make_target(start, start, controller, q0, v0, cfg, noise_cm, seed=200 + s,
+                targets["healthy"] = make_target(start, start, controller, q0, v0, cfg, noise_cm,
+                                                 seed=HEALTHY_NOISE_SEED + s,
                                                  height=height, initial=initial, plates=plates,
                                                  plate_noise_n=plate_noise_n)
         w = {"healthy": start.total_mass, "pathological": truth.total_mass} if weighed else None
-        ck = None if checkpoint_dir is None else Path(checkpoint_dir) / f"seed{s}"
+        ck = _seed_checkpoints(checkpoint_dir, s)
         out = identify_pair(start, controller, targets, c, weighed=w, progress=progress, log=log, healthy=healthy,
                             checkpoint_dir=ck)
         if reference == "healthy" and healthy is None and healthy_fits is not None:

@@ -193,23 +193,28 @@ def run(spec, address: str | None = None, out=None, device: str | None = None, s
     return table
 
 
-def healthy_folder(out_dir: Path, params: dict) -> Path:
-    """Where the healthy fit that twins of one seed share lives: ``<sweep>/healthy/<digest>/``."""
-    return out_dir / "healthy" / healthy_digest(params)
+def shared_healthy(sp, f, out_dir: Path, shared: dict, start):
+    """The healthy fit that ``f`` shares with the other twins of its seed (None if it shares none): ``shared``
+    (healthy digest → result) holds those already asked for, else ``start(params, folder)`` makes it; its folder is
+    ``<sweep>/healthy/<digest>/``."""
+    if not shares_healthy(sp.kind, f.params):
+        return None
+    hd = healthy_digest(f.params)
+    if hd not in shared:
+        shared[hd] = start(f.params, out_dir / "healthy" / hd)
+    return shared[hd]
 
 
 def _run_serial(sp, out_dir, todo, results, failures, prog) -> None:
     shared = {}
+
+    def fit_healthy(params, folder):
+        return run_healthy_fit(params, folder, sp.options["device"], sp.options["threads"])
+
     for f in todo:
         folder = out_dir / "fits" / f.id
         try:
-            healthy = None
-            if shares_healthy(sp.kind, f.params):
-                hd = healthy_digest(f.params)
-                if hd not in shared:
-                    shared[hd] = run_healthy_fit(f.params, healthy_folder(out_dir, f.params), sp.options["device"],
-                                                 sp.options["threads"])
-                healthy = shared[hd]
+            healthy = shared_healthy(sp, f, out_dir, shared, fit_healthy)
             results[f.id] = run_fit(sp.kind, f.id, f.digest(sp.kind), f.params, folder, sp.options["device"],
                                     sp.options["threads"], healthy)
             prog.finished += 1
@@ -279,14 +284,13 @@ def _run_ray(ray, sp, out_dir, todo, results, failures, address, num_cpus, prog)
         remote = ray.remote(_ray_fit)
         healthy_remote = ray.remote(_ray_healthy)
         shared = {}  # healthy digest → the task fitting it (the twins of one seed wait for it, holding no CPU)
+
+        def fit_healthy(params, folder):
+            return healthy_remote.options(name=f"warpgait-healthy:{folder.name}", **opts).remote(
+                params, str(folder), sp.options["device"], fit_threads(sp))
+
         for f in todo:
-            healthy = None
-            if shares_healthy(sp.kind, f.params):
-                hd = healthy_digest(f.params)
-                if hd not in shared:
-                    shared[hd] = healthy_remote.options(name=f"warpgait-healthy:{hd}", **opts).remote(
-                        f.params, str(healthy_folder(out_dir, f.params)), sp.options["device"], fit_threads(sp))
-                healthy = shared[hd]
+            healthy = shared_healthy(sp, f, out_dir, shared, fit_healthy)
             ref = remote.options(name=f"warpgait-fit:{f.id}", **opts).remote(
                 sp.kind, f.id, f.digest(sp.kind), f.params, str(out_dir / "fits" / f.id), sp.options["device"],
                 fit_threads(sp), healthy)

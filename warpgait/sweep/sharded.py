@@ -83,9 +83,9 @@ class _ShardActor:
 
 def shard_edges(n: int, shards: int) -> list:
     """[(start, stop)] of ``n`` candidates over at most ``shards`` shards, contiguous, sizes within one."""
-    k = max(1, min(shards, n))
-    edges = np.linspace(0, n, k + 1).round().astype(int)
-    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+    from ..population import contiguous_chunks
+
+    return contiguous_chunks(n, min(shards, n))
 
 
 def _whole(x, name: str) -> int:
@@ -212,10 +212,6 @@ class ShardedEvaluator:
                                        "record_dt": record_dt, "duration": duration, "device": device,
                                        "frame_weights": self.frame_weights})
         self.evaluations = 0
-
-    @property
-    def actors(self) -> list:
-        return self.pool.actors
 
     def __call__(self, X, record: bool = False):
         from ..population import Evaluation
