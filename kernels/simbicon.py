@@ -88,7 +88,81 @@ def clamp_axes(t: vec3, scale: vec3, limit: real) -> vec3:
 
 
 @wp.func
-def simbicon_torques(w: int, m: ModelArrays, st: StateArrays, scr: Scratch, c: ControllerArrays,
+def swing_clearance(w: int, m: ModelArrays, st: StateArrays, scr: Scratch, c: ControllerArrays,
+                    cs: ControllerState, stance: int, swing_hip: int):
+    """Add to cs.tau_world the swing leg's share of an upward force on the swing foot's lowest contact point
+    (Jacobian transpose: τ_j = (p − o_j) × F for every joint from the foot up to the swing hip)."""
+    cl = c.clearance[w]
+    if cl[3] <= ZERO:
+        return
+    win = c.clearance_phase[w]
+    phase = cs.phase[w]
+    if phase <= win[0] or phase >= win[1]:
+        return
+    foot = c.foot_right
+    if stance == 1:
+        foot = c.foot_left
+    y_low = real(1.0e9)
+    p = vec3()
+    for k in range(m.contact_body.shape[0]):
+        if m.contact_body[k] == foot:
+            pk = scr.pos[w, foot] + scr.rot[w, foot] * m.contact_pos[k]
+            if pk[1] < y_low:
+                y_low = pk[1]
+                p = pk
+    if y_low > real(1.0e8):
+        return
+    height = cl[0] * wp.sin(real(3.141592653589793) * (phase - win[0]) / (win[1] - win[0]))
+    o = vec3(st.qpos[w, 0], st.qpos[w, 1], st.qpos[w, 2])
+    vf = scr.v[w, foot]
+    vy = (lin(vf) + wp.cross(ang(vf), p - o))[1]
+    force = vec3(ZERO, wp.clamp(cl[1] * (height - y_low) - cl[2] * vy, ZERO, cl[3]), ZERO)
+    b = foot
+    for _i in range(m.body_parent.shape[0]):
+        cs.tau_world[w, b] = cs.tau_world[w, b] + wp.cross(p - scr.pos[w, b], force)
+        if b == swing_hip or b <= 0:
+            break
+        b = m.body_parent[b]
+
+
+@wp.func
+def stance_support(w: int, m: ModelArrays, opt: Options, scr: Scratch, c: ControllerArrays, cs: ControllerState,
+                   stance: int, stance_foot: int, stance_hip: int):
+    """Gravity compensation (Coros et al. 2010) through the stance leg: the joints from the stance foot up to the
+    stance hip carry the share r (the stance foot's fraction of the sensed vertical ground force) of the virtual
+    force −fraction · g · (mass above the stance foot) at that mass's centre, τ_j −= (p − o_j) × F (the foot is
+    the base, so each joint acts on its parent's side of the chain)."""
+    frac = c.support[w]
+    if frac <= ZERO:
+        return
+    ff = cs.foot_force[w]
+    f_stance = ff[0]
+    f_swing = ff[1]
+    if stance == 1:
+        f_stance = ff[1]
+        f_swing = ff[0]
+    if f_stance + f_swing <= real(1e-6):
+        return
+    r = f_stance / (f_stance + f_swing)
+    total = ZERO
+    mc = vec3()
+    for i in range(m.body_parent.shape[0]):
+        if i != stance_foot:
+            mass = m.body_mass[w, i]
+            total += mass
+            mc += mass * (scr.pos[w, i] + scr.rot[w, i] * m.body_com[w, i])
+    p = mc / total
+    force = -(frac * r * total) * opt.gravity
+    b = stance_foot
+    for _i in range(m.body_parent.shape[0]):
+        cs.tau_world[w, b] = cs.tau_world[w, b] - wp.cross(p - scr.pos[w, b], force)
+        if b == stance_hip or b <= 0:
+            break
+        b = m.body_parent[b]
+
+
+@wp.func
+def simbicon_torques(w: int, m: ModelArrays, opt: Options, st: StateArrays, scr: Scratch, c: ControllerArrays,
                      cs: ControllerState):
     """Controller torques of the current state into scr.tau_ctrl (generalized forces, MuJoCo layout)."""
     nb = m.body_parent.shape[0]
@@ -174,6 +248,9 @@ def simbicon_torques(w: int, m: ModelArrays, st: StateArrays, scr: Scratch, c: C
             if jt != JOINT_HINGE:
                 tau = tau + wp.dot(Ri * tau_c, a1) * a1
         cs.tau_world[w, i] = tau
+
+    swing_clearance(w, m, st, scr, c, cs, stance, swing_hip)
+    stance_support(w, m, opt, scr, c, cs, stance, stance_foot, stance_hip)
 
     # pelvis in the world frame, realized through the hips (SIMBICON's stance-hip rule, Cartwheel's split)
     Rd0 = rot_y(c.desired_heading[w]) * quat_to_mat(root_target)

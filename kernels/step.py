@@ -44,7 +44,7 @@ def evaluate(w: int, m: ModelArrays, opt: Options, st: StateArrays, ctl: Control
     With a controller, its torques are computed from the kinematics and the previous step's contact forces."""
     kinematics(w, m, st, scr)
     if c.enabled != 0:
-        simbicon_torques(w, m, st, scr, c, cs)
+        simbicon_torques(w, m, opt, st, scr, c, cs)
     joint_forces(w, m, opt, st, ctl, scr, h)
     body_forces(w, m, opt, st, ctl, scr, update_contacts)
     articulated_body_algorithm(w, m, st, scr)

@@ -199,6 +199,9 @@ class ControllerArrays:
     kp: wp.array2d(dtype=real)  # (W, B) [N·m/rad]; body 0 = the pelvis (root) gains
     kd: wp.array2d(dtype=real)  # (W, B) [N·m·s/rad]
     desired_heading: wp.array(dtype=real)  # (W,) [rad]
+    clearance: wp.array(dtype=vec4)  # (W,) swing-foot clearance: peak height [m], kp [N/m], kd [N·s/m], max force [N]
+    clearance_phase: wp.array(dtype=vec2)  # (W,) its phase window (start, end)
+    support: wp.array(dtype=real)  # (W,) gravity compensation through the stance leg: fraction of the weight
 
 
 @wp.struct

@@ -26,6 +26,18 @@ Semantics follow Cartwheel-3d's SimBiController (``shared/research/simbicon-cart
   torque −τ_root − Σ τ(joints whose parent is the pelvis) is added to the stance hip (share r = the stance foot's
   fraction of the vertical ground force) and the swing hip (1 − r); with no foot on the ground the root torque is
   off. Hip torques are clamped after the makeup.
+* **Swing-foot clearance** (warpgait's addition, off by default; virtual model control as in Coros et al. 2010):
+  between phases ``phase_start`` and ``phase_end`` of a state the swing foot's lowest contact point p is pulled up
+  towards the height h(φ) = ``height``·sin(π·(φ − phase_start)/(phase_end − phase_start)) by the vertical force
+  F = clamp(kp·(h − p_y) − kd·ṗ_y, 0, ``max_force``), realized through the swing leg's joints by the Jacobian
+  transpose (τ_j = (p − o_j) × F for the ankle, knee and swing hip; the stance hip takes the pelvis's share as for
+  every hip torque). A PD curve alone cannot lift a foot whose knee and ankle targets are the capture's: the
+  ankle's PD is weak and the toe drags (docs/capture.md).
+* **Gravity compensation** (``gravity_compensation``, a fraction of the weight, off by default; Coros et al. 2010):
+  the stance leg's joints (ankle, knee, hip) add the Jacobian-transpose torques of an upward virtual force of that
+  fraction of the weight of every body but the stance foot, at their centre of mass, times the stance foot's
+  share of the sensed vertical ground force, so that knee and ankle PD gains of a captured walk need not carry the
+  body (the stance hip's own share is then replaced by the pelvis makeup, as for any hip torque).
 * **Fade-out**: all torques scale linearly from 1 at pelvis height ``fade_start`` to 0 at ``fade_end`` [m].
 """
 
@@ -140,6 +152,22 @@ class Termination:
 
 
 @dataclass
+class SwingClearance:
+    """Swing-foot clearance force (see the module docstring); ``max_force`` 0 turns it off."""
+
+    height: float = 0.0  #: [m] peak of the desired clearance of the swing foot's lowest contact point
+    kp: float = 0.0  #: [N/m]
+    kd: float = 0.0  #: [N·s/m]
+    max_force: float = 0.0  #: [N] upper clamp of the (upward-only) force; 0: off
+    phase_start: float = 0.05  #: phase of the state where the clearance bump starts
+    phase_end: float = 0.8  #: ... and ends
+
+    @property
+    def enabled(self) -> bool:
+        return self.max_force > 0
+
+
+@dataclass
 class Controller:
     """A SIMBICON controller (see the module docstring for semantics)."""
 
@@ -152,6 +180,8 @@ class Controller:
     fade_start: float = 0.4  # [m] pelvis height where torques start fading
     fade_end: float = 0.2
     termination: Termination = field(default_factory=Termination)
+    swing_clearance: SwingClearance = field(default_factory=SwingClearance)
+    gravity_compensation: float = 0.0  # fraction of the weight carried by the stance leg's virtual force (0: off)
 
     # ---- validation -----------------------------------------------------------------------------
     def validate(self, joint_names=None, source: str = "controller") -> "Controller":
@@ -242,6 +272,16 @@ class Controller:
             err("termination.max_airborne", f"must be > 0 s or null, got {t.max_airborne!r}")
         if t.rise_com_fraction is not None and not (_finite(t.rise_com_fraction) and t.rise_com_fraction > 1):
             err("termination.rise_com_fraction", f"must be > 1 or null, got {t.rise_com_fraction!r}")
+        if not (_finite(self.gravity_compensation) and 0 <= self.gravity_compensation <= 2):
+            err("gravity_compensation", f"must be a fraction in [0, 2], got {self.gravity_compensation!r}")
+        sc = self.swing_clearance
+        for key in ("height", "kp", "kd", "max_force"):
+            v = getattr(sc, key)
+            if not (_finite(v) and v >= 0):
+                err(f"swing_clearance.{key}", f"must be a number >= 0, got {v!r}")
+        if not (_finite(sc.phase_start) and _finite(sc.phase_end) and 0 <= sc.phase_start < sc.phase_end <= 1):
+            err("swing_clearance.phase_start/phase_end", "need 0 <= phase_start < phase_end <= 1, got "
+                f"{sc.phase_start!r}, {sc.phase_end!r}")
         return self
 
     def gains_for(self, joint: str) -> Gains | None:
@@ -268,7 +308,7 @@ class Controller:
                 d["feedback"] = dict(vars(c.feedback))
             return d
 
-        return {
+        out = {
             "format": "warpgait-controller", "version": 1, "name": self.name,
             "start_state": self.start_state, "start_stance": self.start_stance,
             "desired_heading": self.desired_heading, "fade_start": self.fade_start, "fade_end": self.fade_end,
@@ -280,6 +320,11 @@ class Controller:
                                           "components": [comp(c) for c in t.components]} for t in s.trajectories]}
                        for s in self.states],
         }
+        if self.swing_clearance.enabled:  # written only when on: files without it stay as they were
+            out["swing_clearance"] = dict(vars(self.swing_clearance))
+        if self.gravity_compensation:
+            out["gravity_compensation"] = self.gravity_compensation
+        return out
 
     @staticmethod
     def from_dict(d: dict, source: str = "controller") -> "Controller":
@@ -306,7 +351,8 @@ class Controller:
 
         obj(d, "top level")
         known(d, {"format", "version", "name", "start_state", "start_stance", "desired_heading", "fade_start",
-                  "fade_end", "termination", "gains", "states"}, "top level")
+                  "fade_end", "termination", "swing_clearance", "gravity_compensation", "gains",
+                  "states"}, "top level")
         gains = {}
         for k, g in obj(d.get("gains", {}), "gains").items():
             w = f"gains.{k}"
@@ -362,11 +408,18 @@ class Controller:
             known(t, set(vars(term)), "termination")
             for k, v in t.items():
                 setattr(term, k, v)
+        clearance = SwingClearance()
+        if d.get("swing_clearance") is not None:
+            sc = obj(d["swing_clearance"], "swing_clearance")
+            known(sc, set(vars(clearance)), "swing_clearance")
+            for k in sc:
+                setattr(clearance, k, num(sc, k, "swing_clearance"))
         c = Controller(name=str(d.get("name", "controller")), states=states, gains=gains,
                        start_state=d.get("start_state"), start_stance=d.get("start_stance", "left"),
                        desired_heading=num(d, "desired_heading", "top level", 0.0),
                        fade_start=num(d, "fade_start", "top level", 0.4), fade_end=num(d, "fade_end", "top level", 0.2),
-                       termination=term)
+                       termination=term, swing_clearance=clearance,
+                       gravity_compensation=num(d, "gravity_compensation", "top level", 0.0))
         return c.validate(source=source)
 
     def save(self, path) -> Path:

@@ -184,6 +184,11 @@ def compile_controller(controllers, model: Model, device, num_worlds: int):
     ca.kp = arr(per_world(lambda c: gains(c, "kp")).reshape(W, B), T.real)
     ca.kd = arr(per_world(lambda c: gains(c, "kd")).reshape(W, B), T.real)
     ca.desired_heading = arr(per_world(lambda c: c.desired_heading).reshape(W), T.real)
+    ca.clearance = arr(per_world(lambda c: [c.swing_clearance.height, c.swing_clearance.kp, c.swing_clearance.kd,
+                                            c.swing_clearance.max_force]).reshape(W, 4), T.vec4)
+    ca.clearance_phase = arr(per_world(lambda c: [c.swing_clearance.phase_start, c.swing_clearance.phase_end])
+                             .reshape(W, 2), T.vec2)
+    ca.support = arr(per_world(lambda c: c.gravity_compensation).reshape(W), T.real)
 
     cs = T.ControllerState()
     cs.fsm_state = wp.zeros(W, dtype=wp.int32, device=device)
@@ -215,7 +220,8 @@ def disabled_controller(device, num_worlds: int, num_bodies: int):
                         ("comp_knot_count", wp.int32), ("comp_has_feedback", wp.int32), ("comp_fb_axis", T.vec3),
                         ("comp_fb_limits", T.vec4), ("knot_phase", T.real), ("joint_max_torque", T.real),
                         ("joint_torque_scale", T.vec3), ("probe_body", wp.int32), ("probe_pos", T.vec3),
-                        ("probe_radius", T.real), ("desired_heading", T.real)):
+                        ("probe_radius", T.real), ("desired_heading", T.real), ("clearance", T.vec4),
+                        ("clearance_phase", T.vec2), ("support", T.real)):
         setattr(ca, name, wp.zeros(1, dtype=dtype, device=device))
     for name in ("state_duration", "knot_value", "comp_offset", "comp_scale", "comp_cd", "comp_cv", "kp", "kd"):
         setattr(ca, name, wp.zeros((1, 1), dtype=T.real, device=device))
