@@ -10,7 +10,9 @@ import pytest
 
 from warpgait import Engine, SimOptions, standard_human
 from warpgait.controller import Controller, ControllerError, SwingClearance
+from warpgait.convert import _template_values
 from warpgait.model import quat_to_matrix
+from warpgait.walk_calibration import ASSIST_AT_FULL_BLEND, apply_settings, settings_from_unit, unit_from_settings
 from warpgait.walks import canonical_walk, walk_initial_state
 
 
@@ -152,3 +154,20 @@ def test_file_round_trip_and_validation(tmp_path):
         mutate(d)
         with pytest.raises(ControllerError, match=needle.replace("(", r"\(").replace(")", r"\)")):
             Controller.from_dict(d, source="c.json")
+
+
+def test_the_legs_blend_switches_the_assists_on_in_proportion():
+    tmpl = canonical_walk()
+    grid = np.linspace(0.0, 1.0, 6)
+    vals = _template_values(tmpl, grid)
+    s = settings_from_unit(unit_from_settings({}))
+    neutral = apply_settings(tmpl, s, grid, vals, vals, 0.6)
+    assert not neutral.swing_clearance.enabled and neutral.gravity_compensation == 0.0
+    assert neutral.to_dict() == apply_settings(tmpl, s, grid, vals, vals, 0.6).to_dict()
+    a = ASSIST_AT_FULL_BLEND
+    for blend, share in ((0.5, 0.5), (1.0, 1.0), (1.2, 1.0)):
+        c = apply_settings(tmpl, dict(s, blend_legs=blend), grid, vals, vals, 0.6)
+        assert c.swing_clearance.enabled and c.swing_clearance.height == pytest.approx(a["height"] * share)
+        assert c.swing_clearance.kp == a["kp"] and c.swing_clearance.max_force == a["max_force"]
+        assert c.gravity_compensation == pytest.approx(a["gravity_compensation"] * share)
+        Controller.from_dict(c.to_dict())  # valid and round-trips

@@ -24,6 +24,16 @@ setting                       range              meaning
 ``initial_velocity``          0 … 1              × the capture's finite-difference initial velocities
 ============================  =================  ==============================================================
 
+The legs' blend also switches on the controller's virtual-force assists in proportion (:data:`ASSIST_AT_FULL_BLEND`
+× min(``blend_legs``, 1)): the swing-foot clearance force and the stance leg's gravity compensation
+(:class:`~warpgait.controller.SwingClearance`, ``Controller.gravity_compensation``). The template's curves lift the
+swing foot and keep the stance knee near straight by themselves; the captured curves do neither under the weak knee
+and ankle PD gains (docs/capture.md), so the further a candidate moves toward them, the more help it gets. Tying
+them to the blend keeps the search's dimension and its start (blend 0: no assist, the template as it was).
+Measured on 6 captures × 2 seeds at the converter's budget (``bench/results/walk_calibration_assists.txt``):
+12/12 calibrations walk their verification against 9/12 without the assists; on the 9 that walk both ways the mean
+objective is 0.495 against 0.499 (tracking unchanged); as two free settings instead, 12/12 at a mean of 0.585.
+
 Objective per candidate (lower is better): a candidate that terminates (fall, body contact) within
 ``sim_seconds`` scores 10 + 10·(1 − t_end / sim_seconds); one that walks scores the mean over hips, knees and
 ankles of the time-aligned RMS joint-angle error over the capture (:func:`joint_tracking_rms`), in radians, plus
@@ -40,7 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .controller import Controller
+from .controller import Controller, SwingClearance
 
 #: name → (low, high, template value) of the calibrated settings (see the module docstring)
 SETTINGS = {
@@ -59,6 +69,12 @@ SETTINGS = {
     "initial_velocity": (0.0, 1.0, 1.0),
 }
 SETTING_NAMES = tuple(SETTINGS)
+#: the assists at ``blend_legs`` ≥ 1 (linear below): the swing-foot clearance force's peak height [m] with its gains
+#: and window (stiff enough to lift a 1 kg foot 5 cm in a tenth of a second, clamped well below the body weight),
+#: and the stance leg's gravity compensation (fraction of the weight); what they do to a walk on the captured
+#: curves: docs/controller.md.
+ASSIST_AT_FULL_BLEND = {"height": 0.12, "kp": 2000.0, "kd": 100.0, "max_force": 400.0, "phase_start": 0.05,
+                        "phase_end": 0.7, "gravity_compensation": 0.6}
 #: objective added per unit fraction of steps ended by the state's clock instead of the swing foot's contact [rad]
 CLOCK_PENALTY = 0.5
 #: joints whose tracking the objective and the reports measure
@@ -109,6 +125,13 @@ def apply_settings(template: Controller, settings: dict, grid: np.ndarray, templ
                   "SWING_knee": settings["swing_knee_offset"], "STANCE_knee": settings["stance_knee_offset"],
                   "STANCE_ankle": settings["stance_ankle_offset"]}.get(t.joint, 0.0)
         t.components[sagittal].offset = float(offset)
+    assist = min(max(float(settings["blend_legs"]), 0.0), 1.0)
+    a = ASSIST_AT_FULL_BLEND
+    if assist > 0:
+        c.swing_clearance = SwingClearance(height=a["height"] * assist, kp=a["kp"], kd=a["kd"],
+                                           max_force=a["max_force"], phase_start=a["phase_start"],
+                                           phase_end=a["phase_end"])
+        c.gravity_compensation = a["gravity_compensation"] * assist
     return c
 
 
@@ -265,5 +288,5 @@ def calibrate_walk(model, template: Controller, grid: np.ndarray, template_value
                        history, float(seconds))
 
 
-__all__ = ["SETTINGS", "SETTING_NAMES", "TRACKED_JOINTS", "Calibration", "apply_settings", "calibrate_walk",
+__all__ = ["ASSIST_AT_FULL_BLEND", "SETTINGS", "SETTING_NAMES", "TRACKED_JOINTS", "Calibration", "apply_settings", "calibrate_walk",
            "joint_tracking_rms", "settings_from_unit", "unit_from_settings"]
