@@ -8,20 +8,12 @@ import json
 import numpy as np
 import pytest
 
-from warpgait import Engine, SimOptions, standard_human
+from warpgait import Engine, SimOptions
 from warpgait.controller import Controller, ControllerError, SwingClearance
 from warpgait.convert import _template_values
 from warpgait.model import quat_to_matrix
 from warpgait.walk_calibration import ASSIST_AT_FULL_BLEND, apply_settings, settings_from_unit, unit_from_settings
-from warpgait.walks import canonical_walk, walk_initial_state
-
-
-@pytest.fixture(scope="module")
-def walk():
-    model = standard_human(1.75, 70.0, "male")
-    controller = canonical_walk()
-    q0, v0 = walk_initial_state(model, controller)
-    return model, controller, q0, v0
+from warpgait.walks import canonical_walk
 
 
 def _pair(model, base, assisted, qpos, qvel, stance=0, phase=0.5, foot_force=None):
