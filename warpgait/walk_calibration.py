@@ -288,5 +288,5 @@ def calibrate_walk(model, template: Controller, grid: np.ndarray, template_value
                        history, float(seconds))
 
 
-__all__ = ["ASSIST_AT_FULL_BLEND", "SETTINGS", "SETTING_NAMES", "TRACKED_JOINTS", "Calibration", "apply_settings", "calibrate_walk",
-           "joint_tracking_rms", "settings_from_unit", "unit_from_settings"]
+__all__ = ["ASSIST_AT_FULL_BLEND", "SETTINGS", "SETTING_NAMES", "TRACKED_JOINTS", "Calibration", "apply_settings",
+           "calibrate_walk", "joint_tracking_rms", "settings_from_unit", "unit_from_settings"]
