@@ -88,10 +88,23 @@ def clamp_axes(t: vec3, scale: vec3, limit: real) -> vec3:
 
 
 @wp.func
+def add_leg_force(w: int, m: ModelArrays, scr: Scratch, cs: ControllerState, p: vec3, force: vec3, foot: int,
+                  hip: int, sign: real):
+    """Jacobian transpose of a force at point p [m] through one leg: every joint from ``foot`` up to ``hip`` adds
+    sign · (p − o_j) × force to cs.tau_world (sign +1: the force acts on the foot's side of the chain, the pelvis
+    the base; −1: on the pelvis's side, the foot the base)."""
+    b = foot
+    for _i in range(m.body_parent.shape[0]):
+        cs.tau_world[w, b] = cs.tau_world[w, b] + sign * wp.cross(p - scr.pos[w, b], force)
+        if b == hip or b <= 0:
+            break
+        b = m.body_parent[b]
+
+
+@wp.func
 def swing_clearance(w: int, m: ModelArrays, st: StateArrays, scr: Scratch, c: ControllerArrays,
-                    cs: ControllerState, stance: int, swing_hip: int):
-    """Add to cs.tau_world the swing leg's share of an upward force on the swing foot's lowest contact point
-    (Jacobian transpose: τ_j = (p − o_j) × F for every joint from the foot up to the swing hip)."""
+                    cs: ControllerState, swing_foot: int, swing_hip: int):
+    """Add to cs.tau_world the swing leg's share of an upward force on the swing foot's lowest contact point."""
     cl = c.clearance[w]
     if cl[3] <= ZERO:
         return
@@ -99,14 +112,11 @@ def swing_clearance(w: int, m: ModelArrays, st: StateArrays, scr: Scratch, c: Co
     phase = cs.phase[w]
     if phase <= win[0] or phase >= win[1]:
         return
-    foot = c.foot_right
-    if stance == 1:
-        foot = c.foot_left
     y_low = real(1.0e9)
     p = vec3()
     for k in range(m.contact_body.shape[0]):
-        if m.contact_body[k] == foot:
-            pk = scr.pos[w, foot] + scr.rot[w, foot] * m.contact_pos[k]
+        if m.contact_body[k] == swing_foot:
+            pk = scr.pos[w, swing_foot] + scr.rot[w, swing_foot] * m.contact_pos[k]
             if pk[1] < y_low:
                 y_low = pk[1]
                 p = pk
@@ -114,36 +124,21 @@ def swing_clearance(w: int, m: ModelArrays, st: StateArrays, scr: Scratch, c: Co
         return
     height = cl[0] * wp.sin(real(3.141592653589793) * (phase - win[0]) / (win[1] - win[0]))
     o = vec3(st.qpos[w, 0], st.qpos[w, 1], st.qpos[w, 2])
-    vf = scr.v[w, foot]
+    vf = scr.v[w, swing_foot]
     vy = (lin(vf) + wp.cross(ang(vf), p - o))[1]
     force = vec3(ZERO, wp.clamp(cl[1] * (height - y_low) - cl[2] * vy, ZERO, cl[3]), ZERO)
-    b = foot
-    for _i in range(m.body_parent.shape[0]):
-        cs.tau_world[w, b] = cs.tau_world[w, b] + wp.cross(p - scr.pos[w, b], force)
-        if b == swing_hip or b <= 0:
-            break
-        b = m.body_parent[b]
+    add_leg_force(w, m, scr, cs, p, force, swing_foot, swing_hip, ONE)
 
 
 @wp.func
 def stance_support(w: int, m: ModelArrays, opt: Options, scr: Scratch, c: ControllerArrays, cs: ControllerState,
-                   stance: int, stance_foot: int, stance_hip: int):
+                   share: real, stance_foot: int, stance_hip: int):
     """Gravity compensation (Coros et al. 2010) through the stance leg: the joints from the stance foot up to the
-    stance hip carry the share r (the stance foot's fraction of the sensed vertical ground force) of the virtual
-    force −fraction · g · (mass above the stance foot) at that mass's centre, τ_j −= (p − o_j) × F (the foot is
-    the base, so each joint acts on its parent's side of the chain)."""
+    stance hip carry ``share`` (the stance foot's fraction of the sensed vertical ground force) of the virtual
+    force −fraction · g · (mass above the stance foot) at that mass's centre (the foot is the base)."""
     frac = c.support[w]
-    if frac <= ZERO:
+    if frac <= ZERO or share <= ZERO:
         return
-    ff = cs.foot_force[w]
-    f_stance = ff[0]
-    f_swing = ff[1]
-    if stance == 1:
-        f_stance = ff[1]
-        f_swing = ff[0]
-    if f_stance + f_swing <= real(1e-6):
-        return
-    r = f_stance / (f_stance + f_swing)
     total = ZERO
     mc = vec3()
     for i in range(m.body_parent.shape[0]):
@@ -151,14 +146,8 @@ def stance_support(w: int, m: ModelArrays, opt: Options, scr: Scratch, c: Contro
             mass = m.body_mass[w, i]
             total += mass
             mc += mass * (scr.pos[w, i] + scr.rot[w, i] * m.body_com[w, i])
-    p = mc / total
-    force = -(frac * r * total) * opt.gravity
-    b = stance_foot
-    for _i in range(m.body_parent.shape[0]):
-        cs.tau_world[w, b] = cs.tau_world[w, b] - wp.cross(p - scr.pos[w, b], force)
-        if b == stance_hip or b <= 0:
-            break
-        b = m.body_parent[b]
+    force = -(frac * share * total) * opt.gravity
+    add_leg_force(w, m, scr, cs, mc / total, force, stance_foot, stance_hip, -ONE)
 
 
 @wp.func
@@ -249,8 +238,20 @@ def simbicon_torques(w: int, m: ModelArrays, opt: Options, st: StateArrays, scr:
                 tau = tau + wp.dot(Ri * tau_c, a1) * a1
         cs.tau_world[w, i] = tau
 
-    swing_clearance(w, m, st, scr, c, cs, stance, swing_hip)
-    stance_support(w, m, opt, scr, c, cs, stance, stance_foot, stance_hip)
+    ff = cs.foot_force[w]  # sensed after the previous step
+    f_stance = ff[0]
+    f_swing = ff[1]
+    swing_foot = c.foot_right
+    if stance == 1:
+        f_stance = ff[1]
+        f_swing = ff[0]
+        swing_foot = c.foot_left
+    loaded = f_stance + f_swing > real(1e-6)
+    r = ZERO  # the stance foot's share of the vertical ground force
+    if loaded:
+        r = f_stance / (f_stance + f_swing)
+    swing_clearance(w, m, st, scr, c, cs, swing_foot, swing_hip)
+    stance_support(w, m, opt, scr, c, cs, r, stance_foot, stance_hip)
 
     # pelvis in the world frame, realized through the hips (SIMBICON's stance-hip rule, Cartwheel's split)
     Rd0 = rot_y(c.desired_heading[w]) * quat_to_mat(root_target)
@@ -258,14 +259,7 @@ def simbicon_torques(w: int, m: ModelArrays, opt: Options, st: StateArrays, scr:
     err0 = quat_to_rotvec(rot_to_quat(wp.transpose(R0) * Rd0))
     w0 = wp.transpose(R0) * ang(scr.v[w, 0])
     tau_root = R0 * clamp_axes(c.kp[w, 0] * err0 - c.kd[w, 0] * w0, c.joint_torque_scale[0], c.joint_max_torque[0])
-    ff = cs.foot_force[w]  # sensed after the previous step
-    f_stance = ff[0]
-    f_swing = ff[1]
-    if stance == 1:
-        f_stance = ff[1]
-        f_swing = ff[0]
-    if f_stance + f_swing > real(1e-6):
-        r = f_stance / (f_stance + f_swing)
+    if loaded:
         makeup = -tau_root
         for i in range(1, nb):
             if m.body_parent[i] == 0:
