@@ -226,7 +226,8 @@ WRAPPING_CLOCKS = {"pathological-tsv": 60.0}
 
 
 def unwrap_clock(captures: list, period: float) -> tuple:
-    """(captures, names of those changed) on a clock that wraps every ``period`` s (times in [0, period)): the
+    """(captures, names of those changed) on a clock that wraps every ``period`` s (each time read modulo the
+    period, so a file whose reader already continued it across a wrap joins files that start after it): the
     times of all of them, as points on a circle of circumference ``period``, are cut at their largest empty arc
     and continued from there (t → start + (t − start) mod period), each capture re-sorted by its new times. A
     walk of a few seconds leaves one large arc, so the cut is unambiguous; where the largest arc is the one
@@ -266,8 +267,9 @@ def fuse_captures(captures: list, registered: bool = False, min_overlap: float =
         default_noise: [m] σ assumed for a capture whose noise cannot be measured at all.
         dt: [s] fused grid interval (default: the median frame interval of the inputs).
         clock_period: [s] the clock wraps every so many seconds (:func:`unwrap_clock`); "auto": the reader
-            format's (:data:`WRAPPING_CLOCKS`) when every capture is of one such format with times in
-            [0, period); None: the clock does not wrap.
+            format's (:data:`WRAPPING_CLOCKS`) when every capture is of one such format, starts at t ≥ 0 and
+            spans less than one period (a file's own wraps are already continued by its reader, so its times
+            may pass the period); None: the clock does not wrap.
 
     A single capture is returned as it is (with its report). Raises :class:`CaptureError` naming the file."""
     caps = list(captures)
@@ -286,7 +288,10 @@ def fuse_captures(captures: list, registered: bool = False, min_overlap: float =
         fmts = {c.report.get("format") for c in caps}
         fmt = fmts.pop() if len(fmts) == 1 else None
         clock_period = WRAPPING_CLOCKS.get(fmt)
-        if clock_period is not None and not all(c.time[0] >= 0 and c.time[-1] < clock_period for c in caps):
+        # the reader already continued a file's own times across its wraps (they may pass the period, as a
+        # file that starts at 59.8 s does); the set is unwrapped jointly when each file spans less than one period
+        if clock_period is not None and not all(c.time[0] >= 0 and c.time[-1] - c.time[0] < clock_period
+                                                for c in caps):
             clock_period = None
     if clock_period is not None and len(caps) > 1:
         caps, unwrapped = unwrap_clock(caps, float(clock_period))

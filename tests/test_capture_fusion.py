@@ -136,6 +136,23 @@ def test_no_shared_clock_names_the_file(simulated):
         fuse_captures(caps)
 
 
+def test_a_minute_clock_wrap_inside_one_file_and_before_another(simulated):
+    """The pathological-gait files count seconds within the minute: a file that starts at 57 s comes out of its
+    reader continued past 60 s (57 … 61 s), one that starts after the wrap reads 1.5 … 5 s. The set is unwrapped
+    together (human1_steppage2: sensors 1–2 start at 59.8 s, sensors 3–6 after the wrap) and fuses into one 8 s
+    walk; before, it was refused as "not on the same clock"."""
+    caps, _ = _sensors(simulated, windows=WINDOWS[:3])
+    t0 = 57.0
+    times = [caps[0].time + t0, caps[1].time + t0, np.mod(caps[2].time + t0, 60.0)]
+    assert times[0][-1] > 60.0 and times[2][0] < 5.0
+    caps = [Capture(t, c.positions, c.tracking, c.frame, source=c.source, report={"format": "pathological-tsv"})
+            for c, t in zip(caps, times)]
+    fused, rep = fuse_captures(caps)
+    assert abs(rep.duration_s - 8.0) < 0.05
+    assert [i["clock_unwrapped"] for i in rep.inputs] == [False, False, True]
+    assert rep.inputs[2]["time_s"][0] > 61.0
+
+
 def test_a_file_of_another_walk_names_the_file(simulated):
     caps, _ = _sensors(simulated, windows=WINDOWS[:3])
     caps.append(_shifted(caps[1], 30.0, "other_walk.csv"))  # another walk: its own clock, 30 s later
