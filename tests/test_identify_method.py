@@ -126,6 +126,43 @@ def test_initial_state_stage_removes_a_planted_heading_error(walk):
     assert abs(fit.drift_after["difference_mps"]) < 0.5 * abs(fit.drift_before["difference_mps"])
 
 
+def test_hypothesis_state_fits_start_from_the_null_hypothesis_fit(walk):
+    """The ranking's state fits start where the null hypothesis' own fit ended: with a planted heading error
+    (0.08 rad) and hypothesis fits too small to move far by themselves (1 generation of 2), every hypothesis's
+    state takes the null fit's correction of the heading, and the null row scores lower over the whole duration
+    than with the fits started from the capture's own state."""
+    from dataclasses import replace
+
+    from warpgait.change import rank_hypotheses
+    from warpgait.identify import IdentifyConfig
+    from warpgait.initial_state import InitialStateParameters
+    from warpgait.loss import LossConfig, Target
+    from warpgait.engine import Engine, SimOptions
+    from warpgait.optimize import CMAConfig
+
+    model, c, q0, v0 = walk
+    eng = Engine(model, SimOptions(dt=DT), controller=c)
+    eng.reset(q0, v0)
+    tgt = Target.from_recording(eng.simulate(2.0, RD))
+    P = InitialStateParameters(model, q0, v0)
+    x = P.x0.copy()
+    x[0] = 0.5 + 0.08 / (2 * P.half[0])
+    qb, vb = P.initial_state(x[None])
+    bad = Target(tgt.time, tgt.body_pos, tgt.body_quat, tgt.stance, qb[0], vb[0], start_stance=tgt.start_stance)
+    cfg = IdentifyConfig(duration=2.0, loss=LossConfig.report(), cma=CMAConfig(seed=2), initial_state_seconds=1.5,
+                         hypothesis_state_generations=1, hypothesis_state_popsize=2, hypothesis_state_sigma=0.02,
+                         hypothesis_null_generations=20, hypothesis_null_popsize=8, hypothesis_chaos_samples=2)
+    ranked = {}
+    for n in (20, 0):
+        rows = rank_hypotheses(model, c, bad, replace(cfg, hypothesis_null_generations=n), ["shank_r"], 2.3)
+        ranked[n] = {(r["body"], r["position"]): r for r in rows}
+    assert len(ranked[20]) == 4  # the null hypothesis and shank_r at three positions
+    yaw = {n: [P.offsets(np.asarray(r["state_x"])[None])[0, 0] for r in rows.values()] for n, rows in ranked.items()}
+    assert all(abs(y + 0.08) < 0.04 for y in yaw[20]), yaw  # the null fit's correction, in every hypothesis
+    assert all(abs(y) < 0.03 for y in yaw[0]), yaw  # from the capture's state, one tiny generation keeps the error
+    assert ranked[20][(None, None)]["loss"] < ranked[0][(None, None)]["loss"]
+
+
 def test_threaded_cpu_batches_equal_one_engine(walk, monkeypatch):
     """A CPU batch split over threads (each chunk of worlds its own engine) gives exactly one engine's losses,
     terms and falls — with replica frame weights and per-world initial states, whose rows must follow their

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 
@@ -93,6 +94,32 @@ def hypothesis_rows(base, candidates, total_added: float | None, allowance: dict
     return rows
 
 
+def null_initial_state(base, null_row, state, controller, target: Target, cfg, horizon: float, checkpoint=None,
+                       progress: bool = False) -> np.ndarray:
+    """Initial-state parameters where every hypothesis's own state fit starts: the null hypothesis' (the healthy
+    body) fitted over ``horizon`` s with ``hypothesis_null_generations`` × ``hypothesis_null_popsize`` (0
+    generations: the capture's own state, ``state.x0``). The hypotheses differ by one weight, so their best states
+    lie near it; from the capture's state, the hypotheses' small fits (8 × 15 over 8 parameters) left some of them
+    far from their best — measured on the noisy shank twins, seeds 0 and 3: shank_r (the truth) ranked below the
+    null hypothesis, 6 loss units above its well-fitted value, and shank_l won (docs/identification.md)."""
+    from .optimize import minimize_replicas
+
+    if cfg.hypothesis_null_generations <= 0:
+        return state.x0
+    P = _Hypotheses(base, [null_row], state)
+    ev = cfg.evaluator(P, controller, target, horizon)
+    cma = replace(cfg.cma, sigma0=0.15, generations=cfg.hypothesis_null_generations, restarts=0,
+                  popsize=cfg.hypothesis_null_popsize)
+
+    def evaluate(Xs):
+        P.block = len(Xs)
+        return ev(Xs).loss
+
+    ck = None if checkpoint is None else Path(checkpoint).with_name(Path(checkpoint).stem + "-null.ckpt")
+    return minimize_replicas(evaluate, state.x0, 1, cma, checkpoint=ck, progress=progress,
+                             label="null hypothesis")[0].x_best
+
+
 def rank_hypotheses(base, controller, target: Target, cfg, candidates, total_added: float | None = None,
                     allowance: dict | None = None, progress: bool = False, checkpoint=None) -> list:
     """Loss of every single-segment hypothesis over the whole duration; rows sorted by loss, each with
@@ -112,15 +139,17 @@ def rank_hypotheses(base, controller, target: Target, cfg, candidates, total_add
         from .initial_state import InitialStateParameters
 
         state = InitialStateParameters(base, target.qpos0, target.qvel0)
+        horizon = min(cfg.initial_state_seconds, target.duration)
+        x_start = null_initial_state(base, rows[0], state, controller, target, cfg, horizon, checkpoint, progress)
         P = _Hypotheses(base, rows, state)
-        ev = cfg.evaluator(P, controller, target, min(cfg.initial_state_seconds, target.duration))
-        cma = replace(cfg.cma, sigma0=0.15, generations=cfg.hypothesis_state_generations, restarts=0,
-                      popsize=cfg.hypothesis_state_popsize)
+        ev = cfg.evaluator(P, controller, target, horizon)
+        cma = replace(cfg.cma, sigma0=cfg.hypothesis_state_sigma, generations=cfg.hypothesis_state_generations,
+                      restarts=0, popsize=cfg.hypothesis_state_popsize)
         def evaluate(Xs):
             P.block = len(Xs) // len(rows)
             return ev(Xs).loss
 
-        res = minimize_replicas(evaluate, state.x0, len(rows), cma, checkpoint=checkpoint, progress=progress,
+        res = minimize_replicas(evaluate, x_start, len(rows), cma, checkpoint=checkpoint, progress=progress,
                                 label="hypotheses")
         X = np.array([r.x_best for r in res])
     else:
@@ -244,7 +273,6 @@ def fit_change(label: str, base, controller, target: Target, cfg, candidates=Non
                checkpoint_dir=None, progress: bool = True) -> ChangeFit:
     """Steps 1–3 of the module docstring. ``cfg``: :class:`~warpgait.identify.IdentifyConfig` (``change_top``,
     ``bootstrap``, ``change_generations``, ``change_popsize``, its loss and simulation options)."""
-    from pathlib import Path
 
     from .optimize import minimize_replicas
     from .uncertainty import replica_summary, step_bootstrap_weights

@@ -70,6 +70,9 @@ class IdentifyConfig:
     initial_state_generations: int = 30
     hypothesis_state_generations: int = 15  # initial-state fit of each single-segment hypothesis
     hypothesis_state_popsize: int = 8
+    hypothesis_state_sigma: float = 0.08  # its CMA-ES step (0.15, from the capture's state, until 2026-12-18)
+    hypothesis_null_generations: int = 60  # the null hypothesis' initial state fitted first (0: off), every
+    hypothesis_null_popsize: int = 16  # hypothesis's own fit then starting from it
     hypothesis_chaos_samples: int = 8  # each hypothesis scored as the mean loss over this many indistinguishable starts
     change: str = "sparse"  # "sparse" (hypotheses + point masses + bootstrap) or "free" (the report's form)
     change_top: int = 3  # segments kept from the hypothesis ranking
@@ -103,6 +106,9 @@ class IdentifyConfig:
                 "initial_state_generations": self.initial_state_generations,
                 "hypothesis_state_generations": self.hypothesis_state_generations,
                 "hypothesis_state_popsize": self.hypothesis_state_popsize,
+                "hypothesis_state_sigma": self.hypothesis_state_sigma,
+                "hypothesis_null_generations": self.hypothesis_null_generations,
+                "hypothesis_null_popsize": self.hypothesis_null_popsize,
                 "hypothesis_chaos_samples": self.hypothesis_chaos_samples, "change": self.change,
                 "change_top": self.change_top, "change_generations": self.change_generations,
                 "change_popsize": self.change_popsize, "change_sigma0": self.change_sigma0,
@@ -160,10 +166,11 @@ class IdentifyConfig:
                 c.calibrate = tuple(v)
             elif k in ("calibrate_generations", "initial_state_generations", "change_generations", "change_top",
                        "bootstrap", "change_popsize", "hypothesis_state_generations", "hypothesis_state_popsize",
-                       "hypothesis_chaos_samples"):
+                       "hypothesis_chaos_samples", "hypothesis_null_generations", "hypothesis_null_popsize"):
                 if k == "change_popsize" and v is None:
                     continue
-                low = {"bootstrap": 0, "change_popsize": 2, "hypothesis_state_popsize": 2}.get(k, 1)
+                low = {"bootstrap": 0, "change_popsize": 2, "hypothesis_state_popsize": 2,
+                       "hypothesis_null_generations": 0, "hypothesis_null_popsize": 2}.get(k, 1)
                 if isinstance(v, bool) or not isinstance(v, int) or v < low:
                     raise OptionError(f"{where}.{k}: expected a whole number >= {low}, got {v!r}")
                 setattr(c, k, v)
@@ -171,7 +178,7 @@ class IdentifyConfig:
                 if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < 0.5:
                     raise OptionError(f"{where}.start_settle: expected seconds in [0, 0.5), got {v!r}")
                 c.start_settle = float(v)
-            elif k in ("initial_state_seconds", "change_sigma0"):
+            elif k in ("initial_state_seconds", "change_sigma0", "hypothesis_state_sigma"):
                 if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
                     raise OptionError(f"{where}.{k}: expected a number > 0, got {v!r}")
                 setattr(c, k, float(v))
