@@ -100,24 +100,34 @@ def test_added_mass_is_the_hung_weight(walk):
     assert A.describe()[1]["lower"] == POSITION_MIN
 
 
-def test_initial_state_stage_removes_a_planted_heading_error(walk):
-    """The truth's own walk as the target, started with the pelvis turned by 0.08 rad (the velocity turned with
-    it): the fit of the initial state takes most of the planted yaw back and removes the sideways drift."""
-    from warpgait.identify import IdentifyConfig
-    from warpgait.initial_state import InitialStateParameters, fit_initial_state
-    from warpgait.loss import LossConfig, Target
+def _planted_heading_target(walk, seconds: float, yaw: float = 0.08):
+    """(InitialStateParameters of the walk's start, the walk's own motion as a Target whose initial state has the
+    pelvis turned by ``yaw`` rad, the velocity turned with it)."""
     from warpgait.engine import Engine, SimOptions
-    from warpgait.optimize import CMAConfig
+    from warpgait.initial_state import InitialStateParameters
+    from warpgait.loss import Target
 
     model, c, q0, v0 = walk
     eng = Engine(model, SimOptions(dt=DT), controller=c)
     eng.reset(q0, v0)
-    tgt = Target.from_recording(eng.simulate(2.5, RD))
+    tgt = Target.from_recording(eng.simulate(seconds, RD))
     P = InitialStateParameters(model, q0, v0)
     x = P.x0.copy()
-    x[0] = 0.5 + 0.08 / (2 * P.half[0])
+    x[0] = 0.5 + yaw / (2 * P.half[0])
     qb, vb = P.initial_state(x[None])
-    bad = Target(tgt.time, tgt.body_pos, tgt.body_quat, tgt.stance, qb[0], vb[0], start_stance=tgt.start_stance)
+    return P, Target(tgt.time, tgt.body_pos, tgt.body_quat, tgt.stance, qb[0], vb[0], start_stance=tgt.start_stance)
+
+
+def test_initial_state_stage_removes_a_planted_heading_error(walk):
+    """The truth's own walk as the target, started with the pelvis turned by 0.08 rad (the velocity turned with
+    it): the fit of the initial state takes most of the planted yaw back and removes the sideways drift."""
+    from warpgait.identify import IdentifyConfig
+    from warpgait.initial_state import fit_initial_state
+    from warpgait.loss import LossConfig
+    from warpgait.optimize import CMAConfig
+
+    model, c, _, _ = walk
+    P, bad = _planted_heading_target(walk, 2.5)
     cfg = IdentifyConfig(duration=2.5, loss=LossConfig.report(), initial_state_generations=25,
                          cma=CMAConfig(seed=2))
     fit = fit_initial_state(model, c, bad, cfg, seconds=1.5, progress=False)
@@ -135,20 +145,11 @@ def test_hypothesis_state_fits_start_from_the_null_hypothesis_fit(walk):
 
     from warpgait.change import rank_hypotheses
     from warpgait.identify import IdentifyConfig
-    from warpgait.initial_state import InitialStateParameters
-    from warpgait.loss import LossConfig, Target
-    from warpgait.engine import Engine, SimOptions
+    from warpgait.loss import LossConfig
     from warpgait.optimize import CMAConfig
 
-    model, c, q0, v0 = walk
-    eng = Engine(model, SimOptions(dt=DT), controller=c)
-    eng.reset(q0, v0)
-    tgt = Target.from_recording(eng.simulate(2.0, RD))
-    P = InitialStateParameters(model, q0, v0)
-    x = P.x0.copy()
-    x[0] = 0.5 + 0.08 / (2 * P.half[0])
-    qb, vb = P.initial_state(x[None])
-    bad = Target(tgt.time, tgt.body_pos, tgt.body_quat, tgt.stance, qb[0], vb[0], start_stance=tgt.start_stance)
+    model, c, _, _ = walk
+    P, bad = _planted_heading_target(walk, 2.0)
     cfg = IdentifyConfig(duration=2.0, loss=LossConfig.report(), cma=CMAConfig(seed=2), initial_state_seconds=1.5,
                          hypothesis_state_generations=1, hypothesis_state_popsize=2, hypothesis_state_sigma=0.02,
                          hypothesis_null_generations=20, hypothesis_null_popsize=8, hypothesis_chaos_samples=2)
