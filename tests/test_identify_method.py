@@ -266,6 +266,10 @@ def test_sparse_change_finds_the_weight_and_covers_it(walk):
     sel = ch.selection
     assert sel["sparse_candidates"][0] == ["shank_r"] and len(sel["joint_segments"]) == 2
     assert sel["chaos_sd"] > 0 and sel["threshold"] == pytest.approx(cfg.change_margin * sel["chaos_sd"])
+    # the choice compares each model's best point rescored as a mean over indistinguishable starts, not the fits'
+    # own minima (kept beside them)
+    assert sel["starts"] == 16 and len(sel["loss_fit_sparse"]) == len(sel["loss_sparse"])
+    assert all(np.isfinite(sel["loss_sparse"])) and np.isfinite(sel["loss_fit_joint"])
     joint_kept = sel["loss_joint"] < min(sel["loss_sparse"]) - sel["threshold"]
     assert (sel["chosen"] == "joint") == joint_kept
     assert sum(sel["replica_choices"].values()) == sel["replicas"] == cfg.bootstrap

@@ -22,8 +22,10 @@ the ankle, off the shank's COM, is represented with its COM shift and parallel-a
    With ``change_select = "parsimonious"`` (default) the *sparse* models (:func:`sparse_candidates`) — the fewest
    top-ranked segments whose allowances hold the weighed difference (one, for a single weight), and each other
    selected segment that the ranking cannot tell apart from the top one — are fitted beside the joint one in the
-   same batch; the best sparse model is kept, and the joint model only when it lowers the loss by more than ``change_margin`` × the loss's
-   chaotic spread (:func:`loss_chaos_sd`): on noisy captures the joint fit's extra freedom explains noise by moving
+   same batch; each fit's best point is rescored as its mean loss over indistinguishable starts (a fit's own best
+   loss is a minimum over many chaotic walks, biased low by luck), the best sparse model is kept, and the joint
+   model only when it lowers that mean by more than ``change_margin`` × the loss's chaotic spread (its SD over
+   those starts, :func:`chaos_starts`): on noisy captures the joint fit's extra freedom explains noise by moving
    part of a weight onto another segment (measured: a wrist weight ranked first on the forearm, then fitted
    jointly as 1.24 kg on the trunk and 0.17 kg on the forearm); every bootstrap replica makes the same decision on
    its own losses, so the SD includes the choice;
@@ -253,9 +255,14 @@ def loss_chaos_sd(evaluator, x, params, body_dim: int, seed: int = 0,
     this much; a model with more segments must lower the loss by a margin of it to be kept. Returns (SD, the
     number of evaluations)."""
     x = np.asarray(x, float)
-    cols = (body_dim, x.size) if x.size > body_dim else (x.size // 2, x.size)
-    loss = evaluator(chaos_starts(x[None], samples, *cols, seed, size)).loss
+    loss = evaluator(chaos_starts(x[None], samples, *chaos_columns(x.size, body_dim), seed, size)).loss
     return float(np.std(loss, ddof=1)), samples
+
+
+def chaos_columns(n: int, body_dim: int) -> tuple:
+    """[lo, hi) of the parameters that :func:`chaos_starts` moves in a vector of ``n``: the initial-state ones
+    (after ``body_dim``), or without them the positions along the segments (the second half)."""
+    return (body_dim, n) if n > body_dim else (n // 2, n)
 
 
 def chaos_starts(X, samples: int, lo: int, hi: int, seed: int = 0, size: float = CHAOS_PERTURBATION) -> np.ndarray:
@@ -351,16 +358,26 @@ def fit_change(label: str, base, controller, target: Target, cfg, candidates=Non
     selection = {"method": cfg.change_select, "joint_segments": list(selected), "chosen": "joint"}
     extra_evaluations = 0
     if M > 1:
-        f = np.array([r.f_best for r in fits]).reshape(M, R)
+        fit_f = np.array([r.f_best for r in fits]).reshape(M, R)
+        # every model's best point of every replica rescored at indistinguishable starts, with its replica's frame
+        # weights (row block q = m·R + r of the batch takes ev's weights q): the fits' own best losses are minima
+        # over hundreds of chaotic walks, each biased low by its luck, and two models' minima differ by chance
+        points = np.array([restricted(fits[q].x_best[None], q // R)[0] for q in range(M * R)])
+        K = CHAOS_SAMPLES
+        scores = ev(chaos_starts(points, K, *chaos_columns(points.shape[1], A.dim), cfg.cma.seed)).loss
+        scores = scores.reshape(M, R, K)
+        extra_evaluations = M * R * K
+        f = scores.mean(axis=-1)  # (M, R) mean loss over the starts
         best_sparse = np.argmin(f[:-1], axis=0)  # per replica
         m0 = int(best_sparse[0])
-        chaos_sd, extra_evaluations = loss_chaos_sd(plain, restricted(fits[m0 * R].x_best[None], m0)[0], P, A.dim,
-                                                    cfg.cma.seed)
+        chaos_sd = float(np.std(scores[m0, 0], ddof=1))
         threshold = cfg.change_margin * chaos_sd
         choice = [M - 1 if f[-1, r] < f[best_sparse[r], r] - threshold else int(best_sparse[r]) for r in range(R)]
         counts = {n: int(sum(c == m for c in choice[1:])) for m, n in enumerate(names_of)}
         selection.update({"sparse_candidates": [[selected[j] for j in seg] for seg in models[:-1]],
-                          "loss_sparse": f[:-1, 0].tolist(), "loss_joint": float(f[-1, 0]), "chaos_sd": chaos_sd,
+                          "loss_sparse": f[:-1, 0].tolist(), "loss_joint": float(f[-1, 0]),
+                          "loss_fit_sparse": fit_f[:-1, 0].tolist(), "loss_fit_joint": float(fit_f[-1, 0]),
+                          "starts": K, "chaos_sd": chaos_sd,
                           "margin": cfg.change_margin, "threshold": threshold, "chosen": names_of[choice[0]],
                           "chosen_segments": [selected[j] for j in models[choice[0]]],
                           "replica_choices": {n: c for n, c in counts.items() if c}, "replicas": R - 1})

@@ -136,7 +136,9 @@ def markdown_report(summary: dict, path) -> Path:
         sel = ch.get("selection") or {}
         if "loss_sparse" in sel:
             alone = "; ".join(f"{'+'.join(c)} alone {l:.4g}" for c, l in zip(sel["sparse_candidates"], sel["loss_sparse"]))
-            lines += ["", f"Model choice: {alone}; {', '.join(sel['joint_segments'])} jointly {sel['loss_joint']:.4g}. "
+            starts = f" (mean losses over {sel['starts']} indistinguishable starts)" if sel.get("starts") else ""
+            lines += ["", f"Model choice{starts}: {alone}; {', '.join(sel['joint_segments'])} jointly "
+                      f"{sel['loss_joint']:.4g}. "
                       f"The joint model is kept only when it beats the best single model by more than "
                       f"{sel['threshold']:.3g} ({sel['margin']:g} × the loss's chaotic SD {sel['chaos_sd']:.3g}): "
                       f"**{sel['chosen']}**. Bootstrap replicas' choices: "
