@@ -216,7 +216,7 @@ class ChangeFit:
 
 #: relative size of the initial-state perturbations that measure the loss's chaotic spread (normalized units)
 CHAOS_PERTURBATION = 0.01
-#: evaluations of the chaotic-spread measurement
+#: indistinguishable starts at which the model choice rescores each fit's best point (their SD: the chaotic spread)
 CHAOS_SAMPLES = 16
 
 
@@ -246,19 +246,6 @@ def sparse_candidates(ranked: list, selected: list, total_added, allowance: dict
     return out
 
 
-def loss_chaos_sd(evaluator, x, params, body_dim: int, seed: int = 0,
-                  samples: int = CHAOS_SAMPLES, size: float = CHAOS_PERTURBATION) -> tuple:
-    """The loss's chaotic spread at ``x`` [loss units]: its SD over ``samples`` starts that no capture could tell
-    apart — the initial-state parameters (those after ``body_dim``) moved by ``size`` of their normalized ranges
-    (a heading of ~1 mrad, velocities of a few mm/s); without initial-state parameters, the positions along the
-    segments. A walk is chaotic (contact events switch), so the loss of nearly the same body and start scatters by
-    this much; a model with more segments must lower the loss by a margin of it to be kept. Returns (SD, the
-    number of evaluations)."""
-    x = np.asarray(x, float)
-    loss = evaluator(chaos_starts(x[None], samples, *chaos_columns(x.size, body_dim), seed, size)).loss
-    return float(np.std(loss, ddof=1)), samples
-
-
 def chaos_columns(n: int, body_dim: int) -> tuple:
     """[lo, hi) of the parameters that :func:`chaos_starts` moves in a vector of ``n``: the initial-state ones
     (after ``body_dim``), or without them the positions along the segments (the second half)."""
@@ -268,7 +255,10 @@ def chaos_columns(n: int, body_dim: int) -> tuple:
 def chaos_starts(X, samples: int, lo: int, hi: int, seed: int = 0, size: float = CHAOS_PERTURBATION) -> np.ndarray:
     """Each row of X (N, n) repeated ``samples`` times (rows n·samples … (n+1)·samples − 1), columns [lo, hi) —
     the initial-state parameters — moved by ``size`` × N(0, 1) (normalized units, clipped to [0, 1]); with one
-    sample, X itself. See :func:`loss_chaos_sd`."""
+    sample, X itself. A walk is chaotic (contact events switch), so the loss of nearly the same body and start
+    scatters: the ranking averages each hypothesis over such starts, and the model choice of :func:`fit_change`
+    rescores each fit's best point over :data:`CHAOS_SAMPLES` of them (their SD: the loss's chaotic spread; a model
+    with more segments must lower the mean by a margin of it to be kept)."""
     X = np.repeat(np.atleast_2d(np.asarray(X, float)), samples, axis=0)
     if samples > 1 and hi > lo:
         rng = np.random.default_rng(seed + 7919)
@@ -411,4 +401,4 @@ def fit_change(label: str, base, controller, target: Target, cfg, candidates=Non
                      bool(ev_best.fell[0]), ev_best.recording, plain.target, best_x, P.names, initial, selection)
 
 
-__all__ = ["sparse_candidates", "loss_chaos_sd", "chaos_starts", "rank_hypotheses", "hypothesis_rows", "top_segments", "fit_change", "ChangeFit", "HYPOTHESIS_POSITIONS"]
+__all__ = ["sparse_candidates", "chaos_starts", "rank_hypotheses", "hypothesis_rows", "top_segments", "fit_change", "ChangeFit", "HYPOTHESIS_POSITIONS"]
