@@ -96,6 +96,25 @@ def hypothesis_rows(base, candidates, total_added: float | None, allowance: dict
     return rows
 
 
+def fit_hypothesis_states(base, rows, state, controller, target: Target, cfg, horizon: float, x0, generations: int,
+                          popsize: int, sigma: float, checkpoint=None, progress: bool = False,
+                          label: str = "hypotheses") -> np.ndarray:
+    """(len(rows), 8) initial-state parameters of ``rows`` (hypothesis rows), each fitted by its own CMA-ES run over
+    the first ``horizon`` s from ``x0``, all runs replicas of one lockstep batch per generation."""
+    from .optimize import minimize_replicas
+
+    P = _Hypotheses(base, rows, state)
+    ev = cfg.evaluator(P, controller, target, horizon)
+    cma = replace(cfg.cma, sigma0=sigma, generations=generations, restarts=0, popsize=popsize)
+
+    def evaluate(Xs):
+        P.block = len(Xs) // len(rows)
+        return ev(Xs).loss
+
+    res = minimize_replicas(evaluate, x0, len(rows), cma, checkpoint=checkpoint, progress=progress, label=label)
+    return np.array([r.x_best for r in res])
+
+
 def null_initial_state(base, null_row, state, controller, target: Target, cfg, horizon: float, checkpoint=None,
                        progress: bool = False) -> np.ndarray:
     """Initial-state parameters where every hypothesis's own state fit starts: the null hypothesis' (the healthy
@@ -104,22 +123,12 @@ def null_initial_state(base, null_row, state, controller, target: Target, cfg, h
     lie near it; from the capture's state, the hypotheses' small fits (8 × 15 over 8 parameters) left some of them
     far from their best — measured on the noisy shank twins, seeds 0 and 3: shank_r (the truth) ranked below the
     null hypothesis, 6 loss units above its well-fitted value, and shank_l won (docs/identification.md)."""
-    from .optimize import minimize_replicas
-
     if cfg.hypothesis_null_generations <= 0:
         return state.x0
-    P = _Hypotheses(base, [null_row], state)
-    ev = cfg.evaluator(P, controller, target, horizon)
-    cma = replace(cfg.cma, sigma0=0.15, generations=cfg.hypothesis_null_generations, restarts=0,
-                  popsize=cfg.hypothesis_null_popsize)
-
-    def evaluate(Xs):
-        P.block = len(Xs)
-        return ev(Xs).loss
-
     ck = None if checkpoint is None else Path(checkpoint).with_name(Path(checkpoint).stem + "-null.ckpt")
-    return minimize_replicas(evaluate, state.x0, 1, cma, checkpoint=ck, progress=progress,
-                             label="null hypothesis")[0].x_best
+    return fit_hypothesis_states(base, [null_row], state, controller, target, cfg, horizon, state.x0,
+                                 cfg.hypothesis_null_generations, cfg.hypothesis_null_popsize, 0.15, ck, progress,
+                                 "null hypothesis")[0]
 
 
 def rank_hypotheses(base, controller, target: Target, cfg, candidates, total_added: float | None = None,
@@ -127,9 +136,8 @@ def rank_hypotheses(base, controller, target: Target, cfg, candidates, total_add
     """Loss of every single-segment hypothesis over the whole duration; rows sorted by loss, each with
     ``loss_removed`` (null − its loss). With ``cfg.initial_state`` each hypothesis first gets its own initial
     state (CMA-ES over the first ``initial_state_seconds``, every hypothesis a replica of one lockstep batch) — a
-    state fitted for the unchanged body alone would favour the null hypothesis — and ``state_x`` holds it."""
-    from .optimize import minimize_replicas
-
+    state fitted for the unchanged body alone would favour the null hypothesis — starting where the null hypothesis'
+    own fit ended (:func:`null_initial_state`), and ``state_x`` holds it."""
     allowance = resolve_allowance("report" if allowance is None else allowance, base.body_names, base.total_mass,
                                   total_added)
     rows = hypothesis_rows(base, candidates, total_added, allowance)
@@ -143,19 +151,10 @@ def rank_hypotheses(base, controller, target: Target, cfg, candidates, total_add
         state = InitialStateParameters(base, target.qpos0, target.qvel0)
         horizon = min(cfg.initial_state_seconds, target.duration)
         x_start = null_initial_state(base, rows[0], state, controller, target, cfg, horizon, checkpoint, progress)
-        P = _Hypotheses(base, rows, state)
-        ev = cfg.evaluator(P, controller, target, horizon)
-        cma = replace(cfg.cma, sigma0=cfg.hypothesis_state_sigma, generations=cfg.hypothesis_state_generations,
-                      restarts=0, popsize=cfg.hypothesis_state_popsize)
-        def evaluate(Xs):
-            P.block = len(Xs) // len(rows)
-            return ev(Xs).loss
-
-        res = minimize_replicas(evaluate, x_start, len(rows), cma, checkpoint=checkpoint, progress=progress,
-                                label="hypotheses")
-        X = np.array([r.x_best for r in res])
-    else:
-        P = _Hypotheses(base, rows)
+        X = fit_hypothesis_states(base, rows, state, controller, target, cfg, horizon, x_start,
+                                  cfg.hypothesis_state_generations, cfg.hypothesis_state_popsize,
+                                  cfg.hypothesis_state_sigma, checkpoint, progress)
+    P = _Hypotheses(base, rows, state)
     full = cfg.evaluator(P, controller, target, cfg.duration)
     K = max(1, int(cfg.hypothesis_chaos_samples)) if state is not None else 1
     P.block = K
@@ -270,7 +269,6 @@ def fit_change(label: str, base, controller, target: Target, cfg, candidates=Non
                checkpoint_dir=None, progress: bool = True) -> ChangeFit:
     """Steps 1–3 of the module docstring. ``cfg``: :class:`~warpgait.identify.IdentifyConfig` (``change_top``,
     ``bootstrap``, ``change_generations``, ``change_popsize``, its loss and simulation options)."""
-
     from .optimize import minimize_replicas
     from .uncertainty import replica_summary, step_bootstrap_weights
 
