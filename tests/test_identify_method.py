@@ -279,6 +279,44 @@ def test_sparse_change_finds_the_weight_and_covers_it(walk):
         assert max(abs(r["dmass_kg"]) for b, r in d.items() if b != one) < 1e-6
 
 
+def test_several_weights_rank_segment_sets(walk):
+    """Two hung weights (an ankle weight on shank_r, a wrist weight on forearm_r; 3.8 kg weighed) on a small
+    noise-free twin, with allowances no single segment can hold 3.8 kg in: the change search ranks the minimal
+    segment sets instead of single segments, fits the best set (and those the ranking cannot tell apart), and the
+    result puts the whole weighed difference on the chosen set's segments."""
+    from warpgait.identify import IdentifyConfig, identify_pair
+    from warpgait.loss import LossConfig
+    from warpgait.optimize import CMAConfig
+    from warpgait.params import ParameterSpec
+    from warpgait.twin import make_target, truth_model
+
+    model, c, q0, v0 = walk
+    allowance = {"shank_l": 2.3, "shank_r": 2.3, "forearm_l": 1.5, "forearm_r": 1.5}
+    cfg = IdentifyConfig(duration=2.5, loss=LossConfig.report(), cma=CMAConfig(popsize=8, generations=8, seed=1),
+                         parameters=ParameterSpec(mass_only=True, allowance=allowance), initial_state=False,
+                         change_generations=8, bootstrap=2)
+    truth = truth_model(model, [("shank_r", 2.3, model.body("foot_r").joint.pos_parent),
+                                ("forearm_r", 1.5, model.body("hand_r").joint.pos_parent)])
+    tgt = make_target(model, truth, c, q0, v0, cfg)
+    out = identify_pair(model, c, {"pathological": tgt}, cfg, weighed={"pathological": truth.total_mass},
+                        progress=False)
+    ch = out["fits"]["pathological"]
+    sets = [r for r in ch.segment_sets if r.get("bodies")]
+    assert len(sets) == 5 and all(sum(r["kg"]) == pytest.approx(3.8) for r in sets)
+    assert [r["loss"] for r in ch.segment_sets] == sorted(r["loss"] for r in ch.segment_sets)
+    assert ch.selected[:len(sets[0]["bodies"])] == sets[0]["bodies"]
+    d = {r["body"]: r for r in out["difference"]}
+    assert sum(r["mass_pathological_kg"] for r in d.values()) == pytest.approx(truth.total_mass, abs=1e-9)
+    chosen = ch.selection["chosen_segments"] if "chosen_segments" in ch.selection else ch.selected
+    assert sum(d[b]["dmass_kg"] for b in chosen) == pytest.approx(3.8, abs=1e-6)
+    assert max(abs(r["dmass_kg"]) for b, r in d.items() if b not in chosen) < 1e-6
+    # noise-free, the right set wins the ranking by far (measured: loss 48.8 against 70.1 for both shanks, 84.8 for
+    # no change) and the fit puts each weight where it hangs
+    assert sorted(sets[0]["bodies"]) == ["forearm_r", "shank_r"] == sorted(chosen)
+    assert d["shank_r"]["dmass_kg"] == pytest.approx(2.3, abs=0.1)
+    assert d["forearm_r"]["dmass_kg"] == pytest.approx(1.5, abs=0.1)
+
+
 def test_sparse_candidates_are_the_hypotheses_the_ranking_cannot_tell_apart():
     """The single-segment models fitted before the choice: the top segment, and each other selected segment that
     can hold the weighed difference alone and whose ranking loss is within the margin (in standard errors of the
@@ -303,6 +341,53 @@ def test_sparse_candidates_are_the_hypotheses_the_ranking_cannot_tell_apart():
     # without chaos samples (no SD) only exact ties are candidates
     flat = [dict(r, loss_sd=None) for r in ranked]
     assert sparse_candidates(flat, selected, 1.5, REPORT_ALLOWANCE, cfg) == [[0]]
+
+
+def test_segment_sets_are_the_minimal_sets_that_hold_several_weights():
+    """Three hung weights (13.3 kg, the report's allowances): no single segment holds them, so the sets ranked are
+    those whose allowances hold it with every member needed — the trunk, a shank and a forearm (13.3 kg exactly), or
+    the trunk and both shanks (14.1 kg) — in the members' rank order; each set's row carries the whole difference
+    water-filled in proportion to the allowances, each member at its best single hypothesis' position."""
+    from warpgait import standard_human
+    from warpgait.change import row_parts, segment_sets, set_rows
+    from warpgait.params import REPORT_ALLOWANCE
+
+    ranked = [{"body": "shank_l", "position": 0.25}, {"body": "shank_r", "position": 0.25}, {"body": None},
+              {"body": "trunk", "position": 0.6}, {"body": "forearm_r", "position": 0.95},
+              {"body": "trunk", "position": 0.95}, {"body": "forearm_l", "position": 0.6}]
+    sets = segment_sets(ranked, 13.3, REPORT_ALLOWANCE, 3)
+    assert sorted(map(sorted, sets)) == sorted(map(sorted, [
+        ["trunk", "shank_l", "forearm_r"], ["trunk", "shank_r", "forearm_r"], ["trunk", "shank_l", "forearm_l"],
+        ["trunk", "shank_r", "forearm_l"], ["trunk", "shank_l", "shank_r"]]))
+    assert sets[0] == ["shank_l", "shank_r", "trunk"]  # ranks 0, 1, 2: the best-ranked members first
+    for members in sets:  # minimal: without any member the rest cannot hold it
+        held = sum(REPORT_ALLOWANCE[b] for b in members)
+        assert held >= 13.3 - 1e-9 and all(held - REPORT_ALLOWANCE[b] < 13.3 for b in members)
+    # a single weight that one segment holds: every single segment that can, and the two forearms together
+    assert sorted(map(sorted, segment_sets(ranked, 2.3, REPORT_ALLOWANCE, 3))) == sorted(
+        [["shank_l"], ["shank_r"], ["trunk"], ["forearm_l", "forearm_r"]])
+    assert segment_sets(ranked, 40.0, REPORT_ALLOWANCE, 3) == []
+    m = standard_human()
+    rows = set_rows(m, ranked, sets, 13.3, REPORT_ALLOWANCE)
+    assert row_parts(rows[0]) == []
+    for r in rows[1:]:
+        assert sum(r["kg"]) == pytest.approx(13.3, abs=1e-9)
+        assert all(kg <= REPORT_ALLOWANCE[b] + 1e-9 for b, kg in zip(r["bodies"], r["kg"]))
+        assert r["position"] == [next(h["position"] for h in ranked if h["body"] == b) for b in r["bodies"]]
+    both = next(r for r in rows[1:] if sorted(r["bodies"]) == ["shank_l", "shank_r", "trunk"])
+    assert dict(zip(both["bodies"], both["kg"])) == pytest.approx(
+        {b: REPORT_ALLOWANCE[b] * 13.3 / 14.1 for b in both["bodies"]})
+
+
+def test_the_model_kept_is_the_replicas_majority():
+    """The bootstrap replicas vote (the unweighted fit's own choice first): the majority wins, a tie keeps the
+    unweighted fit's choice when it is among the tied models, else the tied model fitted first."""
+    from warpgait.change import voted_choice
+
+    assert voted_choice([1, 0, 0, 0, 0, 0, 1, 1, 1]) == 0  # 5 of 9 for model 0 (the unweighted fit: model 1)
+    assert voted_choice([1, 0, 0, 1]) == 1  # a tie, the unweighted fit's among it
+    assert voted_choice([2, 0, 0, 1, 1]) == 0  # a tie without it: the model fitted first
+    assert voted_choice([2]) == 2
 
 
 def test_selected_segments_can_hold_the_weighed_difference():

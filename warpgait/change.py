@@ -51,8 +51,16 @@ from .params import (POSITION_MIN, resolve_allowance, AddedMassParameters, Combi
 HYPOTHESIS_POSITIONS = (0.25, 0.6, 0.95)
 
 
+def row_parts(row: dict) -> list:
+    """(body, kg, point in the body frame) of each point mass of a hypothesis row: none for the null hypothesis,
+    one for a single-segment row (keys ``body``, ``kg``, ``point``), several for a segment-set row (``parts``)."""
+    if "parts" in row:
+        return list(row["parts"])
+    return [] if row["body"] is None else [(row["body"], row["kg"], row["point"])]
+
+
 class _Hypotheses:
-    """A fixed list of single-segment added masses as a 'parameterization': row n of a batch of ``block · len(rows)``
+    """A fixed list of added-mass hypotheses (:func:`row_parts`) as a 'parameterization': row n of a batch of ``block · len(rows)``
     candidates carries hypothesis ``n // block``; with ``state`` (an InitialStateParameters) the rows' parameters
     are initial-state vectors, else ignored."""
 
@@ -67,10 +75,10 @@ class _Hypotheses:
         dm = np.zeros((len(rows), B))
         pos = np.broadcast_to(self.com0, (len(rows), B, 3)).copy()
         for n, r in enumerate(rows):
-            if r["body"] is not None:
-                i = base.index(r["body"])
-                dm[n, i] = r["kg"]
-                pos[n, i] = r["point"]
+            for b, kg, point in row_parts(r):
+                i = base.index(b)
+                dm[n, i] = kg
+                pos[n, i] = point
         self.arrays = add_point_masses(self.mass0, self.com0, self.I0, dm, pos)
 
     def engine_inertials(self, X):
@@ -143,6 +151,13 @@ def rank_hypotheses(base, controller, target: Target, cfg, candidates, total_add
     rows = hypothesis_rows(base, candidates, total_added, allowance)
     if len(rows) < 2:
         raise OptionError("hypotheses: no candidate segment can carry a weight (no allowance, no weighed masses)")
+    return _rank_rows(base, rows, controller, target, cfg, None, checkpoint, progress)
+
+
+def _rank_rows(base, rows, controller, target: Target, cfg, x_start, checkpoint, progress: bool,
+               label: str = "hypotheses") -> list:
+    """:func:`rank_hypotheses` for any hypothesis rows (``rows[0]`` the null hypothesis); the state fits start at
+    ``x_start`` (None: :func:`null_initial_state`)."""
     state = None
     X = np.zeros((len(rows), 1))
     if cfg.initial_state:
@@ -150,10 +165,12 @@ def rank_hypotheses(base, controller, target: Target, cfg, candidates, total_add
 
         state = InitialStateParameters(base, target.qpos0, target.qvel0)
         horizon = min(cfg.initial_state_seconds, target.duration)
-        x_start = null_initial_state(base, rows[0], state, controller, target, cfg, horizon, checkpoint, progress)
+        if x_start is None:
+            x_start = null_initial_state(base, rows[0], state, controller, target, cfg, horizon, checkpoint,
+                                         progress)
         X = fit_hypothesis_states(base, rows, state, controller, target, cfg, horizon, x_start,
                                   cfg.hypothesis_state_generations, cfg.hypothesis_state_popsize,
-                                  cfg.hypothesis_state_sigma, checkpoint, progress)
+                                  cfg.hypothesis_state_sigma, checkpoint, progress, label)
     P = _Hypotheses(base, rows, state)
     full = cfg.evaluator(P, controller, target, cfg.duration)
     K = max(1, int(cfg.hypothesis_chaos_samples)) if state is not None else 1
@@ -163,10 +180,75 @@ def rank_hypotheses(base, controller, target: Target, cfg, candidates, total_add
     null = float(loss[0])
     out = []
     for r, l, ls, x in zip(rows, loss, losses, X):
-        out.append({"body": r["body"], "kg": r["kg"], "position": r["position"], "loss": float(l),
+        out.append({**{k: r[k] for k in ("body", "bodies", "kg", "position") if k in r}, "loss": float(l),
                     "loss_removed": null - float(l), "loss_sd": float(np.std(ls, ddof=1)) if K > 1 else None,
                     "state_x": x.tolist() if state is not None else None})
     return sorted(out, key=lambda r: r["loss"])
+
+
+#: at most this many segments (the best-ranked distinct ones) and sets enter the segment-set ranking
+SET_SEGMENTS = 6
+SET_LIMIT = 24
+
+
+def segment_sets(ranked: list, need: float, allowance: dict, max_size: int, segments: int = SET_SEGMENTS,
+                 limit: int = SET_LIMIT) -> list:
+    """The minimal sets of segments whose allowances hold ``need`` kg (the weighed difference): every member needed
+    (without any one of them the rest cannot hold it), at most ``max_size`` members (more when no smaller set
+    holds it), drawn from the ``segments`` best-ranked distinct segments of a single-segment ranking; in order of
+    the members' ranks (their summed rank positions), at most ``limit``."""
+    from itertools import combinations
+
+    order = []
+    for r in ranked:
+        if r["body"] is not None and r["body"] not in order and allowance.get(r["body"], 0.0) > 0:
+            order.append(r["body"])
+    order = order[:segments]
+    cap = [allowance[b] for b in order]
+    out = []
+    for size in range(1, len(order) + 1):
+        if size > max_size and out:
+            break
+        for c in combinations(range(len(order)), size):
+            held = sum(cap[i] for i in c)
+            if held >= need - 1e-9 and all(held - cap[i] < need - 1e-9 for i in c):
+                out.append(c)
+    out.sort(key=lambda c: (sum(c), len(c)))
+    return [[order[i] for i in c] for c in out[:limit]]
+
+
+def set_rows(base, ranked: list, sets: list, need: float, allowance: dict) -> list:
+    """The null hypothesis and one row per segment set: the weighed difference water-filled over the members in
+    proportion to their allowances (each at most its allowance), each member at its best single hypothesis'
+    position."""
+    from .params import _water_fill
+
+    rows = [{"body": None, "kg": 0.0, "position": None, "point": None}]
+    for members in sets:
+        cap = np.array([allowance[b] for b in members], float)
+        kg = _water_fill(cap[None], cap, need)[0]
+        where = [next(r["position"] for r in ranked if r["body"] == b) for b in members]
+        parts = [(b, float(m), s * segment_end(base, base.index(b))) for b, m, s in zip(members, kg, where)]
+        rows.append({"bodies": list(members), "kg": kg.tolist(), "position": [float(s) for s in where],
+                     "parts": parts})
+    return rows
+
+
+def rank_segment_sets(base, controller, target: Target, cfg, ranked: list, need: float, allowance: dict,
+                      progress: bool = False, checkpoint=None) -> list:
+    """Loss of every minimal segment set that holds the weighed difference (:func:`segment_sets`, :func:`set_rows`),
+    ranked as :func:`rank_hypotheses` ranks single segments (each set its own initial state, from the null
+    hypothesis' state of ``ranked``; the null hypothesis again as row 0) — for a weighed difference no single
+    segment can hold (several weights): a segment that carries one of several weights explains only part of the
+    change alone, and ranked alone its loss scatters as much as its neighbours' (measured: docs/identification.md)."""
+    sets = segment_sets(ranked, need, allowance, cfg.change_top)
+    if not sets:
+        raise OptionError(f"hypotheses: no set of segments can hold the weighed difference {need:.3g} kg within "
+                          "their allowances ([parameters].allowance)")
+    null = next(r for r in ranked if r["body"] is None and "bodies" not in r)
+    x_start = None if null.get("state_x") is None else np.asarray(null["state_x"], float)
+    rows = set_rows(base, ranked, sets, need, allowance)
+    return _rank_rows(base, rows, controller, target, cfg, x_start, checkpoint, progress, "segment sets")
 
 
 def top_segments(ranked: list, k: int, need: float = 0.0, allowance: dict | None = None) -> list:
@@ -211,6 +293,7 @@ class ChangeFit:
     parameter_names: list = field(default_factory=list)
     initial_state: dict | None = None  # fitted initial-state offsets (InitialStateParameters units)
     selection: dict | None = None  # the parsimonious-vs-joint decision (fit_change)
+    segment_sets: list | None = None  # the segment-set ranking (several weights; rank_segment_sets), else None
 
 
 #: relative size of the initial-state perturbations that measure the loss's chaotic spread (normalized units)
@@ -234,15 +317,36 @@ def sparse_candidates(ranked: list, selected: list, total_added, allowance: dict
         return out
     best = {b: next(r for r in ranked if r["body"] == b) for b in selected}
     top = best[selected[0]]
-    K = max(1, int(cfg.hypothesis_chaos_samples))
     for j, b in enumerate(selected[1:], 1):
-        r = best[b]
         if total_added and allowance.get(b, 0.0) < need - 1e-9:
             continue
-        se = math.sqrt(((top.get("loss_sd") or 0.0) ** 2 + (r.get("loss_sd") or 0.0) ** 2) / K)
-        if r["loss"] - top["loss"] <= cfg.change_margin * se:
+        if _within_margin(top, best[b], cfg):
             out.append([j])
     return out
+
+
+def _within_margin(top: dict, row: dict, cfg) -> bool:
+    """Whether a ranked hypothesis' loss is within ``change_margin`` standard errors of the top one's (each a mean
+    over ``hypothesis_chaos_samples`` starts): the ranking cannot tell them apart."""
+    K = max(1, int(cfg.hypothesis_chaos_samples))
+    se = math.sqrt(((top.get("loss_sd") or 0.0) ** 2 + (row.get("loss_sd") or 0.0) ** 2) / K)
+    return row["loss"] - top["loss"] <= cfg.change_margin * se
+
+
+def indistinguishable(rows: list, cfg) -> list:
+    """The ranked rows after the first that the ranking cannot tell apart from it (:func:`_within_margin`)."""
+    return [r for r in rows[1:] if _within_margin(rows[0], r, cfg)]
+
+
+def voted_choice(choices: list) -> int:
+    """The model chosen most often over the bootstrap replicas (``choices[0]``: the unweighted fit's own choice,
+    which also wins a tie; otherwise the tied model fitted first, the most parsimonious). One fit's choice between
+    models the data barely tell apart flips with the noise of one walk (measured: a right-shank weight put on the
+    left shank by the unweighted fit, 3 of 8 replicas agreeing, docs/identification.md); the majority over the
+    replicas is the more stable answer of the same fits (bagging)."""
+    votes = np.bincount(np.asarray(choices, int))
+    winners = np.flatnonzero(votes == votes.max())
+    return int(choices[0]) if choices[0] in winners else int(winners[0])
 
 
 def chaos_columns(n: int, body_dim: int) -> tuple:
@@ -280,21 +384,39 @@ def fit_change(label: str, base, controller, target: Target, cfg, candidates=Non
         candidates = [b for b in names if b in chosen and allowance.get(b, 0.0) > 0]
     ck_h = Path(checkpoint_dir) / f"{label}-hypotheses.ckpt" if checkpoint_dir else None
     ranked = rank_hypotheses(base, controller, target, cfg, candidates, total_added, allowance, progress, ck_h)
-    selected = top_segments(ranked, cfg.change_top, total_added or 0.0, allowance)
+    need = total_added or 0.0
+    set_ranked = None
+    if total_added and len(top_segments(ranked, 1, need, allowance)) > 1:
+        # several weights: rank the minimal segment sets that hold the weighed difference instead of single segments
+        ck_s = Path(checkpoint_dir) / f"{label}-sets.ckpt" if checkpoint_dir else None
+        set_ranked = rank_segment_sets(base, controller, target, cfg, ranked, need, allowance, progress, ck_s)
+        sets = [r for r in set_ranked if r.get("bodies")]
+        alternatives = indistinguishable(sets, cfg)[:cfg.change_alternatives]
+        selected = list(dict.fromkeys(b for r in [sets[0]] + alternatives for b in r["bodies"]))
+        top = sets[0]
+        start = {b: (kg, s) for r in reversed([sets[0]] + alternatives) for b, kg, s in
+                 zip(r["bodies"], r["kg"], r["position"])}  # the best set's values win
+    else:
+        selected = top_segments(ranked, cfg.change_top, need, allowance)
+        top = next(r for r in ranked if r["body"] == selected[0])
+        start = None
     A = AddedMassParameters(base, selected, allowance, total_added=total_added, positions=True)
-    top = next(r for r in ranked if r["body"] == selected[0])
     x0 = A.x0
     k = len(selected)
     # start from the ranking: the weighed difference filled into the segments in rank order, each up to its
-    # allowance (without weighed masses: the best hypothesis alone), each at its best hypothesis' position
+    # allowance (without weighed masses: the best hypothesis alone), each at its best hypothesis' position; after a
+    # segment-set ranking, each segment with its set's mass and position
     left = total_added if total_added else top["kg"]
     for j, b in enumerate(selected):
-        best_b = next(r for r in ranked if r["body"] == b)
         cap = A.allowance[j] if A.allowance[j] > 0 else left
-        put = min(left, cap) if (total_added or j == 0) else 0.0
-        left -= put
+        if start is not None:
+            put, where = start[b]
+        else:
+            where = next(r for r in ranked if r["body"] == b)["position"]
+            put = min(left, cap) if (total_added or j == 0) else 0.0
+            left -= put
         x0[j] = put / cap if cap > 0 else 0.0
-        x0[k + j] = np.clip((best_b["position"] - POSITION_MIN) / (1 - POSITION_MIN), 0.0, 1.0)
+        x0[k + j] = np.clip((where - POSITION_MIN) / (1 - POSITION_MIN), 0.0, 1.0)
     if total_added and not A.capped:
         x0[:k] = np.maximum(x0[:k], 1e-3)
     P = A
@@ -313,7 +435,12 @@ def fit_change(label: str, base, controller, target: Target, cfg, candidates=Non
     # model of all selected segments, in the same batch (model m owns replicas [m·R, (m+1)·R); the joint one last)
     models = [list(range(k))]
     if cfg.change_select == "parsimonious":
-        models = sparse_candidates(ranked, selected, total_added, allowance, cfg) + models
+        if set_ranked is not None:
+            sets_fitted = [r["bodies"] for r in [top] + alternatives]
+            models = ([[selected.index(b) for b in m] for m in sets_fitted] + models) if len(sets_fitted) > 1 \
+                else models
+        else:
+            models = sparse_candidates(ranked, selected, total_added, allowance, cfg) + models
     M = len(models)
     ev = cfg.evaluator(P, controller, target, cfg.duration, frame_weights=np.concatenate([weights] * M))
 
@@ -324,7 +451,7 @@ def fit_change(label: str, base, controller, target: Target, cfg, candidates=Non
         seg = models[m]
         if len(seg) == k:
             return X
-        if seg != list(range(len(seg))):
+        if len(seg) == 1 and seg[0] != 0:
             X[:, seg[0]] = X[:, 0]
         X[:, seg] = np.maximum(X[:, seg], 1e-6)  # (all-zero shares would be equal shares)
         X[:, [j for j in range(k) if j not in seg]] = 0.0
@@ -361,12 +488,16 @@ def fit_change(label: str, base, controller, target: Target, cfg, candidates=Non
         chaos_sd = float(np.std(scores[m0, 0], ddof=1))
         threshold = cfg.change_margin * chaos_sd
         choice = [M - 1 if f[-1, r] < f[best_sparse[r], r] - threshold else int(best_sparse[r]) for r in range(R)]
+        own = choice[0]
+        if cfg.change_vote and R > 1:
+            choice[0] = voted_choice(choice)
         counts = {n: int(sum(c == m for c in choice[1:])) for m, n in enumerate(names_of)}
         selection.update({"sparse_candidates": [[selected[j] for j in seg] for seg in models[:-1]],
                           "loss_sparse": f[:-1, 0].tolist(), "loss_joint": float(f[-1, 0]),
                           "loss_fit_sparse": fit_f[:-1, 0].tolist(), "loss_fit_joint": float(fit_f[-1, 0]),
                           "starts": K, "chaos_sd": chaos_sd,
                           "margin": cfg.change_margin, "threshold": threshold, "chosen": names_of[choice[0]],
+                          "vote": bool(cfg.change_vote and R > 1), "unweighted_choice": names_of[own],
                           "chosen_segments": [selected[j] for j in models[choice[0]]],
                           "replica_choices": {n: c for n, c in counts.items() if c}, "replicas": R - 1})
     results = [fits[choice[r] * R + r] for r in range(R)]
@@ -394,9 +525,10 @@ def fit_change(label: str, base, controller, target: Target, cfg, candidates=Non
                      {n: summary[n]["sd"] for n in names} if summary else None,
                      {n: summary[n]["distinguishable"] for n in names} if summary else None,
                      position, float(ev_best.loss[0]), ev_best.term_dict(0), history,
-                     sum(r.evaluations for r in fits) + len(ranked) + extra_evaluations,
+                     sum(r.evaluations for r in fits) + len(ranked) + len(set_ranked or []) + extra_evaluations,
                      sum(r.wall_s for r in fits), full,
-                     bool(ev_best.fell[0]), ev_best.recording, plain.target, best_x, P.names, initial, selection)
+                     bool(ev_best.fell[0]), ev_best.recording, plain.target, best_x, P.names, initial, selection,
+                     set_ranked)
 
 
-__all__ = ["sparse_candidates", "chaos_starts", "rank_hypotheses", "hypothesis_rows", "top_segments", "fit_change", "ChangeFit", "HYPOTHESIS_POSITIONS"]
+__all__ = ["voted_choice", "sparse_candidates", "segment_sets", "set_rows", "rank_segment_sets", "indistinguishable", "chaos_starts", "rank_hypotheses", "hypothesis_rows", "top_segments", "fit_change", "ChangeFit", "HYPOTHESIS_POSITIONS"]

@@ -83,6 +83,10 @@ class IdentifyConfig:
     # loss by more than change_margin × its chaotic SD (warpgait.change); "joint": always the joint fit
     change_select: str = "parsimonious"
     change_margin: float = 2.0
+    # several weights (no single segment holds the weighed difference): the segment sets ranked within the margin of
+    # the best one, at most this many, are fitted beside it (warpgait.change.rank_segment_sets)
+    change_alternatives: int = 2
+    change_vote: bool = True  # the model every bootstrap replica chose most often is kept (False: the unweighted fit's)
     bootstrap: int = 8  # step-bootstrap replicas of the change fit (0: no uncertainty)
     healthy_allowance: bool = False  # let the healthy fit use the added-weight allowance (the report's bounds)
     start_settle: float = 0.2  # a capture's target starts this long after its first left-foot contact [s]
@@ -113,6 +117,7 @@ class IdentifyConfig:
                 "change_top": self.change_top, "change_generations": self.change_generations,
                 "change_popsize": self.change_popsize, "change_sigma0": self.change_sigma0,
                 "change_select": self.change_select, "change_margin": self.change_margin,
+                "change_alternatives": self.change_alternatives, "change_vote": self.change_vote,
                 "bootstrap": self.bootstrap, "healthy_allowance": self.healthy_allowance,
                 "start_settle": self.start_settle, "healthy_joint_state": self.healthy_joint_state,
                 "healthy_symmetric": self.healthy_symmetric,
@@ -166,11 +171,13 @@ class IdentifyConfig:
                 c.calibrate = tuple(v)
             elif k in ("calibrate_generations", "initial_state_generations", "change_generations", "change_top",
                        "bootstrap", "change_popsize", "hypothesis_state_generations", "hypothesis_state_popsize",
-                       "hypothesis_chaos_samples", "hypothesis_null_generations", "hypothesis_null_popsize"):
+                       "hypothesis_chaos_samples", "hypothesis_null_generations", "hypothesis_null_popsize",
+                       "change_alternatives"):
                 if k == "change_popsize" and v is None:
                     continue
                 low = {"bootstrap": 0, "change_popsize": 2, "hypothesis_state_popsize": 2,
-                       "hypothesis_null_generations": 0, "hypothesis_null_popsize": 2}.get(k, 1)
+                       "hypothesis_null_generations": 0, "hypothesis_null_popsize": 2,
+                       "change_alternatives": 0}.get(k, 1)
                 if isinstance(v, bool) or not isinstance(v, int) or v < low:
                     raise OptionError(f"{where}.{k}: expected a whole number >= {low}, got {v!r}")
                 setattr(c, k, v)
@@ -182,7 +189,8 @@ class IdentifyConfig:
                 if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
                     raise OptionError(f"{where}.{k}: expected a number > 0, got {v!r}")
                 setattr(c, k, float(v))
-            elif k in ("initial_state", "healthy_allowance", "healthy_joint_state", "healthy_symmetric"):
+            elif k in ("initial_state", "healthy_allowance", "healthy_joint_state", "healthy_symmetric",
+                       "change_vote"):
                 if not isinstance(v, bool):
                     raise OptionError(f"{where}.{k}: expected true or false, got {v!r}")
                 setattr(c, k, v)

@@ -356,7 +356,9 @@ def write_run_outputs(run: Path, inputs: dict, cfg: IdentifyConfig, ctrl_info: d
                       "model the ranking cannot tell apart, as point masses (mass, position along the segment) with "
                       "the initial state; the best single model kept unless the joint fit beats it by the margin",
             "hypotheses": change.hypotheses, "selected": change.selected, "position_fraction": change.position,
-            "initial_state": change.initial_state, "selection": change.selection},
+            "initial_state": change.initial_state, "selection": change.selection,
+            "segment_sets": [{k: v for k, v in r.items() if k != "state_x"} for r in change.segment_sets]
+            if change.segment_sets else None},
         "sideways_drift": {k: sideways_drift(f.recording, f.target) for k, f in fits.items()},
         "ground_forces": {k: _ground_force_summary(f.target) for k, f in fits.items()},
         **({"fusion": ctrl_info["fusion"]} if ctrl_info.get("fusion") else {}),

@@ -133,6 +133,13 @@ def markdown_report(summary: dict, path) -> Path:
         for h in [h for h in ch["hypotheses"] if h["body"]][:6]:
             lines.append(f"- {h['body']} at {h['position']:.2f} of its length, {h['kg']:.2f} kg: loss {h['loss']:.4g} "
                          f"({h['loss_removed']:+.4g})")
+        sets = [r for r in (ch.get("segment_sets") or []) if r.get("bodies")]
+        if sets:
+            lines += ["", "No single segment can hold the weighed difference: the sets of segments that can (each "
+                      "member needed) ranked instead:", ""]
+            for r in sets[:6]:
+                parts = ", ".join(f"{b} {kg:.2f} kg at {s:.2f}" for b, kg, s in zip(r["bodies"], r["kg"], r["position"]))
+                lines.append(f"- {parts}: loss {r['loss']:.4g} ({r['loss_removed']:+.4g})")
         sel = ch.get("selection") or {}
         if "loss_sparse" in sel:
             alone = "; ".join(f"{'+'.join(c)} alone {l:.4g}" for c, l in zip(sel["sparse_candidates"], sel["loss_sparse"]))
@@ -142,7 +149,9 @@ def markdown_report(summary: dict, path) -> Path:
                       f"The joint model is kept only when it beats the best single model by more than "
                       f"{sel['threshold']:.3g} ({sel['margin']:g} × the loss's chaotic SD {sel['chaos_sd']:.3g}): "
                       f"**{sel['chosen']}**. Bootstrap replicas' choices: "
-                      + ", ".join(f"{n} {c}" for n, c in sel["replica_choices"].items()) + f" (of {sel['replicas']})."]
+                      + ", ".join(f"{n} {c}" for n, c in sel["replica_choices"].items()) + f" (of {sel['replicas']})"
+                      + (f"; kept: the most frequent choice, the unweighted fit's included (its own: "
+                         f"{sel['unweighted_choice']})." if sel.get("vote") else ".")]
     drift = summary.get("sideways_drift")
     if drift:
         lines += ["", "Sideways drift of the best simulated walk against its capture [m/s]: " + ", ".join(

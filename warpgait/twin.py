@@ -253,6 +253,8 @@ def run_twin(add_mass, noise_cm: float = 0.0, seeds: int = 1, cfg: IdentifyConfi
                      "selection": getattr(fit, "selection", None),
                      "hypotheses": [{k: h[k] for k in ("body", "position", "kg", "loss", "loss_sd")}
                                     for h in (getattr(fit, "hypotheses", None) or [])[:8]],
+                     "segment_sets": [{k: h[k] for k in ("bodies", "position", "kg", "loss", "loss_sd") if k in h}
+                                      for h in (getattr(fit, "segment_sets", None) or [])[:8]] or None,
                      "loss": fit.loss, "fell": fit.fell, "evaluations": fit.evaluations
                      + (0 if healthy is not None or h_model is None else h_model.evaluations),
                      "wall_s": time.perf_counter() - t1, "largest_body": largest, "relative_error": rel,
