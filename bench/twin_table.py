@@ -232,7 +232,22 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="bench/results/twin_tables")
     p.add_argument("--summary", metavar="DIR")
     p.add_argument("--final", metavar="DIR", help="print the identification issue's table of DIR")
+    p.add_argument("--export-healthy", metavar="DIR",
+                   help="write the healthy fits of --healthy-from (--variant, --seeds) as model files "
+                        "DIR/<variant>-seed<N>.json, for a sweep's healthy_model")
     args = p.parse_args(argv)
+    if args.export_healthy:
+        if not args.healthy_from:
+            raise SystemExit("--export-healthy needs --healthy-from")
+        for variant in args.variant or ["default"]:
+            for seed in parse_seeds(args.seeds):
+                fit = reloaded_healthy_fit(Path(args.healthy_from), variant, seed).get(seed)
+                if fit is not None:
+                    path = Path(args.export_healthy) / f"{variant}-seed{seed}.json"
+                    path.parent.mkdir(parents=True, exist_ok=True)
+                    fit.model.save_json(path)
+                    print(path)
+        return 0
     if args.summary:
         print(summary(Path(args.summary)))
         return 0

@@ -162,6 +162,21 @@ def test_twins_of_one_seed_share_one_healthy_fit(session, tmp_path):
             keys = [k for k in numbers(alone) if k != "evaluations"]
             assert {k: row[k] for k in keys} == {k: alone[k] for k in keys}, case
             assert row["healthy_fit_minus_start_kg"] == alone["healthy_fit_minus_start_kg"]
+    # a healthy fit made before, given as a model file: no healthy fit in the sweep, the same numbers
+    from warpgait.model import Model
+
+    Model.from_dict(h["model"]).save_json(tmp_path / "healthy_model.json")
+    s["base"].update(healthy_model=str(tmp_path / "healthy_model.json"))
+    out = tmp_path / "given"
+    table = run(copy.deepcopy(s), out=out, progress=None, serial=True)
+    assert all(r["state"] == "done" for r in table) and not (out / "healthy").exists()
+    for case in ("shank", "forearm"):
+        fit = next(r for r in table if r["case"] == case)["fit"]
+        got = json.loads((out / "fits" / fit / "result.json").read_text())["result"]
+        before = json.loads((tmp_path / "serial" / "fits" / fit / "result.json").read_text())["result"]
+        assert got["given_healthy"] == str(tmp_path / "healthy_model.json") and "shared_healthy" not in got
+        keys = [k for k in numbers(got["runs"][0]) if k != "evaluations"]
+        assert {k: got["runs"][0][k] for k in keys} == {k: before["runs"][0][k] for k in keys}, case
 
 
 def small_problem(body: str, kg: float, seconds: float):
@@ -278,6 +293,10 @@ def test_gpu_tasks_ask_for_gpus_and_refuse_a_cluster_without_them(session, tmp_p
      "healthy: capture file not found"),
     ({"sweep": {"kind": "convert"}, "fits": [{"file": []}]}, "file: expected a file name"),
     ({"sweep": {"kind": "twin"}, "grid": {}}, "grid: unknown table"),
+    ({"sweep": {"kind": "twin"}, "base": {"case": "shank", "healthy_model": "nope.json", "reference": "healthy"},
+      "axes": {"seed": [0]}}, "healthy_model: model file not found"),
+    ({"sweep": {"kind": "twin"}, "base": {"case": "shank", "healthy_model": "nope.json"}, "axes": {"seed": [0]}},
+     "healthy_model: needs reference = \"healthy\""),
 ])
 def test_spec_errors_name_the_field(bad, field):
     with pytest.raises(OptionError) as e:

@@ -158,6 +158,8 @@ def run_twin_fit(params: dict, folder: Path, device: str, log, healthy: dict | N
 
     cfg = _identify_config(params, device)
     shared = None if healthy is None else {params["seed"]: healthy_body_fit(healthy)}
+    if params.get("healthy_model"):
+        shared = {params["seed"]: given_healthy_fit(params["healthy_model"])}
     r = run_twin(twin_add_mass(params), params["noise_cm"], 1, cfg, height=params["height"], mass=params["mass"],
                  progress=False, log=log, reference=params["reference"], weighed=params["weighed"],
                  initial=params["initial"], seed0=params["seed"], checkpoint_dir=folder / "checkpoints",
@@ -165,7 +167,18 @@ def run_twin_fit(params: dict, folder: Path, device: str, log, healthy: dict | N
     if healthy is not None:
         r["shared_healthy"] = {"folder": healthy["folder"], "digest": healthy["digest"],
                                "evaluations": healthy["evaluations"]}
+    if params.get("healthy_model"):
+        r["given_healthy"] = params["healthy_model"]
     return r, twin_metrics(r)
+
+
+def given_healthy_fit(path):
+    """The :class:`~warpgait.identify.BodyFit` of a healthy fit made before (the ``healthy_model`` file): its model,
+    no loss or history of its own."""
+    from ..identify import BodyFit
+    from ..model import Model
+
+    return BodyFit("healthy", Model.load_json(path), None, float("nan"), {}, [], 0, 0.0, None, [])
 
 
 # ---- the healthy fit twins of one seed share --------------------------------------------------------
@@ -176,7 +189,7 @@ CASE_KEYS = ("case", "add_mass")
 
 def shares_healthy(kind: str, params: dict) -> bool:
     """Whether a fit explains its walk from a healthy fit that other fits of the sweep can share."""
-    return kind == "twin" and params.get("reference") == "healthy"
+    return kind == "twin" and params.get("reference") == "healthy" and not params.get("healthy_model")
 
 
 def healthy_params(params: dict) -> dict:

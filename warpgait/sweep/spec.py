@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..arguments import merge_dicts
-from ..errors import OptionError
+from ..errors import OptionError, WarpgaitError
 
 KINDS = ("twin", "optimize", "convert")
 
@@ -59,6 +59,8 @@ FIT_PARAMETERS = {
         "reference": (None, "healthy or start (default: healthy with noise, else start)"),
         "initial": (None, "capture or truth (default: capture with noise, else truth)"),
         "weighed": (True, "give the fits the weighed total masses"),
+        "healthy_model": (None, "a healthy fit already made (model JSON) to explain the weighted walk from, instead "
+                                "of fitting the healthy twin (reference = healthy)"),
         "height": (1.75, "standard model height [m]"),
         "mass": (70.0, "standard model body mass [kg]"),
         "config": ({}, "IdentifyConfig table (cma, parameters, loss sub-tables)"),
@@ -364,6 +366,21 @@ def resolve_params(kind: str, given: dict, where: str, base_dir: Path) -> dict:
         p["initial"] = p["initial"] or ("capture" if p["noise_cm"] > 0 else "truth")
         if not isinstance(p["weighed"], bool):
             raise OptionError(f"{where}.weighed: expected true or false, got {p['weighed']!r}")
+        if p["healthy_model"] is not None:
+            from ..model import Model
+
+            if p["reference"] != "healthy":
+                raise OptionError(f"{where}.healthy_model: needs reference = \"healthy\" (got {p['reference']!r})")
+            if not isinstance(p["healthy_model"], str):
+                raise OptionError(f"{where}.healthy_model: expected a model file name, got {p['healthy_model']!r}")
+            f = Path(p["healthy_model"]) if Path(p["healthy_model"]).is_absolute() else base_dir / p["healthy_model"]
+            if not f.is_file():
+                raise OptionError(f"{where}.healthy_model: model file not found: {f}")
+            try:
+                Model.load_json(f)
+            except WarpgaitError as e:
+                raise OptionError(f"{where}.healthy_model: {e}") from None
+            p["healthy_model"] = str(f.resolve())
         _range(p["height"], f"{where}.height", 0.5, 2.6, "m")
         _range(p["mass"], f"{where}.mass", 10, 300, "kg")
     elif kind == "optimize":
