@@ -12,6 +12,10 @@ the ankle, off the shank's COM, is represented with its COM shift and parallel-a
    capture could tell apart (:func:`chaos_starts`): one walk's loss scatters by its chaotic SD, as much as
    neighbouring hypotheses differ (measured: a wrist weight's forearm and trunk hypotheses swapped places between
    two CMA-ES seeds of their initial-state fits);
+   When no single segment's allowance holds the weighed difference (several weights), the *minimal segment sets*
+   that hold it (:func:`segment_sets`) are ranked the same way instead (:func:`rank_segment_sets`), and the best
+   set, with up to ``change_alternatives`` sets the ranking cannot tell apart from it, takes the single segments'
+   place below;
 2. **joint fit** (:func:`fit_change`): the masses and positions of the top ``top`` segments by CMA-ES (with the
    weighed difference the masses are water-filled within the segments' allowances: their sum is exact; more
    segments are taken in rank order while the top ones' allowances cannot hold the difference), every other
@@ -28,7 +32,8 @@ the ankle, off the shank's COM, is represented with its COM shift and parallel-a
    those starts, :func:`chaos_starts`): on noisy captures the joint fit's extra freedom explains noise by moving
    part of a weight onto another segment (measured: a wrist weight ranked first on the forearm, then fitted
    jointly as 1.24 kg on the trunk and 0.17 kg on the forearm); every bootstrap replica makes the same decision on
-   its own losses, so the SD includes the choice;
+   its own losses, so the SD includes the choice, and with ``change_vote`` the model most replicas chose is kept
+   (:func:`voted_choice`);
 3. **uncertainty**: the joint fit repeated on ``replicas`` step-bootstrap reweightings of the loss, in the same
    batch per generation (:mod:`warpgait.uncertainty`); Δ ± SD per segment, distinguishable from zero when
    |Δ| > 2 SD.
