@@ -118,6 +118,32 @@ def reloaded_healthy_fit(folder: Path, variant: str, seed: int) -> dict:
     return {}
 
 
+def import_sweep(folder: Path, out: Path, variant: str) -> list:
+    """Unit files of the complete twin fits of a sweep folder (each fit one case of one seed): the fit's run_twin
+    result as the unit's case, its wall time, host and the sweep folder it came from."""
+    from warpgait.loss import LossConfig
+    from warpgait.runfolder import atomic_write_json
+
+    written = []
+    for rf in sorted(folder.glob("fits/*/result.json")):
+        r = json.loads(rf.read_text())
+        fit = json.loads((rf.parent / "fit.json").read_text())
+        if r.get("complete") is not True or fit.get("kind") != "twin" or not fit["params"].get("case"):
+            continue
+        seed, case = fit["params"]["seed"], fit["params"]["case"]
+        lc = LossConfig.from_dict(fit["params"]["config"].get("loss", {}))
+        path = out / f"{variant}-seed{seed}-{case}.json"
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(path, {"variant": variant, "seed": seed, "initial": fit["params"]["initial"],
+                                 "top": fit["params"]["config"].get("change_top"), "set": [],
+                                 "cases": {case: r["result"]}, "log": [],
+                                 "loss_preset": lc.preset + ("-norms" if lc.sum_norms else ""),
+                                 "wall_s": r.get("wall_s"), "complete": True, "device": fit["params"].get("device", "cpu"),
+                                 "host": r.get("host"), "sweep": str(folder), "sweep_fit": rf.parent.name})
+        written.append(path)
+    return written
+
+
 def parse_seeds(text: str) -> list:
     out = []
     for part in text.split(","):
@@ -235,7 +261,15 @@ def main(argv=None) -> int:
     p.add_argument("--export-healthy", metavar="DIR",
                    help="write the healthy fits of --healthy-from (--variant, --seeds) as model files "
                         "DIR/<variant>-seed<N>.json, for a sweep's healthy_model")
+    p.add_argument("--import-sweep", metavar="DIR",
+                   help="write the finished twin fits of a `warpgait sweep` folder into --out as unit files "
+                        "(<variant>-seed<N>-<case>.json, variant from --variant, default 'default'), so --summary "
+                        "tabulates them with the units run here")
     args = p.parse_args(argv)
+    if args.import_sweep:
+        for path in import_sweep(Path(args.import_sweep), Path(args.out), (args.variant or ["default"])[0]):
+            print(path)
+        return 0
     if args.export_healthy:
         if not args.healthy_from:
             raise SystemExit("--export-healthy needs --healthy-from")
