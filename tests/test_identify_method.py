@@ -429,3 +429,27 @@ def test_allowance_modes():
     bp = BodyParameters(m, ParameterSpec(mass_only=True, allowance="weighed"), total_mass=74.0)
     shank = names.index("shank_r")
     assert bp.mass_upper[shank] == pytest.approx(m.bodies[shank].mass * (1 + 0.2 / 3) + 4.0)
+
+
+def test_report_shows_the_segment_sets_and_the_vote(tmp_path):
+    """report.md names the ranked segment sets (several weights) and, when the replicas voted, the model kept and the
+    unweighted fit's own choice."""
+    from pathlib import Path
+
+    from warpgait.report import markdown_report
+
+    sel = {"sparse_candidates": [["shank_r"], ["shank_l"]], "loss_sparse": [185.0, 181.8], "loss_joint": 183.0,
+           "joint_segments": ["shank_r", "shank_l", "trunk"], "threshold": 1.03, "margin": 2.0, "chaos_sd": 0.51,
+           "starts": 16, "chosen": "shank_r", "unweighted_choice": "shank_l", "vote": True,
+           "replica_choices": {"shank_r": 5, "shank_l": 3}, "replicas": 8}
+    sets = [{"bodies": ["shank_r", "trunk", "forearm_r"], "kg": [2.3, 9.5, 1.5], "position": [0.25, 0.6, 0.95],
+             "loss": 180.0, "loss_removed": 5.9}, {"body": None, "kg": 0.0, "position": None, "loss": 185.9,
+                                                   "loss_removed": 0.0}]
+    s = {"command": "optimize", "mode": "pair", "fits": {}, "difference": [],
+         "change": {"method": "sparse", "selected": ["shank_r", "trunk", "forearm_r"],
+                    "hypotheses": [{"body": "shank_r", "position": 0.25, "kg": 2.3, "loss": 183.7,
+                                    "loss_removed": 1.7}], "segment_sets": sets, "selection": sel}}
+    markdown_report(s, tmp_path / "report.md")
+    text = Path(tmp_path / "report.md").read_text()
+    assert "shank_r 2.30 kg at 0.25, trunk 9.50 kg at 0.60, forearm_r 1.50 kg at 0.95: loss 180 (+5.9)" in text
+    assert "**shank_r**" in text and "the most frequent choice" in text and "its own: shank_l" in text
