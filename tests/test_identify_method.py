@@ -1,6 +1,8 @@
 """The identification method: weighed-mass reparameterization, physical candidates, fitted initial states, the sparse
 change search and its bootstrap uncertainty, on CI-sized twins."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -279,7 +281,7 @@ def test_sparse_change_finds_the_weight_and_covers_it(walk):
         assert max(abs(r["dmass_kg"]) for b, r in d.items() if b != one) < 1e-6
 
 
-def test_several_weights_rank_segment_sets(walk):
+def test_several_weights_rank_segment_sets(walk, monkeypatch):
     """Two hung weights (an ankle weight on shank_r, a wrist weight on forearm_r; 3.8 kg weighed) on a small
     noise-free twin, with allowances no single segment can hold 3.8 kg in: the change search ranks the minimal
     segment sets instead of single segments, fits the best set (and those the ranking cannot tell apart), and the
@@ -315,6 +317,23 @@ def test_several_weights_rank_segment_sets(walk):
     assert sorted(sets[0]["bodies"]) == ["forearm_r", "shank_r"] == sorted(chosen)
     assert d["shank_r"]["dmass_kg"] == pytest.approx(2.3, abs=0.1)
     assert d["forearm_r"]["dmass_kg"] == pytest.approx(1.5, abs=0.1)
+    # every set indistinguishable from the best (as when the ranking's SDs are large): the best set and the next two
+    # are fitted beside their union, the choice is made among them, and the result is still one model's, its masses
+    # summing to the weighed difference
+    monkeypatch.setattr("warpgait.change.indistinguishable", lambda rows, cfg: rows[1:])
+    wide = replace(cfg, change_alternatives=2)
+    out = identify_pair(model, c, {"pathological": tgt}, wide, weighed={"pathological": truth.total_mass},
+                        progress=False)
+    ch = out["fits"]["pathological"]
+    sets = [r["bodies"] for r in ch.segment_sets if r.get("bodies")]
+    sel = ch.selection
+    assert sel["sparse_candidates"] == sets[:3]
+    assert sel["joint_segments"] == list(dict.fromkeys(b for m in sets[:3] for b in m)) == ch.selected
+    assert sel["chosen"] in ["+".join(m) for m in sets[:3]] + ["joint"]
+    d = {r["body"]: r for r in out["difference"]}
+    kept = sel["chosen_segments"]
+    assert sum(d[b]["dmass_kg"] for b in kept) == pytest.approx(3.8, abs=1e-6)
+    assert max(abs(r["dmass_kg"]) for b, r in d.items() if b not in kept) < 1e-6
 
 
 def test_sparse_candidates_are_the_hypotheses_the_ranking_cannot_tell_apart():
