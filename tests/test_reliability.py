@@ -57,6 +57,9 @@ def damage(path: Path, how: str):
         path.write_bytes(bytes(range(256)))
     elif how == "empty":
         path.write_bytes(b"")
+    elif how == "lines":  # cut at a line end: a TOML file that still parses, with fields missing
+        lines = data.splitlines(keepends=True)
+        path.write_bytes(b"".join(lines[: len(lines) // 2]))
 
 
 @pytest.mark.parametrize("name,how,needle", [
@@ -65,6 +68,7 @@ def damage(path: Path, how: str):
     ("inputs.json", "empty", "inputs.json"),
     ("config.toml", "truncate", "config.toml"),
     ("config.toml", "binary", "config.toml"),
+    ("config.toml", "lines", "config.toml: damaged or edited"),
     ("controller.json", "truncate", "controller.json"),
     ("controller.json", "binary", "controller.json"),
     ("start_model.json", "truncate", "start_model.json"),

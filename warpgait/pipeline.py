@@ -162,6 +162,16 @@ def open_run(resume, log) -> tuple:
         raise WarpgaitError(f"{run / 'inputs.json'}: field 'grf': expected a table of ground-force sources")
     inputs["weighed_kg"] = _check_weighed(inputs.get("weighed_kg"), inputs["mass_kg"],
                                           where=f"{run / 'inputs.json'}: field 'weighed_kg'")
+    digest = inputs.get("config_sha256")
+    if digest is not None:  # (run folders made before the digest have none)
+        try:
+            text = (run / "config.toml").read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as e:
+            raise WarpgaitError(f"{run / 'config.toml'}: cannot read the run's configuration ({e})") from None
+        if _sha256(text) != digest:
+            raise WarpgaitError(f"{run / 'config.toml'}: damaged or edited (its digest is not the one inputs.json "
+                                "recorded when the run began); a run resumes with the configuration it began with — "
+                                "start a new run for another one")
     cfg = IdentifyConfig.from_dict(load_config_file(run / "config.toml"), f"{run / 'config.toml'}: config")
     log(f"resuming {run}")
     return run, inputs, cfg
@@ -211,13 +221,22 @@ def check_inputs(healthy, pathological, height, mass, sex, cfg, out, controller,
     return inputs, cfg
 
 
+def _sha256(text: str) -> str:
+    import hashlib
+
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
 def create_run(inputs: dict, cfg: IdentifyConfig, out, log) -> Path:
     """The new run folder with inputs.json, config.toml and versions.json."""
     from .runfolder import new_run_folder
 
     run = new_run_folder("optimize", out)
-    atomic_write_json(run / "inputs.json", inputs)
-    atomic_write_text(run / "config.toml", _toml(cfg.to_dict()))
+    text = _toml(cfg.to_dict())
+    # the configuration's digest: a damaged config.toml that still parses (cut at a line end) would otherwise resume
+    # silently with the defaults of whatever it lost
+    atomic_write_json(run / "inputs.json", {**inputs, "config_sha256": _sha256(text)})
+    atomic_write_text(run / "config.toml", text)
     atomic_write_json(run / "versions.json", {**versions(), "cma_seed": cfg.cma.seed})
     log(f"run folder {run} (if interrupted: warpgait optimize --resume {run})")
     return run
