@@ -376,6 +376,38 @@ def step_windows(plates: ForcePlates) -> list:
     return out
 
 
+def two_plate_step_windows(plates: ForcePlates, capture: Capture | None = None, n: int = 11,
+                           min_step: float = 0.2) -> list:
+    """One-step windows for a walk over two plates (one loading of each foot): loading A (plate k) and the
+    other foot's loading B (another plate) that starts while A still bears weight and outlasts it. The step
+    T = B_on − A_on (heel strike to heel strike); a window [t0, t0 + T] with A_off − T ≤ t0 ≤ B_on lies
+    between the off-plate foot's toe-off before A_off (one step before A's toe-off) and A's next heel
+    strike (one step after B's) — by the gait's periodicity all support is on the plates throughout — and
+    starts and ends at the same gait phase (Δv ≈ 0, corrected). No kinematic stance edges are used. Returns
+    ``n`` such windows per pair, t0 evenly spaced (within the capture's time when given), as (i0, i1)
+    sample index pairs."""
+    up = plates.up
+    t = plates.plates[0].time
+    events = sorted((a, b, k, pl.foot) for k, pl in enumerate(plates.plates)
+                    for a, b in _runs(pl.loaded(up=up)) if b - a > 3)
+    out = []
+    for (a0, b0, k0, f0), (a1, b1, k1, f1) in zip(events, events[1:]):
+        if k0 == k1 or (f0 and f1 and f0 == f1) or not (a0 < a1 < b0 < b1):
+            continue
+        T = t[a1] - t[a0]
+        if T < min_step:
+            continue
+        lo, hi = max(t[b0 - 1] - T, t[a0]), min(t[a1], t[b1 - 1] - T)
+        if capture is not None:
+            lo, hi = max(lo, capture.time[0]), min(hi, capture.time[-1] - T)
+        if hi < lo:
+            continue
+        for t0 in np.linspace(lo, hi, n):
+            i0 = int(np.searchsorted(t, t0))
+            out.append((i0, int(np.searchsorted(t, t[i0] + T)) + 1))
+    return out
+
+
 def body_weight_check(plates: ForcePlates, capture: Capture | None = None, mass: float | None = None,
                       com=None) -> dict:
     """Body mass from the ground reaction by impulse–momentum, ``m = ∫F_v dt / (g T + Δv)``, Δv the vertical
@@ -385,6 +417,8 @@ def body_weight_check(plates: ForcePlates, capture: Capture | None = None, mass:
     * ``steps``: the heel-strike-to-heel-strike windows in which every foot on the ground is on a plate
       (:func:`step_windows`; three alternating plates, or per-foot channels), pooled — a step starts and ends
       at the same gait phase, so Δv is small and corrected;
+    * ``two-plate steps``: else, over two plates, one-step windows between consecutive opposite-foot
+      loadings (:func:`two_plate_step_windows`), pooled;
     * ``standing``: a static trial (loaded throughout, the total varying < 10 %): its mean;
     * ``kinematic``: else the longest window in which each foot the kinematics put in stance
       (:func:`kinematic_stance`) is on a plate — approximate, its edges depend on the stance threshold.
@@ -397,6 +431,8 @@ def body_weight_check(plates: ForcePlates, capture: Capture | None = None, mass:
     fv = plates.total_vertical()
     windows = step_windows(plates)
     method = "steps"
+    if not windows:
+        windows, method = two_plate_step_windows(plates, capture), "two-plate steps"
     if not windows:
         loaded = fv > 10 * LOAD_THRESHOLD
         if loaded.mean() > 0.95 and np.std(fv[loaded]) < 0.1 * np.mean(fv[loaded]):

@@ -306,6 +306,63 @@ def test_shared_c3d_plates_body_weight(name, mass, height):
     assert all(a["distance_m"] < 0.15 < a["other_m"] for a in assign_feet(fp, cap))
 
 
+def test_two_plate_walk_windows_recover_the_mass():
+    """A periodic walk (step 0.55 s, stance 0.65 s) over two plates, one stance on each; the feet before and after
+    stand off the plates and are not recorded. Every two-plate step window lies where all support is on the plates,
+    so the impulse over it is m g T: the mass comes back to the trapezoid's error at the loading edges (< 0.5 %)."""
+    m, T, stance, dt = 60.0, 0.55, 0.65, 0.001
+    t = np.arange(0.0, 2.5, dt)
+    amp = m * 9.81 * T / stance  # one stance's impulse = the weight over one step
+
+    def foot(on):
+        s = t - on
+        f = np.zeros((len(t), 3))
+        inside = (s >= 0) & (s < stance)
+        f[inside, 2] = amp * (1.0 + 0.5 * np.sin(2 * np.pi * s[inside] / stance))
+        return f
+
+    loads = []
+    for name, on, side in (("plate1", 0.6, "right"), ("plate2", 0.6 + T, "left")):
+        f = foot(on)
+        cop = np.where(f[:, 2:3] > 20, 0.0, np.nan) * np.ones((1, 3))
+        loads.append(PlateLoad(name, t, f, cop, np.zeros(len(t)), foot=side))
+    bw = body_weight_check(ForcePlates(loads, "synthetic", up=2), None, m)
+    assert bw["method"] == "two-plate steps" and len(bw["windows_s"]) == 11
+    for a, b in bw["windows_s"]:  # between the first stance's end − T and the second's start + T
+        assert 0.6 + stance - T - 2 * dt <= a and b <= 0.6 + 2 * T + 2 * dt
+    assert abs(bw["rel_error"]) < 0.005
+
+
+@needs_shared
+@pytest.mark.parametrize("name", ["FunctionalWalk.c3d", "PiG_Motion3_FF.c3d"])
+def test_shared_two_plate_step_windows_agree_with_steps(name):
+    """On the three-plate walks, the two-plate one-step windows (each consecutive pair of plates) give the mass
+    of the steps method to 0.5 %."""
+    from warpgait.capture.forceplates import G, _com_dv, two_plate_step_windows
+    from warpgait.capture.gaitlab import c3d_point
+
+    path = SHARED / "c3d-gaitlab" / name
+    cap, fp, com = read_c3d(path), c3d_force_plates(path), c3d_point(path, "CentreOfMass")
+    steps = body_weight_check(fp, cap, com=com)
+    windows = two_plate_step_windows(fp, cap)
+    assert steps["method"] == "steps" and len(windows) >= 11
+    t, fv = fp.plates[0].time, fp.total_vertical()
+    impulse = sum(np.trapezoid(fv[a:b], t[a:b]) for a, b in windows)
+    denom = sum(G * (t[b - 1] - t[a]) + _com_dv(cap, com, fp.up, t[a], t[b - 1]) for a, b in windows)
+    assert impulse / denom == pytest.approx(steps["mass_from_grf_kg"], rel=0.005)
+
+
+@needs_shared
+def test_shared_two_plate_walk_body_weight():
+    """PiG_Motion-FlatFoot-Full: two plates, one loading per foot → the two-plate step windows (not the kinematic
+    window); the file's plates read ≈ 4.5 % under its mass (its static trial on the same plates: 2.6 %)."""
+    path = SHARED / "c3d-gaitlab" / "PiG_Motion-FlatFoot-Full.c3d"
+    from warpgait.capture.gaitlab import c3d_point
+
+    bw = body_weight_check(c3d_force_plates(path), read_c3d(path), 47.5, com=c3d_point(path, "CentreOfMass"))
+    assert bw["method"] == "two-plate steps" and -0.055 < bw["rel_error"] < -0.035
+
+
 @needs_shared
 @pytest.mark.parametrize("trc,mot", [("gait2354_subject01/subject01_walk1.trc", "gait2354_subject01/subject01_walk1_grf.mot"),
                                      ("rajagopal2016_walk/motion_capture_walk.trc", "rajagopal2016_walk/grf_walk.mot")])
