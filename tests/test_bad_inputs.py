@@ -131,6 +131,7 @@ CONFIGS = {
     "change_select_bad": ('change_select = "greedy"\n', "change_select"),
     "change_margin_neg": ("change_margin = -1\n", "change_margin"),
     "change_margin_nan": ("change_margin = nan\n", "change_margin"),
+    "change_margin_spread_bad": ('change_margin_spread = "var"\n', "change_margin_spread"),
     "hypothesis_chaos_samples_zero": ("hypothesis_chaos_samples = 0\n", "hypothesis_chaos_samples"),
     "dt_zero": ("dt = 0\n", "dt"),
     "dt_str": ('dt = "fast"\n', "dt"),

@@ -360,6 +360,12 @@ def test_sparse_candidates_are_the_hypotheses_the_ranking_cannot_tell_apart():
     # without chaos samples (no SD) only exact ties are candidates
     flat = [dict(r, loss_sd=None) for r in ranked]
     assert sparse_candidates(flat, selected, 1.5, REPORT_ALLOWANCE, cfg) == [[0]]
+    # the wrist twin's seed 0: forearm_r 1.45 above the trunk; 2 SE of the means = 2·sqrt((0.91² + 0.97²) / 8) = 0.94
+    # leaves it out; 2 SD of one start = 2·sqrt(0.91² + 0.97²) = 2.66 (change_margin_spread "sd") fits it too
+    wrist = [{"body": "trunk", "loss": 186.87, "loss_sd": 0.91}, {"body": "forearm_r", "loss": 188.32, "loss_sd": 0.97}]
+    assert sparse_candidates(wrist, ["trunk", "forearm_r"], 1.5, REPORT_ALLOWANCE, cfg) == [[0]]
+    by_sd = SimpleNamespace(change_margin=2.0, hypothesis_chaos_samples=8, change_margin_spread="sd")
+    assert sparse_candidates(wrist, ["trunk", "forearm_r"], 1.5, REPORT_ALLOWANCE, by_sd) == [[0], [1]]
 
 
 def test_segment_sets_are_the_minimal_sets_that_hold_several_weights():

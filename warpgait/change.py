@@ -310,8 +310,8 @@ CHAOS_SAMPLES = 16
 def sparse_candidates(ranked: list, selected: list, total_added, allowance: dict, cfg) -> list:
     """The parsimonious models of :func:`fit_change`, as lists of indices into ``selected``: the fewest top-ranked
     segments that hold the weighed difference; when that is one segment, also every other selected segment that
-    can hold it alone and whose best hypothesis' loss is within ``change_margin`` standard errors of the top
-    one's (each loss a mean over ``hypothesis_chaos_samples`` starts, :func:`rank_hypotheses`) — hypotheses the
+    can hold it alone and whose best hypothesis' loss is within the margin of the top one's (:func:`_within_margin`;
+    each loss a mean over ``hypothesis_chaos_samples`` starts, :func:`rank_hypotheses`) — hypotheses the
     ranking cannot tell apart are each fitted before the choice. None when the fewest segments are all of them."""
     need = total_added or 0.0
     k_sparse = len(top_segments(ranked, 1, need, allowance))
@@ -331,11 +331,13 @@ def sparse_candidates(ranked: list, selected: list, total_added, allowance: dict
 
 
 def _within_margin(top: dict, row: dict, cfg) -> bool:
-    """Whether a ranked hypothesis' loss is within ``change_margin`` standard errors of the top one's (each a mean
-    over ``hypothesis_chaos_samples`` starts): the ranking cannot tell them apart."""
-    K = max(1, int(cfg.hypothesis_chaos_samples))
-    se = math.sqrt(((top.get("loss_sd") or 0.0) ** 2 + (row.get("loss_sd") or 0.0) ** 2) / K)
-    return row["loss"] - top["loss"] <= cfg.change_margin * se
+    """Whether a ranked hypothesis' loss is within ``change_margin`` spreads of the top one's: with
+    ``change_margin_spread`` "se" (default) the standard error of the difference of the two means (each over
+    ``hypothesis_chaos_samples`` starts) — the ranking cannot tell them apart; with "sd" the SD of the difference
+    of two single starts — a fit from the lower-ranked one could still win (fits more candidates)."""
+    K = 1 if getattr(cfg, "change_margin_spread", "se") == "sd" else max(1, int(cfg.hypothesis_chaos_samples))
+    spread = math.sqrt(((top.get("loss_sd") or 0.0) ** 2 + (row.get("loss_sd") or 0.0) ** 2) / K)
+    return row["loss"] - top["loss"] <= cfg.change_margin * spread
 
 
 def indistinguishable(rows: list, cfg) -> list:

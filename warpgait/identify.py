@@ -83,6 +83,10 @@ class IdentifyConfig:
     # loss by more than change_margin × its chaotic SD (warpgait.change); "joint": always the joint fit
     change_select: str = "parsimonious"
     change_margin: float = 2.0
+    # the spread change_margin counts in when the ranking decides which hypotheses (or segment sets) are fitted:
+    # "se", the standard error of two means over hypothesis_chaos_samples starts (can the means be told apart?), or
+    # "sd", the SD of one start's loss (could a fit from there still win?; fits more candidates)
+    change_margin_spread: str = "se"
     # several weights (no single segment holds the weighed difference): the segment sets ranked within the margin of
     # the best one, at most this many, are fitted beside it (warpgait.change.rank_segment_sets)
     change_alternatives: int = 2
@@ -117,6 +121,7 @@ class IdentifyConfig:
                 "change_top": self.change_top, "change_generations": self.change_generations,
                 "change_popsize": self.change_popsize, "change_sigma0": self.change_sigma0,
                 "change_select": self.change_select, "change_margin": self.change_margin,
+                "change_margin_spread": self.change_margin_spread,
                 "change_alternatives": self.change_alternatives, "change_vote": self.change_vote,
                 "bootstrap": self.bootstrap, "healthy_allowance": self.healthy_allowance,
                 "start_settle": self.start_settle, "healthy_joint_state": self.healthy_joint_state,
@@ -202,6 +207,10 @@ class IdentifyConfig:
                 if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0):
                     raise OptionError(f"{where}.change_margin: expected a number >= 0, got {v!r}")
                 c.change_margin = float(v)
+            elif k == "change_margin_spread":
+                if v not in ("se", "sd"):
+                    raise OptionError(f"{where}.change_margin_spread: expected \"se\" or \"sd\", got {v!r}")
+                c.change_margin_spread = v
             elif k == "change":
                 if v not in ("sparse", "free"):
                     raise OptionError(f"{where}.change: expected \"sparse\" or \"free\", got {v!r}")
