@@ -73,6 +73,7 @@ def run_file(path, calibration_generations: int = 20) -> dict:
     t_end = s["termination_time_s"]
     track = conv["tracking_rms_rad"]
     row.update(converted=True, capture_s=round(duration, 3), steps_found=conv["steps"], rescued=conv["rescued"],
+               walks_capture_only=conv["walks_capture_only"],
                start_time_s=round(conv["start_time_s"], 3),
                terminated=s["terminated"], termination_reason=s["termination_reason"],
                termination_time_s=None if t_end is None else round(float(t_end), 3),

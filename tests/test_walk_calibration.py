@@ -116,6 +116,41 @@ def test_rescue_when_the_template_falls_from_every_onset(simulated):
     assert all(np.isfinite(v) and v < 1.0 for v in report["tracking_rms_rad"].values())
 
 
+def test_a_rescue_that_walks_only_through_the_capture_is_kept_and_said(simulated, monkeypatch):
+    """When the rescue calibration finds nothing that walks ``sim_seconds``, its best candidate is kept if it walks
+    through the capture's end (+ CAPTURE_ONLY_MARGIN_S): the report says ``walks_capture_only``, and a tracking
+    candidate must walk that long to be taken; it is refused, naming both durations, when it falls inside the
+    capture. The calibration is stubbed — it returns the template (fwalk, which falls within a second) reported as
+    walking a chosen time — so both sides of the line are exercised, and no tracking candidate can be taken."""
+    import warpgait.convert as conv_mod
+    from warpgait.walk_calibration import Calibration
+
+    model, rec = simulated
+    calibrated, personal, stance = _pipeline(model, rec)
+    walked = {}
+
+    def stub(model_, template, grid, values, target, step_time, start, qpos_seg, time, start_frame, **kw):
+        walked["remaining"] = remaining = float(time[-1] - time[start_frame])
+        return Calibration(copy.deepcopy(template), settings_from_unit(unit_from_settings({})), 10.5, False, {}, 1,
+                           12, [], remaining + walked["extra"])
+
+    monkeypatch.setattr(conv_mod, "calibrate_walk", stub)
+    longer = float(calibrated.time[-1]) + 1.5  # sim_seconds: longer than any onset's remaining capture + 1 s
+    walked["extra"] = -0.5  # falls inside the capture: refused
+    with pytest.raises(Exception, match="nor one that walks through the capture's end"):
+        convert(calibrated, personal, stance, template=fwalk(), iterations=0, calibration_generations=12,
+                sim_seconds=longer)
+    walked["extra"] = 1.0  # through the capture's end, short of sim_seconds: kept and said
+    _, _, _, report = convert(calibrated, personal, stance, template=fwalk(), iterations=2,
+                              calibration_generations=12, sim_seconds=longer)
+    assert report["rescued"] and report["walks_capture_only"]
+    assert report["must_walk_s"] == pytest.approx(walked["remaining"] + conv_mod.CAPTURE_ONLY_MARGIN_S)
+    # fwalk falls long before must_walk_s: the tracking iterations take no candidate
+    assert report["tracking"][-1].get("note") in ("no candidate walked closer; stopped",
+                                                  "fewer than two simulated steps; no tracking iterations")
+    assert len(report["tracking"]) <= 2
+
+
 def test_calibration_improves_tracking_of_a_trendelenburg_like_walk(walk):
     """A walk with a pelvis drop and a trunk lean toward the stance side, made by the controller itself (a root roll
     and a spine lean trajectory), through synthetic Kinect and the pipeline: it converts, walks the capture's

@@ -397,6 +397,10 @@ def cmd_capture(args) -> int:
           + "; tracking RMS hip/knee/ankle " + "/".join(f"{(tracking[j + '_l'] + tracking[j + '_r']) / 2:.2f}"
                                                       for j in ("hip", "knee", "ankle"))
           + f" rad; wrote {run}/")
+    if conv.get("walks_capture_only"):
+        print(f"warning: {prepared.path}: no controller found that walks well past the capture; the one kept walks "
+              f"{conv['must_walk_s']:.2f} s from its start frame, through the capture's end, and may fall after it "
+              f"(conversion.walks_capture_only in summary.json)", file=sys.stderr)
     return 0
 
 

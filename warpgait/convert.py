@@ -48,6 +48,9 @@ RESCUE_STARTS = 3
 CALIBRATION_EXTENSION = 3
 #: the calibrated walk must go on this long past the capture's end [s] (checked in one batch of its best candidates)
 VERIFY_EXTRA_S = 10.0
+#: a rescued capture from which no controller walks ``sim_seconds`` keeps the best one that walks this long past the
+#: capture's end [s] (its report's ``walks_capture_only``): a short pathological capture is converted for what it shows
+CAPTURE_ONLY_MARGIN_S = 0.25
 
 
 def _heading_rotations(R_pelvis: np.ndarray) -> np.ndarray:
@@ -182,8 +185,11 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     tune the blend toward the captured curves, the step duration, the feedback gains, the pelvis and leg target
     offsets and the initial velocity for walking and time-aligned tracking of hips, knees and ankles. It also
     rescues captures from which the template falls at every step onset (pathological gaits): it then starts from
-    the onset the template survived longest. The report's ``calibration`` and ``tracking_rms_rad`` (per joint,
-    over the capture from the start frame) say what it found.
+    the onset the template survived longest. When no controller walks ``sim_seconds`` from there, the best one is
+    kept if it walks through the capture's end (+ :data:`CAPTURE_ONLY_MARGIN_S`): the report's
+    ``walks_capture_only`` is then true, and the tracking candidates must walk that long instead of the capture +
+    :data:`VERIFY_EXTRA_S`. The report's ``calibration`` and ``tracking_rms_rad`` (per joint, over the capture from
+    the start frame) say what it found.
     """
     from .engine import Engine
     from .errors import WarpgaitError
@@ -228,9 +234,8 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     trial = eng.simulate(sim_seconds, record_dt=1 / 240)
     scores, survived = [], []
     for w, (k, mg) in enumerate(trials):
-        term = np.nonzero(trial.terminated[w])[0]
-        survived.append(trial.time[w][term[0]] if len(term) else sim_seconds)
-        if len(term):
+        survived.append(_walked(trial, w, sim_seconds))
+        if trial.terminated[w].any():
             continue
         scores.append((-steps_ended_by_contact(model, trial, w), mg, w))
     rescued = not scores
@@ -262,13 +267,20 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
         if cal.walks:
             break
     calibration = None
+    must_walk = verify  # how long every kept controller (and every tracking candidate below) must walk [s]
     if results:
         cal, w_cal = max(results, key=lambda r: (r[0].walks, r[0].survived_s, -r[0].objective))
         if rescued and cal.survived_s < sim_seconds:
-            raise WarpgaitError(f"{capture.source}: no controller found that walks {sim_seconds:g} s from the "
-                                f"capture's step onsets: the template falls from all {len(starts)} and the "
-                                f"calibration from the {len(tries)} it survived longest found none "
-                                f"({cal.evaluations} candidates each; best {cal.survived_s:.2f} s)")
+            # nothing walks sim_seconds: the best one is still kept when it walks through the capture's end
+            # (the capture's whole duration from its start frame: all a fit to this capture simulates)
+            remaining = float(capture.time[-1] - capture.time[starts[trials[w_cal][0]][0]])
+            if cal.survived_s < remaining + CAPTURE_ONLY_MARGIN_S:
+                raise WarpgaitError(f"{capture.source}: no controller found that walks {sim_seconds:g} s from the "
+                                    f"capture's step onsets, nor one that walks through the capture's end: the "
+                                    f"template falls from all {len(starts)} and the calibration from the "
+                                    f"{len(tries)} it survived longest found none ({cal.evaluations} candidates "
+                                    f"each; best {cal.survived_s:.2f} s, the capture's {remaining:.2f} s from there)")
+            must_walk = remaining + CAPTURE_ONLY_MARGIN_S
         if cal.walks or rescued:
             calibration, tries = cal, [w_cal]
     w = tries[0]
@@ -309,14 +321,19 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
 
     rec = simulate([template])
     sim = curves_of(rec, 0)
-    err = {ti: target[ti] - sim[ti] for ti in target}
-    history.append({"iteration": 0, "alpha": 0.0, "rms_angle_error_rad": rms(err)})
+    if sim is None:  # too few simulated steps to compare (a capture-only walk of a very short capture)
+        history.append({"iteration": 0, "alpha": 0.0, "rms_angle_error_rad": None,
+                        "note": "fewer than two simulated steps; no tracking iterations"})
+        iterations = 0
+    else:
+        err = {ti: target[ti] - sim[ti] for ti in target}
+        history.append({"iteration": 0, "alpha": 0.0, "rms_angle_error_rad": rms(err)})
     for it in range(1, iterations + 1):
         cands = candidates(values, err)
         rec = simulate([c for _, c in cands])
         best = None
         for w, (alpha, c) in enumerate(cands):
-            if rec.terminated[w].any():
+            if _walked(rec, w, verify) < must_walk:
                 continue
             s = curves_of(rec, w)
             if s is None:
@@ -337,6 +354,7 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
               "steps_ended_by_contact": float(-by_contact),
               "start_frame": int(first), "start_stance": first_side, "start_pose": start_pose, "start_time_s": float(capture.time[first]),
               "tracking": history, "rescued": bool(rescued),
+              "walks_capture_only": bool(must_walk < verify), "must_walk_s": float(must_walk),
               "calibration": None if calibration is None else {
                   "settings": calibration.settings, "objective": calibration.objective,
                   "generations": calibration.generations, "evaluations": calibration.evaluations,
@@ -345,6 +363,12 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     report["tracking_rms_rad"] = _final_tracking(model, template, qpos, qvel, first_side, qpos_seg, capture.time,
                                                  first, sim_seconds, options, device)
     return template, qpos, qvel, report
+
+
+def _walked(rec, w: int, seconds: float) -> float:
+    """How long world ``w`` of a recording walked [s]: its first termination's time, else ``seconds``."""
+    term = np.nonzero(rec.terminated[w])[0]
+    return float(rec.time[w][term[0]]) if len(term) else float(seconds)
 
 
 def _final_tracking(model, controller, qpos, qvel, side, captured_qpos, time, first, seconds, options, device) -> dict:
