@@ -137,7 +137,7 @@ def test_a_rescue_that_walks_only_through_the_capture_is_kept_and_said(simulated
     monkeypatch.setattr(conv_mod, "calibrate_walk", stub)
     longer = float(calibrated.time[-1]) + 1.5  # sim_seconds: longer than any onset's remaining capture + 1 s
     walked["extra"] = -0.5  # falls inside the capture: refused
-    with pytest.raises(Exception, match="nor one that walks through the capture's end"):
+    with pytest.raises(Exception, match="no controller found that walks through the capture's end"):
         convert(calibrated, personal, stance, template=fwalk(), iterations=0, calibration_generations=12,
                 sim_seconds=longer)
     walked["extra"] = 1.0  # through the capture's end, short of sim_seconds: kept and said

@@ -185,9 +185,9 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     tune the blend toward the captured curves, the step duration, the feedback gains, the pelvis and leg target
     offsets and the initial velocity for walking and time-aligned tracking of hips, knees and ankles. It also
     rescues captures from which the template falls at every step onset (pathological gaits): it then starts from
-    the onset the template survived longest. When no controller walks ``sim_seconds`` from there, the best one is
-    kept if it walks through the capture's end (+ :data:`CAPTURE_ONLY_MARGIN_S`): the report's
-    ``walks_capture_only`` is then true, and the tracking candidates must walk that long instead of the capture +
+    the onset the template survived longest; a rescue is kept only if it walks through the capture's end (+
+    :data:`CAPTURE_ONLY_MARGIN_S`). When it walks that long but not ``sim_seconds``, the report's
+    ``walks_capture_only`` is true, and the tracking candidates must walk that long instead of the capture +
     :data:`VERIFY_EXTRA_S`. The report's ``calibration`` and ``tracking_rms_rad`` (per joint, over the capture from
     the start frame) say what it found.
     """
@@ -270,17 +270,17 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     must_walk = verify  # how long every kept controller (and every tracking candidate below) must walk [s]
     if results:
         cal, w_cal = max(results, key=lambda r: (r[0].walks, r[0].survived_s, -r[0].objective))
+        # a rescue is kept only when it walks through the capture's end (the capture's whole duration from its
+        # start frame: all a fit to this capture simulates); when it does not walk sim_seconds, that is all it does
+        need = float(capture.time[-1] - capture.time[starts[trials[w_cal][0]][0]]) + CAPTURE_ONLY_MARGIN_S
+        if rescued and cal.survived_s < need:
+            raise WarpgaitError(f"{capture.source}: no controller found that walks through the capture's end "
+                                f"({need:.2f} s from its step onset; {sim_seconds:g} s preferred): the template "
+                                f"falls from all {len(starts)} step onsets and the calibration from the {len(tries)} "
+                                f"it survived longest found none ({cal.evaluations} candidates each; best "
+                                f"{cal.survived_s:.2f} s)")
         if rescued and cal.survived_s < sim_seconds:
-            # nothing walks sim_seconds: the best one is still kept when it walks through the capture's end
-            # (the capture's whole duration from its start frame: all a fit to this capture simulates)
-            remaining = float(capture.time[-1] - capture.time[starts[trials[w_cal][0]][0]])
-            if cal.survived_s < remaining + CAPTURE_ONLY_MARGIN_S:
-                raise WarpgaitError(f"{capture.source}: no controller found that walks {sim_seconds:g} s from the "
-                                    f"capture's step onsets, nor one that walks through the capture's end: the "
-                                    f"template falls from all {len(starts)} and the calibration from the "
-                                    f"{len(tries)} it survived longest found none ({cal.evaluations} candidates "
-                                    f"each; best {cal.survived_s:.2f} s, the capture's {remaining:.2f} s from there)")
-            must_walk = remaining + CAPTURE_ONLY_MARGIN_S
+            must_walk = need
         if cal.walks or rescued:
             calibration, tries = cal, [w_cal]
     w = tries[0]
