@@ -20,8 +20,8 @@ from types import SimpleNamespace
 
 
 def candidates(run: dict, truth_kg: float, spread: str, margin: float, chaos_samples: int):
-    """The candidates a run's stored ranking gives under ``spread``: single-segment models (index lists into the
-    selected segments), or for segment sets the number of alternatives within the margin."""
+    """The candidates a run's stored ranking gives under ``spread``, as text: the single-segment models
+    (``trunk / forearm_r``), or for segment sets the number of alternatives within the margin."""
     from warpgait.change import indistinguishable, sparse_candidates
     from warpgait.params import REPORT_ALLOWANCE
 
@@ -44,7 +44,8 @@ def main(argv=None) -> int:
     lines = ["| unit | case | chosen | candidates with se | candidates with sd | differ |", "|---|---|---|---|---|---|"]
     differ = total = 0
     for f in files:
-        d = json.load(open(f))
+        with open(f) as fh:
+            d = json.load(fh)
         for case, c in d["cases"].items():
             truth = sum(c["truth_added_kg"].values()) if c.get("weighed", True) else None
             cfg = c["config"]
