@@ -15,7 +15,7 @@ import warp as wp
 from .spatial import (ONE, ZERO, ang, axis_angle_mat, cross_force, cross_motion, force_at, lin, mat63_cols, motion_axis, quat_conj, quat_integrate, quat_mul, quat_to_mat, quat_to_rotvec,
                       solve_spd66, spatial_inertia, sv)
 from .types import (JOINT_BALL, JOINT_FREE, JOINT_HINGE, ControlArrays, ModelArrays, Options,
-                    Scratch, StateArrays, mat63, real, vec3, vec4, vec6)
+                    Scratch, StateArrays, mat33, mat63, mat66, real, vec3, vec4, vec6)
 
 
 @wp.func
@@ -49,62 +49,92 @@ def root_origin(st: StateArrays, w: int) -> vec3:
 
 
 @wp.func
+def read_joint_coords(q: wp.array2d(dtype=real), w: int, qs: int, jt: int) -> vec4:
+    """A non-root joint's position coordinates from column ``qs``: the quaternion of a ball joint, else the
+    joint's 1–2 angles in the first components (the rest zero)."""
+    if jt == JOINT_BALL:
+        return read_quat(q, w, qs)
+    r = vec4()
+    for k in range(joint_ndof(jt)):
+        r[k] = q[w, qs + k]
+    return r
+
+
+@wp.func
+def root_motion(p: vec3, quat: vec4, v_lin: vec3, w_local: vec3):
+    """The free root's rotation, origin, spatial velocity and velocity-product acceleration from its MuJoCo
+    coordinates (origin ``p`` [m], ``quat``, linear velocity [m/s] in world, angular velocity [rad/s] in the
+    root frame)."""
+    R = quat_to_mat(quat)
+    omega = R * w_local
+    return R, p, sv(omega, v_lin), sv(vec3(), -wp.cross(omega, v_lin))
+
+
+@wp.func
+def child_motion(m: ModelArrays, i: int, jt: int, Rp: mat33, pos_p: vec3, v_par: vec6, o: vec3, qa: vec4,
+                 qd: vec3):
+    """Body ``i``'s rotation, origin, motion subspace S, spatial velocity and velocity-product acceleration c
+    from its parent's rotation, origin and spatial velocity and its joint's coordinates ``qa``
+    (:func:`read_joint_coords`) and rates ``qd`` (zero-padded)."""
+    R_jf = Rp * m.joint_rot_parent[i]
+    anchor = pos_p + Rp * m.joint_pos_parent[i]
+    r = anchor - o
+    zero6 = vec6()
+    R = R_jf
+    s0 = zero6
+    s1 = zero6
+    s2 = zero6
+    if jt == JOINT_BALL:
+        R = R_jf * quat_to_mat(qa)
+        s0 = motion_axis(vec3(R[0, 0], R[1, 0], R[2, 0]), r)
+        s1 = motion_axis(vec3(R[0, 1], R[1, 1], R[2, 1]), r)
+        s2 = motion_axis(vec3(R[0, 2], R[1, 2], R[2, 2]), r)
+    elif jt == JOINT_HINGE:
+        a0 = m.joint_axis0[i]
+        s0 = motion_axis(R_jf * a0, r)
+        R = R_jf * axis_angle_mat(a0, qa[0])
+    else:
+        a0 = m.joint_axis0[i]
+        a1 = m.joint_axis1[i]
+        s0 = motion_axis(R_jf * a0, r)
+        R_mid = R_jf * axis_angle_mat(a0, qa[0])
+        s1 = motion_axis(R_mid * a1, r)
+        R = R_mid * axis_angle_mat(a1, qa[1])
+    S = mat63_cols(s0, s1, s2)
+    vJ = S * qd
+    c = cross_motion(v_par, vJ)
+    if jt != JOINT_BALL and jt != JOINT_HINGE:
+        c = c + cross_motion(s0 * qd[0], s1 * qd[1])
+    return R, anchor - R * m.joint_pos_child[i], S, v_par + vJ, c
+
+
+@wp.func
 def kinematics(w: int, m: ModelArrays, st: StateArrays, scr: Scratch):
     """Body poses, motion subspaces S, spatial velocities v and velocity-product accelerations c."""
     nb = m.body_parent.shape[0]
     o = root_origin(st, w)
-    zero6 = vec6()
     for i in range(nb):
         jt = m.joint_type[i]
         qs = m.q_start[i]
         vs = m.v_start[i]
         if jt == JOINT_FREE:
-            R = quat_to_mat(read_quat(st.qpos, w, qs + 3))
+            R, p, v, c = root_motion(vec3(st.qpos[w, qs], st.qpos[w, qs + 1], st.qpos[w, qs + 2]),
+                                     read_quat(st.qpos, w, qs + 3), read_dofs(st.qvel, w, vs, 3),
+                                     read_dofs(st.qvel, w, vs + 3, 3))
             scr.rot[w, i] = R
-            scr.pos[w, i] = vec3(st.qpos[w, qs], st.qpos[w, qs + 1], st.qpos[w, qs + 2])
-            v_lin = vec3(st.qvel[w, vs], st.qvel[w, vs + 1], st.qvel[w, vs + 2])
-            omega = R * vec3(st.qvel[w, vs + 3], st.qvel[w, vs + 4], st.qvel[w, vs + 5])
+            scr.pos[w, i] = p
             scr.S[w, i] = mat63()
-            scr.v[w, i] = sv(omega, v_lin)
-            scr.c[w, i] = sv(vec3(), -wp.cross(omega, v_lin))
+            scr.v[w, i] = v
+            scr.c[w, i] = c
         else:
             par = m.body_parent[i]
-            Rp = scr.rot[w, par]
-            R_jf = Rp * m.joint_rot_parent[i]
-            anchor = scr.pos[w, par] + Rp * m.joint_pos_parent[i]
-            r = anchor - o
-            nd = joint_ndof(jt)
-            qd = read_dofs(st.qvel, w, vs, nd)
-            R = R_jf
-            s0 = zero6
-            s1 = zero6
-            s2 = zero6
-            if jt == JOINT_BALL:
-                R = R_jf * quat_to_mat(read_quat(st.qpos, w, qs))
-                s0 = motion_axis(vec3(R[0, 0], R[1, 0], R[2, 0]), r)
-                s1 = motion_axis(vec3(R[0, 1], R[1, 1], R[2, 1]), r)
-                s2 = motion_axis(vec3(R[0, 2], R[1, 2], R[2, 2]), r)
-            elif jt == JOINT_HINGE:
-                a0 = m.joint_axis0[i]
-                s0 = motion_axis(R_jf * a0, r)
-                R = R_jf * axis_angle_mat(a0, st.qpos[w, qs])
-            else:
-                a0 = m.joint_axis0[i]
-                a1 = m.joint_axis1[i]
-                s0 = motion_axis(R_jf * a0, r)
-                R_mid = R_jf * axis_angle_mat(a0, st.qpos[w, qs])
-                s1 = motion_axis(R_mid * a1, r)
-                R = R_mid * axis_angle_mat(a1, st.qpos[w, qs + 1])
-            S = mat63_cols(s0, s1, s2)
-            vJ = S * qd
-            v_par = scr.v[w, par]
-            c = cross_motion(v_par, vJ)
-            if jt != JOINT_BALL and jt != JOINT_HINGE:
-                c = c + cross_motion(s0 * qd[0], s1 * qd[1])
+            R, p, S, v, c = child_motion(m, i, jt, scr.rot[w, par], scr.pos[w, par], scr.v[w, par], o,
+                                         read_joint_coords(st.qpos, w, qs, jt),
+                                         read_dofs(st.qvel, w, vs, joint_ndof(jt)))
             scr.rot[w, i] = R
-            scr.pos[w, i] = anchor - R * m.joint_pos_child[i]
+            scr.pos[w, i] = p
             scr.S[w, i] = S
-            scr.v[w, i] = v_par + vJ
+            scr.v[w, i] = v
             scr.c[w, i] = c
 
 
@@ -113,6 +143,54 @@ def limit_force(excess: real, rate: real, stiffness: real, damping: real) -> rea
     """Restoring force magnitude of a violated limit (excess > 0 into the violation, rate along it)."""
     f = stiffness * excess + damping * rate
     return wp.max(f, ZERO)
+
+
+@wp.func
+def joint_force(w: int, m: ModelArrays, opt: Options, ctl: ControlArrays, i: int, jt: int, qa: vec4, qd: vec3,
+                tau_ctrl: vec3, kp_ctrl: vec3, kd_ctrl: vec3, h: real):
+    """Generalized force of non-root joint ``i`` (zero-padded to 3): feed-forward + controller torques
+    ``tau_ctrl`` + joint-space PD + viscous damping + limit penalties, and its implicit spring-damper
+    inertia ``h·kd + h²·kp`` (``kp_ctrl``/``kd_ctrl``: the controller's gains of these DOFs). See
+    :func:`joint_forces`."""
+    qs = m.q_start[i]
+    vs = m.v_start[i]
+    tau = vec3()
+    arm = vec3()
+    if jt == JOINT_BALL:
+        err = quat_to_rotvec(quat_mul(quat_conj(qa), read_quat(ctl.qpos_target, w, qs)))
+        for k in range(3):
+            d = vs + k
+            tau[k] = ctl.tau_ff[w, d] + tau_ctrl[k] + ctl.kp[w, d] * err[k] \
+                - (ctl.kd[w, d] + m.dof_damping[d]) * qd[k]
+        cone = m.joint_cone[i]
+        if cone >= ZERO:
+            rv = quat_to_rotvec(qa)
+            theta = wp.length(rv)
+            if theta > cone:
+                n = rv / theta
+                tau = tau - limit_force(theta - cone, wp.dot(qd, n), opt.limit_stiffness, opt.limit_damping) * n
+        for k in range(3):
+            d = vs + k
+            arm[k] = h * (ctl.kd[w, d] + kd_ctrl[k] + m.dof_damping[d]) + h * h * (ctl.kp[w, d] + kp_ctrl[k])
+    else:
+        for k in range(joint_ndof(jt)):
+            d = vs + k
+            qk = qa[k]
+            qdk = qd[k]
+            t = ctl.tau_ff[w, d] + tau_ctrl[k] + ctl.kp[w, d] * (ctl.qpos_target[w, qs + k] - qk) \
+                - (ctl.kd[w, d] + m.dof_damping[d]) * qdk
+            a = h * (ctl.kd[w, d] + kd_ctrl[k] + m.dof_damping[d]) + h * h * (ctl.kp[w, d] + kp_ctrl[k])
+            lo = m.dof_lower[d]
+            hi = m.dof_upper[d]
+            if qk < lo:
+                t = t + limit_force(lo - qk, -qdk, opt.limit_stiffness, opt.limit_damping)
+                a = a + h * opt.limit_damping + h * h * opt.limit_stiffness
+            if qk > hi:
+                t = t - limit_force(qk - hi, qdk, opt.limit_stiffness, opt.limit_damping)
+                a = a + h * opt.limit_damping + h * h * opt.limit_stiffness
+            tau[k] = t
+            arm[k] = a
+    return tau, arm
 
 
 @wp.func
@@ -127,52 +205,59 @@ def joint_forces(w: int, m: ModelArrays, opt: Options, st: StateArrays, ctl: Con
     nb = m.body_parent.shape[0]
     for i in range(nb):
         jt = m.joint_type[i]
-        qs = m.q_start[i]
         vs = m.v_start[i]
         if jt == JOINT_FREE:
             for k in range(6):
                 scr.tau[w, vs + k] = ctl.tau_ff[w, vs + k] + scr.tau_ctrl[w, vs + k]
                 scr.arm[w, vs + k] = ZERO
-        elif jt == JOINT_BALL:
-            q = read_quat(st.qpos, w, qs)
-            err = quat_to_rotvec(quat_mul(quat_conj(q), read_quat(ctl.qpos_target, w, qs)))
-            omega = read_dofs(st.qvel, w, vs, 3)
-            tau = vec3()
-            for k in range(3):
-                d = vs + k
-                tau[k] = ctl.tau_ff[w, d] + scr.tau_ctrl[w, d] + ctl.kp[w, d] * err[k] \
-                    - (ctl.kd[w, d] + m.dof_damping[d]) * omega[k]
-            cone = m.joint_cone[i]
-            if cone >= ZERO:
-                rv = quat_to_rotvec(q)
-                theta = wp.length(rv)
-                if theta > cone:
-                    n = rv / theta
-                    tau = tau - limit_force(theta - cone, wp.dot(omega, n), opt.limit_stiffness, opt.limit_damping) * n
-            for k in range(3):
-                d = vs + k
-                scr.tau[w, d] = tau[k]
-                scr.arm[w, d] = h * (ctl.kd[w, d] + scr.ctrl_kd[w, d] + m.dof_damping[d]) \
-                    + h * h * (ctl.kp[w, d] + scr.ctrl_kp[w, d])
         else:
             nd = joint_ndof(jt)
+            tau, arm = joint_force(w, m, opt, ctl, i, jt, read_joint_coords(st.qpos, w, m.q_start[i], jt),
+                                   read_dofs(st.qvel, w, vs, nd), read_dofs(scr.tau_ctrl, w, vs, nd),
+                                   read_dofs(scr.ctrl_kp, w, vs, nd), read_dofs(scr.ctrl_kd, w, vs, nd), h)
             for k in range(nd):
-                d = vs + k
-                qk = st.qpos[w, qs + k]
-                qdk = st.qvel[w, d]
-                t = ctl.tau_ff[w, d] + scr.tau_ctrl[w, d] + ctl.kp[w, d] * (ctl.qpos_target[w, qs + k] - qk) \
-                    - (ctl.kd[w, d] + m.dof_damping[d]) * qdk
-                arm = h * (ctl.kd[w, d] + scr.ctrl_kd[w, d] + m.dof_damping[d]) + h * h * (ctl.kp[w, d] + scr.ctrl_kp[w, d])
-                lo = m.dof_lower[d]
-                hi = m.dof_upper[d]
-                if qk < lo:
-                    t = t + limit_force(lo - qk, -qdk, opt.limit_stiffness, opt.limit_damping)
-                    arm = arm + h * opt.limit_damping + h * h * opt.limit_stiffness
-                if qk > hi:
-                    t = t - limit_force(qk - hi, qdk, opt.limit_stiffness, opt.limit_damping)
-                    arm = arm + h * opt.limit_damping + h * h * opt.limit_stiffness
-                scr.tau[w, d] = t
-                scr.arm[w, d] = arm
+                scr.tau[w, vs + k] = tau[k]
+                scr.arm[w, vs + k] = arm[k]
+
+
+@wp.func
+def body_inertia_bias(w: int, m: ModelArrays, opt: Options, ctl: ControlArrays, i: int, R: mat33, p: vec3,
+                      v: vec6, o: vec3):
+    """Body ``i``'s spatial inertia about o and its bias force v ×f Iv − f_ext (gravity and the external
+    wrench; no contact), from its rotation, origin ``p`` and spatial velocity."""
+    mass = m.body_mass[w, i]
+    com = p + R * m.body_com[w, i] - o
+    M = spatial_inertia(mass, com, R * m.body_inertia[w, i] * wp.transpose(R))
+    f_ext = force_at(com, mass * opt.gravity + ctl.body_force[w, i]) + sv(ctl.body_torque[w, i], vec3())
+    return M, cross_force(v, M * v) - f_ext
+
+
+@wp.func
+def contact_point_force(opt: Options, x: vec3, o: vec3, v_body: vec6, anchor: vec3, was_active: int):
+    """Ground force [N] on a contact point at ``x`` of a body moving with ``v_body`` (spatial, about o), its
+    stick anchor after this evaluation, whether it is in contact, and its depth [m] (> 0 in contact)."""
+    depth = -x[1]
+    F = vec3()
+    active = 0
+    new_anchor = anchor
+    if opt.ground != 0 and depth > ZERO:
+        r = x - o
+        vp = lin(v_body) + wp.cross(ang(v_body), r)
+        fn = wp.max(opt.contact_stiffness * depth - opt.contact_damping * vp[1], ZERO)
+        if was_active == 0:
+            new_anchor = vec3(x[0], ZERO, x[2])
+        ft = -opt.tangent_stiffness * vec3(x[0] - new_anchor[0], ZERO, x[2] - new_anchor[2]) \
+            - opt.tangent_damping * vec3(vp[0], ZERO, vp[2])
+        limit = opt.friction * fn
+        mag = wp.length(ft)
+        if mag > limit:
+            # sliding: Coulomb force along the stick force; re-seat the anchor so the spring alone gives it
+            if mag > ZERO:
+                ft = ft * (limit / mag)
+            new_anchor = vec3(x[0] + ft[0] / opt.tangent_stiffness, ZERO, x[2] + ft[2] / opt.tangent_stiffness)
+        F = vec3(ft[0], fn, ft[2])
+        active = 1
+    return F, new_anchor, active, depth
 
 
 @wp.func
@@ -184,46 +269,63 @@ def body_forces(w: int, m: ModelArrays, opt: Options, st: StateArrays, ctl: Cont
     nb = m.body_parent.shape[0]
     o = root_origin(st, w)
     for i in range(nb):
-        R = scr.rot[w, i]
-        mass = m.body_mass[w, i]
-        com = scr.pos[w, i] + R * m.body_com[w, i] - o
-        M = spatial_inertia(mass, com, R * m.body_inertia[w, i] * wp.transpose(R))
-        v = scr.v[w, i]
-        f_ext = force_at(com, mass * opt.gravity + ctl.body_force[w, i]) + sv(ctl.body_torque[w, i], vec3())
+        M, pA = body_inertia_bias(w, m, opt, ctl, i, scr.rot[w, i], scr.pos[w, i], scr.v[w, i], o)
         scr.IA[w, i] = M
-        scr.pA[w, i] = cross_force(v, M * v) - f_ext
+        scr.pA[w, i] = pA
     nc = m.contact_body.shape[0]
     for k in range(nc):
         b = m.contact_body[k]
         x = scr.pos[w, b] + scr.rot[w, b] * m.contact_pos[k]
-        depth = -x[1]
-        F = vec3()
-        active = 0
-        anchor = st.contact_anchor[w, k]
-        if opt.ground != 0 and depth > ZERO:
-            r = x - o
-            v = scr.v[w, b]
-            vp = lin(v) + wp.cross(ang(v), r)
-            fn = wp.max(opt.contact_stiffness * depth - opt.contact_damping * vp[1], ZERO)
-            if st.contact_active[w, k] == 0:
-                anchor = vec3(x[0], ZERO, x[2])
-            ft = -opt.tangent_stiffness * vec3(x[0] - anchor[0], ZERO, x[2] - anchor[2]) \
-                - opt.tangent_damping * vec3(vp[0], ZERO, vp[2])
-            limit = opt.friction * fn
-            mag = wp.length(ft)
-            if mag > limit:
-                # sliding: Coulomb force along the stick force; re-seat the anchor so the spring alone gives it
-                if mag > ZERO:
-                    ft = ft * (limit / mag)
-                anchor = vec3(x[0] + ft[0] / opt.tangent_stiffness, ZERO, x[2] + ft[2] / opt.tangent_stiffness)
-            F = vec3(ft[0], fn, ft[2])
-            active = 1
-            scr.pA[w, b] = scr.pA[w, b] - force_at(r, F)
+        F, anchor, active, depth = contact_point_force(opt, x, o, scr.v[w, b], st.contact_anchor[w, k],
+                                                       st.contact_active[w, k])
+        if active != 0:
+            scr.pA[w, b] = scr.pA[w, b] - force_at(x - o, F)
         if update_contacts != 0:
             st.contact_anchor[w, k] = anchor
             st.contact_active[w, k] = active
         scr.contact_force[w, k] = F
         scr.contact_depth[w, k] = depth
+
+
+@wp.func
+def aba_articulate(S: mat63, IA: mat66, pA: vec6, c: vec6, tau: vec3, arm: vec3, nd: int):
+    """ABA pass 2 for one body whose articulated inertia ``IA`` and bias force ``pA`` hold its subtree:
+    U = IA·S, D⁻¹ (with the implicit armature ``arm``), u = τ − Sᵀ·pA, and the inertia and bias force it
+    passes to its parent."""
+    U = IA * S
+    D = wp.transpose(S) * U
+    for k in range(3):
+        if k < nd:
+            D[k, k] = D[k, k] + arm[k]
+        else:
+            D[k, k] = ONE
+    Dinv = wp.inverse(D)
+    u = tau - wp.transpose(S) * pA
+    UDinv = U * Dinv
+    Ia = IA - UDinv * wp.transpose(U)
+    pa = pA + Ia * c + UDinv * u
+    return U, Dinv, u, Ia, pa
+
+
+@wp.func
+def aba_accelerate(a_par: vec6, c: vec6, S: mat63, U: mat63, Dinv: mat33, u: vec3, nd: int):
+    """ABA pass 3 for one body: its joint accelerations (zero-padded) and spatial acceleration."""
+    a = a_par + c
+    qdd = Dinv * (u - wp.transpose(U) * a)
+    for k in range(nd, 3):
+        qdd[k] = ZERO
+    return qdd, a + S * qdd
+
+
+@wp.func
+def root_acceleration(IA0: mat66, pA0: vec6, R0: mat33, v0: vec6, force: vec3, torque_local: vec3):
+    """The free root's spatial acceleration from IA0·a0 + pA0 = f0 (``force`` [N] in world at the root origin,
+    ``torque_local`` [N·m] in the root frame), and its MuJoCo accelerations: linear in world, angular in the
+    root frame."""
+    f0 = sv(R0 * torque_local, force)
+    a0 = solve_spd66(IA0, f0 - pA0)
+    vdot = lin(a0) + wp.cross(ang(v0), lin(v0))
+    return a0, vdot, wp.transpose(R0) * ang(a0)
 
 
 @wp.func
@@ -234,50 +336,28 @@ def articulated_body_algorithm(w: int, m: ModelArrays, st: StateArrays, scr: Scr
     for ii in range(nb - 1):
         i = nb - 1 - ii
         par = m.body_parent[i]
-        jt = m.joint_type[i]
-        nd = joint_ndof(jt)
-        S = scr.S[w, i]
-        IA = scr.IA[w, i]
-        pA = scr.pA[w, i]
-        U = IA * S
-        D = wp.transpose(S) * U
+        nd = joint_ndof(m.joint_type[i])
         vs = m.v_start[i]
-        for k in range(3):
-            if k < nd:
-                D[k, k] = D[k, k] + scr.arm[w, vs + k]
-            else:
-                D[k, k] = ONE
-        Dinv = wp.inverse(D)
-        u = read_dofs(scr.tau, w, vs, nd) - wp.transpose(S) * pA
-        UDinv = U * Dinv
-        Ia = IA - UDinv * wp.transpose(U)
-        pa = pA + Ia * scr.c[w, i] + UDinv * u
+        U, Dinv, u, Ia, pa = aba_articulate(scr.S[w, i], scr.IA[w, i], scr.pA[w, i], scr.c[w, i],
+                                            read_dofs(scr.tau, w, vs, nd), read_dofs(scr.arm, w, vs, nd), nd)
         scr.IA[w, par] = scr.IA[w, par] + Ia
         scr.pA[w, par] = scr.pA[w, par] + pa
         scr.U[w, i] = U
         scr.Dinv[w, i] = Dinv
         scr.u[w, i] = u
     # root (free joint): IA0 a0 + pA0 = f0
-    R0 = scr.rot[w, 0]
-    f0 = sv(R0 * vec3(scr.tau[w, 3], scr.tau[w, 4], scr.tau[w, 5]), vec3(scr.tau[w, 0], scr.tau[w, 1], scr.tau[w, 2]))
-    a0 = solve_spd66(scr.IA[w, 0], f0 - scr.pA[w, 0])
+    a0, vdot, wdot = root_acceleration(scr.IA[w, 0], scr.pA[w, 0], scr.rot[w, 0], scr.v[w, 0],
+                                       read_dofs(scr.tau, w, 0, 3), read_dofs(scr.tau, w, 3, 3))
     scr.a[w, 0] = a0
-    v0 = scr.v[w, 0]
-    vdot = lin(a0) + wp.cross(ang(v0), lin(v0))
-    wdot = wp.transpose(R0) * ang(a0)
     for k in range(3):
         scr.qacc[w, k] = vdot[k]
         scr.qacc[w, 3 + k] = wdot[k]
     # pass 3: accelerations, root to leaves
     for i in range(1, nb):
-        par = m.body_parent[i]
         nd = joint_ndof(m.joint_type[i])
-        S = scr.S[w, i]
-        a = scr.a[w, par] + scr.c[w, i]
-        qdd = scr.Dinv[w, i] * (scr.u[w, i] - wp.transpose(scr.U[w, i]) * a)
-        for k in range(nd, 3):
-            qdd[k] = ZERO
-        scr.a[w, i] = a + S * qdd
+        qdd, a = aba_accelerate(scr.a[w, m.body_parent[i]], scr.c[w, i], scr.S[w, i], scr.U[w, i],
+                                scr.Dinv[w, i], scr.u[w, i], nd)
+        scr.a[w, i] = a
         vs = m.v_start[i]
         for k in range(nd):
             scr.qacc[w, vs + k] = qdd[k]
