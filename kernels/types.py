@@ -68,6 +68,20 @@ class ModelArrays:
 
 
 @wp.struct
+class TreeLevels:
+    """The kinematic tree by levels, for kernels that give each body its own thread (:mod:`.block_step`):
+    bodies of one depth are processed together, parents before children (children before parents going up)."""
+
+    depth: wp.array(dtype=wp.int32)  # (B,) 0 for the root
+    max_depth: wp.int32
+    child_start: wp.array(dtype=wp.int32)  # (B,) first entry of each body's children in ``children``
+    child_count: wp.array(dtype=wp.int32)  # (B,)
+    children: wp.array(dtype=wp.int32)  # (max(B - 1, 1),) each body's children, highest index first
+    contact_start: wp.array(dtype=wp.int32)  # (B,) first contact point of each body (points are grouped by body)
+    contact_count: wp.array(dtype=wp.int32)  # (B,)
+
+
+@wp.struct
 class Options:
     """Scalar simulation options shared by all worlds."""
 

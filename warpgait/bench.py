@@ -151,13 +151,14 @@ def _check_rows(rows, name):
                           + "; ".join(r["mjwarp_problems"]), rows)
 
 
-def _warpgait_rate(model, q0, n_worlds, steps, device, kp, kd):
+def _warpgait_rate(model, q0, n_worlds, steps, device, kp, kd, schedule="world"):
+    """(world-steps per second, final-state fields, final qpos (W, nq)) of the standing PD workload."""
     from .device import init_warp
     from .engine import Engine, SimOptions
 
     wp = init_warp()
 
-    eng = Engine(model, SimOptions(dt=DT), device=device, worlds=n_worlds)
+    eng = Engine(model, SimOptions(dt=DT), device=device, worlds=n_worlds, schedule=schedule)
     eng.reset(q0)
     eng.set_pd(kp, kd)
     eng.step(10)  # compile / warm up
@@ -166,7 +167,8 @@ def _warpgait_rate(model, q0, n_worlds, steps, device, kp, kd):
     eng.step(steps)
     wp.synchronize_device(eng.device)
     elapsed = time.perf_counter() - t
-    return n_worlds * steps / elapsed, _warpgait_state(model, eng.qpos)
+    q = eng.qpos
+    return n_worlds * steps / elapsed, _warpgait_state(model, q), q
 
 
 def _warpgait_state(model, q) -> dict:
@@ -218,14 +220,21 @@ def _mujoco_rate(model, q0, n_worlds, steps, kp, kd, dt=DT):
 
 
 def bench_engine(worlds=(1, 20, 256), device="cpu", kp=1000.0, kd=100.0, seconds_per_case=2.0, peer=True,
-                 check_peer=True, peer_dt=DT, on_row=None, repeat=1, mjwarp=False, mjwarp_steps=None):
+                 check_peer=True, peer_dt=DT, on_row=None, repeat=1, mjwarp=False, mjwarp_steps=None,
+                 schedules=("world",)):
     """Rows of the engine benchmark per world count. ``repeat``: each case is run that many times, warpgait and
     the peer alternately, and each side's best rate is reported (all of them in ``*_runs``; on a busy machine
     the best is the least disturbed). ``peer_dt``: the MuJoCo peer's step (the benchmark's is 1/2400 s;
     anything else is not the same physics — for tests of the validity check). ``mjwarp``: MJWarp on ``device`` as a
     second peer (:mod:`warpgait.bench_mjwarp`; ``mjwarp_steps`` steps per case, default warpgait's). Raises
-    :class:`PeerInvalid` when ``check_peer`` and a peer run is not valid."""
+    :class:`PeerInvalid` when ``check_peer`` and a peer run is not valid. ``schedules``: the engine's kernel
+    schedules to time (:class:`~warpgait.engine.Engine`); the row's ``warpgait_*`` fields are the first one's, and
+    with several each gets ``warpgait_<schedule>_steps_per_s`` and its ratios, and ``schedules_max_qpos_diff`` says
+    how far their final states are apart (the same physics: ~0)."""
     from .standard import standard_human, standing_qpos
+
+    if not schedules:
+        raise OptionError("--schedule: at least one schedule")
 
     model = standard_human()
     q0 = standing_qpos(model)
@@ -237,19 +246,34 @@ def bench_engine(worlds=(1, 20, 256), device="cpu", kp=1000.0, kd=100.0, seconds
             steps = 2400
         msteps = int(max(240, min(24000, seconds_per_case * 3.0e4 / n)))
         runs, mruns, valid = [], [], None
+        by_schedule = {s: [] for s in schedules}
+        final_q = {}
         for _ in range(max(1, repeat)):
-            rate, state = _warpgait_rate(model, q0, n, steps, device, kp, kd)
-            runs.append(rate)
+            for s in schedules:
+                rate, s_state, final_q[s] = _warpgait_rate(model, q0, n, steps, device, kp, kd, schedule=s)
+                by_schedule[s].append(rate)
+                if s == schedules[0]:
+                    state = s_state
+            runs = by_schedule[schedules[0]]
             if peer:
                 mrate, valid = _mujoco_rate(model, q0, n, msteps, kp, kd, dt=peer_dt)
                 mruns.append(mrate)
                 if not valid["mujoco_valid"]:
                     break
-        row = {"worlds": n, "steps": steps, "warpgait_world_steps_per_s": max(runs), **state,
-               "warpgait_runs": runs}
+        row = {"worlds": n, "steps": steps, "schedule": schedules[0], "warpgait_world_steps_per_s": max(runs),
+               **state, "warpgait_runs": runs}
+        if len(schedules) > 1:
+            for s in schedules:
+                row[f"warpgait_{s}_steps_per_s"] = max(by_schedule[s])
+                row[f"warpgait_{s}_runs"] = by_schedule[s]
+            row["schedules_max_qpos_diff"] = float(max(np.abs(final_q[s] - final_q[schedules[0]]).max()
+                                                       for s in schedules))
         if peer:
             row.update(mujoco_world_steps_per_s=max(mruns), mujoco_steps=msteps, mujoco_runs=mruns,
                        ratio=max(runs) / max(mruns), **valid)
+            if len(schedules) > 1:
+                for s in schedules:
+                    row[f"ratio_{s}"] = max(by_schedule[s]) / max(mruns)
         if mjwarp:
             from .bench_mjwarp import mjwarp_rate
 
@@ -260,6 +284,9 @@ def bench_engine(worlds=(1, 20, 256), device="cpu", kp=1000.0, kd=100.0, seconds
                 wruns.append(wrate)
             row.update(mjwarp_world_steps_per_s=max(wruns), mjwarp_steps=wsteps, mjwarp_runs=wruns,
                        ratio_mjwarp=max(runs) / max(wruns), **wvalid)
+            if len(schedules) > 1:
+                for s in schedules:
+                    row[f"ratio_mjwarp_{s}"] = max(by_schedule[s]) / max(wruns)
         rows.append(row)
         if on_row:
             on_row(rows)
@@ -504,6 +531,16 @@ def _parse_seconds(text: str) -> float:
     return parse_positive(text, "--seconds")
 
 
+def _parse_schedules(text: str) -> tuple:
+    from .engine import SCHEDULES
+
+    names = tuple(t.strip() for t in text.split(",") if t.strip())
+    bad = [t for t in names if t not in SCHEDULES]
+    if not names or bad:
+        raise OptionError(f"--schedule: expected a comma-separated list of {', '.join(SCHEDULES)}, got {text!r}")
+    return tuple(dict.fromkeys(names))
+
+
 def _validity_text(r: dict) -> str:
     """One line: the peer's validity in a row (warnings, resets, final pelvis height, contacts)."""
     warn = {k: v for k, v in r["mujoco_warnings"].items() if v}
@@ -536,6 +573,9 @@ def main(argv=None) -> int:
     p.add_argument("--repeat", default="1",
                    help="engine, walk: run each case this many times (warpgait and peer alternately) and report "
                         "each side's best rate (default 1)")
+    p.add_argument("--schedule", default="world",
+                   help="engine: the engine's kernel schedules to time, comma-separated: world (one thread per "
+                        "world), block (one thread block per world, a lane per body); default world")
     p.add_argument("--json", help="also write the rows to this JSON file")
     p.add_argument("--loss", choices=("default", "report", "warpgait"), default="default",
                    help="generation: the loss preset (default: the identification's)")
@@ -621,7 +661,8 @@ def _run(args) -> int:
                 if not available():
                     raise OptionError("--mjwarp: mujoco-warp is not installed (pip install warpgait[bench])")
             rows = bench_engine(worlds, device=args.device, peer=not args.no_peer, seconds_per_case=seconds,
-                                on_row=save, repeat=repeat, mjwarp=args.mjwarp)
+                                on_row=save, repeat=repeat, mjwarp=args.mjwarp,
+                                schedules=_parse_schedules(args.schedule))
         failure = None
     except PeerInvalid as e:
         rows, failure = e.rows, e
@@ -638,6 +679,14 @@ def _run(args) -> int:
             line += (f" {r['mjwarp_world_steps_per_s']:>15,.0f} {r['ratio_mjwarp']:>7.2f} "
                      f"{'valid' if r['mjwarp_valid'] else 'INVALID':>8}")
         print(line)
+        if "schedules_max_qpos_diff" in r:
+            for key in (k for k in r if k.startswith("warpgait_") and k.endswith("_steps_per_s")
+                        and k != "warpgait_world_steps_per_s"):
+                name = key[len("warpgait_"):-len("_steps_per_s")]
+                print(f"{'':>7}   schedule {name}: {r[key]:,.0f} world-steps/s"
+                      + (f", ratio MuJoCo {r['ratio_' + name]:.2f}" if f"ratio_{name}" in r else "")
+                      + (f", ratio MJWarp {r['ratio_mjwarp_' + name]:.2f}" if f"ratio_mjwarp_{name}" in r else ""))
+            print(f"{'':>7}   final qpos of the schedules differ by {r['schedules_max_qpos_diff']:.2g} at most")
     for r in rows:
         if "mujoco_valid" in r:
             print(_validity_text(r))

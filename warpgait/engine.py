@@ -3,7 +3,9 @@
 A batch is a list of models that share one skeleton (bodies, joints, joint frames, contact points) and
 differ in their inertial parameters (mass, COM, inertia) — a CMA-ES population is one batch. Every world
 has its own state, PD control and external forces. One :meth:`Engine.step` call advances all worlds by
-many steps inside a single kernel launch (one thread per world), on CPU or CUDA.
+many steps inside a single kernel launch, on CPU or CUDA: one thread per world (``schedule="world"``, every
+feature) or one thread block per world with a lane per body (``schedule="block"``, :mod:`warpgait.kernels.block_step`;
+for now without a controller and with the Euler integrator).
 """
 
 from __future__ import annotations
@@ -17,11 +19,13 @@ import warp as wp
 from .device import init_warp
 from .arguments import record_substeps
 from .errors import OptionError
+from .kernels import block_step as block_kernels
 from .kernels import step as step_kernels
 from .kernels import types as T
 from .model import JOINT_TYPES, Model, quat_to_matrix
 from .recording import Recording
 
+SCHEDULES = ("world", "block")  #: :class:`Engine` kernel schedules
 _JOINT_CODE = {name: i for i, name in enumerate(JOINT_TYPES)}  # matches kernels.types JOINT_*
 
 
@@ -136,6 +140,9 @@ class Engine:
         worlds: number of worlds when a single model is given (copies of it).
         controller: a :class:`~warpgait.controller.Controller` for every world, or one per world (same structure,
             own parameters); ``None`` = joint-space PD / feed-forward only.
+        schedule: ``"world"`` (one thread per world runs the whole step) or ``"block"`` (one thread block per world,
+            a lane per body and contact point, the tree's levels in order; :mod:`warpgait.kernels.block_step`: no
+            controller, Euler only, for now). Both give the same trajectories (tests/test_block_step.py).
 
     State, control and results use MuJoCo's layout for the exported MJCF (see :mod:`warpgait.export.mjcf`):
     ``qpos`` (W, nq), ``qvel`` (W, nv). Bodies are simulated in depth-first order, :attr:`model`; this is the
@@ -143,7 +150,9 @@ class Engine:
     """
 
     def __init__(self, models, options: SimOptions | None = None, device=None, worlds: int | None = None,
-                 controller=None):
+                 controller=None, schedule: str = "world"):
+        if schedule not in SCHEDULES:
+            raise OptionError(f"schedule: expected one of {', '.join(SCHEDULES)}, got {schedule!r}")
         if worlds is not None and (isinstance(worlds, bool) or int(worlds) != worlds or worlds < 1):
             raise OptionError(f"worlds: expected a whole number >= 1, got {worlds!r}")
         if isinstance(models, Model):
@@ -180,6 +189,15 @@ class Engine:
                 else list(controller)
             self.controller_arrays, self.controller_state, self._start_state, self._start_stance = \
                 simbicon.compile_controller(self.controllers, self.model, self.device, self.num_worlds)
+        self.schedule = schedule
+        if schedule == "block":
+            if controller is not None:
+                raise OptionError("schedule 'block': no controller yet (it runs the joint-space PD workload); "
+                                  "use schedule 'world' for a SIMBICON walk")
+            if self.options.integrator != "euler":
+                raise OptionError("schedule 'block': the Euler integrator only, for now (got "
+                                  f"{self.options.integrator!r})")
+            self._build_tree_levels()
         self.reset()
 
     # ---- construction ---------------------------------------------------------------------------
@@ -239,6 +257,27 @@ class Engine:
         opt.limit_damping = o.limit_damping
         opt.integrator = 1 if o.integrator == "rk4" else 0
         self.options_struct = opt
+
+    def _build_tree_levels(self):
+        """The tree by levels for the block schedule (:class:`warpgait.kernels.types.TreeLevels`)."""
+        parents = list(self.model.parent_indices)
+        B = len(parents)
+        depth = [0] * B
+        for i in range(1, B):
+            depth[i] = depth[parents[i]] + 1
+        children = [[j for j in range(B - 1, 0, -1) if parents[j] == i] for i in range(B)]  # highest index first
+        starts = np.cumsum([0] + [len(c) for c in children])[:-1]
+        counts = [len(b.contact_points) for b in self.model.bodies]
+        tl = T.TreeLevels()
+        tl.depth = self._arr(np.array(depth, np.int32), wp.int32)
+        tl.max_depth = int(max(depth))
+        tl.child_start = self._arr(starts.astype(np.int32), wp.int32)
+        tl.child_count = self._arr(np.array([len(c) for c in children], np.int32), wp.int32)
+        tl.children = self._arr(np.array(sum(children, []) or [0], np.int32), wp.int32)
+        tl.contact_start = self._arr((np.cumsum([0] + counts)[:-1]).astype(np.int32), wp.int32)
+        tl.contact_count = self._arr(np.array(counts, np.int32), wp.int32)
+        self.tree_levels = tl
+        self.block_lanes = block_kernels.block_lanes(self.num_bodies, self.num_contacts)
 
     def set_inertial(self, mass, com, inertia) -> None:
         """Replace every world's inertial parameters: mass (W, B) [kg], com (W, B, 3) [m, body frame],
@@ -418,7 +457,17 @@ class Engine:
 
     def step(self, n: int = 1) -> None:
         """Advance every world by ``n`` steps of ``options.dt`` (one kernel launch)."""
-        if n > 0:
+        if n > 0 and self.schedule == "block":
+            kernel = block_kernels.make_block_step_kernel(self.num_bodies, self.num_contacts)
+            lanes = self.block_lanes
+            cpu_blocks = wp.config.enable_cpu_blocks
+            wp.config.enable_cpu_blocks = True  # the CPU runs a block's lanes as cooperative fibers
+            try:
+                wp.launch(kernel, dim=(self.num_worlds, lanes), block_dim=lanes,
+                          inputs=self._args() + [self.tree_levels, int(n)], device=self.device)
+            finally:
+                wp.config.enable_cpu_blocks = cpu_blocks
+        elif n > 0:
             wp.launch(step_kernels.step_kernel, dim=self.num_worlds,
                       inputs=self._args() + [self.rk4] + self._ctrl_args() + [int(n)], device=self.device,
                       block_dim=self.world_block_dim())

@@ -1,0 +1,97 @@
+"""The block-per-world schedule (one thread block per world, a lane per body and contact point, the tree's levels in
+order: warpgait.kernels.block_step) against the one-thread-per-world step it re-schedules. On the CPU the block's
+lanes run as Warp's cooperative fibers, so these tests run the same code a GPU runs, lanes, barriers and shared
+tiles included; they must agree with the serial step bit for bit (same functions, same summation order)."""
+
+import numpy as np
+import pytest
+
+from conftest import random_model, random_state
+from warpgait import Engine, OptionError, SimOptions, standard_human, standing_qpos
+from warpgait.bench import bench_engine
+from warpgait.kernels.block_step import block_lanes
+from warpgait.walks import canonical_walk
+
+
+def _run(model, schedule, q0, v0, setup, steps, options):
+    eng = Engine(model, options, device="cpu", worlds=len(q0), schedule=schedule)
+    eng.reset(q0, v0)
+    setup(eng)
+    for n in steps:  # several launches: the state must carry over between them
+        eng.step(n)
+    st, scr = eng.state, eng.scratch
+    return {"qpos": eng.qpos, "qvel": eng.qvel, "time": eng.time, "anchor": st.contact_anchor.numpy(),
+            "active": st.contact_active.numpy(), "impulse": scr.contact_impulse.numpy(),
+            "impulse_time": scr.impulse_time.numpy(), "qacc": scr.qacc.numpy(),
+            "contact_force": scr.contact_force.numpy()}
+
+
+@pytest.mark.parametrize("n_bodies,seed", [(2, 0), (9, 1), (20, 2), (40, 3)])
+def test_block_schedule_equals_the_serial_step_on_random_trees(n_bodies, seed):
+    """Random trees (ball, hinge, universal joints; limits; 2 contact points a body, many of them in the ground),
+    random PD targets and gains, feed-forward forces on every DOF (the root's included) and body wrenches; 40
+    bodies (78 contact points) need 96 lanes, three warps a world."""
+    rng = np.random.default_rng(seed)
+    model = random_model(rng, n_bodies, contact_points=True, limits=True)
+    W = 3
+    states = [random_state(rng, model, 0.5) for _ in range(W)]
+    q0 = np.array([q for q, _ in states])
+    q0[:, 1] = rng.uniform(-0.05, 0.1, W)  # roots near the ground: contacts make and break
+    v0 = np.array([v for _, v in states])
+    kp, kd = rng.uniform(5, 50, (W, model.nv)), rng.uniform(0.5, 5, (W, model.nv))
+    target = np.array([random_state(rng, model)[0] for _ in range(W)])
+    tau = rng.normal(scale=2.0, size=(W, model.nv))
+    force, torque = rng.normal(scale=5.0, size=(W, n_bodies, 3)), rng.normal(scale=1.0, size=(W, n_bodies, 3))
+
+    def setup(eng):
+        eng.set_pd(kp, kd, target)
+        eng.set_generalized_force(tau)
+        eng.set_body_wrench(force, torque)
+
+    opt = SimOptions(dt=1 / 2400, friction=0.3)
+    a = _run(model, "world", q0, v0, setup, (1, 150, 49), opt)
+    b = _run(model, "block", q0, v0, setup, (1, 150, 49), opt)
+    assert np.all(np.isfinite(a["qpos"]))
+    touched = np.abs(a["impulse"]).sum(axis=-1) > 0  # points that were in the ground at some step
+    assert touched.any() and not touched.all()
+    for key in a:
+        np.testing.assert_array_equal(b[key], a[key], err_msg=key)
+    lanes = block_lanes(n_bodies, 2 * (n_bodies - 1))
+    assert lanes % 32 == 0 and lanes >= 2 * (n_bodies - 1) and lanes - 32 < max(n_bodies, 2 * (n_bodies - 1))
+
+
+def test_block_schedule_records_the_same_standing_walk_state():
+    """The standard model from a walking state held by PD, through ``simulate`` (the record kernel between the
+    block launches): every recorded field, the force plates' mean forces (the impulses the block step
+    accumulates) included, is the serial schedule's."""
+    model = standard_human()
+    rng = np.random.default_rng(5)
+    q0 = np.repeat(standing_qpos(model)[None], 2, axis=0)
+    v0 = rng.normal(scale=0.3, size=(2, model.nv))
+    recs = []
+    for schedule in ("world", "block"):
+        eng = Engine(model, SimOptions(), device="cpu", worlds=2, schedule=schedule)
+        eng.reset(q0, v0)
+        eng.set_pd(600.0, 60.0)
+        recs.append(eng.simulate(0.3, record_dt=1 / 60))
+    for name in ("qpos", "qvel", "tau", "body_pos", "com_pos", "contact_force", "contact_force_mean", "contact_depth"):
+        np.testing.assert_array_equal(getattr(recs[1], name), getattr(recs[0], name), err_msg=name)
+    assert recs[0].contact_force_mean[:, 1:, :, 1].sum(axis=-1).min() > 0.5 * model.total_mass * 9.81
+
+
+def test_block_schedule_says_what_it_does_not_do():
+    model = standard_human()
+    with pytest.raises(OptionError, match="schedule: expected one of world, block, got 'warp'"):
+        Engine(model, schedule="warp")
+    with pytest.raises(OptionError, match="schedule 'block': no controller yet"):
+        Engine(model, schedule="block", controller=canonical_walk())
+    with pytest.raises(OptionError, match="schedule 'block': the Euler integrator only"):
+        Engine(model, SimOptions(integrator="rk4"), schedule="block")
+
+
+def test_engine_bench_times_both_schedules_on_the_same_physics():
+    rows = bench_engine(worlds=(2,), peer=False, seconds_per_case=0.01, schedules=("world", "block"))
+    r = rows[0]
+    assert r["schedules_max_qpos_diff"] == 0.0
+    assert r["warpgait_block_steps_per_s"] > 0 and r["warpgait_world_steps_per_s"] == r["warpgait_world_steps_per_s"]
+    assert r["warpgait_min_pelvis_y"] > 0.9  # it stood
