@@ -6,9 +6,10 @@ import warp as wp
 
 from .spatial import (ONE, ZERO, ang, heading_of, lin, quat_mul, quat_to_mat, quat_to_rotvec, rot_to_quat, rot_y,
                       wrap_angle)
+from .articulation import joint_ndof
 from .types import (JOINT_BALL, JOINT_HINGE, TERM_BODY_CONTACT, TERM_FALL, TERM_FLIGHT, TERM_HEADING, TERM_LEG_CROSSING,
                     TERM_NONFINITE, ControllerArrays, ControllerState, ModelArrays, Options, Scratch, StateArrays,
-                    real, vec2, vec3, vec4, vec6)
+                    mat33, mat63, real, vec2, vec3, vec4, vec6)
 
 
 @wp.func
@@ -52,6 +53,14 @@ def quat_axis_angle(axis: vec3, angle: real) -> vec4:
 
 
 @wp.func
+def body_com_terms(m: ModelArrays, w: int, i: int, R: mat33, p: vec3, v: vec6, o: vec3):
+    """Body ``i``'s mass [kg], COM [m] and COM velocity [m/s] (world) from its rotation, origin and spatial
+    velocity about o."""
+    c = p + R * m.body_com[w, i]
+    return m.body_mass[w, i], c, lin(v) + wp.cross(ang(v), c - o)
+
+
+@wp.func
 def com_state(w: int, m: ModelArrays, st: StateArrays, scr: Scratch, com_vel: bool) -> vec6:
     """Whole-body COM position (first 3) and velocity (last 3; zero unless ``com_vel``)."""
     nb = m.body_parent.shape[0]
@@ -60,13 +69,11 @@ def com_state(w: int, m: ModelArrays, st: StateArrays, scr: Scratch, com_vel: bo
     mc = vec3()
     mv = vec3()
     for i in range(nb):
-        mass = m.body_mass[w, i]
-        c = scr.pos[w, i] + scr.rot[w, i] * m.body_com[w, i]
+        mass, c, vc = body_com_terms(m, w, i, scr.rot[w, i], scr.pos[w, i], scr.v[w, i], o)
         total += mass
         mc += mass * c
         if com_vel:
-            v = scr.v[w, i]
-            mv += mass * (lin(v) + wp.cross(ang(v), c - o))
+            mv += mass * vc
     c = mc / total
     vc = mv / total
     return vec6(c[0], c[1], c[2], vc[0], vc[1], vc[2])
@@ -88,6 +95,84 @@ def clamp_axes(t: vec3, scale: vec3, limit: real) -> vec3:
 
 
 @wp.func
+def stance_bodies(c: ControllerArrays, stance: int):
+    """(stance foot, stance hip, swing foot, swing hip) body indices in ``stance`` (0 left, 1 right)."""
+    if stance == 1:
+        return c.foot_right, c.hip_right, c.foot_left, c.hip_left
+    return c.foot_left, c.hip_left, c.foot_right, c.hip_right
+
+
+@wp.func
+def trajectory_body(c: ControllerArrays, t: int, stance: int) -> int:
+    """The body (joint) trajectory ``t`` drives in ``stance``; 0 = the root target."""
+    if stance == 1:
+        return c.traj_body_right[t]
+    return c.traj_body_left[t]
+
+
+@wp.func
+def trajectory_rotation(c: ControllerArrays, w: int, t: int, stance: int, phi: real, d: vec3, v: vec3) -> vec4:
+    """Trajectory ``t``'s desired rotation at phase ``phi``: its components' spline angles (mirrored by stance
+    where asked) plus balance feedback on the COM offset ``d`` [m] and velocity ``v`` [m/s] (heading frame)."""
+    q = vec4(ONE, ZERO, ZERO, ZERO)
+    for k in range(c.traj_comp_start[t], c.traj_comp_start[t] + c.traj_comp_count[t]):
+        angle = c.comp_offset[w, k] + c.comp_scale[w, k] * catmull_rom(
+            c.knot_phase, c.knot_value, w, c.comp_knot_start[k], c.comp_knot_count[k], phi)
+        rev = c.comp_reverse[k]
+        if (rev == 1 and stance == 0) or (rev == 2 and stance == 1):
+            angle = -angle
+        if c.comp_has_feedback[k] != 0:
+            a = c.comp_fb_axis[k]
+            lim = c.comp_fb_limits[k]
+            angle += c.comp_cd[w, k] * wp.clamp(wp.dot(d, a), lim[0], lim[1]) \
+                + c.comp_cv[w, k] * wp.clamp(wp.dot(v, a), lim[2], lim[3])
+        q = quat_mul(quat_axis_angle(c.comp_axis[k], angle), q)
+    return q
+
+
+@wp.func
+def joint_pd_torque(m: ModelArrays, c: ControllerArrays, w: int, i: int, Ri: mat33, Rp: mat33, v_i: vec6,
+                    v_p: vec6, S: mat63, target: vec4, heading_frame: bool, Rh: mat33):
+    """Joint ``i``'s PD torque [N·m] in world axes toward ``target`` (relative to the parent, or to the heading
+    frame ``Rh`` when ``heading_frame``), limited per axis and projected on a hinge's or universal joint's axes;
+    and the target as a joint-frame rotation when it was heading-relative (else ``target`` unchanged)."""
+    R_jf = Rp * m.joint_rot_parent[i]
+    Rd = quat_to_mat(target)
+    R_joint_d = wp.transpose(m.joint_rot_parent[i]) * Rd
+    target_out = target
+    if heading_frame:
+        R_joint_d = wp.transpose(R_jf) * Rh * Rd
+        target_out = rot_to_quat(R_joint_d)
+    R_joint = wp.transpose(R_jf) * Ri
+    err = quat_to_rotvec(rot_to_quat(wp.transpose(R_joint) * R_joint_d))
+    w_rel = wp.transpose(Ri) * (ang(v_i) - ang(v_p))
+    tau_c = clamp_axes(c.kp[w, i] * err - c.kd[w, i] * w_rel, c.joint_torque_scale[i], c.joint_max_torque[i])
+    tau = Ri * tau_c
+    jt = m.joint_type[i]
+    if jt != JOINT_BALL:
+        # only the part along the joint's axes acts (hinge: 1, universal: 2 axes)
+        a0 = vec3(S[0, 0], S[1, 0], S[2, 0])
+        a1 = vec3(S[0, 1], S[1, 1], S[2, 1])
+        tau = wp.dot(tau, a0) * a0
+        if jt != JOINT_HINGE:
+            tau = tau + wp.dot(Ri * tau_c, a1) * a1
+    return tau, target_out
+
+
+@wp.func
+def on_leg_chain(m: ModelArrays, i: int, foot: int, hip: int) -> bool:
+    """Whether body ``i`` is one of the joints from ``foot`` up to ``hip`` (see :func:`add_leg_force`)."""
+    b = foot
+    for _i in range(m.body_parent.shape[0]):
+        if b == i:
+            return True
+        if b == hip or b <= 0:
+            return False
+        b = m.body_parent[b]
+    return False
+
+
+@wp.func
 def add_leg_force(w: int, m: ModelArrays, scr: Scratch, cs: ControllerState, p: vec3, force: vec3, foot: int,
                   hip: int, sign: real):
     """Jacobian transpose of a force at point p [m] through one leg: every joint from ``foot`` up to ``hip`` adds
@@ -102,32 +187,46 @@ def add_leg_force(w: int, m: ModelArrays, scr: Scratch, cs: ControllerState, p: 
 
 
 @wp.func
-def swing_clearance(w: int, m: ModelArrays, st: StateArrays, scr: Scratch, c: ControllerArrays,
-                    cs: ControllerState, swing_foot: int, swing_hip: int):
-    """Add to cs.tau_world the swing leg's share of an upward force on the swing foot's lowest contact point."""
+def clearance_force(m: ModelArrays, c: ControllerArrays, w: int, phase: real, swing_foot: int, Rf: mat33,
+                    pf: vec3, vf: vec6, o: vec3):
+    """The swing-foot clearance force: (1 when it acts, its point = the swing foot's lowest contact point [m],
+    the upward force [N]) from the foot's rotation, origin and spatial velocity."""
     cl = c.clearance[w]
-    if cl[3] <= ZERO:
-        return
     win = c.clearance_phase[w]
-    phase = cs.phase[w]
-    if phase <= win[0] or phase >= win[1]:
-        return
-    y_low = real(1.0e9)
     p = vec3()
+    if cl[3] <= ZERO or phase <= win[0] or phase >= win[1]:
+        return int(0), p, vec3()
+    y_low = real(1.0e9)
     for k in range(m.contact_body.shape[0]):
         if m.contact_body[k] == swing_foot:
-            pk = scr.pos[w, swing_foot] + scr.rot[w, swing_foot] * m.contact_pos[k]
+            pk = pf + Rf * m.contact_pos[k]
             if pk[1] < y_low:
                 y_low = pk[1]
                 p = pk
     if y_low > real(1.0e8):
-        return
+        return int(0), p, vec3()
     height = cl[0] * wp.sin(real(3.141592653589793) * (phase - win[0]) / (win[1] - win[0]))
-    o = vec3(st.qpos[w, 0], st.qpos[w, 1], st.qpos[w, 2])
-    vf = scr.v[w, swing_foot]
     vy = (lin(vf) + wp.cross(ang(vf), p - o))[1]
-    force = vec3(ZERO, wp.clamp(cl[1] * (height - y_low) - cl[2] * vy, ZERO, cl[3]), ZERO)
-    add_leg_force(w, m, scr, cs, p, force, swing_foot, swing_hip, ONE)
+    return int(1), p, vec3(ZERO, wp.clamp(cl[1] * (height - y_low) - cl[2] * vy, ZERO, cl[3]), ZERO)
+
+
+@wp.func
+def swing_clearance(w: int, m: ModelArrays, st: StateArrays, scr: Scratch, c: ControllerArrays,
+                    cs: ControllerState, swing_foot: int, swing_hip: int):
+    """Add to cs.tau_world the swing leg's share of an upward force on the swing foot's lowest contact point."""
+    o = vec3(st.qpos[w, 0], st.qpos[w, 1], st.qpos[w, 2])
+    acts, p, force = clearance_force(m, c, w, cs.phase[w], swing_foot, scr.rot[w, swing_foot],
+                                     scr.pos[w, swing_foot], scr.v[w, swing_foot], o)
+    if acts != 0:
+        add_leg_force(w, m, scr, cs, p, force, swing_foot, swing_hip, ONE)
+
+
+@wp.func
+def support_force(opt: Options, c: ControllerArrays, w: int, share: real, total: real, mc: vec3):
+    """The stance leg's gravity compensation: (its point [m], its force [N]) from ``share`` (the stance foot's
+    fraction of the vertical ground force) and the mass ``total`` [kg] above the stance foot and its moment
+    ``mc`` [kg·m]."""
+    return mc / total, -(c.support[w] * share * total) * opt.gravity
 
 
 @wp.func
@@ -146,8 +245,82 @@ def stance_support(w: int, m: ModelArrays, opt: Options, scr: Scratch, c: Contro
             mass = m.body_mass[w, i]
             total += mass
             mc += mass * (scr.pos[w, i] + scr.rot[w, i] * m.body_com[w, i])
-    force = -(frac * share * total) * opt.gravity
-    add_leg_force(w, m, scr, cs, mc / total, force, stance_foot, stance_hip, -ONE)
+    point, force = support_force(opt, c, w, share, total, mc)
+    add_leg_force(w, m, scr, cs, point, force, stance_foot, stance_hip, -ONE)
+
+
+@wp.func
+def stance_share(ff: vec2, stance: int):
+    """(whether a foot carries load, the stance foot's share of the vertical ground force) from the sensed
+    left and right foot forces ``ff`` [N]."""
+    f_stance = ff[0]
+    f_swing = ff[1]
+    if stance == 1:
+        f_stance = ff[1]
+        f_swing = ff[0]
+    loaded = f_stance + f_swing > real(1e-6)
+    r = ZERO
+    if loaded:
+        r = f_stance / (f_stance + f_swing)
+    return loaded, r
+
+
+@wp.func
+def root_pd_torque(c: ControllerArrays, w: int, root_target: vec4, R0: mat33, v0: vec6):
+    """The pelvis's world-frame PD torque [N·m] (world axes) toward the desired heading and ``root_target``, and
+    that desired rotation."""
+    Rd0 = rot_y(c.desired_heading[w]) * quat_to_mat(root_target)
+    err0 = quat_to_rotvec(rot_to_quat(wp.transpose(R0) * Rd0))
+    w0 = wp.transpose(R0) * ang(v0)
+    return R0 * clamp_axes(c.kp[w, 0] * err0 - c.kd[w, 0] * w0, c.joint_torque_scale[0], c.joint_max_torque[0]), Rd0
+
+
+@wp.func
+def hip_with_makeup(c: ControllerArrays, hip: int, R_hip: mat33, tau_hip: vec3, share: real, makeup: vec3) -> vec3:
+    """A hip's torque [N·m, world] with its ``share`` of the pelvis's makeup torque, limited per hip axis."""
+    t_hip = wp.transpose(R_hip) * (tau_hip + share * makeup)
+    tmax = c.joint_max_torque[hip]
+    t_hip = vec3(wp.clamp(t_hip[0], -tmax, tmax), wp.clamp(t_hip[1], -tmax, tmax), wp.clamp(t_hip[2], -tmax, tmax))
+    return R_hip * t_hip
+
+
+@wp.func
+def control_fade(c: ControllerArrays, pelvis_y: real) -> real:
+    """1 down to 0 as the pelvis drops from ``fade_start`` to ``fade_end`` [m]."""
+    return wp.clamp((pelvis_y - c.fade_end) / (c.fade_start - c.fade_end), ZERO, ONE)
+
+
+@wp.func
+def joint_control(m: ModelArrays, c: ControllerArrays, w: int, i: int, S: mat63, Ri: mat33, tau_world: vec3,
+                  fade: real):
+    """Joint ``i``'s controller generalized force and its PD stiffness and damping per DOF (zero-padded to 3),
+    for the engine's implicit integration, from its world torque and the fade."""
+    tau = fade * tau_world
+    jt = m.joint_type[i]
+    sc = c.joint_torque_scale[i]
+    kp = fade * c.kp[w, i]
+    kd = fade * c.kd[w, i]
+    t_out = vec3()
+    kp_out = vec3()
+    kd_out = vec3()
+    if jt == JOINT_BALL:
+        tc = wp.transpose(Ri) * tau
+        for k in range(3):
+            t_out[k] = tc[k]
+            kp_out[k] = kp * sc[k]
+            kd_out[k] = kd * sc[k]
+    else:
+        nd = 2
+        if jt == JOINT_HINGE:
+            nd = 1
+        for k in range(nd):
+            a = vec3(S[0, k], S[1, k], S[2, k])
+            ac = wp.transpose(Ri) * a
+            s_eff = sc[0] * ac[0] * ac[0] + sc[1] * ac[1] * ac[1] + sc[2] * ac[2] * ac[2]
+            t_out[k] = wp.dot(tau, a)
+            kp_out[k] = kp * s_eff
+            kd_out[k] = kd * s_eff
+    return t_out, kp_out, kd_out
 
 
 @wp.func
@@ -170,13 +343,7 @@ def simbicon_torques(w: int, m: ModelArrays, opt: Options, st: StateArrays, scr:
     cs.com[w] = com
     R0 = scr.rot[w, 0]
     Rh = rot_y(heading_of(R0))
-    stance_foot = c.foot_left
-    stance_hip = c.hip_left
-    swing_hip = c.hip_right
-    if stance == 1:
-        stance_foot = c.foot_right
-        stance_hip = c.hip_right
-        swing_hip = c.hip_left
+    stance_foot, stance_hip, swing_foot, swing_hip = stance_bodies(c, stance)
     d = wp.transpose(Rh) * (com - scr.pos[w, stance_foot])
     v = wp.transpose(Rh) * vcom
 
@@ -188,22 +355,8 @@ def simbicon_torques(w: int, m: ModelArrays, opt: Options, st: StateArrays, scr:
     char_frame = wp.uint64(0)  # bit i: body i's target is heading-relative
     t_start = c.state_traj_start[state]
     for t in range(t_start, t_start + c.state_traj_count[state]):
-        body = c.traj_body_left[t]
-        if stance == 1:
-            body = c.traj_body_right[t]
-        q = identity
-        for k in range(c.traj_comp_start[t], c.traj_comp_start[t] + c.traj_comp_count[t]):
-            angle = c.comp_offset[w, k] + c.comp_scale[w, k] * catmull_rom(
-                c.knot_phase, c.knot_value, w, c.comp_knot_start[k], c.comp_knot_count[k], phi)
-            rev = c.comp_reverse[k]
-            if (rev == 1 and stance == 0) or (rev == 2 and stance == 1):
-                angle = -angle
-            if c.comp_has_feedback[k] != 0:
-                a = c.comp_fb_axis[k]
-                lim = c.comp_fb_limits[k]
-                angle += c.comp_cd[w, k] * wp.clamp(wp.dot(d, a), lim[0], lim[1]) \
-                    + c.comp_cv[w, k] * wp.clamp(wp.dot(v, a), lim[2], lim[3])
-            q = quat_mul(quat_axis_angle(c.comp_axis[k], angle), q)
+        body = trajectory_body(c, t, stance)
+        q = trajectory_rotation(c, w, t, stance, phi, d, v)
         if body == 0:
             root_target = q
         else:
@@ -215,98 +368,95 @@ def simbicon_torques(w: int, m: ModelArrays, opt: Options, st: StateArrays, scr:
     # PD torques of every joint, world axes
     for i in range(1, nb):
         par = m.body_parent[i]
-        Ri = scr.rot[w, i]
-        R_jf = scr.rot[w, par] * m.joint_rot_parent[i]
-        Rd = quat_to_mat(cs.target[w, i])
-        R_joint_d = wp.transpose(m.joint_rot_parent[i]) * Rd
-        if (char_frame >> wp.uint64(i)) & wp.uint64(1) != wp.uint64(0):
-            R_joint_d = wp.transpose(R_jf) * Rh * Rd
-            cs.target[w, i] = rot_to_quat(R_joint_d)
-        R_joint = wp.transpose(R_jf) * Ri
-        err = quat_to_rotvec(rot_to_quat(wp.transpose(R_joint) * R_joint_d))
-        w_rel = wp.transpose(Ri) * (ang(scr.v[w, i]) - ang(scr.v[w, par]))
-        tau_c = clamp_axes(c.kp[w, i] * err - c.kd[w, i] * w_rel, c.joint_torque_scale[i], c.joint_max_torque[i])
-        tau = Ri * tau_c
-        jt = m.joint_type[i]
-        if jt != JOINT_BALL:
-            # only the part along the joint's axes acts (hinge: 1, universal: 2 axes)
-            S = scr.S[w, i]
-            a0 = vec3(S[0, 0], S[1, 0], S[2, 0])
-            a1 = vec3(S[0, 1], S[1, 1], S[2, 1])
-            tau = wp.dot(tau, a0) * a0
-            if jt != JOINT_HINGE:
-                tau = tau + wp.dot(Ri * tau_c, a1) * a1
+        tau, target = joint_pd_torque(m, c, w, i, scr.rot[w, i], scr.rot[w, par], scr.v[w, i], scr.v[w, par],
+                                      scr.S[w, i], cs.target[w, i],
+                                      (char_frame >> wp.uint64(i)) & wp.uint64(1) != wp.uint64(0), Rh)
+        cs.target[w, i] = target
         cs.tau_world[w, i] = tau
 
-    ff = cs.foot_force[w]  # sensed after the previous step
-    f_stance = ff[0]
-    f_swing = ff[1]
-    swing_foot = c.foot_right
-    if stance == 1:
-        f_stance = ff[1]
-        f_swing = ff[0]
-        swing_foot = c.foot_left
-    loaded = f_stance + f_swing > real(1e-6)
-    r = ZERO  # the stance foot's share of the vertical ground force
-    if loaded:
-        r = f_stance / (f_stance + f_swing)
+    loaded, r = stance_share(cs.foot_force[w], stance)  # sensed after the previous step
     swing_clearance(w, m, st, scr, c, cs, swing_foot, swing_hip)
     stance_support(w, m, opt, scr, c, cs, r, stance_foot, stance_hip)
 
     # pelvis in the world frame, realized through the hips (SIMBICON's stance-hip rule, Cartwheel's split)
-    Rd0 = rot_y(c.desired_heading[w]) * quat_to_mat(root_target)
+    tau_root, Rd0 = root_pd_torque(c, w, root_target, R0, scr.v[w, 0])
     cs.target[w, 0] = rot_to_quat(Rd0)
-    err0 = quat_to_rotvec(rot_to_quat(wp.transpose(R0) * Rd0))
-    w0 = wp.transpose(R0) * ang(scr.v[w, 0])
-    tau_root = R0 * clamp_axes(c.kp[w, 0] * err0 - c.kd[w, 0] * w0, c.joint_torque_scale[0], c.joint_max_torque[0])
     if loaded:
         makeup = -tau_root
         for i in range(1, nb):
             if m.body_parent[i] == 0:
                 makeup = makeup - cs.tau_world[w, i]
-        for side in range(2):
-            hip = stance_hip
-            share = r
-            if side == 1:
-                hip = swing_hip
-                share = ONE - r
-            R_hip = scr.rot[w, hip]
-            t_hip = wp.transpose(R_hip) * (cs.tau_world[w, hip] + share * makeup)
-            tmax = c.joint_max_torque[hip]
-            t_hip = vec3(wp.clamp(t_hip[0], -tmax, tmax), wp.clamp(t_hip[1], -tmax, tmax),
-                         wp.clamp(t_hip[2], -tmax, tmax))
-            cs.tau_world[w, hip] = R_hip * t_hip
+        cs.tau_world[w, stance_hip] = hip_with_makeup(c, stance_hip, scr.rot[w, stance_hip],
+                                                      cs.tau_world[w, stance_hip], r, makeup)
+        cs.tau_world[w, swing_hip] = hip_with_makeup(c, swing_hip, scr.rot[w, swing_hip],
+                                                     cs.tau_world[w, swing_hip], ONE - r, makeup)
 
-    # fade out as the pelvis drops, then map to generalized forces
-    fade = wp.clamp((scr.pos[w, 0][1] - c.fade_end) / (c.fade_start - c.fade_end), ZERO, ONE)
-    # ... and give the engine each joint's own PD stiffness and damping per DOF, so that it integrates them
-    # implicitly (the stance-hip makeup and the root torque stay explicit)
+    # fade out as the pelvis drops, then map to generalized forces, and give the engine each joint's own PD
+    # stiffness and damping per DOF, so that it integrates them implicitly (the stance-hip makeup and the root
+    # torque stay explicit)
+    fade = control_fade(c, scr.pos[w, 0][1])
     for i in range(1, nb):
-        tau = fade * cs.tau_world[w, i]
+        t_out, kp_out, kd_out = joint_control(m, c, w, i, scr.S[w, i], scr.rot[w, i], cs.tau_world[w, i], fade)
         vs = m.v_start[i]
-        jt = m.joint_type[i]
-        S = scr.S[w, i]
-        Ri = scr.rot[w, i]
-        sc = c.joint_torque_scale[i]
-        kp = fade * c.kp[w, i]
-        kd = fade * c.kd[w, i]
-        if jt == JOINT_BALL:
-            tc = wp.transpose(Ri) * tau
-            for k in range(3):
-                scr.tau_ctrl[w, vs + k] = tc[k]
-                scr.ctrl_kp[w, vs + k] = kp * sc[k]
-                scr.ctrl_kd[w, vs + k] = kd * sc[k]
-        else:
-            nd = 2
-            if jt == JOINT_HINGE:
-                nd = 1
-            for k in range(nd):
-                a = vec3(S[0, k], S[1, k], S[2, k])
-                ac = wp.transpose(Ri) * a
-                s_eff = sc[0] * ac[0] * ac[0] + sc[1] * ac[1] * ac[1] + sc[2] * ac[2] * ac[2]
-                scr.tau_ctrl[w, vs + k] = wp.dot(tau, a)
-                scr.ctrl_kp[w, vs + k] = kp * s_eff
-                scr.ctrl_kd[w, vs + k] = kd * s_eff
+        for k in range(joint_ndof(m.joint_type[i])):
+            scr.tau_ctrl[w, vs + k] = t_out[k]
+            scr.ctrl_kp[w, vs + k] = kp_out[k]
+            scr.ctrl_kd[w, vs + k] = kd_out[k]
+
+
+@wp.func
+def fsm_transition(c: ControllerArrays, state: int, stance: int, phase: real, f_swing: real):
+    """The FSM after a step: (state, stance, 1 if it transitioned, phase) from the advanced ``phase`` and the
+    swing foot's vertical ground force [N]."""
+    transition = phase >= ONE
+    if c.state_transition[state] == 0:
+        if phase > c.state_min_phase[state] and f_swing > c.state_min_force[state]:
+            transition = True
+    if transition:
+        nxt = c.state_next[state]
+        rule = c.state_stance[nxt]
+        new_stance = stance
+        if rule == 0:
+            new_stance = 0
+        elif rule == 1:
+            new_stance = 1
+        elif rule == 2:
+            new_stance = 1 - stance
+        return nxt, new_stance, int(1), ZERO
+    return state, stance, int(0), phase
+
+
+@wp.func
+def termination_reason(c: ControllerArrays, w: int, finite: bool, com_y: real, com0_y: real, airborne: real,
+                       probe_below: bool, R0: mat33, swing_pos: vec3, stance_pos: vec3, stance0: int) -> int:
+    """TERM_* of a world after a step (0: running), from the new root state's finiteness, the COM height [m] of the
+    step's evaluation and its initial one, the time no foot carried load [s], whether a body probe went below the
+    ground, the pelvis rotation and the feet's origins [m] in the stance ``stance0`` the step began with."""
+    if not finite:
+        return TERM_NONFINITE
+    if com_y < c.fall_fraction * com0_y:
+        return TERM_FALL
+    if (c.max_airborne > ZERO and airborne > c.max_airborne) or (
+            c.rise_fraction > ZERO and com_y > c.rise_fraction * com0_y):
+        return TERM_FLIGHT
+    if c.body_contact != 0 and probe_below:
+        return TERM_BODY_CONTACT
+    if c.max_heading_dev > ZERO:
+        if wp.abs(wrap_angle(heading_of(R0) - c.desired_heading[w])) > c.max_heading_dev:
+            return TERM_HEADING
+    if c.leg_crossing != 0:
+        Rh = rot_y(heading_of(R0))
+        dx = (wp.transpose(Rh) * (swing_pos - stance_pos))[0]
+        # in left stance the swing (right) ankle must stay at smaller x (the character's right)
+        if (stance0 == 0 and dx > real(0.02)) or (stance0 == 1 and dx < real(-0.02)):
+            return TERM_LEG_CROSSING
+    return int(0)
+
+
+@wp.func
+def probe_below_ground(c: ControllerArrays, p: int, R: mat33, pos: vec3) -> bool:
+    """Whether body probe ``p`` (a sphere on a non-foot body) reaches below the ground, from its body's pose."""
+    return (pos + R * c.probe_pos[p])[1] - c.probe_radius[p] < ZERO
 
 
 @wp.func
@@ -315,13 +465,8 @@ def simbicon_advance(w: int, m: ModelArrays, opt: Options, st: StateArrays, scr:
     """After a step: advance the phase, take transitions at foot contact or time-out, check termination."""
     state = cs.fsm_state[w]
     stance0 = cs.stance[w]
-    stance = stance0
     phase = cs.phase[w] + opt.dt / c.state_duration[w, state]
-    swing_foot = c.foot_right
-    stance_foot = c.foot_left
-    if stance == 1:
-        swing_foot = c.foot_left
-        stance_foot = c.foot_right
+    stance_foot, _stance_hip, swing_foot, _swing_hip = stance_bodies(c, stance0)
     f_left = foot_vertical_force(m, scr, w, c.foot_left)
     f_right = foot_vertical_force(m, scr, w, c.foot_right)
     cs.foot_force[w] = vec2(f_left, f_right)
@@ -330,52 +475,24 @@ def simbicon_advance(w: int, m: ModelArrays, opt: Options, st: StateArrays, scr:
     else:
         cs.airborne[w] = cs.airborne[w] + opt.dt
     f_swing = f_right
-    if stance == 1:
+    if stance0 == 1:
         f_swing = f_left
-    transition = phase >= ONE
-    if c.state_transition[state] == 0:
-        if phase > c.state_min_phase[state] and f_swing > c.state_min_force[state]:
-            transition = True
-    if transition:
-        nxt = c.state_next[state]
-        rule = c.state_stance[nxt]
-        if rule == 0:
-            stance = 0
-        elif rule == 1:
-            stance = 1
-        elif rule == 2:
-            stance = 1 - stance
-        cs.fsm_state[w] = nxt
-        cs.stance[w] = stance
-        cs.steps[w] = cs.steps[w] + 1
-        phase = ZERO
+    nxt, stance, stepped, phase = fsm_transition(c, state, stance0, phase, f_swing)
+    cs.fsm_state[w] = nxt
+    cs.stance[w] = stance
+    cs.steps[w] = cs.steps[w] + stepped
     cs.phase[w] = phase
 
     # termination (on the state evaluated at the start of this step)
-    reason = int(0)
-    if not wp.isfinite(st.qpos[w, 0] + st.qpos[w, 1] + st.qpos[w, 2] + st.qvel[w, 0]):
-        reason = TERM_NONFINITE
-    elif cs.com[w][1] < c.fall_fraction * cs.com0_y[w]:
-        reason = TERM_FALL
-    elif (c.max_airborne > ZERO and cs.airborne[w] > c.max_airborne) or (
-            c.rise_fraction > ZERO and cs.com[w][1] > c.rise_fraction * cs.com0_y[w]):
-        reason = TERM_FLIGHT
-    else:
-        if c.body_contact != 0:
-            for p in range(c.probe_body.shape[0]):
-                b = c.probe_body[p]
-                y = (scr.pos[w, b] + scr.rot[w, b] * c.probe_pos[p])[1] - c.probe_radius[p]
-                if y < ZERO:
-                    reason = TERM_BODY_CONTACT
-        if reason == 0 and c.max_heading_dev > ZERO:
-            if wp.abs(wrap_angle(heading_of(scr.rot[w, 0]) - c.desired_heading[w])) > c.max_heading_dev:
-                reason = TERM_HEADING
-        if reason == 0 and c.leg_crossing != 0:
-            Rh = rot_y(heading_of(scr.rot[w, 0]))
-            dx = (wp.transpose(Rh) * (scr.pos[w, swing_foot] - scr.pos[w, stance_foot]))[0]
-            # in left stance the swing (right) ankle must stay at smaller x (the character's right)
-            if (stance0 == 0 and dx > real(0.02)) or (stance0 == 1 and dx < real(-0.02)):
-                reason = TERM_LEG_CROSSING
+    probe_below = bool(False)
+    if c.body_contact != 0:
+        for p in range(c.probe_body.shape[0]):
+            b = c.probe_body[p]
+            if probe_below_ground(c, p, scr.rot[w, b], scr.pos[w, b]):
+                probe_below = True
+    reason = termination_reason(c, w, wp.isfinite(st.qpos[w, 0] + st.qpos[w, 1] + st.qpos[w, 2] + st.qvel[w, 0]),
+                                cs.com[w][1], cs.com0_y[w], cs.airborne[w], probe_below, scr.rot[w, 0],
+                                scr.pos[w, swing_foot], scr.pos[w, stance_foot], stance0)
     if reason != 0:
         cs.terminated[w] = reason
         cs.term_time[w] = st.time[w]
