@@ -5,8 +5,9 @@ quantities in shared-memory tiles for the whole fused step loop.
 This is the same physics as :mod:`.step` (the per-body functions of :mod:`.articulation`, in the same order and
 summation order), scheduled across a block instead of serially in one thread: the serial step is ~20 kflop of
 dependent float64 work, which a single GPU thread runs ~40× slower than a CPU core, while its per-body parts are
-independent within a tree level. For now: no controller, semi-implicit Euler (the standing PD workload of the
-engine benchmark). On the CPU the block's lanes run as Warp's cooperative fibers
+independent within a tree level. The SIMBICON controller (:mod:`.simbicon`) runs in the same lanes: each joint its
+target, PD torque and share of the legs' virtual forces; the root lane the whole-body sums (COM, the support
+force's mass, the pelvis's makeup torque) and the FSM. Semi-implicit Euler only (the engine's default). On the CPU the block's lanes run as Warp's cooperative fibers
 (``warp.config.enable_cpu_blocks``), which is how the tests compare it with :mod:`.step`.
 
 Shapes as in :mod:`.types`; ``NB`` bodies and ``NC`` contact points are compile-time constants of each kernel
@@ -20,9 +21,23 @@ import warp as wp
 from .articulation import (aba_accelerate, aba_articulate, body_inertia_bias, child_motion, contact_point_force,
                            joint_force, joint_ndof, read_dofs, read_joint_coords, read_quat, root_acceleration,
                            root_motion)
-from .spatial import ZERO, force_at, quat_integrate
-from .types import (JOINT_BALL, JOINT_FREE, ControlArrays, ModelArrays, Options, Scratch, StateArrays, TreeLevels,
-                    mat33, mat63, mat66, real, vec3, vec4, vec6)
+from .simbicon import (body_com_terms, clearance_force, control_fade, fsm_transition, hip_with_makeup, joint_control,
+                       joint_pd_torque, on_leg_chain, probe_below_ground, root_pd_torque, stance_bodies, stance_share,
+                       support_force, termination_reason, trajectory_body, trajectory_rotation)
+from .spatial import ONE, ZERO, force_at, heading_of, quat_integrate, rot_to_quat, rot_y
+from .types import (JOINT_BALL, JOINT_FREE, ControlArrays, ControllerArrays, ControllerState, ModelArrays, Options,
+                    Scratch, StateArrays, TreeLevels, mat33, mat63, mat66, real, vec2, vec3, vec4, vec6)
+
+#: what the root lane tells the others about the whole body each step: COM [m] and its velocity [m/s], the
+#: clearance force's point and force, the support force's point and force, the stance foot's share of the ground
+#: force, and flags (clearance acts, support acts, a foot is loaded)
+_N_BODY_INFO = 22
+body_info = wp.types.vector(length=_N_BODY_INFO, dtype=real)
+
+
+@wp.func
+def info_vec3(b: body_info, k: int) -> vec3:
+    return vec3(b[k], b[k + 1], b[k + 2])
 
 
 def block_lanes(num_bodies: int, num_contacts: int) -> int:
@@ -40,7 +55,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
 
     @wp.kernel(enable_backward=False, module="unique")
     def block_step(m: ModelArrays, opt: Options, st: StateArrays, ctl: ControlArrays, scr: Scratch,
-                   tree: TreeLevels, n_substeps: int):
+                   c: ControllerArrays, cs: ControllerState, tree: TreeLevels, n_substeps: int):
         w, lane = wp.tid()
         nb = m.body_parent.shape[0]
         nc = m.contact_body.shape[0]
@@ -84,6 +99,10 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
             impulse = scr.contact_impulse[w, k]
         time = st.time[w]
         impulse_time = scr.impulse_time[w]
+        n_steps = n_substeps
+        if c.enabled != 0:
+            if cs.terminated[w] != 0:
+                n_steps = 0  # a terminated world is frozen
 
         t_rot = wp.tile_zeros(shape=(NB,), dtype=mat33, storage="shared")
         t_pos = wp.tile_zeros(shape=(NB,), dtype=vec3, storage="shared")
@@ -92,31 +111,130 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
         t_pa = wp.tile_zeros(shape=(NB,), dtype=vec6, storage="shared")
         t_a = wp.tile_zeros(shape=(NB,), dtype=vec6, storage="shared")
         t_F = wp.tile_zeros(shape=(NC,), dtype=vec3, storage="shared")
+        t_tau = wp.tile_zeros(shape=(NB,), dtype=vec3, storage="shared")  # controller torques, world axes
+        t_info = wp.tile_zeros(shape=(1,), dtype=body_info, storage="shared")
+        t_makeup = wp.tile_zeros(shape=(1,), dtype=vec3, storage="shared")
+        t_term = wp.tile_zeros(shape=(1,), dtype=wp.int32, storage="shared")
 
         F = vec3()
         depth = ZERO
         qdd = vec3()
         vdot = vec3()
-        for _s in range(n_substeps):
+        tau_ctrl = vec3()
+        kp_ctrl = vec3()
+        kd_ctrl = vec3()
+        tau_w = vec3()
+        target = vec4(ONE, ZERO, ZERO, ZERO)
+        for _s in range(n_steps):
             # kinematics, root to leaves
             R = wp.identity(3, dtype=real)
             p = vec3()
             S = mat63()
             v = vec6()
-            c = vec6()
+            cvp = vec6()  # velocity-product acceleration
             for lev in range(tree.max_depth + 1):
                 mine = is_body and dep == lev
                 if mine:
                     if lev == 0:
-                        R, p, v, c = root_motion(qp, qa, vl, qd)
+                        R, p, v, cvp = root_motion(qp, qa, vl, qd)
                     else:
-                        R, p, S, v, c = child_motion(m, i, jt, wp.tile_extract(t_rot, par),
+                        R, p, S, v, cvp = child_motion(m, i, jt, wp.tile_extract(t_rot, par),
                                                      wp.tile_extract(t_pos, par), wp.tile_extract(t_v, par),
                                                      wp.tile_extract(t_pos, 0), qa, qd)
                 wp.tile_scatter_masked(t_rot, i, R, mine)
                 wp.tile_scatter_masked(t_pos, i, p, mine)
                 wp.tile_scatter_masked(t_v, i, v, mine)
             o = wp.tile_extract(t_pos, 0)
+
+            if c.enabled != 0:
+                # SIMBICON (kernels.simbicon.simbicon_torques, scheduled across the lanes)
+                stance = cs.stance[w]
+                state = cs.fsm_state[w]
+                phi = wp.min(cs.phase[w], ONE)
+                stance_foot, stance_hip, swing_foot, swing_hip = stance_bodies(c, stance)
+                loaded, share = stance_share(cs.foot_force[w], stance)  # sensed after the previous step
+                Rh = rot_y(heading_of(wp.tile_extract(t_rot, 0)))
+                # the root lane sums the whole body: COM, and the clearance and support forces' points and forces
+                info = body_info()
+                if lane == 0:
+                    total = ZERO
+                    mc = vec3()
+                    mv = vec3()
+                    for b in range(nb):
+                        mass, cb, vb = body_com_terms(m, w, b, wp.tile_extract(t_rot, b), wp.tile_extract(t_pos, b),
+                                                      wp.tile_extract(t_v, b), o)
+                        total += mass
+                        mc += mass * cb
+                        mv += mass * vb
+                    com = mc / total
+                    vcom = mv / total
+                    cs.com[w] = com
+                    acts, pc, fc = clearance_force(m, c, w, cs.phase[w], swing_foot, wp.tile_extract(t_rot, swing_foot),
+                                                   wp.tile_extract(t_pos, swing_foot),
+                                                   wp.tile_extract(t_v, swing_foot), o)
+                    ps = vec3()
+                    fs = vec3()
+                    supports = int(0)
+                    if c.support[w] > ZERO and share > ZERO:
+                        above = ZERO
+                        msum = vec3()
+                        for b in range(nb):
+                            if b != stance_foot:
+                                mass = m.body_mass[w, b]
+                                above += mass
+                                msum += mass * (wp.tile_extract(t_pos, b) + wp.tile_extract(t_rot, b) * m.body_com[w, b])
+                        ps, fs = support_force(opt, c, w, share, above, msum)
+                        supports = int(1)
+                    for j in range(3):
+                        info[j] = com[j]
+                        info[3 + j] = vcom[j]
+                        info[6 + j] = pc[j]
+                        info[9 + j] = fc[j]
+                        info[12 + j] = ps[j]
+                        info[15 + j] = fs[j]
+                    info[18] = real(acts)
+                    info[19] = real(supports)
+                wp.tile_scatter_masked(t_info, 0, info, lane == 0)
+                info = wp.tile_extract(t_info, 0)
+                d = wp.transpose(Rh) * (info_vec3(info, 0) - wp.tile_extract(t_pos, stance_foot))
+                vh = wp.transpose(Rh) * info_vec3(info, 3)
+                # this lane's joint: its target (the root lane: the pelvis's), PD torque and the legs' virtual forces
+                target = vec4(ONE, ZERO, ZERO, ZERO)
+                heading_relative = i == swing_hip  # the swing hip is always heading-relative
+                tau_w = vec3()
+                if is_body:
+                    t_start = c.state_traj_start[state]
+                    for t in range(t_start, t_start + c.state_traj_count[state]):
+                        if trajectory_body(c, t, stance) == i:
+                            target = trajectory_rotation(c, w, t, stance, phi, d, vh)
+                            if c.traj_frame[t] == 1:
+                                heading_relative = True
+                    if i > 0:
+                        tau_w, target = joint_pd_torque(m, c, w, i, R, wp.tile_extract(t_rot, par), v,
+                                                        wp.tile_extract(t_v, par), S, target, heading_relative, Rh)
+                        if info[18] != ZERO and on_leg_chain(m, i, swing_foot, swing_hip):
+                            tau_w = tau_w + ONE * wp.cross(info_vec3(info, 6) - p, info_vec3(info, 9))
+                        if info[19] != ZERO and on_leg_chain(m, i, stance_foot, stance_hip):
+                            tau_w = tau_w + (-ONE) * wp.cross(info_vec3(info, 12) - p, info_vec3(info, 15))
+                wp.tile_scatter_masked(t_tau, i, tau_w, is_body)
+                # the pelvis in the world frame, realized through the hips (the root lane sums the makeup)
+                makeup = vec3()
+                if lane == 0:
+                    tau_root, Rd0 = root_pd_torque(c, w, target, R, v)
+                    target = rot_to_quat(Rd0)
+                    if loaded:
+                        makeup = -tau_root
+                        for b in range(1, nb):
+                            if m.body_parent[b] == 0:
+                                makeup = makeup - wp.tile_extract(t_tau, b)
+                wp.tile_scatter_masked(t_makeup, 0, makeup, lane == 0)
+                if loaded and is_body:
+                    if i == stance_hip:
+                        tau_w = hip_with_makeup(c, i, R, tau_w, share, wp.tile_extract(t_makeup, 0))
+                    elif i == swing_hip:
+                        tau_w = hip_with_makeup(c, i, R, tau_w, ONE - share, wp.tile_extract(t_makeup, 0))
+                if is_body and i > 0:
+                    tau_ctrl, kp_ctrl, kd_ctrl = joint_control(m, c, w, i, S, R, tau_w, control_fade(c, o[1]))
 
             # ground forces, one lane per contact point
             new_anchor = anchor
@@ -143,7 +261,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
                     root_force = read_dofs(ctl.tau_ff, w, vs, 3)
                     root_torque = read_dofs(ctl.tau_ff, w, vs + 3, 3)
                 else:
-                    tau, arm = joint_force(w, m, opt, ctl, i, jt, qa, qd, vec3(), vec3(), vec3(), dt)
+                    tau, arm = joint_force(w, m, opt, ctl, i, jt, qa, qd, tau_ctrl, kp_ctrl, kd_ctrl, dt)
 
             # ABA pass 2, leaves to root: a level's children were published in the previous round
             U = mat63()
@@ -160,7 +278,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
                         M = M + wp.tile_extract(t_Ia, ch)
                         pA = pA + wp.tile_extract(t_pa, ch)
                     if lev > 0:
-                        U, Dinv, u, Ia, pa = aba_articulate(S, M, pA, c, tau, arm, nd)
+                        U, Dinv, u, Ia, pa = aba_articulate(S, M, pA, cvp, tau, arm, nd)
                 if lev > 0:
                     wp.tile_scatter_masked(t_Ia, i, Ia, mine)
                     wp.tile_scatter_masked(t_pa, i, pa, mine)
@@ -174,7 +292,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
             for lev in range(1, tree.max_depth + 1):
                 mine = is_body and dep == lev
                 if mine:
-                    qdd, a = aba_accelerate(wp.tile_extract(t_a, par), c, S, U, Dinv, u, nd)
+                    qdd, a = aba_accelerate(wp.tile_extract(t_a, par), cvp, S, U, Dinv, u, nd)
                 wp.tile_scatter_masked(t_a, i, a, mine)
 
             # semi-implicit Euler: velocities, then positions with the new velocities
@@ -202,8 +320,64 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
                 impulse = impulse + dt * F
             impulse_time = impulse_time + dt
             time = time + dt
+            if c.enabled != 0:
+                reason = int(0)
+                if lane == 0:
+                    # the FSM and termination (kernels.simbicon.simbicon_advance) in the root lane
+                    state = cs.fsm_state[w]
+                    stance0 = cs.stance[w]
+                    phase = cs.phase[w] + dt / c.state_duration[w, state]
+                    stance_foot, _stance_hip, swing_foot, _swing_hip = stance_bodies(c, stance0)
+                    f_left = ZERO
+                    for kk in range(nc):
+                        if m.contact_body[kk] == c.foot_left:
+                            f_left += wp.tile_extract(t_F, kk)[1]
+                    f_right = ZERO
+                    for kk in range(nc):
+                        if m.contact_body[kk] == c.foot_right:
+                            f_right += wp.tile_extract(t_F, kk)[1]
+                    cs.foot_force[w] = vec2(f_left, f_right)
+                    if f_left + f_right > ZERO:
+                        cs.airborne[w] = ZERO
+                    else:
+                        cs.airborne[w] = cs.airborne[w] + dt
+                    f_swing = f_right
+                    if stance0 == 1:
+                        f_swing = f_left
+                    nxt, stance_new, stepped, phase = fsm_transition(c, state, stance0, phase, f_swing)
+                    cs.fsm_state[w] = nxt
+                    cs.stance[w] = stance_new
+                    cs.steps[w] = cs.steps[w] + stepped
+                    cs.phase[w] = phase
+                    probe_below = bool(False)
+                    if c.body_contact != 0:
+                        for pr in range(c.probe_body.shape[0]):
+                            b = c.probe_body[pr]
+                            if probe_below_ground(c, pr, wp.tile_extract(t_rot, b), wp.tile_extract(t_pos, b)):
+                                probe_below = True
+                    reason = termination_reason(c, w, wp.isfinite(qp[0] + qp[1] + qp[2] + vl[0]), cs.com[w][1],
+                                                cs.com0_y[w], cs.airborne[w], probe_below, wp.tile_extract(t_rot, 0),
+                                                wp.tile_extract(t_pos, swing_foot), wp.tile_extract(t_pos, stance_foot),
+                                                stance0)
+                    if reason != 0:
+                        cs.terminated[w] = reason
+                        cs.term_time[w] = time
+                wp.tile_scatter_masked(t_term, 0, reason, lane == 0)
+                if wp.tile_extract(t_term, 0) != 0:
+                    break
 
-        # back to the state (and the last evaluation's accelerations and contact forces to the scratch)
+        # back to the state (and the last evaluation's accelerations, contact forces and controller outputs to the
+        # scratch)
+        if n_steps == 0:
+            return
+        if is_body and c.enabled != 0:
+            cs.target[w, i] = target
+            cs.tau_world[w, i] = tau_w
+            for j in range(nd):
+                if jt != JOINT_FREE:
+                    scr.tau_ctrl[w, vs + j] = tau_ctrl[j]
+                    scr.ctrl_kp[w, vs + j] = kp_ctrl[j]
+                    scr.ctrl_kd[w, vs + j] = kd_ctrl[j]
         if is_body:
             if jt == JOINT_FREE:
                 for j in range(3):

@@ -1,5 +1,6 @@
 """The block-per-world schedule (one thread block per world, a lane per body and contact point, the tree's levels in
-order: warpgait.kernels.block_step) against the one-thread-per-world step it re-schedules. On the CPU the block's
+order, the SIMBICON controller in the same lanes: warpgait.kernels.block_step) against the one-thread-per-world step
+it re-schedules. On the CPU the block's
 lanes run as Warp's cooperative fibers, so these tests run the same code a GPU runs, lanes, barriers and shared
 tiles included; they must agree with the serial step bit for bit (same functions, same summation order)."""
 
@@ -9,8 +10,10 @@ import pytest
 from conftest import random_model, random_state
 from warpgait import Engine, OptionError, SimOptions, standard_human, standing_qpos
 from warpgait.bench import bench_engine
+from warpgait.controller import SwingClearance
 from warpgait.kernels.block_step import block_lanes
-from warpgait.walks import canonical_walk
+from warpgait.model import mass_varied_population
+from warpgait.walks import canonical_walk, walk_initial_state
 
 
 def _run(model, schedule, q0, v0, setup, steps, options):
@@ -79,12 +82,36 @@ def test_block_schedule_records_the_same_standing_walk_state():
     assert recs[0].contact_force_mean[:, 1:, :, 1].sum(axis=-1).min() > 0.5 * model.total_mass * 9.81
 
 
+def test_block_schedule_walks_the_serial_walk_with_assists_and_falls():
+    """SIMBICON in the lanes: the canonical walk with swing-foot clearance and stance-leg gravity compensation on
+    five mass-varied worlds, two of them pushed so that they fall (frozen from then on) — recorded motion, torques,
+    plate forces, targets, FSM and termination are the serial controller's, bit for bit."""
+    model = standard_human()
+    controller = canonical_walk()
+    q0, v0 = walk_initial_state(model, controller)
+    controller.swing_clearance = SwingClearance(0.08, 3000.0, 60.0, 200.0, 0.05, 0.8)
+    controller.gravity_compensation = 0.4
+    models = mass_varied_population(model, 5, 0.3, seed=3)
+    v = np.repeat(v0[None], 5, axis=0)
+    v[3, 0] += 5.0  # sideways
+    v[4, 2] -= 3.0  # backwards
+    out = []
+    for schedule in ("world", "block"):
+        eng = Engine(models, SimOptions(), controller=controller, schedule=schedule)
+        eng.reset(np.repeat(q0[None], 5, axis=0), v)
+        out.append((eng.simulate(1.2, record_dt=1 / 48), eng.controller_status()))
+    (ra, sa), (rb, sb) = out
+    for name in ("qpos", "qvel", "tau", "contact_force_mean", "target", "stance", "phase", "fsm_state", "terminated"):
+        np.testing.assert_array_equal(getattr(rb, name), getattr(ra, name), err_msg=name)
+    assert sb == sa
+    assert sa["terminated"][3:] == ["fall", "fall"] and sa["terminated"][:3] == [None] * 3
+    assert min(sa["steps"][:3]) >= 2  # the others walked through foot-contact transitions
+
+
 def test_block_schedule_says_what_it_does_not_do():
     model = standard_human()
     with pytest.raises(OptionError, match="schedule: expected one of world, block, got 'warp'"):
         Engine(model, schedule="warp")
-    with pytest.raises(OptionError, match="schedule 'block': no controller yet"):
-        Engine(model, schedule="block", controller=canonical_walk())
     with pytest.raises(OptionError, match="schedule 'block': the Euler integrator only"):
         Engine(model, SimOptions(integrator="rk4"), schedule="block")
 
@@ -95,3 +122,24 @@ def test_engine_bench_times_both_schedules_on_the_same_physics():
     assert r["schedules_max_qpos_diff"] == 0.0
     assert r["warpgait_block_steps_per_s"] > 0 and r["warpgait_world_steps_per_s"] == r["warpgait_world_steps_per_s"]
     assert r["warpgait_min_pelvis_y"] > 0.9  # it stood
+
+
+def test_a_population_scores_the_same_on_both_schedules():
+    """What CMA-ES calls once per generation (warpgait.population.BodyEvaluator): the same losses and terms."""
+    from warpgait.loss import LossConfig, Target
+    from warpgait.params import BodyParameters
+    from warpgait.population import BodyEvaluator
+
+    model = standard_human()
+    controller = canonical_walk()
+    q0, v0 = walk_initial_state(model, controller)
+    eng = Engine(model.with_added_mass("shank_r", 2.3), SimOptions(), controller=controller)
+    eng.reset(q0, v0)
+    target = Target.from_recording(eng.simulate(0.6))
+    P = BodyParameters(model)
+    X = np.clip(P.x0 + np.random.default_rng(0).normal(scale=0.05, size=(3, P.dim)), 0, 1)
+    a, b = (BodyEvaluator(P, controller, target, SimOptions(), LossConfig(), schedule=s)(X)
+            for s in ("world", "block"))
+    np.testing.assert_array_equal(b.loss, a.loss)
+    np.testing.assert_array_equal(b.terms, a.terms)
+    assert np.ptp(a.loss) > 0

@@ -441,13 +441,16 @@ def _walk_targets(model, controller, q0, v0, seconds):
 
 
 def bench_generation(worlds=(20,), device="cpu", duration=4.0, dt=1.0 / 1200.0, single_max=20, on_row=None,
-                     loss: str = "default", mjwarp: bool = False, mjwarp_steps: int | None = None):
+                     loss: str = "default", mjwarp: bool = False, mjwarp_steps: int | None = None,
+                     schedules=("world",)):
     """One CMA-ES generation (ask → batched evaluation → tell) of a full fit (every body's mass and 3 inertias)
     on a twin target, per population size; and the same candidates evaluated one at a time through the same engine
     (a one-world engine, ``single_max`` candidates timed, the rest extrapolated). ``loss``: ``"default"`` (the
     identification's), ``"report"`` or ``"warpgait"``. ``mjwarp``: MJWarp's time for the same number of worlds and
     steps (λ worlds × duration/dt steps) of the engine bench's standing PD workload (it has no SIMBICON controller),
-    from ``mjwarp_steps`` timed steps (default all of them), as ``mjwarp_s_per_generation``."""
+    from ``mjwarp_steps`` timed steps (default all of them), as ``mjwarp_s_per_generation``. ``schedules``: the
+    engine's kernel schedules to time on the same candidates (the row's ``generation_s`` is the first one's; with
+    several, ``generation_s_<schedule>`` each and ``schedules_max_loss_diff``, how far their losses are apart)."""
     import cma
 
     from .device import init_warp
@@ -469,16 +472,33 @@ def bench_generation(worlds=(20,), device="cpu", duration=4.0, dt=1.0 / 1200.0, 
     P = BodyParameters(model)
     loss_cfg = LossConfig() if loss == "default" else LossConfig.named(loss)
     rows = []
+    if not schedules:
+        raise OptionError("--schedule: at least one schedule")
     for lam in worlds:
-        ev = BodyEvaluator(P, controller, target, opt, loss_cfg, device=device)
+        evs = {s: BodyEvaluator(P, controller, target, opt, loss_cfg, device=device, schedule=s) for s in schedules}
+        ev = evs[schedules[0]]
         es = cma.CMAEvolutionStrategy(P.x0.tolist(), 0.03, {"popsize": lam, "bounds": [0, 1], "verbose": -9,
                                                              "seed": 1})
-        ev(np.array(es.ask()))  # compile / warm up the engine of this size
+        X0 = np.array(es.ask())
+        for e in evs.values():
+            e(X0)  # compile / warm up the engine of this size
         t = time.perf_counter()
         X = np.array(es.ask())
-        f = ev(X).loss
-        es.tell(list(X), f.tolist())
-        gen = time.perf_counter() - t
+        ask_s = time.perf_counter() - t
+        evaluation_s, losses = {}, {}
+        for s, e in evs.items():
+            t = time.perf_counter()
+            losses[s] = e(X).loss
+            evaluation_s[s] = time.perf_counter() - t
+        t = time.perf_counter()
+        es.tell(list(X), losses[schedules[0]].tolist())
+        ask_s += time.perf_counter() - t
+        gen = ask_s + evaluation_s[schedules[0]]
+        per_schedule = {}
+        if len(schedules) > 1:
+            per_schedule = {f"generation_s_{s}": ask_s + evaluation_s[s] for s in schedules}
+            per_schedule["schedules_max_loss_diff"] = float(max(np.abs(losses[s] - losses[schedules[0]]).max()
+                                                                for s in schedules))
         block = {"block_dim": None}
         if eng.device.is_cuda:  # (on the CPU the batch is split over threads, no block size)
             eng_lam = ev.engine(lam)[0]
@@ -499,7 +519,8 @@ def bench_generation(worlds=(20,), device="cpu", duration=4.0, dt=1.0 / 1200.0, 
         rows.append({"popsize": lam, "generation_s": gen, "simulated_s_per_generation": lam * duration,
                      "one_at_a_time_s": single, "one_at_a_time_timed": k, "ratio": single / gen,
                      "parameters": P.dim, "dt": dt, "loss": loss_cfg.preset + ("-norms" if loss_cfg.sum_norms else ""),
-                     "cpu_threads": len(ev._chunks(lam, False)) if eng.device.is_cpu else None, **block})
+                     "cpu_threads": len(ev._chunks(lam, False)) if eng.device.is_cpu else None, **block,
+                     "schedule": schedules[0], **per_schedule})
         if mjwarp:
             from .bench_mjwarp import mjwarp_rate
             from .standard import standing_qpos
@@ -574,7 +595,7 @@ def main(argv=None) -> int:
                    help="engine, walk: run each case this many times (warpgait and peer alternately) and report "
                         "each side's best rate (default 1)")
     p.add_argument("--schedule", default="world",
-                   help="engine: the engine's kernel schedules to time, comma-separated: world (one thread per "
+                   help="engine, generation: the engine's kernel schedules to time, comma-separated: world (one thread per "
                         "world), block (one thread block per world, a lane per body); default world")
     p.add_argument("--json", help="also write the rows to this JSON file")
     p.add_argument("--loss", choices=("default", "report", "warpgait"), default="default",
@@ -612,7 +633,11 @@ def _run(args) -> int:
             r = rows[-1]
             print(f"popsize {r['popsize']}: generation {r['generation_s']:.3f} s (block {r['block_dim']}"
                   + (f"; {r['evaluation_s_block256']:.3f} s with blocks of 256" if "evaluation_s_block256" in r else "")
-                  + f"), one at a time {r['one_at_a_time_s']:.3f} s (ratio {r['ratio']:.1f})", flush=True)
+                  + f"), one at a time {r['one_at_a_time_s']:.3f} s (ratio {r['ratio']:.1f})"
+                  + "".join(f"; schedule {k[len('generation_s_'):]} {v:.3f} s" for k, v in r.items()
+                            if k.startswith("generation_s_"))
+                  + (f"; losses of the schedules differ by {r['schedules_max_loss_diff']:.2g} at most"
+                     if "schedules_max_loss_diff" in r else ""), flush=True)
             _write_json(args.json, rows)
 
         if args.mjwarp:
@@ -621,7 +646,7 @@ def _run(args) -> int:
             if not available():
                 raise OptionError("--mjwarp: mujoco-warp is not installed (pip install warpgait[bench])")
         rows = bench_generation(worlds or [20], device=args.device, on_row=progress, loss=args.loss,
-                                mjwarp=args.mjwarp)
+                                mjwarp=args.mjwarp, schedules=_parse_schedules(args.schedule))
         print(f"CMA-ES generation: full fit ({rows[0]['parameters']} parameters), 4 s twin walk, dt 1/1200 s; "
               f"device {args.device}; {platform.processor() or platform.machine()}")
         print(f"{'popsize':>8} {'generation s':>13} {'sim s/gen':>10} {'one-by-one s':>13} {'ratio':>7}")

@@ -5,7 +5,7 @@ differ in their inertial parameters (mass, COM, inertia) — a CMA-ES population
 has its own state, PD control and external forces. One :meth:`Engine.step` call advances all worlds by
 many steps inside a single kernel launch, on CPU or CUDA: one thread per world (``schedule="world"``, every
 feature) or one thread block per world with a lane per body (``schedule="block"``, :mod:`warpgait.kernels.block_step`;
-for now without a controller and with the Euler integrator).
+the Euler integrator only, for now).
 """
 
 from __future__ import annotations
@@ -141,8 +141,8 @@ class Engine:
         controller: a :class:`~warpgait.controller.Controller` for every world, or one per world (same structure,
             own parameters); ``None`` = joint-space PD / feed-forward only.
         schedule: ``"world"`` (one thread per world runs the whole step) or ``"block"`` (one thread block per world,
-            a lane per body and contact point, the tree's levels in order; :mod:`warpgait.kernels.block_step`: no
-            controller, Euler only, for now). Both give the same trajectories (tests/test_block_step.py).
+            a lane per body and contact point, the tree's levels in order; :mod:`warpgait.kernels.block_step`; Euler
+            only, for now). Both give the same trajectories, bit for bit (tests/test_block_step.py).
 
     State, control and results use MuJoCo's layout for the exported MJCF (see :mod:`warpgait.export.mjcf`):
     ``qpos`` (W, nq), ``qvel`` (W, nv). Bodies are simulated in depth-first order, :attr:`model`; this is the
@@ -191,9 +191,6 @@ class Engine:
                 simbicon.compile_controller(self.controllers, self.model, self.device, self.num_worlds)
         self.schedule = schedule
         if schedule == "block":
-            if controller is not None:
-                raise OptionError("schedule 'block': no controller yet (it runs the joint-space PD workload); "
-                                  "use schedule 'world' for a SIMBICON walk")
             if self.options.integrator != "euler":
                 raise OptionError("schedule 'block': the Euler integrator only, for now (got "
                                   f"{self.options.integrator!r})")
@@ -464,7 +461,7 @@ class Engine:
             wp.config.enable_cpu_blocks = True  # the CPU runs a block's lanes as cooperative fibers
             try:
                 wp.launch(kernel, dim=(self.num_worlds, lanes), block_dim=lanes,
-                          inputs=self._args() + [self.tree_levels, int(n)], device=self.device)
+                          inputs=self._args() + self._ctrl_args() + [self.tree_levels, int(n)], device=self.device)
             finally:
                 wp.config.enable_cpu_blocks = cpu_blocks
         elif n > 0:

@@ -130,12 +130,15 @@ class BodyEvaluator:
             blocks of k, block r scored with row r (see :mod:`warpgait.uncertainty`); default none (weights 1).
         threads: on the CPU, the batch is split over this many threads (default :func:`cpu_threads`); results do
             not depend on it.
+        schedule: the engines' kernel schedule (:class:`~warpgait.engine.Engine`: ``"world"`` or ``"block"``);
+            results do not depend on it.
     """
 
     def __init__(self, params: BodyParameters, controller, target: Target, options=None,
                  loss: LossConfig | None = None, record_dt: float = 1.0 / 24.0, duration: float | None = None,
-                 device=None, frame_weights=None, threads: int | None = None):
+                 device=None, frame_weights=None, threads: int | None = None, schedule: str = "world"):
         self.params, self.controller, self.options = params, controller, options
+        self.schedule = schedule
         self.threads = threads
         self._is_cpu = None
         self._warm = set()  # batch sizes whose first chunk ran alone (Warp loads its modules on a first launch)
@@ -162,7 +165,7 @@ class BodyEvaluator:
 
             worlds = chunk[1] - chunk[0]
             eng = Engine(self.params.model, self.options, device=self.device, worlds=worlds,
-                         controller=self.controller)
+                         controller=self.controller, schedule=self.schedule)
             fw = None
             if self.frame_weights is not None:
                 R = len(self.frame_weights)
