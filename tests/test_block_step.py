@@ -143,3 +143,33 @@ def test_a_population_scores_the_same_on_both_schedules():
     np.testing.assert_array_equal(b.loss, a.loss)
     np.testing.assert_array_equal(b.terms, a.terms)
     assert np.ptp(a.loss) > 0
+
+
+def test_the_identification_config_carries_the_schedule_to_its_evaluators():
+    """``[identify] schedule = "block"`` (``warpgait optimize --schedule block``): the fit stages' evaluators run
+    the block schedule and score exactly as the default's — here with per-world initial states and replica frame
+    weights, as the change search and the bootstrap use them."""
+    from warpgait.identify import IdentifyConfig
+    from warpgait.initial_state import InitialStateParameters
+    from warpgait.params import AddedMassParameters, CombinedParameters
+    from warpgait.twin import make_target, truth_model
+
+    cfg = IdentifyConfig.from_dict({"schedule": "block", "duration": 0.5})
+    assert cfg.schedule == "block" and IdentifyConfig.from_dict(cfg.to_dict()).schedule == "block"
+    assert IdentifyConfig().schedule == "world"
+    with pytest.raises(OptionError, match="config.schedule: expected one of world, block, got 'gpu'"):
+        IdentifyConfig.from_dict({"schedule": "gpu"})
+    model = standard_human()
+    controller = canonical_walk()
+    q0, v0 = walk_initial_state(model, controller)
+    tgt = make_target(model, truth_model(model, [("forearm_r", 1.5, None)]), controller, q0, v0, cfg)
+    P = CombinedParameters(AddedMassParameters(model, ["forearm_r", "trunk"], total_added=1.5),
+                           InitialStateParameters(model, tgt.qpos0, tgt.qvel0))
+    X = np.random.default_rng(0).random((4, P.dim))
+    weights = np.random.default_rng(1).integers(0, 3, (2, tgt.num_frames)).astype(float)
+    block = cfg.evaluator(P, controller, tgt, 0.5, frame_weights=weights)
+    world = IdentifyConfig.from_dict({"duration": 0.5}).evaluator(P, controller, tgt, 0.5, frame_weights=weights)
+    assert block.schedule == "block" and world.schedule == "world"
+    a, b = world(X), block(X)
+    np.testing.assert_array_equal(b.loss, a.loss)
+    np.testing.assert_array_equal(b.terms, a.terms)

@@ -99,6 +99,9 @@ class IdentifyConfig:
     # model is symmetric): a healthy body's left/right differences are within the capture's noise, and fitting
     # them freely made the change search confuse the legs (docs/identification.md)
     device: str | None = None
+    # the engines' kernel schedule (warpgait.engine.Engine): "world" (one thread per world; the CPU's) or "block"
+    # (one thread block per world, a lane per body; for GPUs). Same results, bit for bit
+    schedule: str = "world"
     # Ray actors every batch is split over (warpgait.sweep.ShardedEvaluator, one engine each; with device cuda one
     # GPU each); None: this process (its CPU threads). Same results either way (bit for bit on the CPU)
     shards: int | None = None
@@ -126,7 +129,7 @@ class IdentifyConfig:
                 "bootstrap": self.bootstrap, "healthy_allowance": self.healthy_allowance,
                 "start_settle": self.start_settle, "healthy_joint_state": self.healthy_joint_state,
                 "healthy_symmetric": self.healthy_symmetric,
-                "device": self.device, "shards": self.shards, "cma": self.cma.to_dict(),
+                "device": self.device, "schedule": self.schedule, "shards": self.shards, "cma": self.cma.to_dict(),
                 "parameters": self.parameters.to_dict(),
                 "loss": self.loss.to_dict()}
 
@@ -219,6 +222,12 @@ class IdentifyConfig:
                 from .device import check_device_name
 
                 c.device = check_device_name(v, f"{where}.device")
+            elif k == "schedule":
+                from .engine import SCHEDULES
+
+                if v not in SCHEDULES:
+                    raise OptionError(f"{where}.schedule: expected one of {', '.join(SCHEDULES)}, got {v!r}")
+                c.schedule = v
             elif k == "shards":
                 if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
                     raise OptionError(f"{where}.shards: expected a whole number >= 1, got {v!r}")
@@ -247,10 +256,10 @@ class IdentifyConfig:
         ``shards`` a :class:`~warpgait.sweep.ShardedEvaluator` on the process's shared Ray actors."""
         args = (params, controller, target, self.sim_options(), self.loss, self.record_dt, duration)
         if self.shards is None:
-            return BodyEvaluator(*args, device=self.device, frame_weights=frame_weights)
+            return BodyEvaluator(*args, device=self.device, frame_weights=frame_weights, schedule=self.schedule)
         from .sweep.sharded import ShardedEvaluator, shared_pool
 
-        return ShardedEvaluator(*args, device=self.device, frame_weights=frame_weights,
+        return ShardedEvaluator(*args, device=self.device, frame_weights=frame_weights, schedule=self.schedule,
                                 pool=shared_pool(self.shards, self.device))
 
 
@@ -411,7 +420,8 @@ def calibrate_controller(names, start_model, target: Target, cfg: IdentifyConfig
         return [canonical_walk({n: float(lo[i] + x[i] * (hi[i] - lo[i])) for i, n in enumerate(names)}) for x in X]
 
     def evaluate(X):
-        eng = Engine(start_model, cfg.sim_options(), device=cfg.device, worlds=len(X), controller=controllers(X))
+        eng = Engine(start_model, cfg.sim_options(), device=cfg.device, worlds=len(X), controller=controllers(X),
+                     schedule=cfg.schedule)
         eng.reset(tgt.qpos0, tgt.qvel0)
         eng.set_controller_state(stance=tgt.start_stance, phase=tgt.start_phase)
         dl = DeviceLoss(eng, [tgt] * len(X), cfg.loss, cfg.record_dt)

@@ -193,7 +193,8 @@ class ShardedEvaluator:
 
     def __init__(self, params, controller, target, options=None, loss=None, record_dt: float = 1.0 / 24.0,
                  duration: float | None = None, device=None, frame_weights=None, shards: int | None = None,
-                 threads: int = 1, actor_options: dict | None = None, pool: ShardPool | None = None):
+                 threads: int = 1, actor_options: dict | None = None, pool: ShardPool | None = None,
+                 schedule: str = "world"):
         from ..loss import LossConfig
         from ..population import BodyEvaluator
 
@@ -201,7 +202,7 @@ class ShardedEvaluator:
         self.loss_config = loss or LossConfig()
         # the caller's side: candidates (parameterization), the resampled target, the frame weights' checks
         self.host = BodyEvaluator(params, controller, target, options, self.loss_config, record_dt, duration,
-                                  device=device, frame_weights=frame_weights)
+                                  device=device, frame_weights=frame_weights, schedule=schedule)
         self.target = self.host.target  # as BodyEvaluator's (its duration sets the fall loss)
         self.frame_weights = self.host.frame_weights
         self._own = pool is None
@@ -210,7 +211,7 @@ class ShardedEvaluator:
         self.key = self.pool.register({"params": _ModelOnly(params.model), "controller": controller,
                                        "target": target, "options": options, "loss": self.loss_config,
                                        "record_dt": record_dt, "duration": duration, "device": device,
-                                       "frame_weights": self.frame_weights})
+                                       "frame_weights": self.frame_weights, "schedule": schedule})
         self.evaluations = 0
 
     def __call__(self, X, record: bool = False):
