@@ -15,6 +15,7 @@ Shapes as in :mod:`.types`; ``NB`` bodies and ``NC`` contact points are compile-
 """
 
 import functools
+from typing import Any
 
 import warp as wp
 
@@ -25,6 +26,7 @@ from .simbicon import (body_com_terms, clearance_force, control_fade, fsm_transi
                        joint_pd_torque, on_leg_chain, probe_below_ground, root_pd_torque, stance_bodies, stance_share,
                        support_force, termination_reason, trajectory_body, trajectory_rotation)
 from .spatial import ONE, ZERO, force_at, heading_of, quat_integrate, rot_to_quat, rot_y
+from .step import RecordArrays
 from .types import (JOINT_BALL, JOINT_FREE, ControlArrays, ControllerArrays, ControllerState, ModelArrays, Options,
                     Scratch, StateArrays, TreeLevels, mat33, mat63, mat66, real, vec2, vec3, vec4, vec6)
 
@@ -40,6 +42,22 @@ def info_vec3(b: body_info, k: int) -> vec3:
     return vec3(b[k], b[k + 1], b[k + 2])
 
 
+@wp.func
+def whole_body_com(m: ModelArrays, w: int, nb: int, t_rot: Any, t_pos: Any, t_v: Any, o: vec3):
+    """The whole-body COM [m] and its velocity [m/s] from the bodies' shared poses and velocities, summed in body
+    order (as :func:`.simbicon.com_state`)."""
+    total = ZERO
+    mc = vec3()
+    mv = vec3()
+    for b in range(nb):
+        mass, cb, vb = body_com_terms(m, w, b, wp.tile_extract(t_rot, b), wp.tile_extract(t_pos, b),
+                                      wp.tile_extract(t_v, b), o)
+        total += mass
+        mc += mass * cb
+        mv += mass * vb
+    return mc / total, mv / total
+
+
 def block_lanes(num_bodies: int, num_contacts: int) -> int:
     """Threads per world: a multiple of 32 (a CUDA warp) covering every body and contact point."""
     n = max(num_bodies, num_contacts, 1)
@@ -48,14 +66,17 @@ def block_lanes(num_bodies: int, num_contacts: int) -> int:
 
 @functools.lru_cache(maxsize=None)
 def make_block_step_kernel(num_bodies: int, num_contacts: int):
-    """The block-per-world Euler step kernel for ``num_bodies`` bodies and ``num_contacts`` contact points;
-    launch with ``dim=(W, lanes)``, ``block_dim=lanes`` (:func:`block_lanes`)."""
+    """The block-per-world kernel for ``num_bodies`` bodies and ``num_contacts`` contact points; launch with
+    ``dim=(W, lanes)``, ``block_dim=lanes`` (:func:`block_lanes`). With ``frame`` < 0 it advances every running
+    world by ``n_substeps`` Euler steps (:func:`.step.step_kernel`); with ``frame`` ≥ 0 it records that frame of
+    ``rec`` instead, from one explicit evaluation of the current state (:func:`.step.record_kernel`)."""
     NB = num_bodies
     NC = max(num_contacts, 1)
 
     @wp.kernel(enable_backward=False, module="unique")
     def block_step(m: ModelArrays, opt: Options, st: StateArrays, ctl: ControlArrays, scr: Scratch,
-                   c: ControllerArrays, cs: ControllerState, tree: TreeLevels, n_substeps: int):
+                   c: ControllerArrays, cs: ControllerState, tree: TreeLevels, n_substeps: int,
+                   rec: RecordArrays, frame: int):
         w, lane = wp.tid()
         nb = m.body_parent.shape[0]
         nc = m.contact_body.shape[0]
@@ -99,8 +120,13 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
             impulse = scr.contact_impulse[w, k]
         time = st.time[w]
         impulse_time = scr.impulse_time[w]
+        record = frame >= 0
+        h = dt  # the implicit spring-damper step (a recording's evaluation is explicit)
         n_steps = n_substeps
-        if c.enabled != 0:
+        if record:
+            n_steps = 1
+            h = ZERO
+        elif c.enabled != 0:
             if cs.terminated[w] != 0:
                 n_steps = 0  # a terminated world is frozen
 
@@ -125,13 +151,17 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
         kd_ctrl = vec3()
         tau_w = vec3()
         target = vec4(ONE, ZERO, ZERO, ZERO)
+        R = wp.identity(3, dtype=real)
+        p = vec3()
+        S = mat63()
+        v = vec6()
+        cvp = vec6()  # velocity-product acceleration
+        o = vec3()
+        tau = vec3()
+        root_force = vec3()  # [N], world, at the root origin
+        root_torque = vec3()  # [N·m], root frame
         for _s in range(n_steps):
             # kinematics, root to leaves
-            R = wp.identity(3, dtype=real)
-            p = vec3()
-            S = mat63()
-            v = vec6()
-            cvp = vec6()  # velocity-product acceleration
             for lev in range(tree.max_depth + 1):
                 mine = is_body and dep == lev
                 if mine:
@@ -157,17 +187,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
                 # the root lane sums the whole body: COM, and the clearance and support forces' points and forces
                 info = body_info()
                 if lane == 0:
-                    total = ZERO
-                    mc = vec3()
-                    mv = vec3()
-                    for b in range(nb):
-                        mass, cb, vb = body_com_terms(m, w, b, wp.tile_extract(t_rot, b), wp.tile_extract(t_pos, b),
-                                                      wp.tile_extract(t_v, b), o)
-                        total += mass
-                        mc += mass * cb
-                        mv += mass * vb
-                    com = mc / total
-                    vcom = mv / total
+                    com, vcom = whole_body_com(m, w, nb, t_rot, t_pos, t_v, o)
                     cs.com[w] = com
                     acts, pc, fc = clearance_force(m, c, w, cs.phase[w], swing_foot, wp.tile_extract(t_rot, swing_foot),
                                                    wp.tile_extract(t_pos, swing_foot),
@@ -248,10 +268,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
             # each body's inertia, bias force (with its contact points' forces, in point order) and joint force
             M = mat66()
             pA = vec6()
-            tau = vec3()
             arm = vec3()
-            root_force = vec3()  # [N], world, at the root origin
-            root_torque = vec3()  # [N·m], root frame
             if is_body:
                 M, pA = body_inertia_bias(w, m, opt, ctl, i, R, p, v, o)
                 for kk in range(tree.contact_count[i]):
@@ -261,7 +278,9 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
                     root_force = read_dofs(ctl.tau_ff, w, vs, 3)
                     root_torque = read_dofs(ctl.tau_ff, w, vs + 3, 3)
                 else:
-                    tau, arm = joint_force(w, m, opt, ctl, i, jt, qa, qd, tau_ctrl, kp_ctrl, kd_ctrl, dt)
+                    tau, arm = joint_force(w, m, opt, ctl, i, jt, qa, qd, tau_ctrl, kp_ctrl, kd_ctrl, h)
+            if record:
+                break  # a recording needs no accelerations
 
             # ABA pass 2, leaves to root: a level's children were published in the previous round
             U = mat63()
@@ -365,6 +384,59 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
                 wp.tile_scatter_masked(t_term, 0, reason, lane == 0)
                 if wp.tile_extract(t_term, 0) != 0:
                     break
+
+        if record:
+            # the frame (kernels.step.record_kernel): state, the evaluation's forces, COM, controller
+            if is_body:
+                rec.body_pos[w, frame, i] = p
+                rec.body_quat[w, frame, i] = rot_to_quat(R)
+                if jt == JOINT_FREE:
+                    for j in range(3):
+                        rec.qpos[w, frame, qs + j] = qp[j]
+                        rec.qvel[w, frame, vs + j] = vl[j]
+                        rec.qvel[w, frame, vs + 3 + j] = qd[j]
+                        rec.tau[w, frame, vs + j] = root_force[j]
+                        rec.tau[w, frame, vs + 3 + j] = root_torque[j]
+                    for j in range(4):
+                        rec.qpos[w, frame, qs + 3 + j] = qa[j]
+                elif jt == JOINT_BALL:
+                    for j in range(4):
+                        rec.qpos[w, frame, qs + j] = qa[j]
+                    for j in range(3):
+                        rec.qvel[w, frame, vs + j] = qd[j]
+                        rec.tau[w, frame, vs + j] = tau[j]
+                else:
+                    for j in range(nd):
+                        rec.qpos[w, frame, qs + j] = qa[j]
+                        rec.qvel[w, frame, vs + j] = qd[j]
+                        rec.tau[w, frame, vs + j] = tau[j]
+                if c.enabled != 0:
+                    rec.target[w, frame, i] = target
+                    cs.target[w, i] = target
+                    cs.tau_world[w, i] = tau_w
+            if is_contact:
+                rec.contact_pos[w, frame, k] = wp.tile_extract(t_pos, cbody) + wp.tile_extract(t_rot, cbody) * cpos
+                rec.contact_force[w, frame, k] = F
+                rec.contact_depth[w, frame, k] = depth
+                mean = F  # frame 0 (or no step since the last frame): the instantaneous force
+                if frame > 0 and impulse_time > ZERO:
+                    mean = impulse / impulse_time
+                rec.contact_force_mean[w, frame, k] = mean
+                scr.contact_impulse[w, k] = vec3()
+                scr.contact_force[w, k] = F
+                scr.contact_depth[w, k] = depth
+            if lane == 0:
+                rec.time[w, frame] = time
+                com, vcom = whole_body_com(m, w, nb, t_rot, t_pos, t_v, o)
+                rec.com_pos[w, frame] = com
+                rec.com_vel[w, frame] = vcom
+                scr.impulse_time[w] = ZERO
+                if c.enabled != 0:
+                    rec.stance[w, frame] = cs.stance[w]
+                    rec.fsm_state[w, frame] = cs.fsm_state[w]
+                    rec.phase[w, frame] = cs.phase[w]
+                    rec.terminated[w, frame] = cs.terminated[w]
+            return
 
         # back to the state (and the last evaluation's accelerations, contact forces and controller outputs to the
         # scratch)

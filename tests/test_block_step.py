@@ -29,6 +29,15 @@ def _run(model, schedule, q0, v0, setup, steps, options):
             "contact_force": scr.contact_force.numpy()}
 
 
+def _assert_same_recording(a, b):
+    """Every array of two recordings equal (the record kernel's fields: state, poses, COM, torques, contacts,
+    controller)."""
+    names = [n for n, x in vars(b).items() if isinstance(x, np.ndarray)]
+    assert {"qpos", "body_quat", "com_vel", "contact_pos", "contact_force_mean", "time"} <= set(names)
+    for name in names:
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
 @pytest.mark.parametrize("n_bodies,seed", [(2, 0), (9, 1), (20, 2), (40, 3)])
 def test_block_schedule_equals_the_serial_step_on_random_trees(n_bodies, seed):
     """Random trees (ball, hinge, universal joints; limits; 2 contact points a body, many of them in the ground),
@@ -77,8 +86,7 @@ def test_block_schedule_records_the_same_standing_walk_state():
         eng.reset(q0, v0)
         eng.set_pd(600.0, 60.0)
         recs.append(eng.simulate(0.3, record_dt=1 / 60))
-    for name in ("qpos", "qvel", "tau", "body_pos", "com_pos", "contact_force", "contact_force_mean", "contact_depth"):
-        np.testing.assert_array_equal(getattr(recs[1], name), getattr(recs[0], name), err_msg=name)
+    _assert_same_recording(recs[1], recs[0])
     assert recs[0].contact_force_mean[:, 1:, :, 1].sum(axis=-1).min() > 0.5 * model.total_mass * 9.81
 
 
@@ -101,8 +109,8 @@ def test_block_schedule_walks_the_serial_walk_with_assists_and_falls():
         eng.reset(np.repeat(q0[None], 5, axis=0), v)
         out.append((eng.simulate(1.2, record_dt=1 / 48), eng.controller_status()))
     (ra, sa), (rb, sb) = out
-    for name in ("qpos", "qvel", "tau", "contact_force_mean", "target", "stance", "phase", "fsm_state", "terminated"):
-        np.testing.assert_array_equal(getattr(rb, name), getattr(ra, name), err_msg=name)
+    _assert_same_recording(rb, ra)
+    assert ra.target.shape[0] == 5 and ra.terminated.shape[0] == 5  # the controller's fields were recorded
     assert sb == sa
     assert sa["terminated"][3:] == ["fall", "fall"] and sa["terminated"][:3] == [None] * 3
     assert min(sa["steps"][:3]) >= 2  # the others walked through foot-contact transitions

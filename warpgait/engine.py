@@ -455,19 +455,23 @@ class Engine:
     def step(self, n: int = 1) -> None:
         """Advance every world by ``n`` steps of ``options.dt`` (one kernel launch)."""
         if n > 0 and self.schedule == "block":
-            kernel = block_kernels.make_block_step_kernel(self.num_bodies, self.num_contacts)
-            lanes = self.block_lanes
-            cpu_blocks = wp.config.enable_cpu_blocks
-            wp.config.enable_cpu_blocks = True  # the CPU runs a block's lanes as cooperative fibers
-            try:
-                wp.launch(kernel, dim=(self.num_worlds, lanes), block_dim=lanes,
-                          inputs=self._args() + self._ctrl_args() + [self.tree_levels, int(n)], device=self.device)
-            finally:
-                wp.config.enable_cpu_blocks = cpu_blocks
+            self._launch_block(int(n), self.__dict__.setdefault("_no_record", self._alloc_record(0)), -1)
         elif n > 0:
             wp.launch(step_kernels.step_kernel, dim=self.num_worlds,
                       inputs=self._args() + [self.rk4] + self._ctrl_args() + [int(n)], device=self.device,
                       block_dim=self.world_block_dim())
+
+    def _launch_block(self, n: int, rec, frame: int) -> None:
+        """The block schedule's kernel: ``n`` steps (``frame`` < 0), or record ``frame`` of ``rec``."""
+        kernel = block_kernels.make_block_step_kernel(self.num_bodies, self.num_contacts)
+        lanes = self.block_lanes
+        cpu_blocks = wp.config.enable_cpu_blocks
+        wp.config.enable_cpu_blocks = True  # the CPU runs a block's lanes as cooperative fibers
+        try:
+            wp.launch(kernel, dim=(self.num_worlds, lanes), block_dim=lanes,
+                      inputs=self._args() + self._ctrl_args() + [self.tree_levels, n, rec, frame], device=self.device)
+        finally:
+            wp.config.enable_cpu_blocks = cpu_blocks
 
     def simulate(self, seconds: float, record_dt: float = 1.0 / 24.0, pushes=()) -> Recording:
         """Advance for ``seconds`` and record every ``record_dt`` (a multiple of dt), frames at t = 0, record_dt, ….
@@ -509,8 +513,11 @@ class Engine:
                         self.control.body_force.assign(base_force + force)
                     self.step(nxt - step_index)
                     step_index = nxt
-            wp.launch(step_kernels.record_kernel, dim=self.num_worlds,
-                      inputs=self._args() + self._ctrl_args() + [rec, f], device=self.device)
+            if self.schedule == "block":
+                self._launch_block(0, rec, f)
+            else:
+                wp.launch(step_kernels.record_kernel, dim=self.num_worlds,
+                          inputs=self._args() + self._ctrl_args() + [rec, f], device=self.device)
         if pushes:
             self.control.body_force.assign(base_force)
         return rec
