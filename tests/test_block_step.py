@@ -118,7 +118,7 @@ def test_block_schedule_walks_the_serial_walk_with_assists_and_falls():
 
 def test_block_schedule_says_what_it_does_not_do():
     model = standard_human()
-    with pytest.raises(OptionError, match="schedule: expected one of world, block, got 'warp'"):
+    with pytest.raises(OptionError, match="schedule: expected one of auto, world, block, got 'warp'"):
         Engine(model, schedule="warp")
     with pytest.raises(OptionError, match="schedule 'block': the Euler integrator only"):
         Engine(model, SimOptions(integrator="rk4"), schedule="block")
@@ -164,8 +164,8 @@ def test_the_identification_config_carries_the_schedule_to_its_evaluators():
 
     cfg = IdentifyConfig.from_dict({"schedule": "block", "duration": 0.5})
     assert cfg.schedule == "block" and IdentifyConfig.from_dict(cfg.to_dict()).schedule == "block"
-    assert IdentifyConfig().schedule == "world"
-    with pytest.raises(OptionError, match="config.schedule: expected one of world, block, got 'gpu'"):
+    assert IdentifyConfig().schedule == "auto"
+    with pytest.raises(OptionError, match="config.schedule: expected one of auto, world, block, got 'gpu'"):
         IdentifyConfig.from_dict({"schedule": "gpu"})
     model = standard_human()
     controller = canonical_walk()
@@ -176,8 +176,28 @@ def test_the_identification_config_carries_the_schedule_to_its_evaluators():
     X = np.random.default_rng(0).random((4, P.dim))
     weights = np.random.default_rng(1).integers(0, 3, (2, tgt.num_frames)).astype(float)
     block = cfg.evaluator(P, controller, tgt, 0.5, frame_weights=weights)
-    world = IdentifyConfig.from_dict({"duration": 0.5}).evaluator(P, controller, tgt, 0.5, frame_weights=weights)
+    world = IdentifyConfig.from_dict({"duration": 0.5, "schedule": "world"}).evaluator(P, controller, tgt, 0.5,
+                                                                                        frame_weights=weights)
     assert block.schedule == "block" and world.schedule == "world"
     a, b = world(X), block(X)
     np.testing.assert_array_equal(b.loss, a.loss)
     np.testing.assert_array_equal(b.terms, a.terms)
+
+
+def test_auto_schedule_takes_the_one_measured_faster():
+    """"auto" (the default): the one-thread-per-world kernel on the CPU and with RK4; on a GPU the block schedule up
+    to 4 worlds per multiprocessor (on the H200 it was 2.3x faster at 20 worlds and 1.8x at 256, and 5x slower at
+    4,096: bench/results/engine_schedules_cuda_h200.json)."""
+    from types import SimpleNamespace
+
+    from warpgait.engine import resolve_schedule
+
+    h200 = SimpleNamespace(is_cuda=True, sm_count=132)
+    cpu = SimpleNamespace(is_cuda=False)
+    assert resolve_schedule("auto", h200, 20) == "block" and resolve_schedule("auto", h200, 528) == "block"
+    assert resolve_schedule("auto", h200, 529) == "world" and resolve_schedule("auto", h200, 4096) == "world"
+    assert resolve_schedule("auto", h200, 20, "rk4") == "world"
+    assert resolve_schedule("auto", cpu, 20) == "world" and resolve_schedule("block", cpu, 20) == "block"
+    assert Engine(standard_human()).schedule == "world"  # this machine's CPU
+    with pytest.raises(OptionError, match="schedule: expected one of auto, world, block"):
+        resolve_schedule("fast", cpu, 1)

@@ -151,7 +151,7 @@ def _check_rows(rows, name):
                           + "; ".join(r["mjwarp_problems"]), rows)
 
 
-def _warpgait_rate(model, q0, n_worlds, steps, device, kp, kd, schedule="world"):
+def _warpgait_rate(model, q0, n_worlds, steps, device, kp, kd, schedule="auto"):
     """(world-steps per second, final-state fields, final qpos (W, nq)) of the standing PD workload."""
     from .device import init_warp
     from .engine import Engine, SimOptions
@@ -168,7 +168,7 @@ def _warpgait_rate(model, q0, n_worlds, steps, device, kp, kd, schedule="world")
     wp.synchronize_device(eng.device)
     elapsed = time.perf_counter() - t
     q = eng.qpos
-    return n_worlds * steps / elapsed, _warpgait_state(model, q), q
+    return n_worlds * steps / elapsed, dict(_warpgait_state(model, q), warpgait_schedule=eng.schedule), q
 
 
 def _warpgait_state(model, q) -> dict:
@@ -221,7 +221,7 @@ def _mujoco_rate(model, q0, n_worlds, steps, kp, kd, dt=DT):
 
 def bench_engine(worlds=(1, 20, 256), device="cpu", kp=1000.0, kd=100.0, seconds_per_case=2.0, peer=True,
                  check_peer=True, peer_dt=DT, on_row=None, repeat=1, mjwarp=False, mjwarp_steps=None,
-                 schedules=("world",)):
+                 schedules=("auto",)):
     """Rows of the engine benchmark per world count. ``repeat``: each case is run that many times, warpgait and
     the peer alternately, and each side's best rate is reported (all of them in ``*_runs``; on a busy machine
     the best is the least disturbed). ``peer_dt``: the MuJoCo peer's step (the benchmark's is 1/2400 s;
@@ -442,7 +442,7 @@ def _walk_targets(model, controller, q0, v0, seconds):
 
 def bench_generation(worlds=(20,), device="cpu", duration=4.0, dt=1.0 / 1200.0, single_max=20, on_row=None,
                      loss: str = "default", mjwarp: bool = False, mjwarp_steps: int | None = None,
-                     schedules=("world",)):
+                     schedules=("auto",)):
     """One CMA-ES generation (ask → batched evaluation → tell) of a full fit (every body's mass and 3 inertias)
     on a twin target, per population size; and the same candidates evaluated one at a time through the same engine
     (a one-world engine, ``single_max`` candidates timed, the rest extrapolated). ``loss``: ``"default"`` (the
@@ -454,7 +454,7 @@ def bench_generation(worlds=(20,), device="cpu", duration=4.0, dt=1.0 / 1200.0, 
     import cma
 
     from .device import init_warp
-    from .engine import Engine, SimOptions
+    from .engine import Engine, SimOptions, resolve_schedule
     from .loss import LossConfig, Target
     from .params import BodyParameters
     from .population import BodyEvaluator
@@ -520,7 +520,7 @@ def bench_generation(worlds=(20,), device="cpu", duration=4.0, dt=1.0 / 1200.0, 
                      "one_at_a_time_s": single, "one_at_a_time_timed": k, "ratio": single / gen,
                      "parameters": P.dim, "dt": dt, "loss": loss_cfg.preset + ("-norms" if loss_cfg.sum_norms else ""),
                      "cpu_threads": len(ev._chunks(lam, False)) if eng.device.is_cpu else None, **block,
-                     "schedule": schedules[0], **per_schedule})
+                     "schedule": schedules[0], "schedule_resolved": resolve_schedule(schedules[0], eng.device, lam, opt.integrator), **per_schedule})
         if mjwarp:
             from .bench_mjwarp import mjwarp_rate
             from .standard import standing_qpos
@@ -594,9 +594,10 @@ def main(argv=None) -> int:
     p.add_argument("--repeat", default="1",
                    help="engine, walk: run each case this many times (warpgait and peer alternately) and report "
                         "each side's best rate (default 1)")
-    p.add_argument("--schedule", default="world",
-                   help="engine, generation: the engine's kernel schedules to time, comma-separated: world (one thread per "
-                        "world), block (one thread block per world, a lane per body); default world")
+    p.add_argument("--schedule", default="auto",
+                   help="engine, generation: the engine's kernel schedules to time, comma-separated: auto (the faster "
+                        "for the device and batch), world (one thread per world), block (one thread block per world, "
+                        "a lane per body); default auto")
     p.add_argument("--json", help="also write the rows to this JSON file")
     p.add_argument("--loss", choices=("default", "report", "warpgait"), default="default",
                    help="generation: the loss preset (default: the identification's)")

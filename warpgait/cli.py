@@ -734,9 +734,10 @@ def build_parser() -> argparse.ArgumentParser:
     o.add_argument("--preset", choices=("report", "warpgait"), help="loss preset: report (the report's literal terms) or warpgait; default: the report's terms with "
                         "sums of norms (see docs/identification.md)")
     o.add_argument("--device", help="Warp device (cpu, cuda:0)")
-    o.add_argument("--schedule", choices=("world", "block"),
-                   help="the engine's kernel schedule: world (one thread per world, default; the CPU's) or block (one "
-                        "thread block per world, a lane per body; for GPUs); same results")
+    o.add_argument("--schedule", choices=("auto", "world", "block"),
+                   help="the engine's kernel schedule: auto (default: the faster for the device and batch), world "
+                        "(one thread per world; the CPU's) or block (one thread block per world, a lane per body; "
+                        "for GPUs); same results")
     o.add_argument("--shards", type=int, metavar="N",
                    help="split every generation's batch over N Ray actors (one engine each; with --device cuda one "
                         "GPU each) on a local Ray or the cluster of --address; same result (needs warpgait[cluster])")

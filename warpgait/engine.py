@@ -25,7 +25,26 @@ from .kernels import types as T
 from .model import JOINT_TYPES, Model, quat_to_matrix
 from .recording import Recording
 
-SCHEDULES = ("world", "block")  #: :class:`Engine` kernel schedules
+SCHEDULES = ("auto", "world", "block")  #: :class:`Engine` kernel schedules
+#: with ``schedule="auto"`` on a GPU, the block schedule up to this many worlds per multiprocessor: measured on an
+#: H200 (132 SMs; bench/results/engine_schedules_cuda_h200.json), block is 2.3x / 1.8x the one-thread-per-world
+#: kernel at 20 / 256 worlds and saturates near 3.2M world-steps/s, which the other passes at ~600 worlds
+#: (15.1M at 4,096)
+BLOCK_WORLDS_PER_SM = 4
+
+
+def resolve_schedule(schedule: str, device, num_worlds: int, integrator: str = "euler") -> str:
+    """The kernel schedule an :class:`Engine` runs: ``schedule`` itself, or for ``"auto"`` the faster one measured
+    for this size: "world" on the CPU (where a block's lanes are fibers), with RK4 (the block schedule has Euler only)
+    and on a GPU above :data:`BLOCK_WORLDS_PER_SM` worlds per multiprocessor, else "block"."""
+    if schedule not in SCHEDULES:
+        raise OptionError(f"schedule: expected one of {', '.join(SCHEDULES)}, got {schedule!r}")
+    if schedule != "auto":
+        return schedule
+    if not getattr(device, "is_cuda", False) or integrator != "euler":
+        return "world"
+    sms = int(getattr(device, "sm_count", 0) or 0)
+    return "block" if sms and num_worlds <= BLOCK_WORLDS_PER_SM * sms else "world"
 _JOINT_CODE = {name: i for i, name in enumerate(JOINT_TYPES)}  # matches kernels.types JOINT_*
 
 
@@ -140,7 +159,8 @@ class Engine:
         worlds: number of worlds when a single model is given (copies of it).
         controller: a :class:`~warpgait.controller.Controller` for every world, or one per world (same structure,
             own parameters); ``None`` = joint-space PD / feed-forward only.
-        schedule: ``"world"`` (one thread per world runs the whole step) or ``"block"`` (one thread block per world,
+        schedule: ``"auto"`` (the faster for the device and batch, :func:`resolve_schedule`), ``"world"`` (one
+            thread per world runs the whole step) or ``"block"`` (one thread block per world,
             a lane per body and contact point, the tree's levels in order; :mod:`warpgait.kernels.block_step`; Euler
             only, for now). Both give the same trajectories, bit for bit (tests/test_block_step.py).
 
@@ -150,7 +170,7 @@ class Engine:
     """
 
     def __init__(self, models, options: SimOptions | None = None, device=None, worlds: int | None = None,
-                 controller=None, schedule: str = "world"):
+                 controller=None, schedule: str = "auto"):
         if schedule not in SCHEDULES:
             raise OptionError(f"schedule: expected one of {', '.join(SCHEDULES)}, got {schedule!r}")
         if worlds is not None and (isinstance(worlds, bool) or int(worlds) != worlds or worlds < 1):
@@ -189,7 +209,8 @@ class Engine:
                 else list(controller)
             self.controller_arrays, self.controller_state, self._start_state, self._start_stance = \
                 simbicon.compile_controller(self.controllers, self.model, self.device, self.num_worlds)
-        self.schedule = schedule
+        #: the kernel schedule this engine runs ("world" or "block", :func:`resolve_schedule`)
+        self.schedule = schedule = resolve_schedule(schedule, self.device, self.num_worlds, self.options.integrator)
         if schedule == "block":
             if self.options.integrator != "euler":
                 raise OptionError("schedule 'block': the Euler integrator only, for now (got "

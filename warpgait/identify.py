@@ -99,9 +99,10 @@ class IdentifyConfig:
     # model is symmetric): a healthy body's left/right differences are within the capture's noise, and fitting
     # them freely made the change search confuse the legs (docs/identification.md)
     device: str | None = None
-    # the engines' kernel schedule (warpgait.engine.Engine): "world" (one thread per world; the CPU's) or "block"
-    # (one thread block per world, a lane per body; for GPUs). Same results, bit for bit
-    schedule: str = "world"
+    # the engines' kernel schedule (warpgait.engine.Engine): "auto" (the faster for the device and batch size),
+    # "world" (one thread per world; the CPU's) or "block" (one thread block per world, a lane per body; for GPUs).
+    # Same results (bit for bit on the CPU)
+    schedule: str = "auto"
     # Ray actors every batch is split over (warpgait.sweep.ShardedEvaluator, one engine each; with device cuda one
     # GPU each); None: this process (its CPU threads). Same results either way (bit for bit on the CPU)
     shards: int | None = None

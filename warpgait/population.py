@@ -130,13 +130,13 @@ class BodyEvaluator:
             blocks of k, block r scored with row r (see :mod:`warpgait.uncertainty`); default none (weights 1).
         threads: on the CPU, the batch is split over this many threads (default :func:`cpu_threads`); results do
             not depend on it.
-        schedule: the engines' kernel schedule (:class:`~warpgait.engine.Engine`: ``"world"`` or ``"block"``);
-            results do not depend on it.
+        schedule: the engines' kernel schedule (:class:`~warpgait.engine.Engine`: ``"auto"``, ``"world"`` or
+            ``"block"``); results do not depend on it (bit for bit on the CPU, ~1e-12 on a GPU).
     """
 
     def __init__(self, params: BodyParameters, controller, target: Target, options=None,
                  loss: LossConfig | None = None, record_dt: float = 1.0 / 24.0, duration: float | None = None,
-                 device=None, frame_weights=None, threads: int | None = None, schedule: str = "world"):
+                 device=None, frame_weights=None, threads: int | None = None, schedule: str = "auto"):
         self.params, self.controller, self.options = params, controller, options
         self.schedule = schedule
         self.threads = threads

@@ -194,7 +194,7 @@ class ShardedEvaluator:
     def __init__(self, params, controller, target, options=None, loss=None, record_dt: float = 1.0 / 24.0,
                  duration: float | None = None, device=None, frame_weights=None, shards: int | None = None,
                  threads: int = 1, actor_options: dict | None = None, pool: ShardPool | None = None,
-                 schedule: str = "world"):
+                 schedule: str = "auto"):
         from ..loss import LossConfig
         from ..population import BodyEvaluator
 
