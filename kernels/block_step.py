@@ -22,13 +22,13 @@ import warp as wp
 from .articulation import (aba_accelerate, aba_articulate, body_inertia_bias, child_motion, contact_point_force,
                            joint_force, joint_ndof, read_dofs, read_joint_coords, read_quat, root_acceleration,
                            root_motion)
-from .simbicon import (body_com_terms, clearance_force, control_fade, fsm_transition, hip_with_makeup, joint_control,
+from .simbicon import (advance_fsm, body_com_terms, clearance_force, control_fade, hip_with_makeup, joint_control,
                        joint_pd_torque, on_leg_chain, probe_below_ground, root_pd_torque, stance_bodies, stance_share,
                        support_force, termination_reason, trajectory_body, trajectory_rotation)
 from .spatial import ONE, ZERO, force_at, heading_of, quat_integrate, rot_to_quat, rot_y
-from .step import RecordArrays
+from .step import RecordArrays, record_controller_state
 from .types import (JOINT_BALL, JOINT_FREE, ControlArrays, ControllerArrays, ControllerState, ModelArrays, Options,
-                    Scratch, StateArrays, TreeLevels, mat33, mat63, mat66, real, vec2, vec3, vec4, vec6)
+                    Scratch, StateArrays, TreeLevels, mat33, mat63, mat66, real, vec3, vec4, vec6)
 
 #: what the root lane tells the others about the whole body each step: COM [m] and its velocity [m/s], the
 #: clearance force's point and force, the support force's point and force, the stance foot's share of the ground
@@ -343,10 +343,6 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
                 reason = int(0)
                 if lane == 0:
                     # the FSM and termination (kernels.simbicon.simbicon_advance) in the root lane
-                    state = cs.fsm_state[w]
-                    stance0 = cs.stance[w]
-                    phase = cs.phase[w] + dt / c.state_duration[w, state]
-                    stance_foot, _stance_hip, swing_foot, _swing_hip = stance_bodies(c, stance0)
                     f_left = ZERO
                     for kk in range(nc):
                         if m.contact_body[kk] == c.foot_left:
@@ -355,19 +351,8 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
                     for kk in range(nc):
                         if m.contact_body[kk] == c.foot_right:
                             f_right += wp.tile_extract(t_F, kk)[1]
-                    cs.foot_force[w] = vec2(f_left, f_right)
-                    if f_left + f_right > ZERO:
-                        cs.airborne[w] = ZERO
-                    else:
-                        cs.airborne[w] = cs.airborne[w] + dt
-                    f_swing = f_right
-                    if stance0 == 1:
-                        f_swing = f_left
-                    nxt, stance_new, stepped, phase = fsm_transition(c, state, stance0, phase, f_swing)
-                    cs.fsm_state[w] = nxt
-                    cs.stance[w] = stance_new
-                    cs.steps[w] = cs.steps[w] + stepped
-                    cs.phase[w] = phase
+                    stance0 = advance_fsm(c, cs, w, dt, f_left, f_right)
+                    stance_foot, _stance_hip, swing_foot, _swing_hip = stance_bodies(c, stance0)
                     probe_below = bool(False)
                     if c.body_contact != 0:
                         for pr in range(c.probe_body.shape[0]):
@@ -432,10 +417,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
                 rec.com_vel[w, frame] = vcom
                 scr.impulse_time[w] = ZERO
                 if c.enabled != 0:
-                    rec.stance[w, frame] = cs.stance[w]
-                    rec.fsm_state[w, frame] = cs.fsm_state[w]
-                    rec.phase[w, frame] = cs.phase[w]
-                    rec.terminated[w, frame] = cs.terminated[w]
+                    record_controller_state(rec, cs, w, frame)
             return
 
         # back to the state (and the last evaluation's accelerations, contact forces and controller outputs to the

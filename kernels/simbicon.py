@@ -460,20 +460,18 @@ def probe_below_ground(c: ControllerArrays, p: int, R: mat33, pos: vec3) -> bool
 
 
 @wp.func
-def simbicon_advance(w: int, m: ModelArrays, opt: Options, st: StateArrays, scr: Scratch, c: ControllerArrays,
-                     cs: ControllerState):
-    """After a step: advance the phase, take transitions at foot contact or time-out, check termination."""
+def advance_fsm(c: ControllerArrays, cs: ControllerState, w: int, dt: real, f_left: real, f_right: real) -> int:
+    """After a step of ``dt`` [s] that ended with vertical ground forces ``f_left``, ``f_right`` [N] on the feet:
+    sense them, count the time airborne, advance the phase and take a transition at foot contact or time-out.
+    Returns the stance the step began with."""
     state = cs.fsm_state[w]
     stance0 = cs.stance[w]
-    phase = cs.phase[w] + opt.dt / c.state_duration[w, state]
-    stance_foot, _stance_hip, swing_foot, _swing_hip = stance_bodies(c, stance0)
-    f_left = foot_vertical_force(m, scr, w, c.foot_left)
-    f_right = foot_vertical_force(m, scr, w, c.foot_right)
+    phase = cs.phase[w] + dt / c.state_duration[w, state]
     cs.foot_force[w] = vec2(f_left, f_right)
     if f_left + f_right > ZERO:
         cs.airborne[w] = ZERO
     else:
-        cs.airborne[w] = cs.airborne[w] + opt.dt
+        cs.airborne[w] = cs.airborne[w] + dt
     f_swing = f_right
     if stance0 == 1:
         f_swing = f_left
@@ -482,6 +480,16 @@ def simbicon_advance(w: int, m: ModelArrays, opt: Options, st: StateArrays, scr:
     cs.stance[w] = stance
     cs.steps[w] = cs.steps[w] + stepped
     cs.phase[w] = phase
+    return stance0
+
+
+@wp.func
+def simbicon_advance(w: int, m: ModelArrays, opt: Options, st: StateArrays, scr: Scratch, c: ControllerArrays,
+                     cs: ControllerState):
+    """After a step: advance the phase, take transitions at foot contact or time-out, check termination."""
+    stance0 = advance_fsm(c, cs, w, opt.dt, foot_vertical_force(m, scr, w, c.foot_left),
+                          foot_vertical_force(m, scr, w, c.foot_right))
+    stance_foot, _stance_hip, swing_foot, _swing_hip = stance_bodies(c, stance0)
 
     # termination (on the state evaluated at the start of this step)
     probe_below = bool(False)

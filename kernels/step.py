@@ -150,6 +150,15 @@ def controller_init_kernel(m: ModelArrays, st: StateArrays, scr: Scratch, cs: Co
     cs.com[w] = vec3(c6[0], c6[1], c6[2])
 
 
+@wp.func
+def record_controller_state(rec: RecordArrays, cs: ControllerState, w: int, frame: int):
+    """The controller's stance, FSM state, phase and termination into ``frame`` of the recording."""
+    rec.stance[w, frame] = cs.stance[w]
+    rec.fsm_state[w, frame] = cs.fsm_state[w]
+    rec.phase[w, frame] = cs.phase[w]
+    rec.terminated[w, frame] = cs.terminated[w]
+
+
 @wp.kernel(enable_backward=False)
 def record_kernel(m: ModelArrays, opt: Options, st: StateArrays, ctl: ControlArrays, scr: Scratch,
                   c: ControllerArrays, cs: ControllerState, rec: RecordArrays, frame: int):
@@ -180,9 +189,6 @@ def record_kernel(m: ModelArrays, opt: Options, st: StateArrays, ctl: ControlArr
         scr.contact_impulse[w, k] = vec3()
     scr.impulse_time[w] = ZERO
     if c.enabled != 0:
-        rec.stance[w, frame] = cs.stance[w]
-        rec.fsm_state[w, frame] = cs.fsm_state[w]
-        rec.phase[w, frame] = cs.phase[w]
-        rec.terminated[w, frame] = cs.terminated[w]
+        record_controller_state(rec, cs, w, frame)
         for i in range(nb):
             rec.target[w, frame, i] = cs.target[w, i]
