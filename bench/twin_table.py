@@ -186,18 +186,22 @@ def summary(folder: Path) -> str:
     return head + "\n" + "\n".join(out)
 
 
-def final_table(folder: Path) -> str:
-    """The identification issue's table of a results folder: per case and seed the error of each weighted segment,
+def final_table(folders, prefer: str = "-selectfix") -> str:
+    """The identification issue's table of results folders: per case and seed the error of each weighted segment,
     Δ ± SD, within ±25 %, largest Δ on a weighted segment, the largest other |Δ|, and how often the truth lies
-    within ±2 SD. A unit whose variant ends in ``-selectfix`` replaces the same case and seed of another."""
+    within ±2 SD. A unit whose variant ends in ``prefer`` replaces the same case and seed of another (marked *), e.g.
+    the reruns of the units another setting changes (``--final bench/results/twin_tables_sets
+    bench/results/twin_tables_sd_margin --prefer sdmargin``)."""
+    if isinstance(folders, (str, Path)):
+        folders = [folders]
     units = {}
-    for f in sorted(folder.glob("*.json")):
+    for f in sorted(f for folder in folders for f in Path(folder).glob("*.json")):
         d = json.loads(f.read_text())
         if not d["variant"].startswith("default"):
             continue
         for case, r in d["cases"].items():
             key = (case, d["seed"])
-            if d["variant"].endswith("-selectfix") or key not in units:
+            if d["variant"].endswith(prefer) or key not in units:
                 units[key] = (r["runs"][0], r["truth_added_kg"], d["variant"])
     rows, cover = [], [0, 0]
     for case in [c for c in CASES if any(k[0] == c for k in units)]:
@@ -207,7 +211,7 @@ def final_table(folder: Path) -> str:
         for s, (run, _, var) in items:
             rr = run["relative_error"]
             rel.append(f"{s}: " + " ".join(f"{100 * v:+.0f}" for v in rr.values())
-                       + ("*" if var.endswith("selectfix") else ""))
+                       + ("*" if var.endswith(prefer) else ""))
             within += all(abs(v) <= (0.30 if case in ("ankle", "wrist", "vest") else 0.25) for v in rr.values())
             largest += run["largest_on_weighted"]
             other.append(max([abs(v) for n, v in run["recovered_kg"].items() if n not in truth] + [0.0]))
@@ -218,7 +222,7 @@ def final_table(folder: Path) -> str:
             sds.append(" ".join(f"{run['recovered_kg'][n]:+.2f}±{(run['sd_kg'][n] or 0):.2f}" for n in truth))
         rows.append(f"| {case} | {', '.join(f'{k} +{v:g}' for k, v in truth.items())} | {' / '.join(rel)} | "
                     f"{' / '.join(sds)} | {within}/{len(items)} | {largest}/{len(items)} | {max(other):.2f} |")
-    return ("| case | truth kg | error per seed [%] (weighted segments; * with the selection fix) | Δ ± SD per seed "
+    return (f"| case | truth kg | error per seed [%] (weighted segments; * the {prefer.strip('-')} unit) | Δ ± SD per seed "
             "[kg] | within ±25 % (placed: ±30 %) | largest Δ on a weighted segment | largest other \\|Δ\\| [kg] |\n"
             "|---|---|---|---|---|---|---|\n"
             + "\n".join(rows) + f"\n\nTruth within ±2 SD (weighted segments): {cover[0]}/{cover[1]}.")
@@ -257,7 +261,9 @@ def main(argv=None) -> int:
     p.add_argument("--tag", default="", help="suffix of the variant's name in file names and tables")
     p.add_argument("--out", default="bench/results/twin_tables")
     p.add_argument("--summary", metavar="DIR")
-    p.add_argument("--final", metavar="DIR", help="print the identification issue's table of DIR")
+    p.add_argument("--final", metavar="DIR", nargs="+", help="print the identification issue's table of DIR(s)")
+    p.add_argument("--prefer", default="-selectfix", metavar="SUFFIX",
+                   help="with --final: units whose variant ends in SUFFIX replace the same case and seed of others")
     p.add_argument("--export-healthy", metavar="DIR",
                    help="write the healthy fits of --healthy-from (--variant, --seeds) as model files "
                         "DIR/<variant>-seed<N>.json, for a sweep's healthy_model")
@@ -286,7 +292,7 @@ def main(argv=None) -> int:
         print(summary(Path(args.summary)))
         return 0
     if args.final:
-        print(final_table(Path(args.final)))
+        print(final_table([Path(f) for f in args.final], args.prefer))
         return 0
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
