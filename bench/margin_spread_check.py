@@ -2,7 +2,7 @@
 
 The change search fits, beside the best-ranked hypothesis (or segment set), every other one within ``change_margin``
 of it (:func:`warpgait.change.sparse_candidates`, :func:`warpgait.change.indistinguishable`). The margin's spread is
-the standard error of the means ("se", the default) or the SD of one start ("sd"). A unit whose candidates are the
+the SD of one start ("sd", the default) or the standard error of the means ("se"). A unit whose candidates are the
 same under both gives the same result under both (same fits, same seeds, same choice) — only the units listed as
 differing need a rerun to measure the other spread. Reads the unit files that ``bench/twin_table.py`` wrote:
 

@@ -338,15 +338,17 @@ def test_several_weights_rank_segment_sets(walk, monkeypatch):
 
 def test_sparse_candidates_are_the_hypotheses_the_ranking_cannot_tell_apart():
     """The single-segment models fitted before the choice: the top segment, and each other selected segment that
-    can hold the weighed difference alone and whose ranking loss is within the margin (in standard errors of the
-    means over the chaos samples) of the top one's; several segments when one cannot hold it; none when the fewest
-    segments are all of them."""
+    can hold the weighed difference alone and whose ranking loss is within the margin (in SDs of one start, the
+    default, or in standard errors of the means over the chaos samples) of the top one's; several segments when one
+    cannot hold it; none when the fewest segments are all of them."""
     from types import SimpleNamespace
 
     from warpgait.change import sparse_candidates
+    from warpgait.identify import IdentifyConfig
     from warpgait.params import REPORT_ALLOWANCE
 
-    cfg = SimpleNamespace(change_margin=2.0, hypothesis_chaos_samples=8)
+    assert IdentifyConfig().change_margin_spread == "sd"
+    cfg = SimpleNamespace(change_margin=2.0, hypothesis_chaos_samples=8, change_margin_spread="se")
     ranked = [{"body": "trunk", "loss": 188.3, "loss_sd": 0.9}, {"body": "forearm_r", "loss": 188.7, "loss_sd": 1.4},
               {"body": "trunk", "loss": 189.0, "loss_sd": 1.0}, {"body": None, "loss": 193.2, "loss_sd": 1.4},
               {"body": "shank_l", "loss": 194.6, "loss_sd": 1.5}]
@@ -366,6 +368,8 @@ def test_sparse_candidates_are_the_hypotheses_the_ranking_cannot_tell_apart():
     assert sparse_candidates(wrist, ["trunk", "forearm_r"], 1.5, REPORT_ALLOWANCE, cfg) == [[0]]
     by_sd = SimpleNamespace(change_margin=2.0, hypothesis_chaos_samples=8, change_margin_spread="sd")
     assert sparse_candidates(wrist, ["trunk", "forearm_r"], 1.5, REPORT_ALLOWANCE, by_sd) == [[0], [1]]
+    # ... and shank_l, 6.3 above the trunk, stays out under "sd" too: 2·sqrt(0.9² + 1.5²) = 3.50
+    assert sparse_candidates(ranked, selected, 1.5, REPORT_ALLOWANCE, by_sd) == [[0], [1]]
 
 
 def test_segment_sets_are_the_minimal_sets_that_hold_several_weights():

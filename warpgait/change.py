@@ -332,10 +332,10 @@ def sparse_candidates(ranked: list, selected: list, total_added, allowance: dict
 
 def _within_margin(top: dict, row: dict, cfg) -> bool:
     """Whether a ranked hypothesis' loss is within ``change_margin`` spreads of the top one's: with
-    ``change_margin_spread`` "se" (default) the standard error of the difference of the two means (each over
-    ``hypothesis_chaos_samples`` starts) — the ranking cannot tell them apart; with "sd" the SD of the difference
-    of two single starts — a fit from the lower-ranked one could still win (fits more candidates)."""
-    K = 1 if getattr(cfg, "change_margin_spread", "se") == "sd" else max(1, int(cfg.hypothesis_chaos_samples))
+    ``change_margin_spread`` "sd" (default) the SD of the difference of two single starts — a fit from the
+    lower-ranked one could still win (fits more candidates); with "se" the standard error of the difference of the
+    two means (each over ``hypothesis_chaos_samples`` starts) — the ranking cannot tell them apart."""
+    K = 1 if getattr(cfg, "change_margin_spread", "sd") == "sd" else max(1, int(cfg.hypothesis_chaos_samples))
     spread = math.sqrt(((top.get("loss_sd") or 0.0) ** 2 + (row.get("loss_sd") or 0.0) ** 2) / K)
     return row["loss"] - top["loss"] <= cfg.change_margin * spread
 

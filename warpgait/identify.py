@@ -84,9 +84,10 @@ class IdentifyConfig:
     change_select: str = "parsimonious"
     change_margin: float = 2.0
     # the spread change_margin counts in when the ranking decides which hypotheses (or segment sets) are fitted:
-    # "se", the standard error of two means over hypothesis_chaos_samples starts (can the means be told apart?), or
-    # "sd", the SD of one start's loss (could a fit from there still win?; fits more candidates)
-    change_margin_spread: str = "se"
+    # "sd", the SD of one start's loss (could a fit from there still win?; fits more candidates; the default since
+    # all 7 twin units it changes were measured: docs/identification.md), or "se", the standard error of two means
+    # over hypothesis_chaos_samples starts (can the means be told apart?)
+    change_margin_spread: str = "sd"
     # several weights (no single segment holds the weighed difference): the segment sets ranked within the margin of
     # the best one, at most this many, are fitted beside it (warpgait.change.rank_segment_sets)
     change_alternatives: int = 2
