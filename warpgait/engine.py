@@ -296,6 +296,7 @@ class Engine:
         tl.contact_count = self._arr(np.array(counts, np.int32), wp.int32)
         self.tree_levels = tl
         self.block_lanes = block_kernels.block_lanes(self.num_bodies, self.num_contacts)
+        self._no_record = self._alloc_record(0)  # the step launches' (empty) record argument, allocated once
 
     def set_inertial(self, mass, com, inertia) -> None:
         """Replace every world's inertial parameters: mass (W, B) [kg], com (W, B, 3) [m, body frame],
@@ -476,7 +477,7 @@ class Engine:
     def step(self, n: int = 1) -> None:
         """Advance every world by ``n`` steps of ``options.dt`` (one kernel launch)."""
         if n > 0 and self.schedule == "block":
-            self._launch_block(int(n), self.__dict__.setdefault("_no_record", self._alloc_record(0)), -1)
+            self._launch_block(int(n), self._no_record, -1)
         elif n > 0:
             wp.launch(step_kernels.step_kernel, dim=self.num_worlds,
                       inputs=self._args() + [self.rk4] + self._ctrl_args() + [int(n)], device=self.device,
