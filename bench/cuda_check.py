@@ -24,37 +24,40 @@ def _batch():
     return base, models
 
 
-def standing_run(device: str) -> np.ndarray:
+def standing_run(device: str, schedule: str = "auto") -> np.ndarray:
     """qpos (8, F, nq) of 8 worlds with different masses standing 0.5 s (PD hold, ground contact)."""
     from warpgait import Engine, SimOptions, standing_qpos
 
     base, models = _batch()
-    eng = Engine(models, SimOptions(), device=device)
+    eng = Engine(models, SimOptions(), device=device, schedule=schedule)
     eng.reset(standing_qpos(base, 0.02))
     eng.set_pd(1000.0, 100.0)
     return eng.simulate(0.5).qpos
 
 
-def walk_run(device: str, seconds: float = 2.0) -> np.ndarray:
-    """qpos (4, F, nq) of the canonical walk for 4 mass-varied worlds."""
+def walk_run(device: str, seconds: float = 2.0, schedule: str = "auto", state_dir: str | None = None) -> np.ndarray:
+    """qpos (4, F, nq) of the canonical walk for 4 mass-varied worlds (``schedule``: the engine's kernel schedule)."""
     from warpgait import Engine, SimOptions, standard_human
     from warpgait.model import mass_varied_population
     from warpgait.walks import canonical_walk
 
     base = standard_human()
     c = canonical_walk()
-    q0, v0 = _walk_state(base, c)
-    eng = Engine(mass_varied_population(base, 4, 0.2, seed=1), SimOptions(), device=device, controller=c)
+    q0, v0 = _walk_state(base, c, state_dir)
+    eng = Engine(mass_varied_population(base, 4, 0.2, seed=1), SimOptions(), device=device, controller=c,
+                 schedule=schedule)
     eng.reset(q0, v0)
     return eng.simulate(seconds).qpos
 
 
-def _walk_state(base, c):
+def _walk_state(base, c, state_dir=None):
+    """The walk's initial state: ``walk_state.npz`` in ``state_dir`` (beside the reference, made on the CPU machine,
+    so that both machines start from the same bits), else computed."""
     import os
 
     from warpgait.walks import walk_initial_state
 
-    path = os.path.join(os.path.dirname(__file__), "..", ".device", "b", "walk_state.npz")
+    path = os.path.join(state_dir or os.path.join(os.path.dirname(__file__), "..", ".device", "b"), "walk_state.npz")
     if os.path.exists(path):
         z = np.load(path)
         return z["q0"], z["v0"]
@@ -89,6 +92,9 @@ def main(argv=None):
     p.add_argument("--make-reference", help="write standing_run('cpu') to this NPZ and exit")
     p.add_argument("--no-cpu", action="store_true", help="skip warpgait's CPU backend (Warp without its CPU compiler)")
     p.add_argument("--walk-only", action="store_true", help="only the walking checks and the walk benchmark")
+    p.add_argument("--schedule", default="auto", help="the engine's kernel schedule for the CPU-vs-CUDA comparisons")
+    p.add_argument("--agreement-only", action="store_true",
+                   help="only the CPU-vs-CUDA comparisons against --reference (float32 when WARPGAIT_PRECISION is)")
     args = p.parse_args(argv)
     from warpgait.bench import bench_engine
 
@@ -109,15 +115,27 @@ def main(argv=None):
                 json.dump(result, f, indent=1)
 
     if args.reference:
+        import os
+
+        from warpgait.kernels.types import PRECISION
+        from warpgait.device import init_warp
+        from warpgait.engine import resolve_schedule
+
         ref = np.load(args.reference)
+        result["schedule"] = args.schedule
+        result["precision"] = PRECISION
+        result["resolved_schedule_4_worlds"] = resolve_schedule(args.schedule, init_warp().get_device(args.device), 4)
         if not args.walk_only:
-            result["cpu_vs_cuda_max_qpos_diff"] = float(np.abs(standing_run(args.device) - ref["qpos"]).max())
+            result["cpu_vs_cuda_max_qpos_diff"] = float(np.abs(standing_run(args.device, args.schedule)
+                                                               - ref["qpos"]).max())
             print("max |qpos cpu - cuda| after 0.5 s, 8 worlds:", result["cpu_vs_cuda_max_qpos_diff"], flush=True)
-        walk = walk_run(args.device)
+        walk = walk_run(args.device, schedule=args.schedule, state_dir=os.path.dirname(os.path.abspath(args.reference)))
         result["walk_cpu_vs_cuda_max_qpos_diff"] = float(np.abs(walk - ref["walk_qpos"]).max())
         result["walk_cpu_vs_cuda_max_pelvis_diff_m"] = float(np.abs(walk[:, :, :3] - ref["walk_qpos"][:, :, :3]).max())
         print("walk, 4 worlds, 2 s: max |qpos cpu - cuda|", result["walk_cpu_vs_cuda_max_qpos_diff"], flush=True)
     save()
+    if args.agreement_only:
+        return 0
     result["walk"] = walk_checks(args.device)
     print("walk on", args.device, result["walk"], flush=True)
     save()
