@@ -136,34 +136,41 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
         t_Ia = wp.tile_zeros(shape=(NB,), dtype=mat66, storage="shared")
         t_pa = wp.tile_zeros(shape=(NB,), dtype=vec6, storage="shared")
         t_a = wp.tile_zeros(shape=(NB,), dtype=vec6, storage="shared")
+        # per-body quantities kept in shared memory between the passes instead of each lane's registers
+        t_S = wp.tile_zeros(shape=(NB,), dtype=mat63, storage="shared")
+        t_c = wp.tile_zeros(shape=(NB,), dtype=vec6, storage="shared")
+        t_U = wp.tile_zeros(shape=(NB,), dtype=mat63, storage="shared")
+        t_Dinv = wp.tile_zeros(shape=(NB,), dtype=mat33, storage="shared")
+        t_u = wp.tile_zeros(shape=(NB,), dtype=vec3, storage="shared")
         t_F = wp.tile_zeros(shape=(NC,), dtype=vec3, storage="shared")
         t_tau = wp.tile_zeros(shape=(NB,), dtype=vec3, storage="shared")  # controller torques, world axes
         t_info = wp.tile_zeros(shape=(1,), dtype=body_info, storage="shared")
         t_makeup = wp.tile_zeros(shape=(1,), dtype=vec3, storage="shared")
         t_term = wp.tile_zeros(shape=(1,), dtype=wp.int32, storage="shared")
 
-        F = vec3()
-        depth = ZERO
-        qdd = vec3()
-        vdot = vec3()
-        tau_ctrl = vec3()
-        kp_ctrl = vec3()
-        kd_ctrl = vec3()
-        tau_w = vec3()
-        target = vec4(ONE, ZERO, ZERO, ZERO)
-        R = wp.identity(3, dtype=real)
-        p = vec3()
-        S = mat63()
-        v = vec6()
-        cvp = vec6()  # velocity-product acceleration
-        o = vec3()
-        tau = vec3()
-        root_force = vec3()  # [N], world, at the root origin
-        root_torque = vec3()  # [N·m], root frame
         for _s in range(n_steps):
+            # this step's values (declared per step: nothing but the state is carried from step to step)
+            F = vec3()
+            depth = ZERO
+            qdd = vec3()
+            vdot = vec3()
+            tau_ctrl = vec3()
+            kp_ctrl = vec3()
+            kd_ctrl = vec3()
+            tau_w = vec3()
+            target = vec4(ONE, ZERO, ZERO, ZERO)
+            o = vec3()
+            tau = vec3()
+            root_force = vec3()  # [N], world, at the root origin
+            root_torque = vec3()  # [N·m], root frame
             # kinematics, root to leaves
             for lev in range(tree.max_depth + 1):
                 mine = is_body and dep == lev
+                R = wp.identity(3, dtype=real)
+                p = vec3()
+                S = mat63()
+                v = vec6()
+                cvp = vec6()
                 if mine:
                     if lev == 0:
                         R, p, v, cvp = root_motion(qp, qa, vl, qd)
@@ -174,7 +181,13 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
                 wp.tile_scatter_masked(t_rot, i, R, mine)
                 wp.tile_scatter_masked(t_pos, i, p, mine)
                 wp.tile_scatter_masked(t_v, i, v, mine)
+                wp.tile_scatter_masked(t_S, i, S, mine)
+                wp.tile_scatter_masked(t_c, i, cvp, mine)
             o = wp.tile_extract(t_pos, 0)
+            R = wp.tile_extract(t_rot, i)
+            p = wp.tile_extract(t_pos, i)
+            v = wp.tile_extract(t_v, i)
+            S = wp.tile_extract(t_S, i)
 
             if c.enabled != 0:
                 # SIMBICON (kernels.simbicon.simbicon_torques, scheduled across the lanes)
@@ -255,6 +268,15 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
                         tau_w = hip_with_makeup(c, i, R, tau_w, ONE - share, wp.tile_extract(t_makeup, 0))
                 if is_body and i > 0:
                     tau_ctrl, kp_ctrl, kd_ctrl = joint_control(m, c, w, i, S, R, tau_w, control_fade(c, o[1]))
+                if is_body and not record:
+                    # the last step's controller outputs (written every step: nothing is carried to the end)
+                    cs.target[w, i] = target
+                    cs.tau_world[w, i] = tau_w
+                    if jt != JOINT_FREE:
+                        for j in range(nd):
+                            scr.tau_ctrl[w, vs + j] = tau_ctrl[j]
+                            scr.ctrl_kp[w, vs + j] = kp_ctrl[j]
+                            scr.ctrl_kd[w, vs + j] = kd_ctrl[j]
 
             # ground forces, one lane per contact point
             new_anchor = anchor
@@ -264,6 +286,9 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
                 F, new_anchor, new_active, depth = contact_point_force(opt, x, o, wp.tile_extract(t_v, cbody),
                                                                        anchor, active)
             wp.tile_scatter_masked(t_F, k, F, is_contact)
+            if is_contact and not record:
+                scr.contact_force[w, k] = F
+                scr.contact_depth[w, k] = depth
 
             # each body's inertia, bias force (with its contact points' forces, in point order) and joint force
             M = mat66()
@@ -280,40 +305,112 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
                 else:
                     tau, arm = joint_force(w, m, opt, ctl, i, jt, qa, qd, tau_ctrl, kp_ctrl, kd_ctrl, h)
             if record:
-                break  # a recording needs no accelerations
+                # the frame (kernels.step.record_kernel): state, the evaluation's forces, COM, controller; a
+                # recording needs no accelerations
+                if is_body:
+                    rec.body_pos[w, frame, i] = p
+                    rec.body_quat[w, frame, i] = rot_to_quat(R)
+                    if jt == JOINT_FREE:
+                        for j in range(3):
+                            rec.qpos[w, frame, qs + j] = qp[j]
+                            rec.qvel[w, frame, vs + j] = vl[j]
+                            rec.qvel[w, frame, vs + 3 + j] = qd[j]
+                            rec.tau[w, frame, vs + j] = root_force[j]
+                            rec.tau[w, frame, vs + 3 + j] = root_torque[j]
+                        for j in range(4):
+                            rec.qpos[w, frame, qs + 3 + j] = qa[j]
+                    elif jt == JOINT_BALL:
+                        for j in range(4):
+                            rec.qpos[w, frame, qs + j] = qa[j]
+                        for j in range(3):
+                            rec.qvel[w, frame, vs + j] = qd[j]
+                            rec.tau[w, frame, vs + j] = tau[j]
+                    else:
+                        for j in range(nd):
+                            rec.qpos[w, frame, qs + j] = qa[j]
+                            rec.qvel[w, frame, vs + j] = qd[j]
+                            rec.tau[w, frame, vs + j] = tau[j]
+                    if c.enabled != 0:
+                        rec.target[w, frame, i] = target
+                        cs.target[w, i] = target
+                        cs.tau_world[w, i] = tau_w
+                if is_contact:
+                    rec.contact_pos[w, frame, k] = wp.tile_extract(t_pos, cbody) + wp.tile_extract(t_rot, cbody) * cpos
+                    rec.contact_force[w, frame, k] = F
+                    rec.contact_depth[w, frame, k] = depth
+                    mean = F  # frame 0 (or no step since the last frame): the instantaneous force
+                    if frame > 0 and impulse_time > ZERO:
+                        mean = impulse / impulse_time
+                    rec.contact_force_mean[w, frame, k] = mean
+                    scr.contact_impulse[w, k] = vec3()
+                    scr.contact_force[w, k] = F
+                    scr.contact_depth[w, k] = depth
+                if lane == 0:
+                    rec.time[w, frame] = time
+                    com, vcom = whole_body_com(m, w, nb, t_rot, t_pos, t_v, o)
+                    rec.com_pos[w, frame] = com
+                    rec.com_vel[w, frame] = vcom
+                    scr.impulse_time[w] = ZERO
+                    if c.enabled != 0:
+                        record_controller_state(rec, cs, w, frame)
+                break
+            # each body's own inertia and bias force, which pass 2 replaces by its subtree's
+            wp.tile_scatter_masked(t_Ia, i, M, is_body)
+            wp.tile_scatter_masked(t_pa, i, pA, is_body)
 
             # ABA pass 2, leaves to root: a level's children were published in the previous round
-            U = mat63()
-            Dinv = mat33()
-            u = vec3()
-            Ia = mat66()
-            pa = vec6()
             for ll in range(tree.max_depth + 1):
                 lev = tree.max_depth - ll
                 mine = is_body and dep == lev
+                U = mat63()
+                Dinv = mat33()
+                u = vec3()
+                Ia = mat66()
+                pa = vec6()
                 if mine:
+                    Mi = wp.tile_extract(t_Ia, i)
+                    pAi = wp.tile_extract(t_pa, i)
                     for cc in range(tree.child_count[i]):
                         ch = tree.children[tree.child_start[i] + cc]
-                        M = M + wp.tile_extract(t_Ia, ch)
-                        pA = pA + wp.tile_extract(t_pa, ch)
+                        Mi = Mi + wp.tile_extract(t_Ia, ch)
+                        pAi = pAi + wp.tile_extract(t_pa, ch)
                     if lev > 0:
-                        U, Dinv, u, Ia, pa = aba_articulate(S, M, pA, cvp, tau, arm, nd)
-                if lev > 0:
-                    wp.tile_scatter_masked(t_Ia, i, Ia, mine)
-                    wp.tile_scatter_masked(t_pa, i, pa, mine)
+                        U, Dinv, u, Ia, pa = aba_articulate(wp.tile_extract(t_S, i), Mi, pAi, wp.tile_extract(t_c, i),
+                                                            tau, arm, nd)
+                    else:
+                        Ia = Mi
+                        pa = pAi
+                wp.tile_scatter_masked(t_Ia, i, Ia, mine)
+                wp.tile_scatter_masked(t_pa, i, pa, mine)
+                wp.tile_scatter_masked(t_U, i, U, mine and lev > 0)
+                wp.tile_scatter_masked(t_Dinv, i, Dinv, mine and lev > 0)
+                wp.tile_scatter_masked(t_u, i, u, mine and lev > 0)
 
             # root, then pass 3, root to leaves
             a = vec6()
             root = is_body and dep == 0
             if root:
-                a, vdot, qdd = root_acceleration(M, pA, R, v, root_force, root_torque)
+                a, vdot, qdd = root_acceleration(wp.tile_extract(t_Ia, 0), wp.tile_extract(t_pa, 0),
+                                                 wp.tile_extract(t_rot, 0), wp.tile_extract(t_v, 0), root_force,
+                                                 root_torque)
             wp.tile_scatter_masked(t_a, i, a, root)
             for lev in range(1, tree.max_depth + 1):
                 mine = is_body and dep == lev
+                a = vec6()
                 if mine:
-                    qdd, a = aba_accelerate(wp.tile_extract(t_a, par), cvp, S, U, Dinv, u, nd)
+                    qdd, a = aba_accelerate(wp.tile_extract(t_a, par), wp.tile_extract(t_c, i), wp.tile_extract(t_S, i),
+                                            wp.tile_extract(t_U, i), wp.tile_extract(t_Dinv, i), wp.tile_extract(t_u, i),
+                                            nd)
                 wp.tile_scatter_masked(t_a, i, a, mine)
 
+            if is_body:
+                if jt == JOINT_FREE:
+                    for j in range(3):
+                        scr.qacc[w, vs + j] = vdot[j]
+                        scr.qacc[w, vs + 3 + j] = qdd[j]
+                else:
+                    for j in range(nd):
+                        scr.qacc[w, vs + j] = qdd[j]
             # semi-implicit Euler: velocities, then positions with the new velocities
             if is_body:
                 if jt == JOINT_FREE:
@@ -370,76 +467,17 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
                 if wp.tile_extract(t_term, 0) != 0:
                     break
 
-        if record:
-            # the frame (kernels.step.record_kernel): state, the evaluation's forces, COM, controller
-            if is_body:
-                rec.body_pos[w, frame, i] = p
-                rec.body_quat[w, frame, i] = rot_to_quat(R)
-                if jt == JOINT_FREE:
-                    for j in range(3):
-                        rec.qpos[w, frame, qs + j] = qp[j]
-                        rec.qvel[w, frame, vs + j] = vl[j]
-                        rec.qvel[w, frame, vs + 3 + j] = qd[j]
-                        rec.tau[w, frame, vs + j] = root_force[j]
-                        rec.tau[w, frame, vs + 3 + j] = root_torque[j]
-                    for j in range(4):
-                        rec.qpos[w, frame, qs + 3 + j] = qa[j]
-                elif jt == JOINT_BALL:
-                    for j in range(4):
-                        rec.qpos[w, frame, qs + j] = qa[j]
-                    for j in range(3):
-                        rec.qvel[w, frame, vs + j] = qd[j]
-                        rec.tau[w, frame, vs + j] = tau[j]
-                else:
-                    for j in range(nd):
-                        rec.qpos[w, frame, qs + j] = qa[j]
-                        rec.qvel[w, frame, vs + j] = qd[j]
-                        rec.tau[w, frame, vs + j] = tau[j]
-                if c.enabled != 0:
-                    rec.target[w, frame, i] = target
-                    cs.target[w, i] = target
-                    cs.tau_world[w, i] = tau_w
-            if is_contact:
-                rec.contact_pos[w, frame, k] = wp.tile_extract(t_pos, cbody) + wp.tile_extract(t_rot, cbody) * cpos
-                rec.contact_force[w, frame, k] = F
-                rec.contact_depth[w, frame, k] = depth
-                mean = F  # frame 0 (or no step since the last frame): the instantaneous force
-                if frame > 0 and impulse_time > ZERO:
-                    mean = impulse / impulse_time
-                rec.contact_force_mean[w, frame, k] = mean
-                scr.contact_impulse[w, k] = vec3()
-                scr.contact_force[w, k] = F
-                scr.contact_depth[w, k] = depth
-            if lane == 0:
-                rec.time[w, frame] = time
-                com, vcom = whole_body_com(m, w, nb, t_rot, t_pos, t_v, o)
-                rec.com_pos[w, frame] = com
-                rec.com_vel[w, frame] = vcom
-                scr.impulse_time[w] = ZERO
-                if c.enabled != 0:
-                    record_controller_state(rec, cs, w, frame)
-            return
 
         # back to the state (and the last evaluation's accelerations, contact forces and controller outputs to the
         # scratch)
-        if n_steps == 0:
+        if record or n_steps == 0:
             return
-        if is_body and c.enabled != 0:
-            cs.target[w, i] = target
-            cs.tau_world[w, i] = tau_w
-            for j in range(nd):
-                if jt != JOINT_FREE:
-                    scr.tau_ctrl[w, vs + j] = tau_ctrl[j]
-                    scr.ctrl_kp[w, vs + j] = kp_ctrl[j]
-                    scr.ctrl_kd[w, vs + j] = kd_ctrl[j]
         if is_body:
             if jt == JOINT_FREE:
                 for j in range(3):
                     st.qpos[w, qs + j] = qp[j]
                     st.qvel[w, vs + j] = vl[j]
                     st.qvel[w, vs + 3 + j] = qd[j]
-                    scr.qacc[w, vs + j] = vdot[j]
-                    scr.qacc[w, vs + 3 + j] = qdd[j]
                 for j in range(4):
                     st.qpos[w, qs + 3 + j] = qa[j]
             elif jt == JOINT_BALL:
@@ -447,18 +485,14 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
                     st.qpos[w, qs + j] = qa[j]
                 for j in range(3):
                     st.qvel[w, vs + j] = qd[j]
-                    scr.qacc[w, vs + j] = qdd[j]
             else:
                 for j in range(nd):
                     st.qpos[w, qs + j] = qa[j]
                     st.qvel[w, vs + j] = qd[j]
-                    scr.qacc[w, vs + j] = qdd[j]
         if is_contact:
             st.contact_anchor[w, k] = anchor
             st.contact_active[w, k] = active
             scr.contact_impulse[w, k] = impulse
-            scr.contact_force[w, k] = F
-            scr.contact_depth[w, k] = depth
         if lane == 0:
             st.time[w] = time
             scr.impulse_time[w] = impulse_time
