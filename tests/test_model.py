@@ -7,7 +7,7 @@ import pytest
 
 from warpgait import Model, ModelError, standard_human
 from warpgait.anthropometry import table
-from warpgait.kinematics import forward_kinematics
+from warpgait.kinematics import forward_kinematics, forward_kinematics_batch
 from warpgait.standard import BODY_NAMES, standing_qpos
 
 
@@ -114,3 +114,24 @@ def test_invalid_json_reports_line(tmp_path):
     p.write_text('{"bodies": [\n  {"name": "a",\n  }]}')
     with pytest.raises(ModelError, match=r"line 3"):
         Model.load_json(p)
+
+
+def test_batched_kinematics_and_retraction_equal_the_per_pose_ones():
+    """The inverse kinematics fits every frame at once through forward_kinematics_batch and retract_batch: per pose
+    they must be the per-pose functions (to round-off), on a model with ball, hinge and universal joints."""
+    from conftest import random_model
+
+    from warpgait.capture.ik import retract, retract_batch
+
+    rng = np.random.default_rng(4)
+    for model in (standard_human().in_dfs_order(), random_model(rng, 9)):
+        Q = retract_batch(model, np.tile(model.zero_qpos(), (6, 1)), rng.normal(scale=0.4, size=(6, model.nv)))
+        D = rng.normal(scale=0.2, size=(6, model.nv))
+        D[0] = 0.0  # a zero step (the small-angle branch of the exponential)
+        pos, rot = forward_kinematics_batch(model, Q)
+        moved = retract_batch(model, Q, D)
+        for f in range(len(Q)):
+            p, R = forward_kinematics(model, Q[f])
+            np.testing.assert_allclose(pos[f], p, atol=1e-14)
+            np.testing.assert_allclose(rot[f], R, atol=1e-14)
+            np.testing.assert_allclose(moved[f], retract(model, Q[f], D[f]), atol=1e-14)
