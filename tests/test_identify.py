@@ -354,32 +354,26 @@ def test_optimize_end_to_end_and_resume(tmp_path, monkeypatch):
     assert s["fits"]["pathological"]["total_mass_kg"] == pytest.approx(72.3, abs=1e-9)
     assert s["initial_states"]["healthy"]["drift_after"] is not None and s["change"]["selected"]
 
-    # the same run in process, counting the batched evaluations, then interrupted two before the end, resumed
+    # the same run in process, interrupted inside the change fit's second generation (the first evaluation after
+    # its first checkpoint), then resumed: the uninterrupted (command-line) result
     from warpgait.identify import IdentifyConfig
     from warpgait.pipeline import load_config_file
 
     cfg = IdentifyConfig.from_dict(load_config_file(out / "config.toml"))
-    calls = {"n": 0, "stop": None}
+    cut = tmp_path / "cut"
     real_call = population.BodyEvaluator.__call__
 
-    def counted(self, X, record=False):
-        calls["n"] += 1
-        if calls["n"] == calls["stop"]:
+    def interrupted(self, X, record=False):
+        if (cut / "checkpoints" / "pathological-change.ckpt").is_file():
             raise KeyboardInterrupt
         return real_call(self, X, record)
 
-    monkeypatch.setattr(population.BodyEvaluator, "__call__", counted)
-    whole = run_optimize(SAMPLE_HEALTHY, SAMPLE_PATHOLOGICAL, 1.75, 70.0, cfg=cfg, out=tmp_path / "whole",
-                         controller="walk", progress=False, log=lambda *_: None,
-                         weighed={"healthy": 70.0, "pathological": 72.3})
-    assert whole["difference"] == s["difference"]
-    calls["stop"], calls["n"] = calls["n"] - 2, 0  # the change fit's first generation
-    cut = tmp_path / "cut"
+    monkeypatch.setattr(population.BodyEvaluator, "__call__", interrupted)
     with pytest.raises(KeyboardInterrupt):
         run_optimize(SAMPLE_HEALTHY, SAMPLE_PATHOLOGICAL, 1.75, 70.0, cfg=cfg, out=cut, controller="walk",
                      progress=False, log=lambda *_: None, weighed={"healthy": 70.0, "pathological": 72.3})
     assert (cut / "checkpoints" / "pathological-change.ckpt").is_file() and not (cut / "summary.json").exists()
-    calls["stop"] = None
+    monkeypatch.setattr(population.BodyEvaluator, "__call__", real_call)
     s2 = run_optimize(None, None, 0, 0, resume=cut, progress=False, log=lambda *_: None)
     assert s2["difference"] == s["difference"]
     assert (cut / "difference.csv").read_text() == (out / "difference.csv").read_text()
