@@ -53,14 +53,12 @@ def test_a_drawing_error_keeps_the_other_outputs(tmp_path, motion, monkeypatch, 
     bad = try_write_comparison_gif(gif, model, tgt[:, :3], sim, dt)
     assert "error" in bad and "(F, 15, 3)" in bad["error"]
 
-    import matplotlib.animation as mpl_anim
-
-    def broken_grab(self, **kw):
+    def broken_save(self, *args, **kw):
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr(mpl_anim.PillowWriter, "grab_frame", broken_grab)
+    monkeypatch.setattr(Image.Image, "save", broken_save)
     res = try_write_comparison_gif(gif, model, tgt, sim, dt)
-    assert res["error"]  # (matplotlib's writer then fails again on finishing with no frames: either is reported)
+    assert "disk full" in res["error"]
     assert "compare.gif not written" in capsys.readouterr().err
     assert gif.read_bytes() == before and (run / "summary.json").read_text() == "{}\n"
     assert sorted(p.name for p in run.iterdir()) == ["compare.gif", "summary.json"]

@@ -5,7 +5,8 @@ horizontal, Y up) and a **front view** (X horizontal, Y up), each following the 
 stays in view over a walk of several metres; the captured motion in grey, the simulated one in colour, a
 segment a line from each body's origin to its child's, every body origin a dot, the floor (Y = 0) a line.
 Frames are taken every ≥ 0.1 s (≤ 10 fps) over at most :data:`MAX_SECONDS`, in a small figure, so a GIF stays
-well under 1 MB and takes a few seconds to write (matplotlib's ``PillowWriter``). The file is written
+well under 1 MB and takes a few seconds to write (each frame rendered once by matplotlib's Agg canvas, the GIF
+written by Pillow). The file is written
 atomically (a temporary file, then one rename), so a failed drawing leaves no partial GIF behind;
 :func:`try_write_comparison_gif` turns any failure into a returned message, so a run's other outputs are
 never lost to it.
@@ -45,7 +46,6 @@ def write_comparison_gif(path, model, target_body_pos: np.ndarray, simulated_bod
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.animation import FuncAnimation, PillowWriter
 
     t0 = time.perf_counter()
     path = Path(path)
@@ -103,10 +103,17 @@ def write_comparison_gif(path, model, target_body_pos: np.ndarray, simulated_bod
         return []
 
     try:
-        anim = FuncAnimation(fig, draw, frames=len(idx), blit=False)
+        # each frame rendered once (matplotlib's FuncAnimation + PillowWriter render it twice), then one GIF
+        from PIL import Image
+
+        images = []
+        for k in range(len(idx)):
+            draw(k)
+            fig.canvas.draw()
+            images.append(Image.fromarray(np.array(fig.canvas.buffer_rgba())))
         with tempfile.TemporaryDirectory(prefix=".warpgait-gif-") as tmp:
             out = Path(tmp) / "anim.gif"
-            anim.save(out, writer=PillowWriter(fps=fps))
+            images[0].save(out, save_all=True, append_images=images[1:], duration=int(1000.0 / fps), loop=0)
             data = out.read_bytes()
     finally:
         plt.close(fig)
