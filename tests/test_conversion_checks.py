@@ -18,6 +18,10 @@ from warpgait.gait import steps, walk_summary
 from warpgait.kinematics import forward_kinematics
 from warpgait.walks import canonical_walk
 
+# every test here shares the module's converted walk (a few minutes to build): one xdist worker builds it once
+# (the suite runs with --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("conversion_checks")
+
 
 @pytest.fixture(scope="module")
 def conv(simulated):
