@@ -17,36 +17,9 @@ from ..model import Model, quat_to_matrix
 from .kinect import INFERRED, JOINTS, TRACKED
 
 
-def _quat_mul(a, b):
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
-
-
-def _exp(r):
-    a = np.linalg.norm(r)
-    if a < 1e-12:
-        q = np.array([1.0, *(0.5 * r)])
-    else:
-        q = np.array([np.cos(0.5 * a), *(np.sin(0.5 * a) / a * r)])
-    return q / np.linalg.norm(q)
-
-
 def retract(model: Model, q: np.ndarray, delta: np.ndarray) -> np.ndarray:
     """q ⊕ delta (delta in qvel layout: root translation in world, rotations in body/child frames)."""
-    out = q.copy()
-    qs, vs = model.q_starts(), model.v_starts()
-    for i, b in enumerate(model.bodies):
-        t = b.joint.type
-        if t == "free":
-            out[qs[i]:qs[i] + 3] += delta[vs[i]:vs[i] + 3]
-            out[qs[i] + 3:qs[i] + 7] = _quat_mul(q[qs[i] + 3:qs[i] + 7], _exp(delta[vs[i] + 3:vs[i] + 6]))
-        elif t == "ball":
-            out[qs[i]:qs[i] + 4] = _quat_mul(q[qs[i]:qs[i] + 4], _exp(delta[vs[i]:vs[i] + 3]))
-        else:
-            out[qs[i]:qs[i] + b.joint.nv] += delta[vs[i]:vs[i] + b.joint.nv]
-    return out
+    return retract_batch(model, np.asarray(q, float)[None], np.asarray(delta, float)[None])[0]
 
 
 class LandmarkModel:
@@ -104,7 +77,8 @@ def _exp_batch(r: np.ndarray) -> np.ndarray:
 
 
 def retract_batch(model: Model, q: np.ndarray, delta: np.ndarray) -> np.ndarray:
-    """:func:`retract` of many poses at once: ``q`` (N, nq) ⊕ ``delta`` (N, nv)."""
+    """q ⊕ delta of many poses at once, ``q`` (N, nq), ``delta`` (N, nv) in qvel layout: translations and joint
+    angles add, a quaternion q becomes q ⊗ exp(δ/2) (δ in the body's or child's frame)."""
     out = q.copy()
     qs, vs = model.q_starts(), model.v_starts()
     for i, b in enumerate(model.bodies):

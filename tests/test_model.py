@@ -120,6 +120,7 @@ def test_batched_kinematics_and_retraction_equal_the_per_pose_ones():
     """The inverse kinematics fits every frame at once through forward_kinematics_batch and retract_batch: per pose
     they must be the per-pose functions (to round-off), on a model with ball, hinge and universal joints."""
     from conftest import random_model
+    from scipy.spatial.transform import Rotation
 
     from warpgait.capture.ik import retract, retract_batch
 
@@ -130,8 +131,22 @@ def test_batched_kinematics_and_retraction_equal_the_per_pose_ones():
         D[0] = 0.0  # a zero step (the small-angle branch of the exponential)
         pos, rot = forward_kinematics_batch(model, Q)
         moved = retract_batch(model, Q, D)
+        qs, vs = model.q_starts(), model.v_starts()
         for f in range(len(Q)):
             p, R = forward_kinematics(model, Q[f])
             np.testing.assert_allclose(pos[f], p, atol=1e-14)
             np.testing.assert_allclose(rot[f], R, atol=1e-14)
-            np.testing.assert_allclose(moved[f], retract(model, Q[f], D[f]), atol=1e-14)
+            np.testing.assert_allclose(retract(model, Q[f], D[f]), moved[f], atol=0)
+            for i, b in enumerate(model.bodies):  # the retraction: quaternions rotate by exp(δ) in the body frame
+                t, q, d = b.joint.type, qs[i], vs[i]
+                if t in ("free", "ball"):
+                    k = 3 if t == "free" else 0
+                    want = Rotation.from_quat(Q[f, q + k:q + k + 4], scalar_first=True) \
+                        * Rotation.from_rotvec(D[f, d + k:d + k + 3])
+                    got = Rotation.from_quat(moved[f, q + k:q + k + 4], scalar_first=True)
+                    assert (want.inv() * got).magnitude() < 1e-12
+                    if t == "free":
+                        np.testing.assert_allclose(moved[f, q:q + 3], Q[f, q:q + 3] + D[f, d:d + 3], atol=1e-15)
+                else:
+                    n = b.joint.nv
+                    np.testing.assert_allclose(moved[f, q:q + n], Q[f, q:q + n] + D[f, d:d + n], atol=1e-15)
