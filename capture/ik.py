@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..kinematics import forward_kinematics, forward_kinematics_batch
+from ..kinematics import forward_kinematics_batch
 from ..model import Model, quat_to_matrix
 from .kinect import INFERRED, JOINTS, TRACKED
 
@@ -35,8 +35,8 @@ class LandmarkModel:
         self.point = np.array([lm[j][1] for j in JOINTS])
 
     def __call__(self, q: np.ndarray) -> np.ndarray:
-        pos, rot = forward_kinematics(self.model, q)
-        return pos[self.body] + np.einsum("jab,jb->ja", rot[self.body], self.point)
+        """Landmarks (25, 3) [m] of one pose ``q`` (nq,)."""
+        return self.batch(np.asarray(q, float)[None])[0]
 
     def batch(self, q: np.ndarray) -> np.ndarray:
         """Landmarks (N, 25, 3) [m] of poses ``q`` (N, nq)."""
@@ -111,12 +111,12 @@ def fit_frames(model: Model, positions: np.ndarray, tracking: np.ndarray, q_init
     F = len(positions)
     eps = 1e-6
     sigma = np.broadcast_to(np.asarray(sigma, float), (len(JOINTS),))
-    prior = np.broadcast_to(1.0 / np.asarray(prior_sd, float) ** 2, (nv,)) * float(np.median(sigma)) ** 2
     scale = float(np.median(sigma)) ** 2  # solve in units of the median landmark's noise (conditioning)
+    prior = np.broadcast_to(1.0 / np.asarray(prior_sd, float) ** 2, (nv,)) * scale
     qi, vi, lo, hi = _limited_coordinates(model)
     w = scale / sigma ** 2 * np.where(tracking == TRACKED, 1.0, np.where(tracking == INFERRED, 0.25, 0.0))
     ok = np.isfinite(positions).all(-1) & (w > 0)
-    sw = np.where(ok, np.sqrt(np.where(ok, w, 0.0)), 0.0)[..., None]  # (F, 25, 1); lost landmarks weigh 0
+    sw = np.where(ok, np.sqrt(w), 0.0)[..., None]  # (F, 25, 1); lost landmarks weigh 0
     target = np.where(ok[..., None], positions, 0.0)
     q = np.array(q_init, float)
     q[:, qi] = np.clip(q[:, qi], lo, hi)

@@ -100,7 +100,6 @@ def write_comparison_gif(path, model, target_body_pos: np.ndarray, simulated_bod
                 for (a, b), ln in zip(segs, lines):
                     ln.set_data([P[a, h], P[b, h]], [P[a, 1], P[b, 1]])
                 dots.set_data(P[:, h], P[:, 1])
-        return []
 
     try:
         # each frame rendered once (matplotlib's FuncAnimation + PillowWriter render it twice), then one GIF
