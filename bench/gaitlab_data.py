@@ -57,6 +57,10 @@ def one(path: Path, mot: Path | None, convert: bool) -> dict:
             r["body_weight"] = body_weight_check(fp, cap, subj["mass_kg"], com=com)
             r["plates"] = len(fp.plates)
             r["feet"] = [p.foot for p in fp.plates]
+            if path.suffix.lower() == ".c3d":  # the zero offsets removed, and the check without removing them
+                r["zero_offset_n"] = fp.report.get("zero_offset_n")
+                r["body_weight_not_zeroed"] = body_weight_check(c3d_force_plates(path, zero=False), cap,
+                                                                subj["mass_kg"], com=com)
     except Exception as e:  # noqa: BLE001
         r["plates_error"] = str(e)
     # calibration and personal model
@@ -143,9 +147,10 @@ def write_tables(rows: list) -> None:
     md = ["# Gait-lab sample trials (bench/gaitlab_data.py)", "",
           "Stature from markers: legs + trunk measured, the head by de Leva's proportion (capture.calibrate); the "
           "markers are not rescaled (their units are exact): the personal model keeps their lengths and takes the "
-          "file's height, its head the rest.", "",
+          "file's height, its head the rest. The plates' zero offsets are removed (median over their unloaded "
+          "stretches, capture.forceplates.zero_offset); the GRF error without that in parentheses.", "",
           "| trial | markers | mass (file) | height (file) | stature from markers | model mass | plates: method | "
-          "mass from GRF | GRF error | ground force known (L / R frames) | treadmill / upper body | "
+          "mass from GRF | GRF error (plates not zeroed) | ground force known (L / R frames) | treadmill / upper body | "
           "`warpgait capture` |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         cal, bw, conv = r.get("calibration") or {}, r.get("body_weight") or {}, r.get("conversion")
@@ -153,6 +158,9 @@ def write_tables(rows: list) -> None:
                 else ("— " + (r.get("calibration_error") or r.get("read_error") or ""))[:90])
         bws = (f"{bw['mass_from_grf_kg']:.1f} kg" if bw.get("ok") else (bw.get("reason") or r.get("plates_error") or "—"))
         err = f"{bw['rel_error']:+.1%}" if bw.get("ok") and "rel_error" in bw else "—"
+        raw = r.get("body_weight_not_zeroed") or {}
+        if err != "—" and raw.get("ok") and "rel_error" in raw:
+            err += f" ({raw['rel_error']:+.1%})"
         if conv is None:
             cv = "—"
         elif "simulated_s" in conv:

@@ -11,7 +11,11 @@ orthogonal), Z = X × Y; an ORIGIN with z > 0 is negated (manufacturers differ i
 lies below the surface); the moment is moved to the surface centre, M_s = M + F × origin; the centre of
 pressure on the surface is (−M_s,y / F_z, M_s,x / F_z, 0) in the plate frame, placed at the corners' mean in the
 lab; the free moment is about the plate normal. Moments in the file's units (N·mm for mm files) are converted to
-N·m. The result is the **ground reaction on the subject** (vertical component positive under load): when the
+N·m. **Zero offsets** (an amplifier's drift; ``zero=True``, the default): a plate's six channels have their median
+over its unloaded stretches subtracted — samples whose vertical channel stays below :data:`LOAD_THRESHOLD` for at
+least :data:`ZERO_RUN_S` — when they add up to :data:`ZERO_MIN_S`; a plate never unloaded that long (a standing
+trial) is left as it is. The report gives each plate's removed vertical-channel offset [N], in the plate's frame
+(``zero_offset_n``; None: not zeroed). The result is the **ground reaction on the subject** (vertical component positive under load): when the
 lab-frame vertical force is mostly negative under load the whole wrench is negated, and the report says so.
 
 **OpenSim .mot** GRF storage: per foot the columns ``<prefix>_vx/vy/vz`` (force [N]), ``_px/py/pz`` (COP [m],
@@ -33,6 +37,8 @@ from .recording import Capture, CaptureError
 G = 9.81  # m/s²
 LOAD_THRESHOLD = 20.0  # N, vertical force above which a plate counts as loaded
 UNIT_SCALE = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}
+ZERO_RUN_S = 0.1  # s, shortest unloaded stretch that counts towards a plate's zero offset (loading edges do not)
+ZERO_MIN_S = 0.2  # s, unloaded time a plate needs before its zero offset is estimated
 
 
 @dataclass
@@ -124,9 +130,24 @@ def _param(group, name, default=None):
     return default if v is None else v["value"]
 
 
-def c3d_force_plates(c3d, source: str = "") -> ForcePlates:
-    """The force plates of an ezc3d ``c3d`` object (or a path), on the analog clock. A plate whose parameters
-    are missing or unusable → one :class:`CaptureError` naming the file and plate."""
+def zero_offset(raw: np.ndarray, rate: float) -> np.ndarray | None:
+    """A plate's zero offset: the median of its channels ``raw`` (T, 6; vertical force third) over the stretches
+    where the vertical channel stays below :data:`LOAD_THRESHOLD` for :data:`ZERO_RUN_S` or longer; None when
+    those add up to less than :data:`ZERO_MIN_S` at ``rate`` [Hz]."""
+    unloaded = np.abs(raw[:, 2]) < LOAD_THRESHOLD
+    keep = np.zeros(len(raw), bool)
+    for a, b in _runs(unloaded):
+        if b - a >= ZERO_RUN_S * rate:
+            keep[a:b] = True
+    if keep.sum() < ZERO_MIN_S * rate:
+        return None
+    return np.median(raw[keep], axis=0)
+
+
+def c3d_force_plates(c3d, source: str = "", zero: bool = True) -> ForcePlates:
+    """The force plates of an ezc3d ``c3d`` object (or a path), on the analog clock; ``zero``: remove each plate's
+    zero offset (:func:`zero_offset`). A plate whose parameters are missing or unusable → one
+    :class:`CaptureError` naming the file and plate."""
     if isinstance(c3d, (str, Path)):
         from .gaitlab import open_c3d
 
@@ -153,7 +174,7 @@ def c3d_force_plates(c3d, source: str = "") -> ForcePlates:
     cal = np.asarray(_param(fp, "CAL_MATRIX", np.zeros((6, 6, 0))), float)
     alabels = [str(x).strip() for x in (_param(params.get("ANALOG", {}), "LABELS", []) or [])]
     aunits = [str(x).strip().lower() for x in (_param(params.get("ANALOG", {}), "UNITS", []) or [])]
-    plates, flipped = [], []
+    plates, flipped, offsets = [], [], []
     for p in range(used):
         where = f"{source}: force plate {p + 1}"
         if p >= len(types):
@@ -174,6 +195,10 @@ def c3d_force_plates(c3d, source: str = "") -> ForcePlates:
             if cal.ndim != 3 or cal.shape[:2] != (6, 6) or cal.shape[2] <= p or not np.any(cal[:, :, p]):
                 raise CaptureError(f"{where}: TYPE 4 needs a 6×6 FORCE_PLATFORM:CAL_MATRIX, none given for it")
             raw = raw @ cal[:, :, p].T  # ezc3d reads CAL_MATRIX[i, j, p] as row i, column j
+        off = zero_offset(raw, rate) if zero else None
+        if off is not None:
+            raw = raw - off
+        offsets.append(None if off is None else float(off[2]))
         c = corners[:, :, p].T * u  # (4, 3) m
         ax = c[0] - c[1]
         ay = c[0] - c[3]
@@ -210,7 +235,8 @@ def c3d_force_plates(c3d, source: str = "") -> ForcePlates:
     up = int(np.argmax(np.abs(np.cross(plates[0].corners[0] - plates[0].corners[1],
                                        plates[0].corners[0] - plates[0].corners[3]))))
     return ForcePlates(plates, source, up, {"plates": used, "types": [int(x) for x in types[:used]],
-                                            "analog_rate_hz": rate, "negated_to_reaction": flipped})
+                                            "analog_rate_hz": rate, "negated_to_reaction": flipped,
+                                            "zero_offset_n": offsets})
 
 
 def read_grf_mot(path) -> ForcePlates:

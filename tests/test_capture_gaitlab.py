@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from warpgait.capture.forceplates import (ForcePlates, PlateLoad, assign_feet, body_weight_check, c3d_force_plates,
-                                          foot_ground_forces, interval_mean, read_grf_mot)
+                                          foot_ground_forces, interval_mean, read_grf_mot, zero_offset)
 from warpgait.capture.gaitlab import read_c3d, read_trc, subject_of
 from warpgait.capture.readers import read_capture
 from warpgait.capture.recording import CaptureError
@@ -56,9 +56,10 @@ def _walk():
     return t, J, m
 
 
-def _write_c3d(path, markers, plate=True, cal_type=2, drop=()):
+def _write_c3d(path, markers, plate=True, cal_type=2, drop=(), offset=None):
     """A C3D with the markers (mm) and one TYPE-2 plate (600 × 400 mm at x 0.3–0.9 m) loaded by a constant
-    700 N vertical reaction at COP (0.55, 0.12) m with the right foot on it."""
+    700 N vertical reaction at COP (0.55, 0.12) m with the right foot on it; ``offset``: six channel values
+    (N, N·mm) added to every sample, an amplifier's zero offset."""
     c = ezc3d.c3d()
     labels = [k for k in markers if k not in drop]
     c["parameters"]["POINT"]["RATE"]["value"] = [RATE]
@@ -96,6 +97,8 @@ def _write_c3d(path, markers, plate=True, cal_type=2, drop=()):
         a = np.zeros((1, 6, n))
         a[0, :3] = f_pl[:, None] * load
         a[0, 3:] = m_origin[:, None] * load
+        if offset is not None:
+            a[0] += np.asarray(offset, float)[:, None]
         c["data"]["analogs"] = a
         c.add_parameter("FORCE_PLATFORM", "USED", 1)  # a plain int: ezc3d stores int lists as floats
         c.add_parameter("FORCE_PLATFORM", "TYPE", cal_type)
@@ -140,6 +143,32 @@ def test_c3d_force_plate_cop_and_foot(tmp_path):
     cap.positions[:, k, :2] = [0.53, 0.12]
     assign = assign_feet(fp, cap)
     assert assign and all(a["foot"] == "right" for a in assign) and pl.foot == "right"
+
+
+def test_c3d_force_plate_zero_offset_removed(tmp_path):
+    """An amplifier offset on all six channels (−6 N vertical, as one shared trial's plate reads unloaded) is
+    measured over the unloaded stretches and removed: the load and COP are the offset-free ones; ``zero=False``
+    keeps the raw reading; a plate that is never unloaded (a standing trial) is not zeroed."""
+    t, J, m = _walk()
+    offset = [2.0, -1.5, -6.0, 300.0, -200.0, 50.0]  # N, N·mm in the plate frame
+    clean = c3d_force_plates(_write_c3d(tmp_path / "clean.c3d", m)).plates[0]
+    fp = c3d_force_plates(_write_c3d(tmp_path / "offset.c3d", m, offset=offset))
+    assert fp.report["zero_offset_n"] == [pytest.approx(-6.0)]
+    pl = fp.plates[0]
+    on = clean.loaded()
+    np.testing.assert_array_equal(pl.loaded(), on)
+    np.testing.assert_allclose(pl.force, clean.force, atol=1e-9)
+    np.testing.assert_allclose(pl.cop[on], clean.cop[on], atol=1e-9)
+    raw = c3d_force_plates(tmp_path / "offset.c3d", zero=False)
+    assert raw.report["zero_offset_n"] == [None]
+    assert np.abs(raw.plates[0].force[on, 2] - clean.force[on, 2]).max() == pytest.approx(6.0)
+    # the same plate loaded throughout: no unloaded stretch to measure the offset from
+    unloaded = np.full(100, 0.5)
+    assert zero_offset(np.column_stack([unloaded, unloaded, np.full(100, 700.0)] + [unloaded] * 3), 1000.0) is None
+    # unloaded stretches shorter than ZERO_RUN_S (loading edges) do not count
+    edges = np.full((1000, 6), 700.0)
+    edges[::50, 2] = 3.0
+    assert zero_offset(edges, 1000.0) is None
 
 
 def test_foot_ground_forces_stance_swing_and_off_plate():
@@ -295,14 +324,20 @@ def test_shared_c3d_plates_body_weight(name, mass, height):
     cap = read_c3d(path)
     assert cap.report["subject"]["mass_kg"] == mass and cap.report["subject"]["height_m"] == pytest.approx(height)
     assert cap.frame == "z_up_floor"
-    fp = c3d_force_plates(path)
+    fp = c3d_force_plates(path, zero=False)
     ez = ezc3d.c3d(str(path), extract_forceplat_data=True)["data"]["platform"]
-    for pl, e in zip(fp.plates, ez):  # ezc3d's own ForcePlatform module agrees
+    for pl, e in zip(fp.plates, ez):  # ezc3d's own ForcePlatform module (which does not zero) agrees
         np.testing.assert_allclose(pl.force, e["force"].T, atol=1e-6)
         on = pl.loaded()
         np.testing.assert_allclose(pl.cop[on], e["center_of_pressure"].T[on] * 1e-3, atol=1e-6)
-    bw = body_weight_check(fp, cap, mass)
-    assert bw["method"] == "steps" and abs(bw["rel_error"]) < 0.03
+    zeroed = c3d_force_plates(path)
+    for pl, z, off in zip(fp.plates, zeroed.plates, zeroed.report["zero_offset_n"]):
+        assert off is not None and abs(off) < 10.0  # the unloaded plates read a few newtons
+        on = pl.loaded()
+        assert np.abs(np.abs(z.force[on, 2] - pl.force[on, 2]) - abs(off)).max() < 1e-6
+    for plates in (fp, zeroed):
+        bw = body_weight_check(plates, cap, mass)
+        assert bw["method"] == "steps" and abs(bw["rel_error"]) < 0.03
     assert all(a["distance_m"] < 0.15 < a["other_m"] for a in assign_feet(fp, cap))
 
 
