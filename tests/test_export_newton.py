@@ -12,6 +12,18 @@ newton = pytest.importorskip("newton")
 pytest.importorskip("newton_usd_schemas")
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _quick_compile():
+    """Newton's collision and XPBD kernels compiled at -O0: a few hundred steps need no optimized code, and their
+    compilation at the default level is most of this module's time on a fresh kernel cache."""
+    import warp as wp
+
+    level = wp.config.optimization_level
+    wp.config.optimization_level = 0
+    yield
+    wp.config.optimization_level = level
+
+
 @pytest.fixture(scope="module")
 def imported():
     from warpgait.export.usd import export_model_usd
