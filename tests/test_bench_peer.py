@@ -122,3 +122,20 @@ def test_generation_bench_times_mjwarp_on_the_same_worlds_and_steps():
     r = rows[0]
     assert r["mjwarp_valid"], r["mjwarp_problems"]
     assert r["mjwarp_s_per_generation"] > 0 and r["ratio_mjwarp"] > 0
+
+
+def test_mjwarp_clock_check_counts_float32_steps():
+    """MJWarp's clock is float32 (``time += timestep``): on an H200 its 2,410 steps of 1/2400 s (10 warm-up, 2,400 timed)
+    read 1.0042012 s, which the bench took for a missing step because it also counted the graph capture (a capture
+    records a step without running it) and expected 2,411. The check now counts only run steps and accumulates the
+    clock in its dtype (3.5e-5 s of float32 drift here), so one missed or extra step still shows."""
+    import numpy as np
+
+    from warpgait.bench_mjwarp import accumulated_clock
+
+    dt = 1 / 2400
+    assert accumulated_clock(2410, dt, np.dtype(np.float32)) == pytest.approx(1.0042012, abs=1e-7)
+    assert abs(accumulated_clock(2410, dt, np.dtype(np.float32)) - 2410 * dt) > 3e-5
+    assert accumulated_clock(2410, dt, np.dtype(np.float64)) == pytest.approx(2410 * dt, abs=1e-12)
+    for n in (2409, 2411):
+        assert abs(accumulated_clock(n, dt, np.dtype(np.float32)) - 1.0042012) > 0.9 * dt

@@ -186,16 +186,16 @@ def test_the_identification_config_carries_the_schedule_to_its_evaluators():
 
 def test_auto_schedule_takes_the_one_measured_faster():
     """"auto" (the default): the one-thread-per-world kernel on the CPU and with RK4; on a GPU the block schedule up
-    to 4 worlds per multiprocessor (on the H200 it was 2.3x faster at 20 worlds and 1.8x at 256, and 5x slower at
-    4,096: bench/results/engine_schedules_cuda_h200.json)."""
+    to 8 worlds per multiprocessor (on the H200 it was 3.9x faster at 20 worlds and 3.7x at 256, and 2.2x slower at
+    4,096: bench/results/engine_schedules_tiles_cuda_h200.json)."""
     from types import SimpleNamespace
 
     from warpgait.engine import resolve_schedule
 
     h200 = SimpleNamespace(is_cuda=True, sm_count=132)
     cpu = SimpleNamespace(is_cuda=False)
-    assert resolve_schedule("auto", h200, 20) == "block" and resolve_schedule("auto", h200, 528) == "block"
-    assert resolve_schedule("auto", h200, 529) == "world" and resolve_schedule("auto", h200, 4096) == "world"
+    assert resolve_schedule("auto", h200, 20) == "block" and resolve_schedule("auto", h200, 1056) == "block"
+    assert resolve_schedule("auto", h200, 1057) == "world" and resolve_schedule("auto", h200, 4096) == "world"
     assert resolve_schedule("auto", h200, 20, "rk4") == "world"
     assert resolve_schedule("auto", cpu, 20) == "world" and resolve_schedule("block", cpu, 20) == "block"
     assert Engine(standard_human()).schedule == "world"  # this machine's CPU

@@ -44,10 +44,8 @@ def mjwarp_rate(model, q0, n_worlds: int, steps: int, kp: float, kd: float, devi
         if wp.get_device(device).is_cuda:
             with wp.ScopedCapture() as capture:
                 mjw.step(mm, dd)
-            graph = capture.graph
-            steps_done = warm + 1
-        else:
-            steps_done = warm
+            graph = capture.graph  # a capture records the step without running it
+        steps_done = warm
         wp.synchronize()
         t = time.perf_counter()
         for _ in range(steps):
@@ -58,12 +56,22 @@ def mjwarp_rate(model, q0, n_worlds: int, steps: int, kp: float, kd: float, devi
         wp.synchronize()
         elapsed = time.perf_counter() - t
         steps_done += steps
-        valid = _validity(dd, steps_done * m.opt.timestep, float(q0[1]), points, pelvis_range, m.opt.timestep)
+        valid = _validity(dd, steps_done, float(q0[1]), points, pelvis_range, m.opt.timestep)
     return n_worlds * steps / elapsed, valid
 
 
-def _validity(dd, expected_time: float, pelvis0: float, points: int, pelvis_range: tuple, dt: float) -> dict:
+def accumulated_clock(steps: int, dt: float, dtype) -> float:
+    """The clock after ``steps`` additions of ``dt`` [s] in ``dtype`` (MJWarp's float32 ``time += timestep``: its
+    rounding drifts by ~3.5e-5 s over 2,400 steps of 1/2400 s, while a missed step is off by a whole dt)."""
+    t, h = dtype.type(0), dtype.type(dt)
+    for _ in range(int(steps)):
+        t = dtype.type(t + h)
+    return float(t)
+
+
+def _validity(dd, steps_done: int, pelvis0: float, points: int, pelvis_range: tuple, dt: float) -> dict:
     qpos, qvel, times = dd.qpos.numpy(), dd.qvel.numpy(), dd.time.numpy()
+    expected_time = accumulated_clock(steps_done, dt, times.dtype)
     W = qpos.shape[0]
     nacon = int(np.asarray(dd.nacon.numpy()).ravel()[0])
     naconmax = int(dd.naconmax)

@@ -27,10 +27,11 @@ from .recording import Recording
 
 SCHEDULES = ("auto", "world", "block")  #: :class:`Engine` kernel schedules
 #: with ``schedule="auto"`` on a GPU, the block schedule up to this many worlds per multiprocessor: measured on an
-#: H200 (132 SMs; bench/results/engine_schedules_cuda_h200.json), block is 2.3x / 1.8x the one-thread-per-world
-#: kernel at 20 / 256 worlds and saturates near 3.2M world-steps/s, which the other passes at ~600 worlds
-#: (15.1M at 4,096)
-BLOCK_WORLDS_PER_SM = 4
+#: H200 (132 SMs; bench/results/engine_schedules_tiles_cuda_h200.json, float64), block is 3.9x / 3.7x the
+#: one-thread-per-world kernel at 20 / 256 worlds (521k / 5.04M world-steps/s) and saturates near 7.0M, which the
+#: other reaches between 256 (1.36M) and 4,096 worlds (15.4M) — linearly interpolated, at ~1,800; 8 per SM (1,056
+#: worlds) stays below that
+BLOCK_WORLDS_PER_SM = 8
 
 
 def resolve_schedule(schedule: str, device, num_worlds: int, integrator: str = "euler") -> str:
