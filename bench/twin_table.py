@@ -186,18 +186,20 @@ def summary(folder: Path) -> str:
     return head + "\n" + "\n".join(out)
 
 
-def final_table(folders, prefer: str = "-selectfix") -> str:
+def final_table(folders, prefer: str = "-selectfix", variant: str = "default") -> str:
     """The identification issue's table of results folders: per case and seed the error of each weighted segment,
     Δ ± SD, within ±25 %, largest Δ on a weighted segment, the largest other |Δ|, and how often the truth lies
     within ±2 SD. A unit whose variant ends in ``prefer`` replaces the same case and seed of another (marked *), e.g.
     the reruns of the units another setting changes (``--final bench/results/twin_tables_sets
-    bench/results/twin_tables_sd_margin --prefer sdmargin``)."""
+    bench/results/twin_tables_sd_margin --prefer sdmargin``). ``variant``: whose units (default, other-preset,
+    unweighed, plates, noise-free)."""
     if isinstance(folders, (str, Path)):
         folders = [folders]
     units = {}
     for f in sorted(f for folder in folders for f in Path(folder).glob("*.json")):
         d = json.loads(f.read_text())
-        if not d["variant"].startswith("default"):
+        base = d["variant"][:-len(prefer)] if prefer and d["variant"].endswith(prefer) else d["variant"]
+        if not (base == variant or (variant == "default" and base.startswith("default"))):
             continue
         for case, r in d["cases"].items():
             key = (case, d["seed"])
@@ -262,6 +264,8 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="bench/results/twin_tables")
     p.add_argument("--summary", metavar="DIR")
     p.add_argument("--final", metavar="DIR", nargs="+", help="print the identification issue's table of DIR(s)")
+    p.add_argument("--final-variant", default="default", choices=list(VARIANT_CASES),
+                   help="the variant whose units --final tabulates")
     p.add_argument("--prefer", default="-selectfix", metavar="SUFFIX",
                    help="with --final: units whose variant ends in SUFFIX replace the same case and seed of others")
     p.add_argument("--export-healthy", metavar="DIR",
@@ -292,7 +296,7 @@ def main(argv=None) -> int:
         print(summary(Path(args.summary)))
         return 0
     if args.final:
-        print(final_table([Path(f) for f in args.final], args.prefer))
+        print(final_table([Path(f) for f in args.final], args.prefer, args.final_variant))
         return 0
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
