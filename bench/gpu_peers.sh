@@ -5,6 +5,7 @@
 # `pip download --python-version 3.12 --only-binary=:all: mujoco-warp etils[epath] absl-py cma tqdm`) and
 # .device/ref (`python bench/cuda_check.py --make-reference .device/ref/ref.npz`, made on the CPU machine), and run
 #   bash bench/gpu_peers.sh engine       # engine bench, world and block schedules, MJWarp at the same N
+#   bash bench/gpu_peers.sh engine32     # the same in float32 (WARPGAIT_PRECISION=float32; MJWarp is float32 too)
 #   bash bench/gpu_peers.sh agreement    # 2 s walk of 4 worlds on CUDA against the CPU reference (f64 and f32)
 #   bash bench/gpu_peers.sh generation   # one CMA generation, MJWarp's time for the same worlds and steps
 # Each phase writes its JSON and text under $OUT as it goes; the machine keeps /tmp/site and Warp's kernel cache
@@ -28,6 +29,10 @@ for phase in "$@"; do
       timeout "${ENGINE_LIMIT:-420}" python -m warpgait.cli bench engine --device cuda:0 --no-peer --mjwarp \
         --schedule world,block --worlds "${ENGINE_WORLDS:-20,256,4096,16384}" \
         --json "$out/engine_mjwarp.json" 2>&1 | quiet | tee "$out/engine_mjwarp.txt" ;;
+    engine32)
+      WARPGAIT_PRECISION=float32 timeout "${ENGINE_LIMIT:-420}" python -m warpgait.cli bench engine --device cuda:0 \
+        --no-peer --mjwarp --schedule world,block --worlds "${ENGINE_WORLDS:-20,256,4096,16384}" \
+        --json "$out/engine_mjwarp_float32.json" 2>&1 | quiet | tee "$out/engine_mjwarp_float32.txt" ;;
     agreement)
       for run in "float64 world" "float64 block" "float32 world" "float32 block"; do
         set -- $run
@@ -38,6 +43,6 @@ for phase in "$@"; do
       timeout "${GENERATION_LIMIT:-480}" python -m warpgait.cli bench generation --device cuda:0 --mjwarp \
         --worlds "${GENERATION_WORLDS:-20,256,4096}" \
         --json "$out/generation_mjwarp.json" 2>&1 | quiet | tee "$out/generation_mjwarp.txt" ;;
-    *) echo "unknown phase $phase (engine, agreement, generation)"; exit 2 ;;
+    *) echo "unknown phase $phase (engine, engine32, agreement, generation)"; exit 2 ;;
   esac
 done
