@@ -32,7 +32,7 @@ OPENSIM = (("gait2354_subject01/subject01_walk1.trc", "gait2354_subject01/subjec
 
 def one(path: Path, mot: Path | None, convert: bool) -> dict:
     from warpgait.capture.forceplates import body_weight_check, c3d_force_plates, read_grf_mot
-    from warpgait.capture.gaitlab import c3d_point, read_c3d, read_trc
+    from warpgait.capture.gaitlab import c3d_point, open_c3d, read_c3d, read_trc
     from warpgait.prepare import prepare_capture
 
     r = {"file": f"{path.parent.name}/{path.name}", "static": "static" in path.name.lower()
@@ -51,15 +51,17 @@ def one(path: Path, mot: Path | None, convert: bool) -> dict:
              inferred=[k for k, v in lm["methods"].items() if str(v).startswith("inferred")])
     # force plates
     try:
-        fp = c3d_force_plates(path) if path.suffix.lower() == ".c3d" else (read_grf_mot(mot) if mot else None)
+        is_c3d = path.suffix.lower() == ".c3d"
+        c3d = open_c3d(path) if is_c3d else None  # read once: the plates with and without their zero offsets
+        fp = c3d_force_plates(c3d, str(path)) if is_c3d else (read_grf_mot(mot) if mot else None)
         if fp is not None and fp.plates:
-            com = c3d_point(path, "CentreOfMass") if path.suffix.lower() == ".c3d" else None
+            com = c3d_point(path, "CentreOfMass") if is_c3d else None
             r["body_weight"] = body_weight_check(fp, cap, subj["mass_kg"], com=com)
             r["plates"] = len(fp.plates)
             r["feet"] = [p.foot for p in fp.plates]
-            if path.suffix.lower() == ".c3d":  # the zero offsets removed, and the check without removing them
+            if is_c3d:  # the zero offsets removed, and the check without removing them
                 r["zero_offset_n"] = fp.report.get("zero_offset_n")
-                r["body_weight_not_zeroed"] = body_weight_check(c3d_force_plates(path, zero=False), cap,
+                r["body_weight_not_zeroed"] = body_weight_check(c3d_force_plates(c3d, str(path), zero=False), cap,
                                                                 subj["mass_kg"], com=com)
     except Exception as e:  # noqa: BLE001
         r["plates_error"] = str(e)

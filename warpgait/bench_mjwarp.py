@@ -63,10 +63,8 @@ def mjwarp_rate(model, q0, n_worlds: int, steps: int, kp: float, kd: float, devi
 def accumulated_clock(steps: int, dt: float, dtype) -> float:
     """The clock after ``steps`` additions of ``dt`` [s] in ``dtype`` (MJWarp's float32 ``time += timestep``: its
     rounding drifts by ~3.5e-5 s over 2,400 steps of 1/2400 s, while a missed step is off by a whole dt)."""
-    t, h = dtype.type(0), dtype.type(dt)
-    for _ in range(int(steps)):
-        t = dtype.type(t + h)
-    return float(t)
+    steps = int(steps)
+    return float(np.add.accumulate(np.full(steps, dt, dtype))[-1]) if steps > 0 else 0.0  # one add at a time
 
 
 def _validity(dd, steps_done: int, pelvis0: float, points: int, pelvis_range: tuple, dt: float) -> dict:
