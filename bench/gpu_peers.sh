@@ -8,6 +8,7 @@
 #   bash bench/gpu_peers.sh engine32     # the same in float32 (WARPGAIT_PRECISION=float32; MJWarp is float32 too)
 #   bash bench/gpu_peers.sh agreement    # 2 s walk of 4 worlds on CUDA against the CPU reference (f64 and f32)
 #   bash bench/gpu_peers.sh generation   # one CMA generation, MJWarp's time for the same worlds and steps
+#   bash bench/gpu_peers.sh phases       # the block kernel's cycles per step in each phase (bench/block_phases.py)
 # Each phase writes its JSON and text under $OUT as it goes; the machine keeps /tmp/site and Warp's kernel cache
 # while it stays warm, so the phases after the first skip the set-up and most compilation.
 set -uo pipefail
@@ -43,6 +44,9 @@ for phase in "$@"; do
       timeout "${GENERATION_LIMIT:-480}" python -m warpgait.cli bench generation --device cuda:0 --mjwarp \
         --worlds "${GENERATION_WORLDS:-20,256,4096}" \
         --json "$out/generation_mjwarp.json" 2>&1 | quiet | tee "$out/generation_mjwarp.txt" ;;
-    *) echo "unknown phase $phase (engine, engine32, agreement, generation)"; exit 2 ;;
+    phases)
+      timeout "${PHASES_LIMIT:-300}" python bench/block_phases.py --device cuda:0 --worlds "${PHASES_WORLDS:-20,256}" \
+        ${PHASES_ARGS:-} --json "$out/block_phases.json" 2>&1 | quiet | tee "$out/block_phases.txt" ;;
+    *) echo "unknown phase $phase (engine, engine32, agreement, generation, phases)"; exit 2 ;;
   esac
 done

@@ -37,6 +37,7 @@ from warpgait.twin import TWIN_CASES as CASES  # the weight cases live with the 
 VARIANT_CASES = {"default": ["shank", "trunk", "forearm", "all", "ankle", "wrist", "vest"],
                  "other-preset": ["shank", "trunk", "forearm", "all"], "unweighed": ["shank", "trunk", "forearm", "all"],
                  "noise-free": ["shank", "trunk", "forearm"], "plates": ["shank", "trunk", "forearm", "all"]}
+PLACED = ("ankle", "wrist", "vest")  #: the weights placed where real ones sit (not at a segment's COM)
 
 
 def config(variant: str, args):
@@ -152,6 +153,12 @@ def parse_seeds(text: str) -> list:
     return out
 
 
+def tolerance(variant: str, case: str) -> float:
+    """The issue's bound on a weighted segment's relative error: ±10 % noise-free, ±30 % for the placed
+    weights, else ±25 %."""
+    return 0.30 if case in PLACED else (0.10 if variant.startswith("noise-free") else 0.25)
+
+
 def summary(folder: Path) -> str:
     """Markdown tables of every unit file in ``folder``."""
     rows = {}
@@ -163,7 +170,7 @@ def summary(folder: Path) -> str:
     for (variant, preset, case), items in sorted(rows.items()):
         items.sort(key=lambda t: t[0])
         truth = items[0][1]["truth_added_kg"]
-        tol = 0.30 if case in ("ankle", "wrist", "vest") else (0.10 if variant == "noise-free" else 0.25)
+        tol = tolerance(variant, case)
         rels, within, largest, covered, other = [], 0, 0, [0, 0], []
         for seed, r in items:
             run = r["runs"][0]
@@ -214,7 +221,7 @@ def final_table(folders, prefer: str = "-selectfix", variant: str = "default") -
             rr = run["relative_error"]
             rel.append(f"{s}: " + " ".join(f"{100 * v:+.0f}" for v in rr.values())
                        + ("*" if var.endswith(prefer) else ""))
-            within += all(abs(v) <= (0.30 if case in ("ankle", "wrist", "vest") else 0.25) for v in rr.values())
+            within += all(abs(v) <= tolerance(var, case) for v in rr.values())
             largest += run["largest_on_weighted"]
             other.append(max([abs(v) for n, v in run["recovered_kg"].items() if n not in truth] + [0.0]))
             for n in truth:
@@ -224,8 +231,9 @@ def final_table(folders, prefer: str = "-selectfix", variant: str = "default") -
             sds.append(" ".join(f"{run['recovered_kg'][n]:+.2f}±{(run['sd_kg'][n] or 0):.2f}" for n in truth))
         rows.append(f"| {case} | {', '.join(f'{k} +{v:g}' for k, v in truth.items())} | {' / '.join(rel)} | "
                     f"{' / '.join(sds)} | {within}/{len(items)} | {largest}/{len(items)} | {max(other):.2f} |")
+    bound = "±10 %" if variant == "noise-free" else "±25 % (placed: ±30 %)"
     return (f"| case | truth kg | error per seed [%] (weighted segments; * the {prefer.strip('-')} unit) | Δ ± SD per seed "
-            "[kg] | within ±25 % (placed: ±30 %) | largest Δ on a weighted segment | largest other \\|Δ\\| [kg] |\n"
+            f"[kg] | within {bound} | largest Δ on a weighted segment | largest other \\|Δ\\| [kg] |\n"
             "|---|---|---|---|---|---|---|\n"
             + "\n".join(rows) + f"\n\nTruth within ±2 SD (weighted segments): {cover[0]}/{cover[1]}.")
 

@@ -58,6 +58,22 @@ def whole_body_com(m: ModelArrays, w: int, nb: int, t_rot: Any, t_pos: Any, t_v:
     return mc / total, mv / total
 
 
+#: the step's phases the instrumented kernel (``make_block_step_kernel(..., profile=True)``) times, in order
+PHASES = ("kinematics", "controller", "contacts", "inertia_bias", "aba_articulate", "aba_accelerate", "integrate_fsm")
+
+
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+return (wp::int64)clock64();
+#else
+return 0;
+#endif
+""")
+def sm_clock() -> wp.int64:
+    """The multiprocessor's cycle counter (``clock64``) on CUDA; 0 on the CPU."""
+    ...
+
+
 def block_lanes(num_bodies: int, num_contacts: int) -> int:
     """Threads per world: a multiple of 32 (a CUDA warp) covering every body and contact point."""
     n = max(num_bodies, num_contacts, 1)
@@ -65,19 +81,34 @@ def block_lanes(num_bodies: int, num_contacts: int) -> int:
 
 
 @functools.lru_cache(maxsize=None)
-def make_block_step_kernel(num_bodies: int, num_contacts: int):
+def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = False):
     """The block-per-world kernel for ``num_bodies`` bodies and ``num_contacts`` contact points; launch with
     ``dim=(W, lanes)``, ``block_dim=lanes`` (:func:`block_lanes`). With ``frame`` < 0 it advances every running
     world by ``n_substeps`` Euler steps (:func:`.step.step_kernel`); with ``frame`` ≥ 0 it records that frame of
-    ``rec`` instead, from one explicit evaluation of the current state (:func:`.step.record_kernel`)."""
+    ``rec`` instead, from one explicit evaluation of the current state (:func:`.step.record_kernel`).
+
+    ``profile``: the instrumented variant, the same physics, which adds the root lane's multiprocessor cycles
+    spent in each of :data:`PHASES` over the launch's steps to ``phase_cycles[w]`` ((W, len(PHASES)) int64; a
+    phase's count includes the wait at its barriers, so it is the block's time in it) — zeros on the CPU. The
+    plain kernel ignores ``phase_cycles`` (any (0, k) array)."""
     NB = num_bodies
     NC = max(num_contacts, 1)
+    PROFILE = bool(profile)
 
     @wp.kernel(enable_backward=False, module="unique")
     def block_step(m: ModelArrays, opt: Options, st: StateArrays, ctl: ControlArrays, scr: Scratch,
                    c: ControllerArrays, cs: ControllerState, tree: TreeLevels, n_substeps: int,
-                   rec: RecordArrays, frame: int):
+                   rec: RecordArrays, frame: int, phase_cycles: wp.array2d(dtype=wp.int64)):
         w, lane = wp.tid()
+        # the instrumented variant's cycle counts per phase (PHASES order) and its clock mark
+        p_kin = wp.int64(0)
+        p_ctl = wp.int64(0)
+        p_con = wp.int64(0)
+        p_inb = wp.int64(0)
+        p_art = wp.int64(0)
+        p_acc = wp.int64(0)
+        p_int = wp.int64(0)
+        mark = wp.int64(0)
         nb = m.body_parent.shape[0]
         nc = m.contact_body.shape[0]
         is_body = lane < nb
@@ -163,6 +194,8 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
             tau = vec3()
             root_force = vec3()  # [N], world, at the root origin
             root_torque = vec3()  # [N·m], root frame
+            if wp.static(PROFILE):
+                mark = sm_clock()
             # kinematics, root to leaves
             for lev in range(tree.max_depth + 1):
                 mine = is_body and dep == lev
@@ -189,6 +222,10 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
             v = wp.tile_extract(t_v, i)
             S = wp.tile_extract(t_S, i)
 
+            if wp.static(PROFILE):
+                now = sm_clock()
+                p_kin += now - mark
+                mark = now
             if c.enabled != 0:
                 # SIMBICON (kernels.simbicon.simbicon_torques, scheduled across the lanes)
                 stance = cs.stance[w]
@@ -278,6 +315,10 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
                             scr.ctrl_kp[w, vs + j] = kp_ctrl[j]
                             scr.ctrl_kd[w, vs + j] = kd_ctrl[j]
 
+            if wp.static(PROFILE):
+                now = sm_clock()
+                p_ctl += now - mark
+                mark = now
             # ground forces, one lane per contact point
             new_anchor = anchor
             new_active = active
@@ -290,6 +331,10 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
                 scr.contact_force[w, k] = F
                 scr.contact_depth[w, k] = depth
 
+            if wp.static(PROFILE):
+                now = sm_clock()
+                p_con += now - mark
+                mark = now
             # each body's inertia, bias force (with its contact points' forces, in point order) and joint force
             M = mat66()
             pA = vec6()
@@ -358,6 +403,10 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
             wp.tile_scatter_masked(t_Ia, i, M, is_body)
             wp.tile_scatter_masked(t_pa, i, pA, is_body)
 
+            if wp.static(PROFILE):
+                now = sm_clock()
+                p_inb += now - mark
+                mark = now
             # ABA pass 2, leaves to root: a level's children were published in the previous round
             for ll in range(tree.max_depth + 1):
                 lev = tree.max_depth - ll
@@ -386,6 +435,10 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
                 wp.tile_scatter_masked(t_Dinv, i, Dinv, mine and lev > 0)
                 wp.tile_scatter_masked(t_u, i, u, mine and lev > 0)
 
+            if wp.static(PROFILE):
+                now = sm_clock()
+                p_art += now - mark
+                mark = now
             # root, then pass 3, root to leaves
             a = vec6()
             root = is_body and dep == 0
@@ -403,6 +456,10 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
                                             nd)
                 wp.tile_scatter_masked(t_a, i, a, mine)
 
+            if wp.static(PROFILE):
+                now = sm_clock()
+                p_acc += now - mark
+                mark = now
             if is_body:
                 if jt == JOINT_FREE:
                     for j in range(3):
@@ -465,9 +522,22 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int):
                         cs.term_time[w] = time
                 wp.tile_scatter_masked(t_term, 0, reason, lane == 0)
                 if wp.tile_extract(t_term, 0) != 0:
+                    if wp.static(PROFILE):
+                        p_int += sm_clock() - mark
                     break
+            if wp.static(PROFILE):
+                p_int += sm_clock() - mark
 
 
+        if wp.static(PROFILE):
+            if lane == 0 and not record:
+                phase_cycles[w, 0] += p_kin
+                phase_cycles[w, 1] += p_ctl
+                phase_cycles[w, 2] += p_con
+                phase_cycles[w, 3] += p_inb
+                phase_cycles[w, 4] += p_art
+                phase_cycles[w, 5] += p_acc
+                phase_cycles[w, 6] += p_int
         # back to the state (and the last evaluation's accelerations, contact forces and controller outputs to the
         # scratch)
         if record or n_steps == 0:

@@ -116,6 +116,35 @@ def test_block_schedule_walks_the_serial_walk_with_assists_and_falls():
     assert min(sa["steps"][:3]) >= 2  # the others walked through foot-contact transitions
 
 
+def test_instrumented_block_kernel_is_the_same_physics():
+    """The phase-timing variant (Engine.block_phase_cycles) walks the plain block kernel's walk bit for bit, falls
+    and frozen worlds included, and reports one count per phase (the CPU has no multiprocessor clock: zeros)."""
+    from warpgait.kernels.block_step import PHASES
+
+    model = standard_human()
+    controller = canonical_walk()
+    q0, v0 = walk_initial_state(model, controller)
+    models = mass_varied_population(model, 3, 0.3, seed=4)
+    v = np.repeat(v0[None], 3, axis=0)
+    v[2, 0] += 5.0  # falls sideways inside the run
+    engines = []
+    for _ in range(2):
+        eng = Engine(models, SimOptions(), controller=controller, schedule="block")
+        eng.reset(np.repeat(q0[None], 3, axis=0), v)
+        engines.append(eng)
+    plain, timed = engines
+    for _ in range(3):
+        plain.step(400)
+    cycles = timed.block_phase_cycles(400, launches=3)
+    assert list(cycles) == list(PHASES) and all(c == 0.0 for c in cycles.values())
+    np.testing.assert_array_equal(timed.qpos, plain.qpos)
+    np.testing.assert_array_equal(timed.qvel, plain.qvel)
+    assert timed.controller_status() == plain.controller_status()
+    assert plain.controller_status()["terminated"][2] == "fall"
+    with pytest.raises(OptionError, match="block_phase_cycles: the engine runs schedule 'world'"):
+        Engine(model, schedule="world").block_phase_cycles(1)
+
+
 def test_block_schedule_says_what_it_does_not_do():
     model = standard_human()
     with pytest.raises(OptionError, match="schedule: expected one of auto, world, block, got 'warp'"):

@@ -298,6 +298,8 @@ class Engine:
         self.tree_levels = tl
         self.block_lanes = block_kernels.block_lanes(self.num_bodies, self.num_contacts)
         self._no_record = self._alloc_record(0)  # the step launches' (empty) record argument, allocated once
+        # the plain block kernel's (unused) phase-cycle argument
+        self._no_phase_cycles = wp.zeros((0, len(block_kernels.PHASES)), dtype=wp.int64, device=self.device)
 
     def set_inertial(self, mass, com, inertia) -> None:
         """Replace every world's inertial parameters: mass (W, B) [kg], com (W, B, 3) [m, body frame],
@@ -477,24 +479,58 @@ class Engine:
 
     def step(self, n: int = 1) -> None:
         """Advance every world by ``n`` steps of ``options.dt`` (one kernel launch)."""
-        if n > 0 and self.schedule == "block":
-            self._launch_block(int(n), self._no_record, -1)
-        elif n > 0:
-            wp.launch(step_kernels.step_kernel, dim=self.num_worlds,
-                      inputs=self._args() + [self.rk4] + self._ctrl_args() + [int(n)], device=self.device,
-                      block_dim=self.world_block_dim())
+        if n > 0:
+            self._step_launch(int(n)).launch()
 
-    def _launch_block(self, n: int, rec, frame: int) -> None:
-        """The block schedule's kernel: ``n`` steps (``frame`` < 0), or record ``frame`` of ``rec``."""
-        kernel = block_kernels.make_block_step_kernel(self.num_bodies, self.num_contacts)
+    def _step_launch(self, n: int):
+        """The recorded launch (``wp.Launch``) of ``n`` steps of every world; its step count is its
+        ``n_substeps`` parameter."""
+        if self.schedule == "block":
+            return self._block_launch(n, self._no_record, -1)
+        return wp.launch(step_kernels.step_kernel, dim=self.num_worlds,
+                         inputs=self._args() + [self.rk4] + self._ctrl_args() + [int(n)], device=self.device,
+                         block_dim=self.world_block_dim(), record_cmd=True)
+
+    def _record_launch(self, rec, frame: int):
+        """The recorded launch that writes frame ``frame`` (its ``frame`` parameter) of ``rec``."""
+        if self.schedule == "block":
+            return self._block_launch(0, rec, frame)
+        return wp.launch(step_kernels.record_kernel, dim=self.num_worlds,
+                         inputs=self._args() + self._ctrl_args() + [rec, int(frame)], device=self.device,
+                         record_cmd=True)
+
+    def _block_launch(self, n: int, rec, frame: int, phase_cycles=None):
+        """The block schedule's kernel, recorded: ``n`` steps (``frame`` < 0), or record ``frame`` of ``rec``; with
+        ``phase_cycles`` ((W, len(PHASES)) int64), its instrumented variant. On the CPU a block's lanes run as
+        cooperative fibers (``warp.config.enable_cpu_blocks``, which the recorded launch keeps)."""
+        kernel = block_kernels.make_block_step_kernel(self.num_bodies, self.num_contacts, phase_cycles is not None)
+        if phase_cycles is None:
+            phase_cycles = self._no_phase_cycles
         lanes = self.block_lanes
         cpu_blocks = wp.config.enable_cpu_blocks
-        wp.config.enable_cpu_blocks = True  # the CPU runs a block's lanes as cooperative fibers
+        wp.config.enable_cpu_blocks = True
         try:
-            wp.launch(kernel, dim=(self.num_worlds, lanes), block_dim=lanes,
-                      inputs=self._args() + self._ctrl_args() + [self.tree_levels, n, rec, frame], device=self.device)
+            return wp.launch(kernel, dim=(self.num_worlds, lanes), block_dim=lanes,
+                             inputs=self._args() + self._ctrl_args() + [self.tree_levels, int(n), rec, int(frame),
+                                                                        phase_cycles],
+                             device=self.device, record_cmd=True)
         finally:
             wp.config.enable_cpu_blocks = cpu_blocks
+
+    def block_phase_cycles(self, n: int, launches: int = 1) -> dict:
+        """Advance every world by ``launches`` × ``n`` steps with the block kernel's instrumented variant and
+        return the multiprocessor cycles per step spent in each phase (:data:`warpgait.kernels.block_step.PHASES`;
+        mean over the worlds; a phase's count includes its barriers' waits): where a GPU step's time goes, for
+        tuning. The same physics as :meth:`step`; the CPU has no such clock and reads zeros. Needs
+        ``schedule="block"``."""
+        if self.schedule != "block":
+            raise OptionError("block_phase_cycles: the engine runs schedule 'world'; build it with schedule='block'")
+        cycles = wp.zeros((self.num_worlds, len(block_kernels.PHASES)), dtype=wp.int64, device=self.device)
+        launch = self._block_launch(int(n), self._no_record, -1, cycles)
+        for _ in range(int(launches)):
+            launch.launch()
+        per_step = cycles.numpy().astype(np.float64).mean(axis=0) / max(1, int(n) * int(launches))
+        return dict(zip(block_kernels.PHASES, (float(v) for v in per_step)))
 
     def simulate(self, seconds: float, record_dt: float = 1.0 / 24.0, pushes=()) -> Recording:
         """Advance for ``seconds`` and record every ``record_dt`` (a multiple of dt), frames at t = 0, record_dt, ….
@@ -525,6 +561,12 @@ class Engine:
         # only pushes need the standing wrenches on the host (their sum is uploaded at each change)
         base_force = self.control.body_force.numpy().copy() if pushes else None
         rec = self._record_buffers(frames)
+        # both launches recorded once and replayed per frame with their step count or frame number changed:
+        # wp.launch packs every struct argument again on each call, ~0.1 ms on a CPU, as long as a frame's steps
+        # of one world take
+        step_launch = self._step_launch(sub)
+        record_launch = self._record_launch(rec, 0)
+        substeps = sub
         step_index = 0
         for f in range(frames):
             if f:
@@ -534,13 +576,13 @@ class Engine:
                     force = schedule.force_at(step_index)
                     if force is not None:
                         self.control.body_force.assign(base_force + force)
-                    self.step(nxt - step_index)
+                    if nxt - step_index != substeps:
+                        substeps = nxt - step_index
+                        step_launch.set_param_by_name("n_substeps", substeps)
+                    step_launch.launch()
                     step_index = nxt
-            if self.schedule == "block":
-                self._launch_block(0, rec, f)
-            else:
-                wp.launch(step_kernels.record_kernel, dim=self.num_worlds,
-                          inputs=self._args() + self._ctrl_args() + [rec, f], device=self.device)
+            record_launch.set_param_by_name("frame", f)
+            record_launch.launch()
         if pushes:
             self.control.body_force.assign(base_force)
         return rec
