@@ -245,8 +245,9 @@ def test_real_normal_gait_converted_controllers_walk_the_capture():
         calibrated, _ = calibrate(clean(read_capture(f)), height=1.70)
         model, seg = personal_model(calibrated, 1.70, 65.0)
         assert 0.3 < seg["thigh"]["length"] < 0.5 and 0.3 < seg["shank"]["length"] < 0.5
-        # the walk calibration (~40 s a file) on the first file only: bench/kinect_pathological.py runs it on all
-        controller, q0, v0, report = convert(calibrated, model, detect_stance(calibrated), iterations=4,
+        # the walk calibration (~40 s a file) and 4 tracking iterations on the first file only, 2 on the others:
+        # bench/kinect_pathological.py runs the defaults on all
+        controller, q0, v0, report = convert(calibrated, model, detect_stance(calibrated), iterations=4 if k == 0 else 2,
                                              calibration_generations=20 if k == 0 else 0)
         eng = Engine(model, SimOptions(), controller=controller)
         eng.reset(q0, v0)

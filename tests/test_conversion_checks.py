@@ -30,7 +30,8 @@ def conv(simulated):
     calibrated, cal = calibrate(clean(cap), 1.75)
     personal, _ = personal_model(calibrated, 1.75, 70.0)
     stance = detect_stance(calibrated)
-    controller, q0, v0, report = convert(calibrated, personal, stance, iterations=4)
+    # half the default calibration generations (the CLI test runs the defaults end to end)
+    controller, q0, v0, report = convert(calibrated, personal, stance, iterations=4, calibration_generations=10)
     return dict(model=model, rec=rec, calibrated=calibrated, cal=cal, personal=personal, stance=stance,
                 controller=controller, q0=q0, v0=v0, report=report)
 

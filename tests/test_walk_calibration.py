@@ -173,7 +173,7 @@ def test_calibration_improves_tracking_of_a_trendelenburg_like_walk(walk):
     assert np.ptp(roll) > 0.12  # the pelvis drops and rises ≥ 7° per step (the canonical walk: a few degrees)
     calibrated, personal, stance = _pipeline(model, rec, seed=5)
     _, _, _, plain = convert(calibrated, personal, stance, iterations=0, calibration_generations=0)
-    controller, q0, v0, report = convert(calibrated, personal, stance, iterations=0)
+    controller, q0, v0, report = convert(calibrated, personal, stance, iterations=0, calibration_generations=10)
     assert _walks(personal, controller, q0, v0, report, float(calibrated.time[-1]) + 4.0)
     before, after = np.mean(list(plain["tracking_rms_rad"].values())), np.mean(list(report["tracking_rms_rad"].values()))
     assert after < before, (before, after)
