@@ -10,7 +10,9 @@ simulation of the personal model with the converted controller for the capture's
 when the conversion succeeds and the simulated walk is not terminated (fall, body contact) within that time;
 ``walks_capture_duration`` is the same over the capture's duration only. ``tracking_rms_rad``: per joint, the
 time-aligned RMS difference between simulated and captured joint angles over the capture from the start frame
-(:func:`warpgait.walk_calibration.joint_tracking_rms`). Writes bench/results/kinect_pathological.json (per unit,
+(:func:`warpgait.walk_calibration.joint_tracking_rms`), the captured ones by IK and the noise-adaptive filter
+(``warpgait.convert.TRACKING_REFERENCE``; rows before 2026-12-20 against the segment-wise 2 Hz angles, which
+``tracking_rms_rad_segments_lowpass`` keeps). Writes bench/results/kinect_pathological.json (per unit,
 rewritten after each, so a rerun resumes) and kinect_pathological.md (the table the README cites).
 
     python bench/kinect_pathological.py [--data DIR] [--jobs N] [--out FILE] [--only normal,lurch] [--no-fused]
@@ -81,6 +83,9 @@ def run_file(path, calibration_generations: int = 20) -> dict:
                walks_capture_duration=not s["terminated"] or float(t_end) >= duration,
                tracking_rms_rad={k: round(v, 4) for k, v in track.items()},
                tracking_rms_mean_rad=round(float(np.mean(list(track.values()))), 4),
+               tracking_reference=conv.get("tracking_reference"),
+               tracking_rms_rad_segments_lowpass={k: round(v, 4) for k, v in
+                                                   conv.get("tracking_rms_rad_segments_lowpass", {}).items()},
                calibration=conv["calibration"] and {k: round(v, 4) for k, v in conv["calibration"]["settings"].items()},
                wall_s=round(time.perf_counter() - t0, 1))
     return row
@@ -106,7 +111,7 @@ def summarize(rows: list) -> dict:
     for r in rows:
         g = out.setdefault(("fused " if r["fused"] else "") + r["gait"],
                            {"units": 0, "converted": 0, "walks": 0, "walks_capture_duration": 0, "rescued": 0,
-                            "not_converted": {}, "_track": []})
+                            "not_converted": {}, "_track": [], "_low": []})
         g["units"] += 1
         for k in ("converted", "walks", "walks_capture_duration", "rescued"):
             g[k] += bool(r.get(k))
@@ -115,22 +120,32 @@ def summarize(rows: list) -> dict:
                    "no walking controller found" if "no controller found that walks" in r["error"] else "other")
             g["not_converted"][why] = g["not_converted"].get(why, 0) + 1
         if r.get("walks_capture_duration"):
-            g["_track"].append(r["tracking_rms_rad"])
+            # rows from before the tracking reference changed (2026-12-20) have only the segment-wise 2 Hz one
+            new = bool(r.get("tracking_reference"))
+            g["_track"].append(r["tracking_rms_rad"] if new else None)
+            g["_low"].append(r["tracking_rms_rad_segments_lowpass"] if new else r["tracking_rms_rad"])
+
+    def medians(tr):
+        tr = [t for t in tr if t]
+        return {j: round(float(np.median([t[f"{j}_l"] for t in tr] + [t[f"{j}_r"] for t in tr])), 3)
+                for j in ("hip", "knee", "ankle")} if tr else None
+
     for g in out.values():
-        tr = g.pop("_track")
-        g["tracking_rms_median_rad"] = {j: round(float(np.median([t[f"{j}_l"] for t in tr] + [t[f"{j}_r"] for t in tr])), 3)
-                                        for j in ("hip", "knee", "ankle")} if tr else None
+        g["tracking_rms_median_rad"] = medians(g.pop("_track"))
+        g["tracking_rms_segments_lowpass_median_rad"] = medians(g.pop("_low"))
     return out
 
 
 def markdown(out: dict) -> str:
     head = ("| gait | units | converted | walks capture + 10 s | walks the capture | rescued (template fell) | "
-            "tracking RMS hip / knee / ankle [rad] (median) | not converted |\n|---|---|---|---|---|---|---|---|")
+            "tracking RMS hip / knee / ankle [rad] (median) | the same against the segment-wise 2 Hz angles | "
+            "not converted |\n|---|---|---|---|---|---|---|---|---|")
     lines = [head]
     for gait, g in sorted(out["summary"].items(), key=lambda kv: (kv[0].startswith("fused"), kv[0])):
-        t = g["tracking_rms_median_rad"]
+        t, low = g["tracking_rms_median_rad"], g["tracking_rms_segments_lowpass_median_rad"]
         lines.append(f"| {gait} | {g['units']} | {g['converted']} | {g['walks']} | {g['walks_capture_duration']} | "
                      f"{g['rescued']} | " + (f"{t['hip']:.2f} / {t['knee']:.2f} / {t['ankle']:.2f}" if t else "–")
+                     + " | " + (f"{low['hip']:.2f} / {low['knee']:.2f} / {low['ankle']:.2f}" if low else "–")
                      + " | " + (", ".join(f"{k}: {v}" for k, v in g["not_converted"].items()) or "–") + " |")
     return ("# Kinect v2 pathological gaits through `warpgait capture` (bench/kinect_pathological.py)\n\n"
             f"{out['what']}. Commit {out['commit']}; {out['wall_s']:.0f} s on {out['machine']}.\n\n"

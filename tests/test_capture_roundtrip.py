@@ -144,9 +144,10 @@ def test_converted_controller_walks_the_round_trip_capture(tmp_path, simulated):
     assert s["simulation"]["duration_s"] >= cap.time[-1] + 10.0 - 0.1
     track = s["conversion"]["tracking"]
     assert track[-1]["rms_angle_error_rad"] <= track[0]["rms_angle_error_rad"]
-    joints = s["tracking_rms_rad"]["joints"]
-    assert set(joints) == {"hip_l", "hip_r", "knee_l", "knee_r", "ankle_l", "ankle_r"}
-    assert all(0.0 <= v < 1.0 for v in joints.values()), joints
+    for key in ("joints", "joints_vs_captured_usda", "joints_vs_segments_lowpass"):
+        joints = s["tracking_rms_rad"][key]
+        assert set(joints) == {"hip_l", "hip_r", "knee_l", "knee_r", "ankle_l", "ankle_r"}
+        assert all(0.0 <= v < 1.0 for v in joints.values()), joints
     assert s["conversion"]["calibration"]["verified"] and not s["conversion"]["rescued"]
     for f in ("model.json", "model.usda", "model.osim", "controller.json", "captured.usda", "simulated.usda",
               "captured.mot", "simulated.mot", "compare.usda", "compare.gif"):
@@ -163,3 +164,36 @@ def test_capture_cli_bad_input_one_line(tmp_path):
                         "--out", str(tmp_path / "o")], capture_output=True, text=True, timeout=300)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
     assert str(bad) in r.stderr and "line 1" in r.stderr
+
+
+def test_tracking_reference_is_the_estimate_closest_to_the_true_angles(simulated):
+    """A conversion's tracking is measured against the capture's joint angles by IK and the noise-adaptive filter
+    without the fixed 2 Hz low-pass (convert.TRACKING_REFERENCE): of the pipeline's estimates it is the closest to
+    the true hip, knee and ankle angles, noise-free and with 1.5 cm noise, while the segment-wise 2 Hz angles the
+    walk calibration aims at are ~0.1 rad off the truth even noise-free (the filter takes out real motion)."""
+    from warpgait.capture.motion import capture_qpos
+    from warpgait.walk_calibration import TRACKED_JOINTS, _joint_angle_error
+
+    model, rec = simulated
+    qs = model.q_starts()
+    for noise in (0.0, 0.015):
+        cap = synthetic_kinect(model, rec.time[0], rec.body_pos[0], rec.body_quat[0], noise=noise, seed=3)
+        calibrated, _ = calibrate(clean(cap), 1.75)
+        personal, _ = personal_model(calibrated, 1.75, 70.0)
+        frames = np.clip(np.searchsorted(rec.time[0], calibrated.time - 1e-9), 0, rec.num_frames - 1)
+        inner = slice(30, -30)  # away from the filters' ends
+        rms = {}
+        for name, kw in (("reference", dict(cutoff=None, ik=True, denoise=True)),
+                         ("segments_2hz", dict(cutoff=2.0, ik=False, denoise=False))):
+            q = capture_qpos(calibrated, personal, **kw)
+            for j in TRACKED_JOINTS:
+                i = model.joint_index(j)
+                sl = slice(qs[i], qs[i] + model.bodies[i].joint.nq)
+                err = _joint_angle_error(model.bodies[i].joint, rec.qpos[0][frames][inner, sl], q[inner, sl])
+                rms[name, j] = float(np.sqrt(np.mean(err ** 2)))
+        for j in TRACKED_JOINTS:
+            assert rms["reference", j] < rms["segments_2hz", j], (noise, j, rms)
+            if noise == 0.0:
+                assert rms["reference", j] < 0.05, (j, rms)
+        if noise == 0.0:
+            assert min(rms["segments_2hz", j] for j in TRACKED_JOINTS if not j.startswith("ankle")) > 0.07, rms

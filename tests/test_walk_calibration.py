@@ -175,8 +175,12 @@ def test_calibration_improves_tracking_of_a_trendelenburg_like_walk(walk):
     _, _, _, plain = convert(calibrated, personal, stance, iterations=0, calibration_generations=0)
     controller, q0, v0, report = convert(calibrated, personal, stance, iterations=0, calibration_generations=10)
     assert _walks(personal, controller, q0, v0, report, float(calibrated.time[-1]) + 4.0)
-    before, after = np.mean(list(plain["tracking_rms_rad"].values())), np.mean(list(report["tracking_rms_rad"].values()))
+    # against the angles the calibration aims at (segment-wise, low-passed): the report's tracking_rms_rad is against
+    # a closer estimate of the captured angles (convert.TRACKING_REFERENCE)
+    key = "tracking_rms_rad_segments_lowpass"
+    before, after = np.mean(list(plain[key].values())), np.mean(list(report[key].values()))
     assert after < before, (before, after)
+    assert set(report["tracking_rms_rad"]) == set(report[key]) and report["tracking_reference"]
 
 
 def test_calibration_goes_on_only_while_nothing_walks():

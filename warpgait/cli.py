@@ -381,9 +381,12 @@ def cmd_capture(args) -> int:
         "model": {"total_mass_kg": model.total_mass, "masses_kg": {b.name: b.mass for b in model.bodies},
                   "segment_lengths_m": segments},
         "conversion": conv, "simulation": walk,
-        "tracking_rms_rad": {"joints": tracking, "what": "time-aligned RMS difference between the simulated and the "
-                             "captured joint angles (qpos of captured.usda) from the start frame to the capture's "
-                             "end (geodesic angle for the ball-jointed hips)"},
+        "tracking_rms_rad": {"joints": conv["tracking_rms_rad"],
+                             "what": "time-aligned RMS difference between the simulated and the captured joint "
+                                     "angles from the start frame to the capture's end (geodesic angle for the "
+                                     f"ball-jointed hips); captured: {conv['tracking_reference']}",
+                             "joints_vs_captured_usda": tracking,
+                             "joints_vs_segments_lowpass": conv["tracking_rms_rad_segments_lowpass"]},
         "outputs": {k: str(v) for k, v in files.items()}, "animation": animation,
         "wall_time_s": time.perf_counter() - t0,
     }

@@ -51,6 +51,12 @@ VERIFY_EXTRA_S = 10.0
 #: a rescued capture from which no controller walks ``sim_seconds`` keeps the best one that walks this long past the
 #: capture's end [s] (its report's ``walks_capture_only``): a short pathological capture is converted for what it shows
 CAPTURE_ONLY_MARGIN_S = 0.25
+#: what a conversion's ``tracking_rms_rad`` compares the simulated joint angles with: the capture's joint angles by
+#: whole-skeleton IK and the noise-adaptive filter, without the fixed 2 Hz low-pass. On the synthetic round trip
+#: (tests/test_capture_roundtrip.py) that is the estimate closest to the true angles, noise-free and at 1.5 cm; the
+#: segment-wise 2 Hz angles the walk calibration and the learning iterations aim at (``tracking_rms_rad_segments_
+#: lowpass``) are ~0.1 rad off the truth even noise-free, the 2 Hz filter taking out real knee and hip motion.
+TRACKING_REFERENCE = "capture joint angles by IK and the noise-adaptive filter, no fixed low-pass"
 
 
 def _heading_rotations(R_pelvis: np.ndarray) -> np.ndarray:
@@ -189,7 +195,8 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     :data:`CAPTURE_ONLY_MARGIN_S`). When it walks that long but not ``sim_seconds``, the report's
     ``walks_capture_only`` is true, and the tracking candidates must walk that long instead of the capture +
     :data:`VERIFY_EXTRA_S`. The report's ``calibration`` and ``tracking_rms_rad`` (per joint, over the capture from
-    the start frame) say what it found.
+    the start frame; against :data:`TRACKING_REFERENCE`, and as ``tracking_rms_rad_segments_lowpass`` against
+    the segment-wise ``cutoff``-filtered angles the calibration aims at) say what it found.
     """
     from .engine import Engine
     from .errors import WarpgaitError
@@ -360,8 +367,13 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
                   "generations": calibration.generations, "evaluations": calibration.evaluations,
                   "tracking_rms_rad": calibration.tracking_rms_rad, "walked_s": calibration.survived_s,
                   "verified_s": verify, "verified": calibration.walks}}
-    report["tracking_rms_rad"] = _final_tracking(model, template, qpos, qvel, first_side, qpos_seg, capture.time,
-                                                 first, sim_seconds, options, device)
+    # the final walk's tracking against the best estimate of the captured joint angles there is (whole-skeleton IK
+    # with the noise-adaptive filter, no fixed low-pass), and against the calibration's own reference
+    reference = capture_qpos(capture, model, cutoff=None, ik=True, denoise=True)
+    report["tracking_rms_rad"], report["tracking_rms_rad_segments_lowpass"] = _final_tracking(
+        model, template, qpos, qvel, first_side, (reference, qpos_seg), capture.time, first, sim_seconds, options,
+        device)
+    report["tracking_reference"] = TRACKING_REFERENCE
     return template, qpos, qvel, report
 
 
@@ -371,16 +383,17 @@ def _walked(rec, w: int, seconds: float) -> float:
     return float(rec.time[w][term[0]]) if len(term) else float(seconds)
 
 
-def _final_tracking(model, controller, qpos, qvel, side, captured_qpos, time, first, seconds, options, device) -> dict:
-    """Per-joint time-aligned tracking RMS [rad] of the final controller over the capture (see
-    :func:`warpgait.walk_calibration.joint_tracking_rms`)."""
+def _final_tracking(model, controller, qpos, qvel, side, references, time, first, seconds, options, device) -> list:
+    """Per-joint time-aligned tracking RMS [rad] of the final controller over the capture against each of
+    ``references`` ((F, nq) captured joint coordinates; see :func:`warpgait.walk_calibration.joint_tracking_rms`),
+    from one simulation."""
     from .engine import Engine
 
     eng = Engine(model, options, device=device, controller=controller)
     eng.reset(qpos, qvel)
     eng.set_controller_state(stance=side, phase=0.0)
     rec = eng.simulate(max(seconds, float(time[-1] - time[first])), record_dt=1 / 240)
-    return joint_tracking_rms(model, captured_qpos, time, first, rec)
+    return [joint_tracking_rms(model, ref, time, first, rec) for ref in references]
 
 
 def initial_state(model: Model, time: np.ndarray, qpos_all: np.ndarray, frame: int) -> tuple:
