@@ -74,6 +74,17 @@ def sm_clock() -> wp.int64:
     ...
 
 
+phase_counts = wp.types.vector(length=len(PHASES), dtype=wp.int64)
+
+
+@wp.func
+def lap(counts: phase_counts, phase: int, mark: wp.int64):
+    """``counts`` with the cycles since ``mark`` added to ``phase``, and the new mark."""
+    now = sm_clock()
+    counts[phase] = counts[phase] + (now - mark)
+    return counts, now
+
+
 def block_lanes(num_bodies: int, num_contacts: int) -> int:
     """Threads per world: a multiple of 32 (a CUDA warp) covering every body and contact point."""
     n = max(num_bodies, num_contacts, 1)
@@ -101,13 +112,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                    rec: RecordArrays, frame: int, phase_cycles: wp.array2d(dtype=wp.int64)):
         w, lane = wp.tid()
         # the instrumented variant's cycle counts per phase (PHASES order) and its clock mark
-        p_kin = wp.int64(0)
-        p_ctl = wp.int64(0)
-        p_con = wp.int64(0)
-        p_inb = wp.int64(0)
-        p_art = wp.int64(0)
-        p_acc = wp.int64(0)
-        p_int = wp.int64(0)
+        counts = phase_counts()
         mark = wp.int64(0)
         nb = m.body_parent.shape[0]
         nc = m.contact_body.shape[0]
@@ -223,9 +228,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
             S = wp.tile_extract(t_S, i)
 
             if wp.static(PROFILE):
-                now = sm_clock()
-                p_kin += now - mark
-                mark = now
+                counts, mark = lap(counts, 0, mark)
             if c.enabled != 0:
                 # SIMBICON (kernels.simbicon.simbicon_torques, scheduled across the lanes)
                 stance = cs.stance[w]
@@ -316,9 +319,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                             scr.ctrl_kd[w, vs + j] = kd_ctrl[j]
 
             if wp.static(PROFILE):
-                now = sm_clock()
-                p_ctl += now - mark
-                mark = now
+                counts, mark = lap(counts, 1, mark)
             # ground forces, one lane per contact point
             new_anchor = anchor
             new_active = active
@@ -332,9 +333,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                 scr.contact_depth[w, k] = depth
 
             if wp.static(PROFILE):
-                now = sm_clock()
-                p_con += now - mark
-                mark = now
+                counts, mark = lap(counts, 2, mark)
             # each body's inertia, bias force (with its contact points' forces, in point order) and joint force
             M = mat66()
             pA = vec6()
@@ -404,9 +403,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
             wp.tile_scatter_masked(t_pa, i, pA, is_body)
 
             if wp.static(PROFILE):
-                now = sm_clock()
-                p_inb += now - mark
-                mark = now
+                counts, mark = lap(counts, 3, mark)
             # ABA pass 2, leaves to root: a level's children were published in the previous round
             for ll in range(tree.max_depth + 1):
                 lev = tree.max_depth - ll
@@ -436,9 +433,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                 wp.tile_scatter_masked(t_u, i, u, mine and lev > 0)
 
             if wp.static(PROFILE):
-                now = sm_clock()
-                p_art += now - mark
-                mark = now
+                counts, mark = lap(counts, 4, mark)
             # root, then pass 3, root to leaves
             a = vec6()
             root = is_body and dep == 0
@@ -457,9 +452,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                 wp.tile_scatter_masked(t_a, i, a, mine)
 
             if wp.static(PROFILE):
-                now = sm_clock()
-                p_acc += now - mark
-                mark = now
+                counts, mark = lap(counts, 5, mark)
             if is_body:
                 if jt == JOINT_FREE:
                     for j in range(3):
@@ -523,21 +516,16 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                 wp.tile_scatter_masked(t_term, 0, reason, lane == 0)
                 if wp.tile_extract(t_term, 0) != 0:
                     if wp.static(PROFILE):
-                        p_int += sm_clock() - mark
+                        counts, mark = lap(counts, 6, mark)
                     break
             if wp.static(PROFILE):
-                p_int += sm_clock() - mark
+                counts, mark = lap(counts, 6, mark)
 
 
         if wp.static(PROFILE):
             if lane == 0 and not record:
-                phase_cycles[w, 0] += p_kin
-                phase_cycles[w, 1] += p_ctl
-                phase_cycles[w, 2] += p_con
-                phase_cycles[w, 3] += p_inb
-                phase_cycles[w, 4] += p_art
-                phase_cycles[w, 5] += p_acc
-                phase_cycles[w, 6] += p_int
+                for ph in range(wp.static(len(PHASES))):
+                    phase_cycles[w, ph] += counts[ph]
         # back to the state (and the last evaluation's accelerations, contact forces and controller outputs to the
         # scratch)
         if record or n_steps == 0:
