@@ -9,6 +9,8 @@
 #   bash bench/gpu_peers.sh agreement    # 2 s walk of 4 worlds on CUDA against the CPU reference (f64 and f32)
 #   bash bench/gpu_peers.sh generation   # one CMA generation, MJWarp's time for the same worlds and steps
 #   bash bench/gpu_peers.sh phases       # the block kernel's cycles per step in each phase (bench/block_phases.py)
+#   bash bench/gpu_peers.sh ncu          # Nsight Compute on one plain block-kernel launch of the walk at 20 worlds:
+#                                        # registers, spills, occupancy, stall reasons
 # Each phase writes its JSON and text under $OUT as it goes; the machine keeps /tmp/site and Warp's kernel cache
 # while it stays warm, so the phases after the first skip the set-up and most compilation.
 set -uo pipefail
@@ -47,6 +49,14 @@ for phase in "$@"; do
     phases)
       timeout "${PHASES_LIMIT:-300}" python bench/block_phases.py --device cuda:0 --worlds "${PHASES_WORLDS:-20,256}" \
         ${PHASES_ARGS:-} --json "$out/block_phases.json" 2>&1 | quiet | tee "$out/block_phases.txt" ;;
-    *) echo "unknown phase $phase (engine, engine32, agreement, generation, phases)"; exit 2 ;;
+    ncu)
+      # launches of kernels named block_step: the instrumented warm-up (10 steps), the plain warm-up (10), then the
+      # plain timed launches (100 steps each): skip 2, profile 1
+      timeout "${NCU_LIMIT:-300}" /usr/local/cuda/bin/ncu -k regex:block_step --launch-skip 2 --launch-count 1 \
+        --section LaunchStats --section Occupancy --section SpeedOfLight --section WarpStateStats \
+        --section MemoryWorkloadAnalysis --section ComputeWorkloadAnalysis \
+        python bench/block_phases.py --device cuda:0 --worlds 20 --workloads walking --steps 100 --launches 1 \
+        2>&1 | quiet | tee "$out/block_ncu.txt" ;;
+    *) echo "unknown phase $phase (engine, engine32, agreement, generation, phases, ncu)"; exit 2 ;;
   esac
 done
