@@ -144,16 +144,32 @@ def main(argv=None) -> int:
     return 0
 
 
+def static_plate_weights(rows: list) -> dict:
+    """The subject's weight as the plates read it standing: {(folder, file mass, file height): (static trial, mass
+    [kg])} from the static trials whose plates carried them throughout (method ``standing``). A lab's stated mass is
+    typed in; the same plates' static reading is the weighing a walk's vertical impulse is checked against."""
+    out = {}
+    for r in rows:
+        bw = r.get("body_weight") or {}
+        if r.get("static") and bw.get("ok") and bw.get("method") == "standing":
+            out[(r["file"].split("/")[0], r.get("mass_kg"), r.get("height_m"))] = (r["file"], bw["mass_from_grf_kg"])
+    return out
+
+
 def write_tables(rows: list) -> None:
     res = ROOT / "bench" / "results"
     md = ["# Gait-lab sample trials (bench/gaitlab_data.py)", "",
           "Stature from markers: legs + trunk measured, the head by de Leva's proportion (capture.calibrate); the "
           "markers are not rescaled (their units are exact): the personal model keeps their lengths and takes the "
           "file's height, its head the rest. The plates' zero offsets are removed (median over their unloaded "
-          "stretches, capture.forceplates.zero_offset); the GRF error without that in parentheses.", "",
+          "stretches, capture.forceplates.zero_offset); the GRF error without that in parentheses. A walk's plate mass "
+          "is also compared with the same subject's static trial on the same plates (same folder, mass and height "
+          "in the file), where there is one: the file's mass is typed in, the static reading is a weighing.", "",
           "| trial | markers | mass (file) | height (file) | stature from markers | model mass | plates: method | "
-          "mass from GRF | GRF error (plates not zeroed) | ground force known (L / R frames) | treadmill / upper body | "
-          "`warpgait capture` |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+          "mass from GRF | GRF error (plates not zeroed) | against the static trial's plates | ground force known "
+          "(L / R frames) | treadmill / upper body | `warpgait capture` |",
+          "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    statics = static_plate_weights(rows)
     for r in rows:
         cal, bw, conv = r.get("calibration") or {}, r.get("body_weight") or {}, r.get("conversion")
         stat = (f"{cal['measured_stature_m']:.3f} m ({cal['stature_rel_error']:+.1%})" if cal
@@ -163,6 +179,9 @@ def write_tables(rows: list) -> None:
         raw = r.get("body_weight_not_zeroed") or {}
         if err != "—" and raw.get("ok") and "rel_error" in raw:
             err += f" ({raw['rel_error']:+.1%})"
+        ref = statics.get((r["file"].split("/")[0], r.get("mass_kg"), r.get("height_m")))
+        vs_static = (f"{bw['mass_from_grf_kg'] / ref[1] - 1:+.1%} ({ref[0].split('/')[-1]}: {ref[1]:.1f} kg)"
+                     if ref and bw.get("ok") and ref[0] != r["file"] else "—")
         if conv is None:
             cv = "—"
         elif "simulated_s" in conv:
@@ -173,7 +192,7 @@ def write_tables(rows: list) -> None:
             cv = f"exit {conv['exit_code']}: {conv['last_line'][-120:]}"
         md.append(f"| {r['file']} | {r.get('marker_set', '—')} | {r.get('mass_kg')} | {r.get('height_m')} | {stat} | "
                   f"{cal.get('model_mass_kg', '—') if cal else '—'} | {r.get('plates', 0)}: {bw.get('method', '—')} | "
-                  f"{bws} | {err} | {_fractions(r.get('ground_forces_measured_fraction'))} | {_setup(cal, r['static'])} | {cv} |")
+                  f"{bws} | {err} | {vs_static} | {_fractions(r.get('ground_forces_measured_fraction'))} | {_setup(cal, r['static'])} | {cv} |")
     (res / "gaitlab_data.md").write_text("\n".join(md) + "\n")
 
 
