@@ -77,7 +77,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     mhz = _sm_clock_mhz() if args.device.startswith("cuda") else None
     rows = []
-    print(f"block kernel phases, device {args.device}, SM clock {mhz or '?'} MHz (cycles per world-step; a "
+    print(f"block kernel phases, device {args.device}, idle SM clock {mhz or '?'} MHz (cycles per world-step; a "
           "block is one world)")
     for workload in args.workloads.split(","):
         for n in (int(x) for x in args.worlds.split(",")):
@@ -85,7 +85,11 @@ def main(argv=None) -> int:
             r["sm_clock_mhz"] = mhz
             rows.append(r)
             parts = "  ".join(f"{k} {v:,.0f} ({100 * r['share'][k]:.0f}%)" for k, v in r["cycles_per_step"].items())
-            us = f", {r['cycles_per_step_total'] / mhz:.1f} us at that clock" if mhz else ""
+            # the clock the kernel ran at: the instrumented cycles over the plain kernel's time (nvidia-smi's reading
+            # before the run is the idle clock)
+            r["implied_clock_ghz"] = (r["cycles_per_step_total"] / r["plain_us_per_step"] / 1e3
+                                      if r["plain_us_per_step"] == r["plain_us_per_step"] else None)
+            us = f", {r['implied_clock_ghz']:.2f} GHz implied" if r["implied_clock_ghz"] else ""
             print(f"{workload:9s} {n:6d} worlds: plain kernel {r['plain_us_per_step']:.1f} us/step; "
                   f"{r['cycles_per_step_total']:,.0f} cycles/step{us}: {parts}", flush=True)
             if args.json:

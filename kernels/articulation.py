@@ -38,9 +38,8 @@ def read_quat(q: wp.array2d(dtype=real), w: int, k: int) -> vec4:
 def read_dofs(qd: wp.array2d(dtype=real), w: int, k: int, n: int) -> vec3:
     """Up to 3 consecutive entries from column k, zero-padded to 3."""
     r = vec3()
-    for j in range(3):  # a constant range (unrolled): a runtime index would put r in local memory on a GPU
-        if j < n:
-            r[j] = qd[w, k + j]
+    for j in range(n):
+        r[j] = qd[w, k + j]
     return r
 
 
@@ -56,10 +55,8 @@ def read_joint_coords(q: wp.array2d(dtype=real), w: int, qs: int, jt: int) -> ve
     if jt == JOINT_BALL:
         return read_quat(q, w, qs)
     r = vec4()
-    nd = joint_ndof(jt)
-    for k in range(3):
-        if k < nd:
-            r[k] = q[w, qs + k]
+    for k in range(joint_ndof(jt)):
+        r[k] = q[w, qs + k]
     return r
 
 
@@ -176,25 +173,23 @@ def joint_force(w: int, m: ModelArrays, opt: Options, ctl: ControlArrays, i: int
             d = vs + k
             arm[k] = h * (ctl.kd[w, d] + kd_ctrl[k] + m.dof_damping[d]) + h * h * (ctl.kp[w, d] + kp_ctrl[k])
     else:
-        nd = joint_ndof(jt)
-        for k in range(3):
-            if k < nd:
-                d = vs + k
-                qk = qa[k]
-                qdk = qd[k]
-                t = ctl.tau_ff[w, d] + tau_ctrl[k] + ctl.kp[w, d] * (ctl.qpos_target[w, qs + k] - qk) \
-                    - (ctl.kd[w, d] + m.dof_damping[d]) * qdk
-                a = h * (ctl.kd[w, d] + kd_ctrl[k] + m.dof_damping[d]) + h * h * (ctl.kp[w, d] + kp_ctrl[k])
-                lo = m.dof_lower[d]
-                hi = m.dof_upper[d]
-                if qk < lo:
-                    t = t + limit_force(lo - qk, -qdk, opt.limit_stiffness, opt.limit_damping)
-                    a = a + h * opt.limit_damping + h * h * opt.limit_stiffness
-                if qk > hi:
-                    t = t - limit_force(qk - hi, qdk, opt.limit_stiffness, opt.limit_damping)
-                    a = a + h * opt.limit_damping + h * h * opt.limit_stiffness
-                tau[k] = t
-                arm[k] = a
+        for k in range(joint_ndof(jt)):
+            d = vs + k
+            qk = qa[k]
+            qdk = qd[k]
+            t = ctl.tau_ff[w, d] + tau_ctrl[k] + ctl.kp[w, d] * (ctl.qpos_target[w, qs + k] - qk) \
+                - (ctl.kd[w, d] + m.dof_damping[d]) * qdk
+            a = h * (ctl.kd[w, d] + kd_ctrl[k] + m.dof_damping[d]) + h * h * (ctl.kp[w, d] + kp_ctrl[k])
+            lo = m.dof_lower[d]
+            hi = m.dof_upper[d]
+            if qk < lo:
+                t = t + limit_force(lo - qk, -qdk, opt.limit_stiffness, opt.limit_damping)
+                a = a + h * opt.limit_damping + h * h * opt.limit_stiffness
+            if qk > hi:
+                t = t - limit_force(qk - hi, qdk, opt.limit_stiffness, opt.limit_damping)
+                a = a + h * opt.limit_damping + h * h * opt.limit_stiffness
+            tau[k] = t
+            arm[k] = a
     return tau, arm
 
 
@@ -317,9 +312,8 @@ def aba_accelerate(a_par: vec6, c: vec6, S: mat63, U: mat63, Dinv: mat33, u: vec
     """ABA pass 3 for one body: its joint accelerations (zero-padded) and spatial acceleration."""
     a = a_par + c
     qdd = Dinv * (u - wp.transpose(U) * a)
-    for k in range(3):
-        if k >= nd:
-            qdd[k] = ZERO
+    for k in range(nd, 3):
+        qdd[k] = ZERO
     return qdd, a + S * qdd
 
 

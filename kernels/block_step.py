@@ -58,25 +58,6 @@ def whole_body_com(m: ModelArrays, w: int, nb: int, t_rot: Any, t_pos: Any, t_v:
     return mc / total, mv / total
 
 
-#: a body's terms of the whole-body sums: mass [kg], mass × COM [kg·m] and mass × COM velocity [kg·m/s] (world)
-com_term = wp.types.vector(length=7, dtype=real)
-
-
-@wp.func
-def body_com_term(mass: real, mc: vec3, mv: vec3) -> com_term:
-    return com_term(mass, mc[0], mc[1], mc[2], mv[0], mv[1], mv[2])
-
-
-@wp.func
-def com_term_mc(t: com_term) -> vec3:
-    return vec3(t[1], t[2], t[3])
-
-
-@wp.func
-def com_term_mv(t: com_term) -> vec3:
-    return vec3(t[4], t[5], t[6])
-
-
 #: the step's phases the instrumented kernel (``make_block_step_kernel(..., profile=True)``) times, in order
 PHASES = ("kinematics", "controller", "contacts", "inertia_bias", "aba_articulate", "aba_accelerate", "integrate_fsm")
 
@@ -200,7 +181,6 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
         t_F = wp.tile_zeros(shape=(NC,), dtype=vec3, storage="shared")
         t_tau = wp.tile_zeros(shape=(NB,), dtype=vec3, storage="shared")  # controller torques, world axes
         t_info = wp.tile_zeros(shape=(1,), dtype=body_info, storage="shared")
-        t_com = wp.tile_zeros(shape=(NB,), dtype=com_term, storage="shared")  # each body's mass, m·c, m·ċ
         t_makeup = wp.tile_zeros(shape=(1,), dtype=vec3, storage="shared")
         t_term = wp.tile_zeros(shape=(1,), dtype=wp.int32, storage="shared")
 
@@ -257,25 +237,10 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                 stance_foot, stance_hip, swing_foot, swing_hip = stance_bodies(c, stance)
                 loaded, share = stance_share(cs.foot_force[w], stance)  # sensed after the previous step
                 Rh = rot_y(heading_of(wp.tile_extract(t_rot, 0)))
-                # each lane its body's COM terms; the root lane sums them in body order (the serial step's
-                # order): COM, and the clearance and support forces' points and forces
-                term = com_term()
-                if is_body:
-                    bmass, bc, bv = body_com_terms(m, w, i, R, p, v, o)
-                    term = body_com_term(bmass, bmass * bc, bmass * bv)
-                wp.tile_scatter_masked(t_com, i, term, is_body)
+                # the root lane sums the whole body: COM, and the clearance and support forces' points and forces
                 info = body_info()
                 if lane == 0:
-                    total = ZERO
-                    mc = vec3()
-                    mv = vec3()
-                    for b in range(nb):
-                        tb = wp.tile_extract(t_com, b)
-                        total += tb[0]
-                        mc += com_term_mc(tb)
-                        mv += com_term_mv(tb)
-                    com = mc / total
-                    vcom = mv / total
+                    com, vcom = whole_body_com(m, w, nb, t_rot, t_pos, t_v, o)
                     cs.com[w] = com
                     acts, pc, fc = clearance_force(m, c, w, cs.phase[w], swing_foot, wp.tile_extract(t_rot, swing_foot),
                                                    wp.tile_extract(t_pos, swing_foot),
@@ -288,9 +253,9 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                         msum = vec3()
                         for b in range(nb):
                             if b != stance_foot:
-                                tb = wp.tile_extract(t_com, b)
-                                above += tb[0]
-                                msum += com_term_mc(tb)
+                                mass = m.body_mass[w, b]
+                                above += mass
+                                msum += mass * (wp.tile_extract(t_pos, b) + wp.tile_extract(t_rot, b) * m.body_com[w, b])
                         ps, fs = support_force(opt, c, w, share, above, msum)
                         supports = int(1)
                     for j in range(3):
@@ -348,11 +313,10 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                     cs.target[w, i] = target
                     cs.tau_world[w, i] = tau_w
                     if jt != JOINT_FREE:
-                        for j in range(3):
-                            if j < nd:
-                                scr.tau_ctrl[w, vs + j] = tau_ctrl[j]
-                                scr.ctrl_kp[w, vs + j] = kp_ctrl[j]
-                                scr.ctrl_kd[w, vs + j] = kd_ctrl[j]
+                        for j in range(nd):
+                            scr.tau_ctrl[w, vs + j] = tau_ctrl[j]
+                            scr.ctrl_kp[w, vs + j] = kp_ctrl[j]
+                            scr.ctrl_kd[w, vs + j] = kd_ctrl[j]
 
             if wp.static(PROFILE):
                 counts, mark = lap(counts, 1, mark)
@@ -406,11 +370,10 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                             rec.qvel[w, frame, vs + j] = qd[j]
                             rec.tau[w, frame, vs + j] = tau[j]
                     else:
-                        for j in range(3):
-                            if j < nd:
-                                rec.qpos[w, frame, qs + j] = qa[j]
-                                rec.qvel[w, frame, vs + j] = qd[j]
-                                rec.tau[w, frame, vs + j] = tau[j]
+                        for j in range(nd):
+                            rec.qpos[w, frame, qs + j] = qa[j]
+                            rec.qvel[w, frame, vs + j] = qd[j]
+                            rec.tau[w, frame, vs + j] = tau[j]
                     if c.enabled != 0:
                         rec.target[w, frame, i] = target
                         cs.target[w, i] = target
@@ -496,9 +459,8 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                         scr.qacc[w, vs + j] = vdot[j]
                         scr.qacc[w, vs + 3 + j] = qdd[j]
                 else:
-                    for j in range(3):
-                        if j < nd:
-                            scr.qacc[w, vs + j] = qdd[j]
+                    for j in range(nd):
+                        scr.qacc[w, vs + j] = qdd[j]
             # semi-implicit Euler: velocities, then positions with the new velocities
             if is_body:
                 if jt == JOINT_FREE:
@@ -514,12 +476,10 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                         qd[j] = qd[j] + qdd[j] * dt
                     qa = quat_integrate(qa, qd, dt)
                 else:
-                    for j in range(3):
-                        if j < nd:
-                            qd[j] = qd[j] + qdd[j] * dt
-                    for j in range(3):
-                        if j < nd:
-                            qa[j] = qa[j] + qd[j] * dt
+                    for j in range(nd):
+                        qd[j] = qd[j] + qdd[j] * dt
+                    for j in range(nd):
+                        qa[j] = qa[j] + qd[j] * dt
             if is_contact:
                 anchor = new_anchor
                 active = new_active
@@ -584,10 +544,9 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                 for j in range(3):
                     st.qvel[w, vs + j] = qd[j]
             else:
-                for j in range(3):
-                    if j < nd:
-                        st.qpos[w, qs + j] = qa[j]
-                        st.qvel[w, vs + j] = qd[j]
+                for j in range(nd):
+                    st.qpos[w, qs + j] = qa[j]
+                    st.qvel[w, vs + j] = qd[j]
         if is_contact:
             st.contact_anchor[w, k] = anchor
             st.contact_active[w, k] = active
