@@ -59,7 +59,13 @@ def whole_body_com(m: ModelArrays, w: int, nb: int, t_rot: Any, t_pos: Any, t_v:
 
 
 #: the step's phases the instrumented kernel (``make_block_step_kernel(..., profile=True)``) times, in order
-PHASES = ("kinematics", "controller", "contacts", "inertia_bias", "aba_articulate", "aba_accelerate", "integrate_fsm")
+PHASES = ("kinematics", "controller_sums", "controller_targets", "controller_pd", "controller_joints", "contacts",
+          "inertia_bias", "aba_articulate", "aba_accelerate", "integrate", "fsm")
+#: each phase's index in :data:`PHASES`, for the kernel's laps; the controller's four phases: the root lane's
+#: whole-body sums (COM, clearance and support forces) and their broadcast; each joint's target from its
+#: trajectories; its PD torque and the legs' virtual forces; the root's PD torque, the stance-hip makeup and the
+#: generalized forces. "integrate": semi-implicit Euler; "fsm": the root lane's FSM and termination checks
+PHASE = {name: k for k, name in enumerate(PHASES)}
 
 
 @wp.func_native("""
@@ -183,6 +189,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
         t_info = wp.tile_zeros(shape=(1,), dtype=body_info, storage="shared")
         t_makeup = wp.tile_zeros(shape=(1,), dtype=vec3, storage="shared")
         t_term = wp.tile_zeros(shape=(1,), dtype=wp.int32, storage="shared")
+        t_sync = wp.tile_zeros(shape=(1,), dtype=wp.int32, storage="shared")  # the instrumented variant's barriers
 
         for _s in range(n_steps):
             # this step's values (declared per step: nothing but the state is carried from step to step)
@@ -228,7 +235,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
             S = wp.tile_extract(t_S, i)
 
             if wp.static(PROFILE):
-                counts, mark = lap(counts, 0, mark)
+                counts, mark = lap(counts, wp.static(PHASE["kinematics"]), mark)
             if c.enabled != 0:
                 # SIMBICON (kernels.simbicon.simbicon_torques, scheduled across the lanes)
                 stance = cs.stance[w]
@@ -269,6 +276,8 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                     info[19] = real(supports)
                 wp.tile_scatter_masked(t_info, 0, info, lane == 0)
                 info = wp.tile_extract(t_info, 0)
+                if wp.static(PROFILE):
+                    counts, mark = lap(counts, wp.static(PHASE["controller_sums"]), mark)
                 d = wp.transpose(Rh) * (info_vec3(info, 0) - wp.tile_extract(t_pos, stance_foot))
                 vh = wp.transpose(Rh) * info_vec3(info, 3)
                 # this lane's joint: its target (the root lane: the pelvis's), PD torque and the legs' virtual forces
@@ -282,6 +291,10 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                             target = trajectory_rotation(c, w, t, stance, phi, d, vh)
                             if c.traj_frame[t] == 1:
                                 heading_relative = True
+                if wp.static(PROFILE):
+                    wp.tile_scatter_masked(t_sync, 0, wp.int32(0), False)  # a barrier: the block's time, not lane 0's
+                    counts, mark = lap(counts, wp.static(PHASE["controller_targets"]), mark)
+                if is_body:
                     if i > 0:
                         tau_w, target = joint_pd_torque(m, c, w, i, R, wp.tile_extract(t_rot, par), v,
                                                         wp.tile_extract(t_v, par), S, target, heading_relative, Rh)
@@ -290,6 +303,8 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                         if info[19] != ZERO and on_leg_chain(m, i, stance_foot, stance_hip):
                             tau_w = tau_w + (-ONE) * wp.cross(info_vec3(info, 12) - p, info_vec3(info, 15))
                 wp.tile_scatter_masked(t_tau, i, tau_w, is_body)
+                if wp.static(PROFILE):
+                    counts, mark = lap(counts, wp.static(PHASE["controller_pd"]), mark)
                 # the pelvis in the world frame, realized through the hips (the root lane sums the makeup)
                 makeup = vec3()
                 if lane == 0:
@@ -319,7 +334,8 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                             scr.ctrl_kd[w, vs + j] = kd_ctrl[j]
 
             if wp.static(PROFILE):
-                counts, mark = lap(counts, 1, mark)
+                wp.tile_scatter_masked(t_sync, 0, wp.int32(0), False)  # a barrier: the block's time, not lane 0's
+                counts, mark = lap(counts, wp.static(PHASE["controller_joints"]), mark)
             # ground forces, one lane per contact point
             new_anchor = anchor
             new_active = active
@@ -333,7 +349,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                 scr.contact_depth[w, k] = depth
 
             if wp.static(PROFILE):
-                counts, mark = lap(counts, 2, mark)
+                counts, mark = lap(counts, wp.static(PHASE["contacts"]), mark)
             # each body's inertia, bias force (with its contact points' forces, in point order) and joint force
             M = mat66()
             pA = vec6()
@@ -403,7 +419,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
             wp.tile_scatter_masked(t_pa, i, pA, is_body)
 
             if wp.static(PROFILE):
-                counts, mark = lap(counts, 3, mark)
+                counts, mark = lap(counts, wp.static(PHASE["inertia_bias"]), mark)
             # ABA pass 2, leaves to root: a level's children were published in the previous round
             for ll in range(tree.max_depth + 1):
                 lev = tree.max_depth - ll
@@ -433,7 +449,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                 wp.tile_scatter_masked(t_u, i, u, mine and lev > 0)
 
             if wp.static(PROFILE):
-                counts, mark = lap(counts, 4, mark)
+                counts, mark = lap(counts, wp.static(PHASE["aba_articulate"]), mark)
             # root, then pass 3, root to leaves
             a = vec6()
             root = is_body and dep == 0
@@ -452,7 +468,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                 wp.tile_scatter_masked(t_a, i, a, mine)
 
             if wp.static(PROFILE):
-                counts, mark = lap(counts, 5, mark)
+                counts, mark = lap(counts, wp.static(PHASE["aba_accelerate"]), mark)
             if is_body:
                 if jt == JOINT_FREE:
                     for j in range(3):
@@ -486,6 +502,9 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                 impulse = impulse + dt * F
             impulse_time = impulse_time + dt
             time = time + dt
+            if wp.static(PROFILE):
+                wp.tile_scatter_masked(t_sync, 0, wp.int32(0), False)  # a barrier: the block's time, not lane 0's
+                counts, mark = lap(counts, wp.static(PHASE["integrate"]), mark)
             if c.enabled != 0:
                 reason = int(0)
                 if lane == 0:
@@ -516,10 +535,10 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                 wp.tile_scatter_masked(t_term, 0, reason, lane == 0)
                 if wp.tile_extract(t_term, 0) != 0:
                     if wp.static(PROFILE):
-                        counts, mark = lap(counts, 6, mark)
+                        counts, mark = lap(counts, wp.static(PHASE["fsm"]), mark)
                     break
             if wp.static(PROFILE):
-                counts, mark = lap(counts, 6, mark)
+                counts, mark = lap(counts, wp.static(PHASE["fsm"]), mark)
 
 
         if wp.static(PROFILE):
