@@ -285,12 +285,18 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                 heading_relative = i == swing_hip  # the swing hip is always heading-relative
                 tau_w = vec3()
                 if is_body:
+                    # this joint's trajectory (the last that drives it, as in the serial step), found first and
+                    # evaluated after the loop: evaluated inside it, the lanes matching different trajectories would
+                    # take turns (a warp runs one branch at a time), 15 evaluations one after another
+                    mine_t = int(-1)
                     t_start = c.state_traj_start[state]
                     for t in range(t_start, t_start + c.state_traj_count[state]):
                         if trajectory_body(c, t, stance) == i:
-                            target = trajectory_rotation(c, w, t, stance, phi, d, vh)
+                            mine_t = t
                             if c.traj_frame[t] == 1:
                                 heading_relative = True
+                    if mine_t >= 0:
+                        target = trajectory_rotation(c, w, mine_t, stance, phi, d, vh)
                 if wp.static(PROFILE):
                     wp.tile_scatter_masked(t_sync, 0, wp.int32(0), False)  # a barrier: the block's time, not lane 0's
                     counts, mark = lap(counts, wp.static(PHASE["controller_targets"]), mark)
