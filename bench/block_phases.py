@@ -24,7 +24,8 @@ def _sm_clock_mhz():
         return None
 
 
-def measure(workload: str, worlds: int, device: str, steps: int, launches: int, plain: bool = True) -> dict:
+def measure(workload: str, worlds: int, device: str, steps: int, launches: int, plain: bool = True,
+            phases: bool = True) -> dict:
     """One row: cycles per step per phase, their total, and (``plain``) the plain kernel's wall time per step for
     scale. The walk starts from :func:`warpgait.walks.crude_start` (no settling run: only the block kernels are
     compiled), from which the canonical walk walks."""
@@ -46,7 +47,8 @@ def measure(workload: str, worlds: int, device: str, steps: int, launches: int, 
         opt = SimOptions(dt=1.0 / 1200.0)
         eng = Engine(model, opt, device=device, worlds=worlds, controller=controller, schedule="block")
         eng.reset(*crude_start(model))
-    eng.block_phase_cycles(10)  # compile, warm up
+    if phases:
+        eng.block_phase_cycles(10)  # compile, warm up
     plain_s = float("nan")
     if plain:
         eng.step(10)
@@ -56,7 +58,7 @@ def measure(workload: str, worlds: int, device: str, steps: int, launches: int, 
             eng.step(steps)
         wp.synchronize_device(eng.device)
         plain_s = (time.perf_counter() - t) / (steps * launches)
-    cycles = eng.block_phase_cycles(steps, launches)
+    cycles = eng.block_phase_cycles(steps, launches) if phases else {}
     total = sum(cycles.values())
     status = eng.controller_status() if workload == "walking" else None
     return {"workload": workload, "worlds": worlds, "dt": opt.dt, "steps": steps * launches,
@@ -73,6 +75,8 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=600, help="steps per launch")
     p.add_argument("--launches", type=int, default=4)
     p.add_argument("--no-plain", action="store_true", help="skip the plain kernel's timing (one compilation less)")
+    p.add_argument("--plain-only", action="store_true",
+                   help="only the plain kernel's time per step (no instrumented kernel: one compilation less)")
     p.add_argument("--json")
     args = p.parse_args(argv)
     mhz = _sm_clock_mhz() if args.device.startswith("cuda") else None
@@ -81,7 +85,8 @@ def main(argv=None) -> int:
           "block is one world)")
     for workload in args.workloads.split(","):
         for n in (int(x) for x in args.worlds.split(",")):
-            r = measure(workload, n, args.device, args.steps, args.launches, plain=not args.no_plain)
+            r = measure(workload, n, args.device, args.steps, args.launches, plain=not args.no_plain,
+                        phases=not args.plain_only)
             r["sm_clock_mhz"] = mhz
             rows.append(r)
             parts = "  ".join(f"{k} {v:,.0f} ({100 * r['share'][k]:.0f}%)" for k, v in r["cycles_per_step"].items())

@@ -9,6 +9,10 @@
 #   bash bench/gpu_peers.sh agreement    # 2 s walk of 4 worlds on CUDA against the CPU reference (f64 and f32)
 #   bash bench/gpu_peers.sh generation   # one CMA generation, MJWarp's time for the same worlds and steps
 #   bash bench/gpu_peers.sh phases       # the block kernel's cycles per step in each phase (bench/block_phases.py)
+#   bash bench/gpu_peers.sh base         # the block kernel of another commit against this one, same machine: the engine
+#                                        # bench (standing) and the walk's plain-kernel time (block_phases.py), for
+#                                        # each; the other commit's packages staged here first with
+#                                        # `bash bench/stage_base.sh REV` into _base/ (carry "_base")
 #   bash bench/gpu_peers.sh ncu          # Nsight Compute on one plain block-kernel launch of the walk at 20 worlds:
 #                                        # registers, spills, occupancy, stall reasons
 # Each phase writes its JSON and text under $OUT as it goes; the machine keeps /tmp/site and Warp's kernel cache
@@ -49,6 +53,18 @@ for phase in "$@"; do
     phases)
       timeout "${PHASES_LIMIT:-300}" python bench/block_phases.py --device cuda:0 --worlds "${PHASES_WORLDS:-20,256}" \
         ${PHASES_ARGS:-} --json "$out/block_phases.json" 2>&1 | quiet | tee "$out/block_phases.txt" ;;
+    base)
+      [ -d _base/warpgait ] || { echo "no _base/: bash bench/stage_base.sh REV here, then carry _base"; exit 2; }
+      for tree in _base .; do
+        name=$( [ "$tree" = . ] && echo this || echo "base_$(cat _base/REV 2>/dev/null)" )
+        # from inside the tree, so that its warpgait package (not this one) is imported
+        (cd "$tree" && PYTHONPATH=/tmp/site:$PWD timeout "${BASE_LIMIT:-200}" python -m warpgait.cli bench engine \
+          --device cuda:0 --no-peer --schedule block --worlds "${BASE_WORLDS:-20,256}" --repeat 3 \
+          --json "$out/engine_$name.json" 2>&1 | quiet | tee "$out/engine_$name.txt")
+        (cd "$tree" && PYTHONPATH=/tmp/site:$PWD timeout "${BASE_LIMIT:-200}" python "$OLDPWD/bench/block_phases.py" \
+          --device cuda:0 --worlds "${BASE_WORLDS:-20,256}" --workloads walking --plain-only \
+          --json "$out/walk_$name.json" 2>&1 | quiet | tee "$out/walk_$name.txt")
+      done ;;
     ncu)
       # launches of kernels named block_step: the instrumented warm-up (10 steps), the plain warm-up (10), then the
       # plain timed launches (100 steps each): skip 2, profile 1
@@ -57,6 +73,6 @@ for phase in "$@"; do
         --section MemoryWorkloadAnalysis --section ComputeWorkloadAnalysis \
         python bench/block_phases.py --device cuda:0 --worlds 20 --workloads walking --steps 100 --launches 1 \
         2>&1 | quiet | tee "$out/block_ncu.txt" ;;
-    *) echo "unknown phase $phase (engine, engine32, agreement, generation, phases, ncu)"; exit 2 ;;
+    *) echo "unknown phase $phase (engine, engine32, agreement, generation, phases, base, ncu)"; exit 2 ;;
   esac
 done
