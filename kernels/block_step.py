@@ -24,7 +24,7 @@ from .articulation import (aba_accelerate, aba_articulate, body_inertia_bias, ch
                            root_motion)
 from .simbicon import (advance_fsm, body_com_terms, clearance_force, control_fade, hip_with_makeup, joint_control,
                        joint_pd_torque, on_leg_chain, probe_below_ground, root_pd_torque, stance_bodies, stance_share,
-                       support_force, termination_reason, trajectory_body, trajectory_rotation)
+                       support_force, termination_reason_heading, trajectory_body, trajectory_rotation)
 from .spatial import ONE, ZERO, force_at, heading_of, quat_integrate, rot_to_quat, rot_y
 from .step import RecordArrays, record_controller_state
 from .types import (JOINT_BALL, JOINT_FREE, ControlArrays, ControllerArrays, ControllerState, ModelArrays, Options,
@@ -206,6 +206,8 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
             tau = vec3()
             root_force = vec3()  # [N], world, at the root origin
             root_torque = vec3()  # [N·m], root frame
+            heading0 = ZERO  # the pelvis heading [rad] and its frame (the controller's; the FSM's checks reuse them)
+            Rh = wp.identity(3, dtype=real)
             if wp.static(PROFILE):
                 mark = sm_clock()
             # kinematics, root to leaves
@@ -243,7 +245,8 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                 phi = wp.min(cs.phase[w], ONE)
                 stance_foot, stance_hip, swing_foot, swing_hip = stance_bodies(c, stance)
                 loaded, share = stance_share(cs.foot_force[w], stance)  # sensed after the previous step
-                Rh = rot_y(heading_of(wp.tile_extract(t_rot, 0)))
+                heading0 = heading_of(wp.tile_extract(t_rot, 0))
+                Rh = rot_y(heading0)
                 # the root lane sums the whole body: COM, and the clearance and support forces' points and forces
                 info = body_info()
                 if lane == 0:
@@ -531,10 +534,11 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                             b = c.probe_body[pr]
                             if probe_below_ground(c, pr, wp.tile_extract(t_rot, b), wp.tile_extract(t_pos, b)):
                                 probe_below = True
-                    reason = termination_reason(c, w, wp.isfinite(qp[0] + qp[1] + qp[2] + vl[0]), cs.com[w][1],
-                                                cs.com0_y[w], cs.airborne[w], probe_below, wp.tile_extract(t_rot, 0),
-                                                wp.tile_extract(t_pos, swing_foot), wp.tile_extract(t_pos, stance_foot),
-                                                stance0)
+                    # the heading and its frame: the controller's, from the same pose (this step's kinematics)
+                    reason = termination_reason_heading(c, w, wp.isfinite(qp[0] + qp[1] + qp[2] + vl[0]),
+                                                        cs.com[w][1], cs.com0_y[w], cs.airborne[w], probe_below,
+                                                        heading0, Rh, wp.tile_extract(t_pos, swing_foot),
+                                                        wp.tile_extract(t_pos, stance_foot), stance0)
                     if reason != 0:
                         cs.terminated[w] = reason
                         cs.term_time[w] = time
