@@ -22,7 +22,7 @@ import warp as wp
 from .articulation import (aba_accelerate, aba_articulate, body_inertia_bias, child_motion, contact_point_force,
                            joint_force, joint_ndof, read_dofs, read_joint_coords, read_quat, root_acceleration,
                            root_motion)
-from .simbicon import (advance_fsm, body_com_terms, clearance_force, control_fade, hip_with_makeup, joint_control,
+from .simbicon import (advance_fsm_from, body_com_terms, clearance_force, control_fade, hip_with_makeup, joint_control,
                        joint_pd_torque, on_leg_chain, probe_below_ground, root_pd_torque, stance_bodies, stance_share,
                        support_force, termination_reason_heading, trajectory_body, trajectory_rotation)
 from .spatial import ONE, ZERO, force_at, heading_of, quat_integrate, rot_to_quat, rot_y
@@ -56,6 +56,25 @@ def whole_body_com(m: ModelArrays, w: int, nb: int, t_rot: Any, t_pos: Any, t_v:
         mc += mass * cb
         mv += mass * vb
     return mc / total, mv / total
+
+
+#: a body's terms of the whole-body sums: mass [kg], mass × COM [kg·m] and mass × COM velocity [kg·m/s] (world)
+com_term = wp.types.vector(length=7, dtype=real)
+
+
+@wp.func
+def body_com_term(mass: real, mc: vec3, mv: vec3) -> com_term:
+    return com_term(mass, mc[0], mc[1], mc[2], mv[0], mv[1], mv[2])
+
+
+@wp.func
+def com_term_mc(t: com_term) -> vec3:
+    return vec3(t[1], t[2], t[3])
+
+
+@wp.func
+def com_term_mv(t: com_term) -> vec3:
+    return vec3(t[4], t[5], t[6])
 
 
 #: the step's phases the instrumented kernel (``make_block_step_kernel(..., profile=True)``) times, in order
@@ -162,6 +181,9 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
             impulse = scr.contact_impulse[w, k]
         time = st.time[w]
         impulse_time = scr.impulse_time[w]
+        com0_y = ZERO  # the initial COM height [m] (set at reset; the fall and flight checks' reference)
+        if c.enabled != 0:
+            com0_y = cs.com0_y[w]
         record = frame >= 0
         h = dt  # the implicit spring-damper step (a recording's evaluation is explicit)
         n_steps = n_substeps
@@ -187,6 +209,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
         t_F = wp.tile_zeros(shape=(NC,), dtype=vec3, storage="shared")
         t_tau = wp.tile_zeros(shape=(NB,), dtype=vec3, storage="shared")  # controller torques, world axes
         t_info = wp.tile_zeros(shape=(1,), dtype=body_info, storage="shared")
+        t_com = wp.tile_zeros(shape=(NB,), dtype=com_term, storage="shared")  # each body's mass, m·c, m·ċ
         t_makeup = wp.tile_zeros(shape=(1,), dtype=vec3, storage="shared")
         t_term = wp.tile_zeros(shape=(1,), dtype=wp.int32, storage="shared")
         t_sync = wp.tile_zeros(shape=(1,), dtype=wp.int32, storage="shared")  # the instrumented variant's barriers
@@ -208,6 +231,10 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
             root_torque = vec3()  # [N·m], root frame
             heading0 = ZERO  # the pelvis heading [rad] and its frame (the controller's; the FSM's checks reuse them)
             Rh = wp.identity(3, dtype=real)
+            stance = int(0)  # the FSM at the step's start (read by the controller, advanced after the step)
+            state = int(0)
+            phase0 = ZERO
+            com_y = ZERO  # the whole-body COM height [m] of this step's evaluation (the controller's sums)
             if wp.static(PROFILE):
                 mark = sm_clock()
             # kinematics, root to leaves
@@ -242,17 +269,33 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                 # SIMBICON (kernels.simbicon.simbicon_torques, scheduled across the lanes)
                 stance = cs.stance[w]
                 state = cs.fsm_state[w]
-                phi = wp.min(cs.phase[w], ONE)
+                phase0 = cs.phase[w]
+                phi = wp.min(phase0, ONE)
                 stance_foot, stance_hip, swing_foot, swing_hip = stance_bodies(c, stance)
                 loaded, share = stance_share(cs.foot_force[w], stance)  # sensed after the previous step
                 heading0 = heading_of(wp.tile_extract(t_rot, 0))
                 Rh = rot_y(heading0)
-                # the root lane sums the whole body: COM, and the clearance and support forces' points and forces
+                # each lane its body's COM terms; the root lane sums them in body order (the serial step's order):
+                # COM, and the clearance and support forces' points and forces
+                term = com_term()
+                if is_body:
+                    bmass, bc, bv = body_com_terms(m, w, i, R, p, v, o)
+                    term = body_com_term(bmass, bmass * bc, bmass * bv)
+                wp.tile_scatter_masked(t_com, i, term, is_body)
                 info = body_info()
                 if lane == 0:
-                    com, vcom = whole_body_com(m, w, nb, t_rot, t_pos, t_v, o)
+                    total = ZERO
+                    mc = vec3()
+                    mv = vec3()
+                    for b in range(nb):
+                        tb = wp.tile_extract(t_com, b)
+                        total += tb[0]
+                        mc += com_term_mc(tb)
+                        mv += com_term_mv(tb)
+                    com = mc / total
+                    vcom = mv / total
                     cs.com[w] = com
-                    acts, pc, fc = clearance_force(m, c, w, cs.phase[w], swing_foot, wp.tile_extract(t_rot, swing_foot),
+                    acts, pc, fc = clearance_force(m, c, w, phase0, swing_foot, wp.tile_extract(t_rot, swing_foot),
                                                    wp.tile_extract(t_pos, swing_foot),
                                                    wp.tile_extract(t_v, swing_foot), o)
                     ps = vec3()
@@ -263,9 +306,9 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                         msum = vec3()
                         for b in range(nb):
                             if b != stance_foot:
-                                mass = m.body_mass[w, b]
-                                above += mass
-                                msum += mass * (wp.tile_extract(t_pos, b) + wp.tile_extract(t_rot, b) * m.body_com[w, b])
+                                tb = wp.tile_extract(t_com, b)
+                                above += tb[0]
+                                msum += com_term_mc(tb)
                         ps, fs = support_force(opt, c, w, share, above, msum)
                         supports = int(1)
                     for j in range(3):
@@ -279,6 +322,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                     info[19] = real(supports)
                 wp.tile_scatter_masked(t_info, 0, info, lane == 0)
                 info = wp.tile_extract(t_info, 0)
+                com_y = info[1]
                 if wp.static(PROFILE):
                     counts, mark = lap(counts, wp.static(PHASE["controller_sums"]), mark)
                 d = wp.transpose(Rh) * (info_vec3(info, 0) - wp.tile_extract(t_pos, stance_foot))
@@ -303,8 +347,14 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                 if wp.static(PROFILE):
                     wp.tile_scatter_masked(t_sync, 0, wp.int32(0), False)  # a barrier: the block's time, not lane 0's
                     counts, mark = lap(counts, wp.static(PHASE["controller_targets"]), mark)
+                tau_root = vec3()
                 if is_body:
-                    if i > 0:
+                    if i == 0:
+                        # the pelvis's world-frame PD torque, here while the other lanes compute theirs (it needs
+                        # only the pelvis's target and state)
+                        tau_root, Rd0 = root_pd_torque(c, w, target, R, v)
+                        target = rot_to_quat(Rd0)
+                    else:
                         tau_w, target = joint_pd_torque(m, c, w, i, R, wp.tile_extract(t_rot, par), v,
                                                         wp.tile_extract(t_v, par), S, target, heading_relative, Rh)
                         if info[18] != ZERO and on_leg_chain(m, i, swing_foot, swing_hip):
@@ -317,13 +367,12 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                 # the pelvis in the world frame, realized through the hips (the root lane sums the makeup)
                 makeup = vec3()
                 if lane == 0:
-                    tau_root, Rd0 = root_pd_torque(c, w, target, R, v)
-                    target = rot_to_quat(Rd0)
                     if loaded:
                         makeup = -tau_root
-                        for b in range(1, nb):
-                            if m.body_parent[b] == 0:
-                                makeup = makeup - wp.tile_extract(t_tau, b)
+                        # the root's children in body order (the tree lists them highest index first)
+                        n_ch = tree.child_count[0]
+                        for cc in range(n_ch):
+                            makeup = makeup - wp.tile_extract(t_tau, tree.children[tree.child_start[0] + n_ch - 1 - cc])
                 wp.tile_scatter_masked(t_makeup, 0, makeup, lane == 0)
                 if loaded and is_body:
                     if i == stance_hip:
@@ -526,7 +575,8 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                     for kk in range(nc):
                         if m.contact_body[kk] == c.foot_right:
                             f_right += wp.tile_extract(t_F, kk)[1]
-                    stance0 = advance_fsm(c, cs, w, dt, f_left, f_right)
+                    stance0 = stance  # the FSM's state, stance and phase as the controller read them this step
+                    airborne = advance_fsm_from(c, cs, w, dt, f_left, f_right, state, stance0, phase0)
                     stance_foot, _stance_hip, swing_foot, _swing_hip = stance_bodies(c, stance0)
                     probe_below = bool(False)
                     if c.body_contact != 0:
@@ -536,7 +586,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                                 probe_below = True
                     # the heading and its frame: the controller's, from the same pose (this step's kinematics)
                     reason = termination_reason_heading(c, w, wp.isfinite(qp[0] + qp[1] + qp[2] + vl[0]),
-                                                        cs.com[w][1], cs.com0_y[w], cs.airborne[w], probe_below,
+                                                        com_y, com0_y, airborne, probe_below,
                                                         heading0, Rh, wp.tile_extract(t_pos, swing_foot),
                                                         wp.tile_extract(t_pos, stance_foot), stance0)
                     if reason != 0:

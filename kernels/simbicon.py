@@ -503,14 +503,22 @@ def advance_fsm(c: ControllerArrays, cs: ControllerState, w: int, dt: real, f_le
     """After a step of ``dt`` [s] that ended with vertical ground forces ``f_left``, ``f_right`` [N] on the feet:
     sense them, count the time airborne, advance the phase and take a transition at foot contact or time-out.
     Returns the stance the step began with."""
-    state = cs.fsm_state[w]
     stance0 = cs.stance[w]
-    phase = cs.phase[w] + dt / c.state_duration[w, state]
+    advance_fsm_from(c, cs, w, dt, f_left, f_right, cs.fsm_state[w], stance0, cs.phase[w])
+    return stance0
+
+
+@wp.func
+def advance_fsm_from(c: ControllerArrays, cs: ControllerState, w: int, dt: real, f_left: real, f_right: real,
+                     state: int, stance0: int, phase0: real) -> real:
+    """:func:`advance_fsm` from the FSM's state, stance and phase at the step's start, already read; returns the
+    time [s] no foot has carried load after the step (as stored)."""
+    phase = phase0 + dt / c.state_duration[w, state]
     cs.foot_force[w] = vec2(f_left, f_right)
-    if f_left + f_right > ZERO:
-        cs.airborne[w] = ZERO
-    else:
-        cs.airborne[w] = cs.airborne[w] + dt
+    airborne = ZERO
+    if f_left + f_right <= ZERO:
+        airborne = cs.airborne[w] + dt
+    cs.airborne[w] = airborne
     f_swing = f_right
     if stance0 == 1:
         f_swing = f_left
@@ -519,7 +527,7 @@ def advance_fsm(c: ControllerArrays, cs: ControllerState, w: int, dt: real, f_le
     cs.stance[w] = stance
     cs.steps[w] = cs.steps[w] + stepped
     cs.phase[w] = phase
-    return stance0
+    return airborne
 
 
 @wp.func
