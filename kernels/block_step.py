@@ -129,6 +129,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
     plain kernel ignores ``phase_cycles`` (any (0, k) array)."""
     NB = num_bodies
     NC = max(num_contacts, 1)
+    LANES = block_lanes(num_bodies, num_contacts)
     PROFILE = bool(profile)
 
     @wp.kernel(enable_backward=False, module="unique")
@@ -212,6 +213,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
         t_com = wp.tile_zeros(shape=(NB,), dtype=com_term, storage="shared")  # each body's mass, m·c, m·ċ
         t_makeup = wp.tile_zeros(shape=(1,), dtype=vec3, storage="shared")
         t_term = wp.tile_zeros(shape=(1,), dtype=wp.int32, storage="shared")
+        t_below = wp.tile_zeros(shape=(LANES,), dtype=wp.int32, storage="shared")  # each lane: a probe below ground
         t_sync = wp.tile_zeros(shape=(1,), dtype=wp.int32, storage="shared")  # the instrumented variant's barriers
 
         for _s in range(n_steps):
@@ -564,6 +566,14 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                 wp.tile_scatter_masked(t_sync, 0, wp.int32(0), False)  # a barrier: the block's time, not lane 0's
                 counts, mark = lap(counts, wp.static(PHASE["integrate"]), mark)
             if c.enabled != 0:
+                # the body probes below the ground, spread over the lanes (one probe a lane at a time)
+                below = int(0)
+                if c.body_contact != 0:
+                    for pr in range(lane, c.probe_body.shape[0], wp.static(LANES)):
+                        b = c.probe_body[pr]
+                        if probe_below_ground(c, pr, wp.tile_extract(t_rot, b), wp.tile_extract(t_pos, b)):
+                            below = int(1)
+                wp.tile_scatter_masked(t_below, lane, below, True)
                 reason = int(0)
                 if lane == 0:
                     # the FSM and termination (kernels.simbicon.simbicon_advance) in the root lane
@@ -578,12 +588,10 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                     stance0 = stance  # the FSM's state, stance and phase as the controller read them this step
                     airborne = advance_fsm_from(c, cs, w, dt, f_left, f_right, state, stance0, phase0)
                     stance_foot, _stance_hip, swing_foot, _swing_hip = stance_bodies(c, stance0)
-                    probe_below = bool(False)
-                    if c.body_contact != 0:
-                        for pr in range(c.probe_body.shape[0]):
-                            b = c.probe_body[pr]
-                            if probe_below_ground(c, pr, wp.tile_extract(t_rot, b), wp.tile_extract(t_pos, b)):
-                                probe_below = True
+                    n_below = int(0)
+                    for ln in range(wp.static(LANES)):
+                        n_below += wp.tile_extract(t_below, ln)
+                    probe_below = n_below > 0
                     # the heading and its frame: the controller's, from the same pose (this step's kinematics)
                     reason = termination_reason_heading(c, w, wp.isfinite(qp[0] + qp[1] + qp[2] + vl[0]),
                                                         com_y, com0_y, airborne, probe_below,

@@ -230,3 +230,33 @@ def test_auto_schedule_takes_the_one_measured_faster():
     assert Engine(standard_human()).schedule == "world"  # this machine's CPU
     with pytest.raises(OptionError, match="schedule: expected one of auto, world, block"):
         resolve_schedule("fast", cpu, 1)
+
+
+@pytest.mark.parametrize("termination, seconds, expected", [
+    ({"max_heading_deviation": 0.3, "leg_crossing": True, "fall_com_fraction": 0.5}, 1.0, {"heading", "leg_crossing"}),
+    ({"fall_com_fraction": 0.3}, 1.5, {"body_contact"}),
+])
+def test_block_schedule_terminates_as_the_serial_step(termination, seconds, expected):
+    """The termination checks the block kernel spreads over its lanes (body probes) or takes from the controller
+    (the pelvis heading) end the same worlds at the same step for the same reason as the serial step: heading
+    deviation and leg crossing, and a body touching the ground."""
+    model = standard_human()
+    controller = canonical_walk()
+    q0, v0 = walk_initial_state(model, controller)  # (settled with the default checks)
+    for k, val in termination.items():
+        setattr(controller.termination, k, val)
+    v = np.repeat(v0[None], 6, axis=0)
+    v[1, 4] += 3.0  # yaw rate
+    v[2, 0] += 2.0  # sideways, both ways
+    v[3, 0] -= 2.0
+    v[4, 2] += 3.0  # forwards
+    v[5, 3] += 4.0  # pitch rate
+    out = []
+    for schedule in ("world", "block"):
+        eng = Engine(model, SimOptions(), worlds=6, controller=controller, schedule=schedule)
+        eng.reset(np.repeat(q0[None], 6, axis=0), v)
+        out.append((eng.simulate(seconds, record_dt=1 / 48), eng.controller_status()))
+    (ra, sa), (rb, sb) = out
+    _assert_same_recording(rb, ra)
+    assert sb == sa
+    assert expected <= set(sa["terminated"])
