@@ -396,6 +396,11 @@ def test_shared_two_plate_walk_body_weight():
 
     bw = body_weight_check(c3d_force_plates(path), read_c3d(path), 47.5, com=c3d_point(path, "CentreOfMass"))
     assert bw["method"] == "two-plate steps" and -0.055 < bw["rel_error"] < -0.035
+    # against the same subject's static trial on the same plates (standing on them throughout) it is within 3 %
+    static = SHARED / "c3d-gaitlab" / "PiG_Calibration-FlatFoot-Full.c3d"
+    standing = body_weight_check(c3d_force_plates(static), read_c3d(static), 47.5)
+    assert standing["method"] == "standing" and standing["rel_error"] == pytest.approx(-0.026, abs=0.005)
+    assert abs(bw["mass_from_grf_kg"] / standing["mass_from_grf_kg"] - 1) < 0.03
 
 
 @needs_shared
