@@ -9,6 +9,7 @@ CPU every count reads 0 (no such clock) and the script only checks that it runs.
 
 import argparse
 import json
+import math
 import subprocess
 import sys
 import time
@@ -93,7 +94,7 @@ def main(argv=None) -> int:
             # the clock the kernel ran at: the instrumented cycles over the plain kernel's time (nvidia-smi's reading
             # before the run is the idle clock)
             r["implied_clock_ghz"] = (r["cycles_per_step_total"] / r["plain_us_per_step"] / 1e3
-                                      if r["plain_us_per_step"] == r["plain_us_per_step"] else None)
+                                      if not math.isnan(r["plain_us_per_step"]) else None)
             us = f", {r['implied_clock_ghz']:.2f} GHz implied" if r["implied_clock_ghz"] else ""
             print(f"{workload:9s} {n:6d} worlds: plain kernel {r['plain_us_per_step']:.1f} us/step; "
                   f"{r['cycles_per_step_total']:,.0f} cycles/step{us}: {parts}", flush=True)

@@ -144,6 +144,11 @@ def main(argv=None) -> int:
     return 0
 
 
+def _subject_key(r: dict) -> tuple:
+    """A trial's subject as the files give it: (folder, mass, height)."""
+    return r["file"].split("/")[0], r.get("mass_kg"), r.get("height_m")
+
+
 def static_plate_weights(rows: list) -> dict:
     """The subject's weight as the plates read it standing: {(folder, file mass, file height): (static trial, mass
     [kg])} from the static trials whose plates carried them throughout (method ``standing``). A lab's stated mass is
@@ -152,7 +157,7 @@ def static_plate_weights(rows: list) -> dict:
     for r in rows:
         bw = r.get("body_weight") or {}
         if r.get("static") and bw.get("ok") and bw.get("method") == "standing":
-            out[(r["file"].split("/")[0], r.get("mass_kg"), r.get("height_m"))] = (r["file"], bw["mass_from_grf_kg"])
+            out[_subject_key(r)] = (r["file"], bw["mass_from_grf_kg"])
     return out
 
 
@@ -179,7 +184,7 @@ def write_tables(rows: list) -> None:
         raw = r.get("body_weight_not_zeroed") or {}
         if err != "—" and raw.get("ok") and "rel_error" in raw:
             err += f" ({raw['rel_error']:+.1%})"
-        ref = statics.get((r["file"].split("/")[0], r.get("mass_kg"), r.get("height_m")))
+        ref = statics.get(_subject_key(r))
         vs_static = (f"{bw['mass_from_grf_kg'] / ref[1] - 1:+.1%} ({ref[0].split('/')[-1]}: {ref[1]:.1f} kg)"
                      if ref and bw.get("ok") and ref[0] != r["file"] else "—")
         if conv is None:

@@ -38,7 +38,8 @@ body_info = wp.types.vector(length=_N_BODY_INFO, dtype=real)
 
 
 @wp.func
-def info_vec3(b: body_info, k: int) -> vec3:
+def vec3_at(b: Any, k: int) -> vec3:
+    """Components k, k+1, k+2 of a packed vector (:data:`body_info`, :data:`com_term`) as a vec3."""
     return vec3(b[k], b[k + 1], b[k + 2])
 
 
@@ -65,16 +66,6 @@ com_term = wp.types.vector(length=7, dtype=real)
 @wp.func
 def body_com_term(mass: real, mc: vec3, mv: vec3) -> com_term:
     return com_term(mass, mc[0], mc[1], mc[2], mv[0], mv[1], mv[2])
-
-
-@wp.func
-def com_term_mc(t: com_term) -> vec3:
-    return vec3(t[1], t[2], t[3])
-
-
-@wp.func
-def com_term_mv(t: com_term) -> vec3:
-    return vec3(t[4], t[5], t[6])
 
 
 #: the step's phases the instrumented kernel (``make_block_step_kernel(..., profile=True)``) times, in order
@@ -292,8 +283,8 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                     for b in range(nb):
                         tb = wp.tile_extract(t_com, b)
                         total += tb[0]
-                        mc += com_term_mc(tb)
-                        mv += com_term_mv(tb)
+                        mc += vec3_at(tb, 1)
+                        mv += vec3_at(tb, 4)
                     com = mc / total
                     vcom = mv / total
                     cs.com[w] = com
@@ -310,7 +301,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                             if b != stance_foot:
                                 tb = wp.tile_extract(t_com, b)
                                 above += tb[0]
-                                msum += com_term_mc(tb)
+                                msum += vec3_at(tb, 1)
                         ps, fs = support_force(opt, c, w, share, above, msum)
                         supports = int(1)
                     for j in range(3):
@@ -327,8 +318,8 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                 com_y = info[1]
                 if wp.static(PROFILE):
                     counts, mark = lap(counts, wp.static(PHASE["controller_sums"]), mark)
-                d = wp.transpose(Rh) * (info_vec3(info, 0) - wp.tile_extract(t_pos, stance_foot))
-                vh = wp.transpose(Rh) * info_vec3(info, 3)
+                d = wp.transpose(Rh) * (vec3_at(info, 0) - wp.tile_extract(t_pos, stance_foot))
+                vh = wp.transpose(Rh) * vec3_at(info, 3)
                 # this lane's joint: its target (the root lane: the pelvis's), PD torque and the legs' virtual forces
                 target = vec4(ONE, ZERO, ZERO, ZERO)
                 heading_relative = i == swing_hip  # the swing hip is always heading-relative
@@ -360,9 +351,9 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                         tau_w, target = joint_pd_torque(m, c, w, i, R, wp.tile_extract(t_rot, par), v,
                                                         wp.tile_extract(t_v, par), S, target, heading_relative, Rh)
                         if info[18] != ZERO and on_leg_chain(m, i, swing_foot, swing_hip):
-                            tau_w = tau_w + ONE * wp.cross(info_vec3(info, 6) - p, info_vec3(info, 9))
+                            tau_w = tau_w + ONE * wp.cross(vec3_at(info, 6) - p, vec3_at(info, 9))
                         if info[19] != ZERO and on_leg_chain(m, i, stance_foot, stance_hip):
-                            tau_w = tau_w + (-ONE) * wp.cross(info_vec3(info, 12) - p, info_vec3(info, 15))
+                            tau_w = tau_w + (-ONE) * wp.cross(vec3_at(info, 12) - p, vec3_at(info, 15))
                 wp.tile_scatter_masked(t_tau, i, tau_w, is_body)
                 if wp.static(PROFILE):
                     counts, mark = lap(counts, wp.static(PHASE["controller_pd"]), mark)

@@ -427,9 +427,26 @@ def fsm_transition(c: ControllerArrays, state: int, stance: int, phase: real, f_
 
 
 @wp.func
-def early_termination(c: ControllerArrays, finite: bool, com_y: real, com0_y: real, airborne: real,
-                      probe_below: bool) -> int:
-    """The checks of :func:`termination_reason` that need no heading, in its order (0: none fired)."""
+def termination_reason(c: ControllerArrays, w: int, finite: bool, com_y: real, com0_y: real, airborne: real,
+                       probe_below: bool, R0: mat33, swing_pos: vec3, stance_pos: vec3, stance0: int) -> int:
+    """TERM_* of a world after a step (0: running), from the new root state's finiteness, the COM height [m] of the
+    step's evaluation and its initial one, the time no foot carried load [s], whether a body probe went below the
+    ground, the pelvis rotation and the feet's origins [m] in the stance ``stance0`` the step began with."""
+    heading0 = ZERO
+    Rh = wp.identity(3, dtype=real)
+    if c.max_heading_dev > ZERO or c.leg_crossing != 0:  # only these checks need the heading
+        heading0 = heading_of(R0)
+        Rh = rot_y(heading0)
+    return termination_reason_heading(c, w, finite, com_y, com0_y, airborne, probe_below, heading0, Rh, swing_pos,
+                                      stance_pos, stance0)
+
+
+@wp.func
+def termination_reason_heading(c: ControllerArrays, w: int, finite: bool, com_y: real, com0_y: real,
+                               airborne: real, probe_below: bool, heading0: real, Rh: mat33, swing_pos: vec3,
+                               stance_pos: vec3, stance0: int) -> int:
+    """:func:`termination_reason` with the pelvis heading ``heading0`` [rad] and its frame ``Rh`` already at hand
+    (the block kernel has the controller's, from the same pose)."""
     if not finite:
         return TERM_NONFINITE
     if com_y < c.fall_fraction * com0_y:
@@ -439,55 +456,13 @@ def early_termination(c: ControllerArrays, finite: bool, com_y: real, com0_y: re
         return TERM_FLIGHT
     if c.body_contact != 0 and probe_below:
         return TERM_BODY_CONTACT
-    return int(0)
-
-
-@wp.func
-def heading_deviates(c: ControllerArrays, w: int, heading0: real) -> bool:
-    """Whether the pelvis heading ``heading0`` [rad] strays more than the limit from the desired one."""
-    return wp.abs(wrap_angle(heading0 - c.desired_heading[w])) > c.max_heading_dev
-
-
-@wp.func
-def legs_crossed(Rh: mat33, swing_pos: vec3, stance_pos: vec3, stance0: int) -> bool:
-    """Whether the swing ankle crossed to the stance side (``Rh``: the heading frame's rotation)."""
-    dx = (wp.transpose(Rh) * (swing_pos - stance_pos))[0]
-    # in left stance the swing (right) ankle must stay at smaller x (the character's right)
-    return (stance0 == 0 and dx > real(0.02)) or (stance0 == 1 and dx < real(-0.02))
-
-
-@wp.func
-def termination_reason(c: ControllerArrays, w: int, finite: bool, com_y: real, com0_y: real, airborne: real,
-                       probe_below: bool, R0: mat33, swing_pos: vec3, stance_pos: vec3, stance0: int) -> int:
-    """TERM_* of a world after a step (0: running), from the new root state's finiteness, the COM height [m] of the
-    step's evaluation and its initial one, the time no foot carried load [s], whether a body probe went below the
-    ground, the pelvis rotation and the feet's origins [m] in the stance ``stance0`` the step began with."""
-    early = early_termination(c, finite, com_y, com0_y, airborne, probe_below)
-    if early != 0:
-        return early
     if c.max_heading_dev > ZERO:
-        if heading_deviates(c, w, heading_of(R0)):
+        if wp.abs(wrap_angle(heading0 - c.desired_heading[w])) > c.max_heading_dev:
             return TERM_HEADING
     if c.leg_crossing != 0:
-        if legs_crossed(rot_y(heading_of(R0)), swing_pos, stance_pos, stance0):
-            return TERM_LEG_CROSSING
-    return int(0)
-
-
-@wp.func
-def termination_reason_heading(c: ControllerArrays, w: int, finite: bool, com_y: real, com0_y: real,
-                               airborne: real, probe_below: bool, heading0: real, Rh: mat33, swing_pos: vec3,
-                               stance_pos: vec3, stance0: int) -> int:
-    """:func:`termination_reason` with the pelvis heading ``heading0`` [rad] and its frame ``Rh`` already at hand
-    (the controller's, from the same pose)."""
-    early = early_termination(c, finite, com_y, com0_y, airborne, probe_below)
-    if early != 0:
-        return early
-    if c.max_heading_dev > ZERO:
-        if heading_deviates(c, w, heading0):
-            return TERM_HEADING
-    if c.leg_crossing != 0:
-        if legs_crossed(Rh, swing_pos, stance_pos, stance0):
+        dx = (wp.transpose(Rh) * (swing_pos - stance_pos))[0]
+        # in left stance the swing (right) ankle must stay at smaller x (the character's right)
+        if (stance0 == 0 and dx > real(0.02)) or (stance0 == 1 and dx < real(-0.02)):
             return TERM_LEG_CROSSING
     return int(0)
 
@@ -516,7 +491,7 @@ def advance_fsm_from(c: ControllerArrays, cs: ControllerState, w: int, dt: real,
     phase = phase0 + dt / c.state_duration[w, state]
     cs.foot_force[w] = vec2(f_left, f_right)
     airborne = ZERO
-    if f_left + f_right <= ZERO:
+    if not (f_left + f_right > ZERO):  # (a NaN force counts as no load, as before)
         airborne = cs.airborne[w] + dt
     cs.airborne[w] = airborne
     f_swing = f_right
