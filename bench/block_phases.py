@@ -78,8 +78,13 @@ def main(argv=None) -> int:
     p.add_argument("--no-plain", action="store_true", help="skip the plain kernel's timing (one compilation less)")
     p.add_argument("--plain-only", action="store_true",
                    help="only the plain kernel's time per step (no instrumented kernel: one compilation less)")
+    p.add_argument("--lineinfo", action="store_true",
+                   help="compile with line information (wp.config.lineinfo), for Nsight Compute's source view")
     p.add_argument("--json")
     args = p.parse_args(argv)
+    if args.lineinfo:
+        import warp as wp
+        wp.config.lineinfo = True
     mhz = _sm_clock_mhz() if args.device.startswith("cuda") else None
     rows = []
     print(f"block kernel phases, device {args.device}, idle SM clock {mhz or '?'} MHz (cycles per world-step; a "

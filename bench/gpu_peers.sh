@@ -8,6 +8,7 @@
 #   bash bench/gpu_peers.sh engine32     # the same in float32 (WARPGAIT_PRECISION=float32; MJWarp is float32 too)
 #   bash bench/gpu_peers.sh agreement    # 2 s walk of 4 worlds on CUDA against the CPU reference (f64 and f32)
 #   bash bench/gpu_peers.sh generation   # one CMA generation, MJWarp's time for the same worlds and steps
+#   bash bench/gpu_peers.sh generation32 # the same in float32
 #   bash bench/gpu_peers.sh phases       # the block kernel's cycles per step in each phase (bench/block_phases.py)
 #   bash bench/gpu_peers.sh base         # the block kernel of another commit against this one, same machine: the engine
 #                                        # bench (standing) and the walk's plain-kernel time (block_phases.py), for
@@ -15,6 +16,8 @@
 #                                        # `bash bench/stage_base.sh REV` into _base/ (carry "_base")
 #   bash bench/gpu_peers.sh ncu          # Nsight Compute on one plain block-kernel launch of the walk at 20 worlds:
 #                                        # registers, spills, occupancy, stall reasons
+#   bash bench/gpu_peers.sh ncusource    # the same launch with line information: the full report and its stall
+#                                        # samples per source line (CSV), to find where the cycles go
 # Each phase writes its JSON and text under $OUT as it goes; the machine keeps /tmp/site and Warp's kernel cache
 # while it stays warm, so the phases after the first skip the set-up and most compilation.
 set -uo pipefail
@@ -50,6 +53,10 @@ for phase in "$@"; do
       timeout "${GENERATION_LIMIT:-480}" python -m warpgait.cli bench generation --device cuda:0 --mjwarp \
         --worlds "${GENERATION_WORLDS:-20,256,4096}" \
         --json "$out/generation_mjwarp.json" 2>&1 | quiet | tee "$out/generation_mjwarp.txt" ;;
+    generation32)
+      WARPGAIT_PRECISION=float32 timeout "${GENERATION_LIMIT:-480}" python -m warpgait.cli bench generation \
+        --device cuda:0 --mjwarp --worlds "${GENERATION_WORLDS:-20,256,4096}" \
+        --json "$out/generation_mjwarp_float32.json" 2>&1 | quiet | tee "$out/generation_mjwarp_float32.txt" ;;
     phases)
       timeout "${PHASES_LIMIT:-300}" python bench/block_phases.py --device cuda:0 --worlds "${PHASES_WORLDS:-20,256}" \
         ${PHASES_ARGS:-} --json "$out/block_phases.json" 2>&1 | quiet | tee "$out/block_phases.txt" ;;
@@ -73,6 +80,21 @@ for phase in "$@"; do
         --section MemoryWorkloadAnalysis --section ComputeWorkloadAnalysis \
         python bench/block_phases.py --device cuda:0 --worlds 20 --workloads walking --steps 100 --launches 1 \
         2>&1 | quiet | tee "$out/block_ncu.txt" ;;
-    *) echo "unknown phase $phase (engine, engine32, agreement, generation, phases, base, ncu)"; exit 2 ;;
+    ncusource)
+      # the same launch with line information and the full set, saved; then its per-line stall samples (the
+      # generated CUDA source, whose comments name the Python lines) as CSV
+      timeout "${NCU_LIMIT:-300}" /usr/local/cuda/bin/ncu -k regex:block_step --launch-skip 2 --launch-count 1 \
+        --set full --import-source yes -f -o "$out/block_source" \
+        python bench/block_phases.py --device cuda:0 --worlds 20 --workloads walking --steps 100 --launches 1 \
+        --lineinfo 2>&1 | quiet | tail -20 | tee "$out/block_source_run.txt"
+      /usr/local/cuda/bin/ncu -i "$out/block_source.ncu-rep" --page source --csv --print-source cuda \
+        > "$out/block_source_cuda.csv" 2> "$out/block_source_cuda.err"
+      /usr/local/cuda/bin/ncu -i "$out/block_source.ncu-rep" --page source --csv --print-source sass \
+        > "$out/block_source_sass.csv" 2> "$out/block_source_sass.err"
+      /usr/local/cuda/bin/ncu -i "$out/block_source.ncu-rep" --page details > "$out/block_source_details.txt" 2>&1
+      cache=$(python -c "import warp as wp; wp.config.quiet = True; wp.init(); print(wp.config.kernel_cache_dir)" | tail -1)
+      find "$cache" -name "*.cu" -mmin -15 2>/dev/null \
+        | xargs -r grep -l "block_step" | head -2 | xargs -r -I{} cp {} "$out/" ;;
+    *) echo "unknown phase $phase (engine, engine32, agreement, generation, generation32, phases, base, ncu, ncusource)"; exit 2 ;;
   esac
 done
