@@ -13,7 +13,8 @@
 #   bash bench/gpu_peers.sh base         # the block kernel of another commit against this one, same machine: the engine
 #                                        # bench (standing) and the walk's plain-kernel time (block_phases.py), for
 #                                        # each; the other commit's packages staged here first with
-#                                        # `bash bench/stage_base.sh REV` into _base/ (carry "_base")
+#                                        # `bash bench/stage_base.sh REV` into _base/ (carry "_base"; more
+#                                        # commits in _base2/ … with `stage_base.sh REV _base2`, each timed)
 #   bash bench/gpu_peers.sh ncu          # Nsight Compute on one plain block-kernel launch of the walk at 20 worlds:
 #                                        # registers, spills, occupancy, stall reasons
 #   bash bench/gpu_peers.sh ncusource    # the same launch with line information: the full report and its stall
@@ -62,8 +63,9 @@ for phase in "$@"; do
         ${PHASES_ARGS:-} --json "$out/block_phases.json" 2>&1 | quiet | tee "$out/block_phases.txt" ;;
     base)
       [ -d _base/warpgait ] || { echo "no _base/: bash bench/stage_base.sh REV here, then carry _base"; exit 2; }
-      for tree in _base .; do
-        name=$( [ "$tree" = . ] && echo this || echo "base_$(cat _base/REV 2>/dev/null)" )
+      for tree in _base*/ .; do
+        tree=${tree%/}
+        name=$( [ "$tree" = . ] && echo this || echo "base_$(cat "$tree/REV" 2>/dev/null)" )
         # from inside the tree, so that its warpgait package (not this one) is imported
         (cd "$tree" && PYTHONPATH=/tmp/site:$PWD timeout "${BASE_LIMIT:-200}" python -m warpgait.cli bench engine \
           --device cuda:0 --no-peer --schedule block --worlds "${BASE_WORLDS:-20,256}" --repeat 3 \

@@ -15,7 +15,7 @@ import warp as wp
 from .spatial import (ONE, ZERO, ang, axis_angle_mat, cross_force, cross_motion, force_at, lin, mat63_cols, motion_axis, quat_conj, quat_integrate, quat_mul, quat_to_mat, quat_to_rotvec,
                       solve_spd66, spatial_inertia, sv)
 from .types import (JOINT_BALL, JOINT_FREE, JOINT_HINGE, ControlArrays, ModelArrays, Options,
-                    Scratch, StateArrays, mat33, mat63, mat66, real, vec3, vec4, vec6)
+                    Scratch, StateArrays, mat13, mat16, mat33, mat63, mat66, real, vec3, vec4, vec6)
 
 
 @wp.func
@@ -305,6 +305,54 @@ def aba_articulate(S: mat63, IA: mat66, pA: vec6, c: vec6, tau: vec3, arm: vec3,
     Ia = IA - UDinv * wp.transpose(U)
     pa = pA + Ia * c + UDinv * u
     return U, Dinv, u, Ia, pa
+
+
+@wp.func
+def row6(v: vec6) -> mat16:
+    """``v`` as a 1×6 matrix (set entry by entry: Warp's 1×N constructor from N scalars is ambiguous in C++)."""
+    m = mat16()
+    for k in range(6):
+        m[0, k] = v[k]
+    return m
+
+
+@wp.func
+def row3(v: vec3) -> mat13:
+    """``v`` as a 1×3 matrix."""
+    m = mat13()
+    for k in range(3):
+        m[0, k] = v[k]
+    return m
+
+
+@wp.func
+def aba_articulate_u_row(IA_r: vec6, S: mat63) -> vec3:
+    """Row r of :func:`aba_articulate`'s U = IA·S from row r of IA (the same operations, bit for bit): the first
+    half of its work on a lane that owns one row of a body's 6×6 algebra (:mod:`.block_step`)."""
+    row = row6(IA_r) * S
+    return vec3(row[0, 0], row[0, 1], row[0, 2])
+
+
+@wp.func
+def aba_articulate_row(S: mat63, U: mat63, pA: vec6, IA_r: vec6, pA_r: real, U_r: vec3, c: vec6, tau: vec3,
+                       arm: vec3, nd: int):
+    """Row r of :func:`aba_articulate`'s results from the whole U and pA (every row lane's
+    :func:`aba_articulate_u_row`, exchanged) and this lane's rows IA_r, pA_r, U_r: D⁻¹ and u (the same on every
+    lane of the body), row r of the inertia passed to the parent and component r of its bias force — the same
+    operations as the whole-matrix form, bit for bit."""
+    D = wp.transpose(S) * U
+    for k in range(3):
+        if k < nd:
+            D[k, k] = D[k, k] + arm[k]
+        else:
+            D[k, k] = ONE
+    Dinv = wp.inverse(D)
+    u = tau - wp.transpose(S) * pA
+    UDinv_r = row3(U_r) * Dinv
+    Ia_m = row6(IA_r) - UDinv_r * wp.transpose(U)
+    Ia_r = vec6(Ia_m[0, 0], Ia_m[0, 1], Ia_m[0, 2], Ia_m[0, 3], Ia_m[0, 4], Ia_m[0, 5])
+    pa_r = pA_r + (Ia_m * c)[0] + (UDinv_r * u)[0]
+    return Dinv, u, Ia_r, pa_r
 
 
 @wp.func

@@ -19,7 +19,7 @@ from typing import Any
 
 import warp as wp
 
-from .articulation import (aba_accelerate, aba_articulate, body_inertia_bias, child_motion, contact_point_force,
+from .articulation import (aba_accelerate, aba_articulate_row, aba_articulate_u_row, body_inertia_bias, child_motion, contact_point_force,
                            joint_force, joint_ndof, read_dofs, read_joint_coords, read_quat, root_acceleration,
                            root_motion)
 from .simbicon import (advance_fsm_from, body_com_terms, clearance_force, control_fade, hip_with_makeup, joint_control,
@@ -28,7 +28,7 @@ from .simbicon import (advance_fsm_from, body_com_terms, clearance_force, contro
 from .spatial import ONE, ZERO, force_at, heading_of, quat_integrate, rot_to_quat, rot_y
 from .step import RecordArrays, record_controller_state
 from .types import (JOINT_BALL, JOINT_FREE, ControlArrays, ControllerArrays, ControllerState, ModelArrays, Options,
-                    Scratch, StateArrays, TreeLevels, mat33, mat63, mat66, real, vec3, vec4, vec6)
+                    Scratch, StateArrays, TreeLevels, mat33, mat63, mat66, real, vec3, vec4, vec6, vec7)
 
 #: what the root lane tells the others about the whole body each step: COM [m] and its velocity [m/s], the
 #: clearance force's point and force, the support force's point and force, the stance foot's share of the ground
@@ -189,8 +189,11 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
         t_rot = wp.tile_zeros(shape=(NB,), dtype=mat33, storage="shared")
         t_pos = wp.tile_zeros(shape=(NB,), dtype=vec3, storage="shared")
         t_v = wp.tile_zeros(shape=(NB,), dtype=vec6, storage="shared")
-        t_Ia = wp.tile_zeros(shape=(NB,), dtype=mat66, storage="shared")
-        t_pa = wp.tile_zeros(shape=(NB,), dtype=vec6, storage="shared")
+        # each body's inertia and bias force by rows (row r of the 6×6 inertia, component r of the force): its own,
+        # then its subtree's articulated ones, six lanes a body in the ABA's pass 2
+        t_Ip = wp.tile_zeros(shape=(NB, 6), dtype=vec7, storage="shared")
+        t_X = wp.tile_zeros(shape=(NB, 6), dtype=vec4, storage="shared")  # pass 2's exchange: rows of U, of pA
+        t_tau_arm = wp.tile_zeros(shape=(NB,), dtype=vec6, storage="shared")  # each joint's force and armature
         t_a = wp.tile_zeros(shape=(NB,), dtype=vec6, storage="shared")
         # per-body quantities kept in shared memory between the passes instead of each lane's registers
         t_S = wp.tile_zeros(shape=(NB,), dtype=mat63, storage="shared")
@@ -465,39 +468,63 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                     if c.enabled != 0:
                         record_controller_state(rec, cs, w, frame)
                 break
-            # each body's own inertia and bias force, which pass 2 replaces by its subtree's
-            wp.tile_scatter_masked(t_Ia, i, M, is_body)
-            wp.tile_scatter_masked(t_pa, i, pA, is_body)
+            # each body's own inertia and bias force, which pass 2 replaces by its subtree's, and its joint's
+            # force and armature for pass 2's row lanes
+            for rw in range(6):
+                wp.tile_scatter_masked(t_Ip, i, rw, vec7(M[rw, 0], M[rw, 1], M[rw, 2], M[rw, 3], M[rw, 4], M[rw, 5],
+                                                         pA[rw]), is_body)
+            wp.tile_scatter_masked(t_tau_arm, i, vec6(tau[0], tau[1], tau[2], arm[0], arm[1], arm[2]), is_body)
 
             if wp.static(PROFILE):
                 counts, mark = lap(counts, wp.static(PHASE["inertia_bias"]), mark)
-            # ABA pass 2, leaves to root: a level's children were published in the previous round
+            # ABA pass 2, leaves to root (a level's children were published in the previous round), each body's
+            # 6×6 algebra over six lanes, a row each (kernels.articulation.aba_articulate, split by rows: the same
+            # operations); a level with more bodies than a block has groups of six lanes takes several rounds
+            slot = lane // 6
+            r = lane - 6 * slot
             for ll in range(tree.max_depth + 1):
                 lev = tree.max_depth - ll
-                mine = is_body and dep == lev
-                U = mat63()
-                Dinv = mat33()
-                u = vec3()
-                Ia = mat66()
-                pa = vec6()
-                if mine:
-                    Mi = wp.tile_extract(t_Ia, i)
-                    pAi = wp.tile_extract(t_pa, i)
-                    for cc in range(tree.child_count[i]):
-                        ch = tree.children[tree.child_start[i] + cc]
-                        Mi = Mi + wp.tile_extract(t_Ia, ch)
-                        pAi = pAi + wp.tile_extract(t_pa, ch)
-                    if lev > 0:
-                        U, Dinv, u, Ia, pa = aba_articulate(wp.tile_extract(t_S, i), Mi, pAi, wp.tile_extract(t_c, i),
-                                                            tau, arm, nd)
-                    else:
-                        Ia = Mi
-                        pa = pAi
-                wp.tile_scatter_masked(t_Ia, i, Ia, mine)
-                wp.tile_scatter_masked(t_pa, i, pa, mine)
-                wp.tile_scatter_masked(t_U, i, U, mine and lev > 0)
-                wp.tile_scatter_masked(t_Dinv, i, Dinv, mine and lev > 0)
-                wp.tile_scatter_masked(t_u, i, u, mine and lev > 0)
+                n_lev = tree.level_count[lev]
+                for first in range(0, n_lev, wp.static(LANES // 6)):
+                    mine = slot < wp.static(LANES // 6) and first + slot < n_lev
+                    b = int(0)
+                    row = vec7()
+                    if mine:
+                        b = tree.level_bodies[tree.level_start[lev] + first + slot]
+                        # this row of the subtree's inertia and bias force: the body's own plus its children's,
+                        # highest index first
+                        row = wp.tile_extract(t_Ip, b, r)
+                        for cc in range(tree.child_count[b]):
+                            row = row + wp.tile_extract(t_Ip, tree.children[tree.child_start[b] + cc], r)
+                    IA_r = vec6(row[0], row[1], row[2], row[3], row[4], row[5])
+                    pA_r = row[6]
+                    articulates = mine and lev > 0
+                    Sb = mat63()
+                    U_r = vec3()
+                    if articulates:
+                        Sb = wp.tile_extract(t_S, b)
+                        U_r = aba_articulate_u_row(IA_r, Sb)
+                    wp.tile_scatter_masked(t_X, b, r, vec4(U_r[0], U_r[1], U_r[2], pA_r), articulates)
+                    Ub = mat63()
+                    Dinv = mat33()
+                    u = vec3()
+                    if articulates:
+                        pAb = vec6()
+                        for rr in range(6):
+                            xu = wp.tile_extract(t_X, b, rr)
+                            for j in range(3):
+                                Ub[rr, j] = xu[j]
+                            pAb[rr] = xu[3]
+                        ta = wp.tile_extract(t_tau_arm, b)
+                        Dinv, u, IA_r, pA_r = aba_articulate_row(Sb, Ub, pAb, IA_r, pA_r, U_r, wp.tile_extract(t_c, b),
+                                                                 vec3(ta[0], ta[1], ta[2]), vec3(ta[3], ta[4], ta[5]),
+                                                                 joint_ndof(m.joint_type[b]))
+                    wp.tile_scatter_masked(t_Ip, b, r, vec7(IA_r[0], IA_r[1], IA_r[2], IA_r[3], IA_r[4], IA_r[5], pA_r),
+                                           mine)
+                    first_row = articulates and r == 0
+                    wp.tile_scatter_masked(t_U, b, Ub, first_row)
+                    wp.tile_scatter_masked(t_Dinv, b, Dinv, first_row)
+                    wp.tile_scatter_masked(t_u, b, u, first_row)
 
             if wp.static(PROFILE):
                 counts, mark = lap(counts, wp.static(PHASE["aba_articulate"]), mark)
@@ -505,9 +532,15 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
             a = vec6()
             root = is_body and dep == 0
             if root:
-                a, vdot, qdd = root_acceleration(wp.tile_extract(t_Ia, 0), wp.tile_extract(t_pa, 0),
-                                                 wp.tile_extract(t_rot, 0), wp.tile_extract(t_v, 0), root_force,
-                                                 root_torque)
+                IA0 = mat66()
+                pA0 = vec6()
+                for rr in range(6):
+                    x0 = wp.tile_extract(t_Ip, 0, rr)
+                    for j in range(6):
+                        IA0[rr, j] = x0[j]
+                    pA0[rr] = x0[6]
+                a, vdot, qdd = root_acceleration(IA0, pA0, wp.tile_extract(t_rot, 0), wp.tile_extract(t_v, 0),
+                                                 root_force, root_torque)
             wp.tile_scatter_masked(t_a, i, a, root)
             for lev in range(1, tree.max_depth + 1):
                 mine = is_body and dep == lev

@@ -25,6 +25,9 @@ else:
 # vec4: quaternions in w, x, y, z order (MuJoCo's), not Warp's x, y, z, w
 # vec6: spatial vectors (angular; linear), motion [w; v_o], force [n_o; f]
 mat63 = wp.types.matrix((6, 3), real)  # motion subspace, up to 3 columns (unused columns zero)
+mat16 = wp.types.matrix((1, 6), real)  # one row of a 6×6 or 6×3 product (a lane's row of a body's algebra)
+mat13 = wp.types.matrix((1, 3), real)
+vec7 = wp.types.vector(length=7, dtype=real)  # a row of an articulated inertia and that component of its bias force
 
 JOINT_FREE = wp.constant(0)
 JOINT_BALL = wp.constant(1)
@@ -79,6 +82,9 @@ class TreeLevels:
     children: wp.array(dtype=wp.int32)  # (max(B - 1, 1),) each body's children, highest index first
     contact_start: wp.array(dtype=wp.int32)  # (B,) first contact point of each body (points are grouped by body)
     contact_count: wp.array(dtype=wp.int32)  # (B,)
+    level_start: wp.array(dtype=wp.int32)  # (max_depth + 1,) first entry of each depth's bodies in ``level_bodies``
+    level_count: wp.array(dtype=wp.int32)  # (max_depth + 1,)
+    level_bodies: wp.array(dtype=wp.int32)  # (B,) the bodies by depth, each depth's in index order
 
 
 @wp.struct

@@ -26,8 +26,9 @@ def random_inertia(rng):
             return I
 
 
-def random_model(rng, n_bodies: int, contact_points: bool = False, limits: bool = False) -> Model:
-    """A random tree: free root; ball, hinge or universal joints; random frames, masses, COMs, inertias."""
+def random_model(rng, n_bodies: int, contact_points: bool = False, limits: bool = False, wide: bool = False) -> Model:
+    """A random tree: free root; ball, hinge or universal joints; random frames, masses, COMs, inertias. ``wide``:
+    every body's parent is the root or the first body (two wide levels)."""
     bodies = [Body("b0", None, Joint("free"), float(rng.uniform(1, 10)), rng.uniform(-0.1, 0.1, 3),
                    random_inertia(rng), random_unit(rng, 4))]
     for i in range(1, n_bodies):
@@ -44,7 +45,7 @@ def random_model(rng, n_bodies: int, contact_points: bool = False, limits: bool 
         n = j.nv if jt != "ball" else 0
         j.lower = [-0.5] * n if limits else [-np.inf] * n
         j.upper = [0.5] * n if limits else [np.inf] * n
-        parent = f"b{int(rng.integers(0, i))}"
+        parent = f"b{int(rng.integers(0, min(i, 2) if wide else i))}"
         bodies.append(Body(f"b{i}", parent, j, float(rng.uniform(0.2, 8)), rng.uniform(-0.2, 0.2, 3),
                            random_inertia(rng), random_unit(rng, 4),
                            contact_points=rng.uniform(-0.1, 0.1, (2, 3)) if contact_points else np.zeros((0, 3))))

@@ -38,13 +38,21 @@ def _assert_same_recording(a, b):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
 
 
-@pytest.mark.parametrize("n_bodies,seed", [(2, 0), (9, 1), (20, 2), (40, 3)])
-def test_block_schedule_equals_the_serial_step_on_random_trees(n_bodies, seed):
+@pytest.mark.parametrize("n_bodies,seed,wide", [(2, 0, False), (9, 1, False), (20, 2, False), (40, 3, False),
+                                                (14, 4, True)])
+def test_block_schedule_equals_the_serial_step_on_random_trees(n_bodies, seed, wide):
     """Random trees (ball, hinge, universal joints; limits; 2 contact points a body, many of them in the ground),
     random PD targets and gains, feed-forward forces on every DOF (the root's included) and body wrenches; 40
-    bodies (78 contact points) need 96 lanes, three warps a world."""
+    bodies (78 contact points) need 96 lanes, three warps a world. The wide tree's levels hold more bodies than a
+    32-lane block has groups of six lanes for the ABA's pass 2 (a row of a body's 6×6 algebra a lane), so that
+    pass takes several rounds a level."""
     rng = np.random.default_rng(seed)
-    model = random_model(rng, n_bodies, contact_points=True, limits=True)
+    model = random_model(rng, n_bodies, contact_points=True, limits=True, wide=wide)
+    if wide:
+        depth = [0] * n_bodies
+        for i, par in enumerate(model.parent_indices):
+            depth[i] = 0 if par < 0 else depth[par] + 1
+        assert max(np.bincount(depth)) > block_lanes(n_bodies, 2 * (n_bodies - 1)) // 6
     W = 3
     states = [random_state(rng, model, 0.5) for _ in range(W)]
     q0 = np.array([q for q, _ in states])

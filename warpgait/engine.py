@@ -295,6 +295,10 @@ class Engine:
         tl.children = self._arr(np.array(sum(children, []) or [0], np.int32), wp.int32)
         tl.contact_start = self._arr((np.cumsum([0] + counts)[:-1]).astype(np.int32), wp.int32)
         tl.contact_count = self._arr(np.array(counts, np.int32), wp.int32)
+        levels = [[i for i in range(B) if depth[i] == d] for d in range(max(depth) + 1)]
+        tl.level_start = self._arr((np.cumsum([0] + [len(lv) for lv in levels])[:-1]).astype(np.int32), wp.int32)
+        tl.level_count = self._arr(np.array([len(lv) for lv in levels], np.int32), wp.int32)
+        tl.level_bodies = self._arr(np.array(sum(levels, []), np.int32), wp.int32)
         self.tree_levels = tl
         self.block_lanes = block_kernels.block_lanes(self.num_bodies, self.num_contacts)
         self._no_record = self._alloc_record(0)  # the step launches' (empty) record argument, allocated once
