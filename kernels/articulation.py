@@ -71,11 +71,27 @@ def root_motion(p: vec3, quat: vec4, v_lin: vec3, w_local: vec3):
 
 
 @wp.func
-def child_motion(m: ModelArrays, i: int, jt: int, Rp: mat33, pos_p: vec3, v_par: vec6, o: vec3, qa: vec4,
-                 qd: vec3):
-    """Body ``i``'s rotation, origin, motion subspace S, spatial velocity and velocity-product acceleration c
-    from its parent's rotation, origin and spatial velocity and its joint's coordinates ``qa``
-    (:func:`read_joint_coords`) and rates ``qd`` (zero-padded)."""
+def joint_rotations(m: ModelArrays, i: int, jt: int, qa: vec4):
+    """Body ``i``'s joint rotations from its coordinates ``qa``, which need nothing of the parent: a ball joint's
+    quaternion as a matrix, a hinge's rotation about its axis, a universal joint's two (the second identity
+    otherwise). :func:`child_motion_from` composes them with the parent's pose; the block schedule computes them for
+    every lane before its level loop (the trigonometry once, not once a level)."""
+    J0 = wp.identity(3, dtype=real)
+    J1 = wp.identity(3, dtype=real)
+    if jt == JOINT_BALL:
+        J0 = quat_to_mat(qa)
+    elif jt == JOINT_HINGE:
+        J0 = axis_angle_mat(m.joint_axis0[i], qa[0])
+    else:
+        J0 = axis_angle_mat(m.joint_axis0[i], qa[0])
+        J1 = axis_angle_mat(m.joint_axis1[i], qa[1])
+    return J0, J1
+
+
+@wp.func
+def child_motion_from(m: ModelArrays, i: int, jt: int, Rp: mat33, pos_p: vec3, v_par: vec6, o: vec3, J0: mat33,
+                      J1: mat33, qd: vec3):
+    """:func:`child_motion` from the joint's rotations (:func:`joint_rotations`)."""
     R_jf = Rp * m.joint_rot_parent[i]
     anchor = pos_p + Rp * m.joint_pos_parent[i]
     r = anchor - o
@@ -85,27 +101,34 @@ def child_motion(m: ModelArrays, i: int, jt: int, Rp: mat33, pos_p: vec3, v_par:
     s1 = zero6
     s2 = zero6
     if jt == JOINT_BALL:
-        R = R_jf * quat_to_mat(qa)
+        R = R_jf * J0
         s0 = motion_axis(vec3(R[0, 0], R[1, 0], R[2, 0]), r)
         s1 = motion_axis(vec3(R[0, 1], R[1, 1], R[2, 1]), r)
         s2 = motion_axis(vec3(R[0, 2], R[1, 2], R[2, 2]), r)
     elif jt == JOINT_HINGE:
-        a0 = m.joint_axis0[i]
-        s0 = motion_axis(R_jf * a0, r)
-        R = R_jf * axis_angle_mat(a0, qa[0])
+        s0 = motion_axis(R_jf * m.joint_axis0[i], r)
+        R = R_jf * J0
     else:
-        a0 = m.joint_axis0[i]
-        a1 = m.joint_axis1[i]
-        s0 = motion_axis(R_jf * a0, r)
-        R_mid = R_jf * axis_angle_mat(a0, qa[0])
-        s1 = motion_axis(R_mid * a1, r)
-        R = R_mid * axis_angle_mat(a1, qa[1])
+        s0 = motion_axis(R_jf * m.joint_axis0[i], r)
+        R_mid = R_jf * J0
+        s1 = motion_axis(R_mid * m.joint_axis1[i], r)
+        R = R_mid * J1
     S = mat63_cols(s0, s1, s2)
     vJ = S * qd
     c = cross_motion(v_par, vJ)
     if jt != JOINT_BALL and jt != JOINT_HINGE:
         c = c + cross_motion(s0 * qd[0], s1 * qd[1])
     return R, anchor - R * m.joint_pos_child[i], S, v_par + vJ, c
+
+
+@wp.func
+def child_motion(m: ModelArrays, i: int, jt: int, Rp: mat33, pos_p: vec3, v_par: vec6, o: vec3, qa: vec4,
+                 qd: vec3):
+    """Body ``i``'s rotation, origin, motion subspace S, spatial velocity and velocity-product acceleration c
+    from its parent's rotation, origin and spatial velocity and its joint's coordinates ``qa``
+    (:func:`read_joint_coords`) and rates ``qd`` (zero-padded)."""
+    J0, J1 = joint_rotations(m, i, jt, qa)
+    return child_motion_from(m, i, jt, Rp, pos_p, v_par, o, J0, J1, qd)
 
 
 @wp.func

@@ -19,9 +19,9 @@ from typing import Any
 
 import warp as wp
 
-from .articulation import (aba_accelerate, aba_articulate_row, aba_articulate_u_row, body_inertia_bias, child_motion, contact_point_force,
-                           joint_force, joint_ndof, read_dofs, read_joint_coords, read_quat, root_acceleration,
-                           root_motion)
+from .articulation import (aba_accelerate, aba_articulate_row, aba_articulate_u_row, body_inertia_bias,
+                           child_motion_from, contact_point_force, joint_force, joint_ndof, joint_rotations, read_dofs,
+                           read_joint_coords, read_quat, root_acceleration, root_motion)
 from .simbicon import (advance_fsm_from, body_com_terms, clearance_force, control_fade, hip_with_makeup, joint_control,
                        joint_pd_torque, on_leg_chain, probe_below_ground, root_pd_torque, stance_bodies, stance_share,
                        support_force, termination_reason_heading, trajectory_body, trajectory_rotation)
@@ -187,6 +187,8 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                 n_steps = 0  # a terminated world is frozen
 
         t_rot = wp.tile_zeros(shape=(NB,), dtype=mat33, storage="shared")
+        t_J0 = wp.tile_zeros(shape=(NB,), dtype=mat33, storage="shared")  # each joint's rotations (joint_rotations)
+        t_J1 = wp.tile_zeros(shape=(NB,), dtype=mat33, storage="shared")
         t_pos = wp.tile_zeros(shape=(NB,), dtype=vec3, storage="shared")
         t_v = wp.tile_zeros(shape=(NB,), dtype=vec6, storage="shared")
         # each body's inertia and bias force by rows (row r of the 6×6 inertia, component r of the force): its own,
@@ -233,7 +235,14 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
             com_y = ZERO  # the whole-body COM height [m] of this step's evaluation (the controller's sums)
             if wp.static(PROFILE):
                 mark = sm_clock()
-            # kinematics, root to leaves
+            # kinematics, root to leaves; first every joint's own rotations, all lanes at once (a level's lanes
+            # would take them in turns: the joint types are branches, the hinges' a sin and cos each)
+            J0 = wp.identity(3, dtype=real)
+            J1 = wp.identity(3, dtype=real)
+            if is_body and jt != JOINT_FREE:
+                J0, J1 = joint_rotations(m, i, jt, qa)
+            wp.tile_scatter_masked(t_J0, i, J0, is_body)
+            wp.tile_scatter_masked(t_J1, i, J1, is_body)
             for lev in range(tree.max_depth + 1):
                 mine = is_body and dep == lev
                 R = wp.identity(3, dtype=real)
@@ -245,9 +254,10 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                     if lev == 0:
                         R, p, v, cvp = root_motion(qp, qa, vl, qd)
                     else:
-                        R, p, S, v, cvp = child_motion(m, i, jt, wp.tile_extract(t_rot, par),
-                                                     wp.tile_extract(t_pos, par), wp.tile_extract(t_v, par),
-                                                     wp.tile_extract(t_pos, 0), qa, qd)
+                        R, p, S, v, cvp = child_motion_from(m, i, jt, wp.tile_extract(t_rot, par),
+                                                          wp.tile_extract(t_pos, par), wp.tile_extract(t_v, par),
+                                                          wp.tile_extract(t_pos, 0), wp.tile_extract(t_J0, i),
+                                                          wp.tile_extract(t_J1, i), qd)
                 wp.tile_scatter_masked(t_rot, i, R, mine)
                 wp.tile_scatter_masked(t_pos, i, p, mine)
                 wp.tile_scatter_masked(t_v, i, v, mine)
