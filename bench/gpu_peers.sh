@@ -10,8 +10,9 @@
 #   bash bench/gpu_peers.sh generation   # one CMA generation, MJWarp's time for the same worlds and steps
 #   bash bench/gpu_peers.sh generation32 # the same in float32
 #   bash bench/gpu_peers.sh phases       # the block kernel's cycles per step in each phase (bench/block_phases.py)
-#   bash bench/gpu_peers.sh base         # the block kernel of another commit against this one, same machine: the engine
-#                                        # bench (standing) and the walk's plain-kernel time (block_phases.py), for
+#   bash bench/gpu_peers.sh base         # the block kernel of another commit against this one, same machine: the walk's
+#                                        # plain-kernel time (block_phases.py; BASE_WALK_ONLY=1: only it), then the
+#                                        # engine bench (standing), into base_<tree>.json and base.txt, for
 #                                        # each; the other commit's packages staged here first with
 #                                        # `bash bench/stage_base.sh REV` into _base/ (carry "_base"; more
 #                                        # commits in _base2/ … with `stage_base.sh REV _base2`, each timed)
@@ -62,17 +63,29 @@ for phase in "$@"; do
       timeout "${PHASES_LIMIT:-300}" python bench/block_phases.py --device cuda:0 --worlds "${PHASES_WORLDS:-20,256}" \
         ${PHASES_ARGS:-} --json "$out/block_phases.json" 2>&1 | quiet | tee "$out/block_phases.txt" ;;
     base)
+      # per tree one JSON (its walk, then its engine) and one text for all: the device returns at most 8 files a call
       [ -d _base/warpgait ] || { echo "no _base/: bash bench/stage_base.sh REV here, then carry _base"; exit 2; }
       for tree in _base*/ .; do
         tree=${tree%/}
         name=$( [ "$tree" = . ] && echo this || echo "base_$(cat "$tree/REV" 2>/dev/null)" )
+        tmp=$(mktemp -d)
         # from inside the tree, so that its warpgait package (not this one) is imported
-        (cd "$tree" && PYTHONPATH=/tmp/site:$PWD timeout "${BASE_LIMIT:-200}" python -m warpgait.cli bench engine \
-          --device cuda:0 --no-peer --schedule block --worlds "${BASE_WORLDS:-20,256}" --repeat 3 \
-          --json "$out/engine_$name.json" 2>&1 | quiet | tee "$out/engine_$name.txt")
         (cd "$tree" && PYTHONPATH=/tmp/site:$PWD timeout "${BASE_LIMIT:-200}" python "$OLDPWD/bench/block_phases.py" \
           --device cuda:0 --worlds "${BASE_WORLDS:-20,256}" --workloads walking --plain-only \
-          --json "$out/walk_$name.json" 2>&1 | quiet | tee "$out/walk_$name.txt")
+          --json "$tmp/walk.json" 2>&1 | quiet | sed "s/^/$name: /" | tee -a "$out/base.txt")
+        if [ -z "${BASE_WALK_ONLY:-}" ]; then
+          (cd "$tree" && PYTHONPATH=/tmp/site:$PWD timeout "${BASE_LIMIT:-200}" python -m warpgait.cli bench engine \
+            --device cuda:0 --no-peer --schedule block --worlds "${BASE_WORLDS:-20,256}" --repeat 3 \
+            --json "$tmp/engine.json" 2>&1 | quiet | sed "s/^/$name: /" | tee -a "$out/base.txt")
+        fi
+        python - "$tmp" "$out/base_$name.json" <<'PY'
+import json, os, sys
+tmp, out = sys.argv[1], sys.argv[2]
+parts = {k: json.load(open(os.path.join(tmp, k + ".json"))) for k in ("walk", "engine")
+         if os.path.exists(os.path.join(tmp, k + ".json"))}
+json.dump(parts, open(out, "w"), indent=1)
+PY
+        rm -rf "$tmp"
       done ;;
     ncu)
       # launches of kernels named block_step: the instrumented warm-up (10 steps), the plain warm-up (10), then the
