@@ -72,7 +72,7 @@ class LossParams:
     form: wp.int32  # FORM_WARPGAIT or FORM_REPORT
     sum_norms: wp.int32  # report form: 0 the norm of each sum of difference vectors (literal), 1 the sum of norms
     target_com: wp.int32  # report form: 0 the target's COM from the start model's masses (literal), 1 the candidate's
-    grf_scale: real  # 1 / (reference mass · g) [1/N]
+    grf_scale: wp.array(dtype=real)  # (W,) 1 / (each world's reference mass · g) [1/N]
 
 
 @wp.func
@@ -115,7 +115,7 @@ def grf_error(m: ModelArrays, rec: RecordArrays, tgt: TargetArrays, lp: LossPara
     for k in range(2):
         if tgt.grf_valid[w, f, k] != 0:
             s += wp.length(foot_force(m, rec, w, f, lp.feet[k]) - tgt.grf[w, f, k])
-    return s * lp.grf_scale
+    return s * lp.grf_scale[w]
 
 
 @wp.func

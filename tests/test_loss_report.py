@@ -321,3 +321,23 @@ def test_simulated_plates_tell_the_heavier_body(walk):
     _, terms, fell = dl(eng.simulate_on_device(dl.seconds, cfg.record_dt))
     k = TERMS.index("grf")
     assert not fell.any() and terms[1, k] > 1.5 * terms[0, k] > 0
+
+
+def test_reference_model_per_world_equals_each_world_scored_with_its_own(two_worlds):
+    """A batch may hold worlds of several problems (lockstep fits): a reference model per world — the target's COM
+    (report preset, ``target_com = "start"``) and the grf term's body weight — scores each world exactly as a batch
+    whose every world has that world's reference."""
+    eng, dev, rec = two_worlds
+    light, heavy = eng.model, eng.model.with_added_mass("trunk", 9.5)
+    base = Target.from_recording(rec, 0, ground_forces=True)
+    shifted = Target(**{**base.__dict__, "grf": base.grf.copy()})
+    shifted.grf[:, 0] += np.array([0.0, 70.0, 0.0])
+    for cfg in (LossConfig.report(), LossConfig()):
+        mixed = _device_loss(eng, dev, [shifted, shifted], cfg, reference_model=[light, heavy])
+        alone = [_device_loss(eng, dev, [shifted, shifted], cfg, reference_model=ref) for ref in (light, heavy)]
+        for w in range(2):
+            for got, want in zip(mixed, alone[w]):
+                np.testing.assert_array_equal(got[w], want[w])
+        assert not np.array_equal(alone[0][1][1], alone[1][1][1])  # the reference changes world 1's terms
+    with pytest.raises(OptionError, match="3 reference models for 2 worlds"):
+        _device_loss(eng, dev, [shifted, shifted], LossConfig(), reference_model=[light, heavy, light])

@@ -254,10 +254,17 @@ class IdentifyConfig:
         return SimOptions(dt=self.dt)
 
     def evaluator(self, params, controller, target, duration: float | None, frame_weights=None):
-        """The batch evaluator of a fit stage: a :class:`~warpgait.population.BodyEvaluator` on ``device``, or with
-        ``shards`` a :class:`~warpgait.sweep.ShardedEvaluator` on the process's shared Ray actors."""
+        """The batch evaluator of a fit stage: a :class:`~warpgait.population.BodyEvaluator` on ``device``; inside a
+        :class:`~warpgait.lockstep.Lockstep` hub's fit, its :class:`~warpgait.lockstep.LockstepEvaluator` (the
+        batches of the hub's fits in shared simulations; same results); with ``shards`` a
+        :class:`~warpgait.sweep.ShardedEvaluator` on the process's shared Ray actors."""
         args = (params, controller, target, self.sim_options(), self.loss, self.record_dt, duration)
         if self.shards is None:
+            from .lockstep import current
+
+            hub = current()
+            if hub is not None:
+                return hub.evaluator(*args, device=self.device, frame_weights=frame_weights, schedule=self.schedule)
             return BodyEvaluator(*args, device=self.device, frame_weights=frame_weights, schedule=self.schedule)
         from .sweep.sharded import ShardedEvaluator, shared_pool
 

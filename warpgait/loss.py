@@ -393,7 +393,8 @@ class DeviceLoss:
     :meth:`Engine.simulate_on_device` and returns ``(total (W,), terms (W, 10), fell (W,) bool)`` (terms in :data:`TERMS` order).
 
     ``reference_model``: the masses the target's COM is computed with (report preset, ``target_com = "start"``;
-    default the engine's first model); its total mass × g is the ``grf`` term's body weight. ``frame_weights`` (W, F): multiplies each frame's share of the time
+    default the engine's first model); its total mass × g is the ``grf`` term's body weight. One model for every
+    world, or a sequence of one per world (worlds of several problems in one batch; same bodies). ``frame_weights`` (W, F): multiplies each frame's share of the time
     integrals (default 1; a bootstrap over gait cycles reweights frames, see :mod:`warpgait.uncertainty`).
     """
 
@@ -429,12 +430,16 @@ class DeviceLoss:
         ta.body_quat = wp.array(quat, dtype=vec4, device=dev)
         ta.stance = wp.array(stance, dtype=wp.int32, device=dev)
         ta.frames = wp.array(self.frames, dtype=wp.int32, device=dev)
-        ref = (reference_model or engine.model).in_dfs_order()
-        if ref.body_names != names:
+        refs = reference_model if isinstance(reference_model, (list, tuple)) else [reference_model] * W
+        if len(refs) != W:
+            raise OptionError(f"DeviceLoss: {len(refs)} reference models for {W} worlds")
+        ordered = {}  # each distinct model once (a batch of one problem repeats one model W times)
+        refs = [ordered.setdefault(id(r), (r or engine.model).in_dfs_order()) for r in refs]
+        if any(r.body_names != names for r in refs):
             raise OptionError("DeviceLoss: reference_model has other bodies than the engine's model")
         com = np.zeros((W, F, 3))
         for w, t in enumerate(targets):
-            com[w, :t.num_frames] = body_com_trajectory(ref, t.body_pos, t.body_quat)
+            com[w, :t.num_frames] = body_com_trajectory(refs[w], t.body_pos, t.body_quat)
         ta.com_pos = wp.array(com, dtype=vec3, device=dev)
         fw = np.ones((W, F)) if frame_weights is None else np.asarray(frame_weights, float)
         if fw.shape != (W, F) or not np.all(np.isfinite(fw)) or np.any(fw < 0):
@@ -465,7 +470,7 @@ class DeviceLoss:
             raise OptionError(f"[loss].preset = \"report\": the model needs bodies {' and '.join(FEET)} (slide, skip)")
         lp.feet = wp.array(feet if len(feet) == 2 else [0, 0], dtype=wp.int32, device=dev)
         lp.record_dt = float(record_dt)
-        lp.grf_scale = 1.0 / (ref.total_mass * GRAVITY)
+        lp.grf_scale = wp.array([1.0 / (r.total_mass * GRAVITY) for r in refs], dtype=real, device=dev)
         self.fall_values = np.array([config.fall_value(t.duration, t.has_ground_forces) for t in targets])
         lp.fall_loss = wp.array(self.fall_values, dtype=real, device=dev)
         lp.form = K.FORM_REPORT if config.preset == "report" else K.FORM_WARPGAIT
