@@ -326,3 +326,22 @@ def test_cli_errors_are_one_line_with_exit_code_2(tmp_path, capsys, monkeypatch)
 def test_import_warpgait_does_not_import_ray():
     code = "import sys, warpgait, warpgait.sweep, warpgait.cli; sys.exit('ray' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+
+
+@pytest.mark.parametrize("serial", [False, True])
+def test_packed_fits_in_lockstep_match_fits_run_alone(session, tmp_path, serial):
+    """``pack = 2``: each task runs two fits in lockstep in one process (warpgait.lockstep), their batches in
+    shared simulations; every fit's numbers are those it gives alone, each fit keeps its own folder and log, and
+    an odd fit out makes a pack of one."""
+    s = spec(axes={"case": ["shank", "forearm", "trunk"], "seed": [0]}, pack=2)
+    table = run(s, out=tmp_path / "sw", progress=None, serial=serial)
+    assert len(table) == 3 and all(r["state"] == "done" for r in table)
+    for r in table:
+        folder = tmp_path / "sw" / "fits" / r["fit"]
+        stored = json.loads((folder / "result.json").read_text())
+        alone = direct(r["case"], int(r["seed"]), TINY)
+        assert numbers(stored["result"]["runs"][0]) == numbers(alone["runs"][0]), r["fit"]
+        log = (folder / "log.txt").read_text()
+        assert log.count("--- attempt 1 on") == 1, r["fit"]  # its own log: one fit's lines, not its pack-mate's
+    with pytest.raises(OptionError, match=r"\[sweep\].pack: expected a number >= 1"):
+        load_spec(spec(pack=0))

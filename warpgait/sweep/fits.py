@@ -23,6 +23,8 @@ import json
 import os
 import platform
 import shutil
+import sys
+import threading
 import time
 import traceback
 from pathlib import Path
@@ -70,26 +72,72 @@ def device_name(device: str) -> str:
     return "cuda:0" if device == "cuda" else "cpu"
 
 
+class _ThreadStdout:
+    """``sys.stdout`` while fits run: each thread's writes go to its fit's log (the fits of a pack are threads of
+    one process, :func:`run_pack`), any other thread's to the stdout it replaced."""
+
+    def __init__(self, fallback):
+        self.fallback = fallback
+        self.local = threading.local()
+
+    def _target(self):
+        return getattr(self.local, "target", None) or self.fallback
+
+    def write(self, text):
+        return self._target().write(text)
+
+    def flush(self):
+        return self._target().flush()
+
+    def __getattr__(self, name):
+        return getattr(self._target(), name)
+
+
+_STDOUT_LOCK = threading.Lock()
+
+
 @contextlib.contextmanager
-def _fit_context(folder: Path, threads: int | None):
-    """A fit's surroundings: ``WARPGAIT_CPU_THREADS`` = ``threads`` (restored after) and the folder's ``log.txt``
-    open for appending; yields ``log(*args)``, and what the fit prints goes there too."""
+def _thread_stdout(logf):
+    """What this thread prints goes to ``logf`` (other threads' output is untouched)."""
+    with _STDOUT_LOCK:
+        if not isinstance(sys.stdout, _ThreadStdout):
+            sys.stdout = _ThreadStdout(sys.stdout)
+        proxy = sys.stdout
+    saved = getattr(proxy.local, "target", None)
+    proxy.local.target = logf
+    try:
+        yield
+    finally:
+        proxy.local.target = saved
+
+
+@contextlib.contextmanager
+def _cpu_threads(threads: int | None):
+    """``WARPGAIT_CPU_THREADS`` = ``threads`` inside (restored after; None: left as it is)."""
     saved = os.environ.get("WARPGAIT_CPU_THREADS")
     if threads is not None:
         os.environ["WARPGAIT_CPU_THREADS"] = str(threads)
     try:
-        with open(Path(folder) / "log.txt", "a", encoding="utf-8") as logf:
-            def log(*a):
-                print(*a, file=logf, flush=True)
-
-            with contextlib.redirect_stdout(logf):
-                yield log
+        yield
     finally:
         if threads is not None:
             if saved is None:
                 os.environ.pop("WARPGAIT_CPU_THREADS", None)
             else:
                 os.environ["WARPGAIT_CPU_THREADS"] = saved
+
+
+@contextlib.contextmanager
+def _fit_context(folder: Path, threads: int | None):
+    """A fit's surroundings: ``WARPGAIT_CPU_THREADS`` = ``threads`` (None: as it is, which a pack sets once for its
+    fits) and the folder's ``log.txt`` open for appending; yields ``log(*args)``, and what the fit's thread prints
+    goes there too."""
+    with _cpu_threads(threads), open(Path(folder) / "log.txt", "a", encoding="utf-8") as logf:
+        def log(*a):
+            print(*a, file=logf, flush=True)
+
+        with _thread_stdout(logf):
+            yield log
 
 
 def run_fit(kind: str, fit_id: str, digest: str, params: dict, folder, device: str = "cpu",
@@ -131,6 +179,31 @@ def run_fit(kind: str, fit_id: str, digest: str, params: dict, folder, device: s
     atomic_write_json(folder / "result.json", record)
     write_status(folder, "done", wall_s=record["wall_s"])
     return record
+
+
+def run_pack(kind: str, fits: list, device: str = "cpu", threads: int | None = None, healthy: list | None = None,
+             wait_s: float = 0.5) -> list:
+    """Several fits in lockstep in this process (:class:`warpgait.lockstep.Lockstep`: their batch evaluations share
+    simulations, each fit's numbers as alone), each into its own folder as :func:`run_fit`. ``fits``: (fit id,
+    digest, params, folder) each; ``healthy``: each one's shared healthy record or None. Returns per fit ``(True,
+    record)`` or ``(False, one-line error)`` for a fit that raised a :class:`~warpgait.errors.WarpgaitError`; any
+    other error is raised after every fit has finished."""
+    from ..lockstep import Lockstep
+
+    healthy = list(healthy) if healthy is not None else [None] * len(fits)
+
+    def job(k):
+        fit_id, digest, params, folder = fits[k]
+
+        def go():
+            try:
+                return True, run_fit(kind, fit_id, digest, params, folder, device, None, healthy[k])
+            except WarpgaitError as e:
+                return False, (str(e).splitlines() or [type(e).__name__])[0]
+        return go
+
+    with _cpu_threads(threads):
+        return Lockstep(wait_s=wait_s).run([job(k) for k in range(len(fits))])
 
 
 # ---- kinds ---------------------------------------------------------------------------------------

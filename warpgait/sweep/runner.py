@@ -25,7 +25,8 @@ from pathlib import Path
 
 from ..errors import OptionError, WarpgaitError
 from ..runfolder import RUN_MARKER, atomic_write_json, atomic_write_text, mark_done, mark_running
-from .fits import completed, healthy_digest, read_json, run_fit, run_healthy_fit, shares_healthy, write_status
+from .fits import (completed, healthy_digest, read_json, run_fit, run_healthy_fit, run_pack, shares_healthy,
+                   write_status)
 from .spec import SweepSpec, check_device, check_gpus, load_spec
 from .table import Table, plot_axes, write_table
 
@@ -205,12 +206,44 @@ def shared_healthy(sp, f, out_dir: Path, shared: dict, start):
     return shared[hd]
 
 
+def packs(sp, todo: list) -> list:
+    """The fits to run, ``[sweep].pack`` at a time (in order): each pack one task, its fits in lockstep."""
+    k = int(sp.options.get("pack") or 1)
+    return [todo[i:i + k] for i in range(0, len(todo), k)]
+
+
+def _pack_args(sp, out_dir, pack) -> list:
+    return [(f.id, f.digest(sp.kind), f.params, str(out_dir / "fits" / f.id)) for f in pack]
+
+
+def _collect(pack, outcomes, results, failures, prog, pending=()) -> None:
+    """A finished pack's outcomes ((True, record) or (False, one-line error) per fit, as :func:`run_pack`'s) into
+    the results and failures, a progress line each (``pending``: the fit ids still running)."""
+    for f, (ok, value) in zip(pack, outcomes):
+        if ok:
+            results[f.id] = value
+            prog.finished += 1
+            event = f"{f.id} done in {value['wall_s']:.0f} s" + (
+                f" (attempt {value['attempt']})" if value.get("attempt", 1) > 1 else "")
+        else:
+            failures[f.id] = value
+            prog.failed += 1
+            event = f"{f.id} failed: {value}"
+        prog.line(list(pending), event)
+
+
 def _run_serial(sp, out_dir, todo, results, failures, prog) -> None:
     shared = {}
 
     def fit_healthy(params, folder):
         return run_healthy_fit(params, folder, sp.options["device"], sp.options["threads"])
 
+    if int(sp.options.get("pack") or 1) > 1:
+        for pack in packs(sp, todo):
+            healthy = [shared_healthy(sp, f, out_dir, shared, fit_healthy) for f in pack]
+            _collect(pack, run_pack(sp.kind, _pack_args(sp, out_dir, pack), sp.options["device"],
+                                    sp.options["threads"], healthy), results, failures, prog)
+        return
     for f in todo:
         folder = out_dir / "fits" / f.id
         try:
@@ -230,6 +263,13 @@ def _ray_fit(kind, fit_id, digest, params, folder, device, threads, healthy=None
     the shared healthy fit's record (Ray resolves the healthy task's result before starting this one)."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     return run_fit(kind, fit_id, digest, params, folder, device, threads, healthy)
+
+
+def _ray_pack(kind, fits, device, threads, *healthy):
+    """The Ray task of a pack of fits in lockstep (:func:`~warpgait.sweep.fits.run_pack`); ``healthy``: each fit's
+    shared healthy record or None, as top-level arguments so that Ray resolves them before the task starts."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    return run_pack(kind, fits, device, threads, list(healthy))
 
 
 def _ray_healthy(params, folder, device, threads):
@@ -282,46 +322,52 @@ def _run_ray(ray, sp, out_dir, todo, results, failures, address, num_cpus, prog)
                  + (f", {opts['num_gpus']:g} GPU" if opts["num_gpus"] else "") + f", {fit_threads(sp)} thread(s), "
                  f"{opts['max_retries']} retries")
         remote = ray.remote(_ray_fit)
+        pack_remote = ray.remote(_ray_pack)
         healthy_remote = ray.remote(_ray_healthy)
+        packed = int(sp.options.get("pack") or 1) > 1
         shared = {}  # healthy digest → the task fitting it (the twins of one seed wait for it, holding no CPU)
 
         def fit_healthy(params, folder):
             return healthy_remote.options(name=f"warpgait-healthy:{folder.name}", **opts).remote(
                 params, str(folder), sp.options["device"], fit_threads(sp))
 
-        for f in todo:
-            healthy = shared_healthy(sp, f, out_dir, shared, fit_healthy)
-            ref = remote.options(name=f"warpgait-fit:{f.id}", **opts).remote(
-                sp.kind, f.id, f.digest(sp.kind), f.params, str(out_dir / "fits" / f.id), sp.options["device"],
-                fit_threads(sp), healthy)
-            pending[ref] = f
+        for pack in (packs(sp, todo) if packed else [[f] for f in todo]):
+            healthy = [shared_healthy(sp, f, out_dir, shared, fit_healthy) for f in pack]
+            if packed:
+                ref = pack_remote.options(name=f"warpgait-pack:{pack[0].id}+{len(pack) - 1}", **opts).remote(
+                    sp.kind, _pack_args(sp, out_dir, pack), sp.options["device"], fit_threads(sp), *healthy)
+            else:
+                f = pack[0]
+                ref = remote.options(name=f"warpgait-fit:{f.id}", **opts).remote(
+                    sp.kind, f.id, f.digest(sp.kind), f.params, str(out_dir / "fits" / f.id), sp.options["device"],
+                    fit_threads(sp), healthy[0])
+            pending[ref] = pack
         if shared:
             prog.say(f"sweep {sp.name}: {len(shared)} healthy fit(s) shared by the twins of each seed "
                      f"({out_dir / 'healthy'})")
-        prog.line([f.id for f in pending.values()], "started")
+        def pending_ids():
+            return [f.id for pack in pending.values() for f in pack]
+
+        prog.line(pending_ids(), "started")
         while pending:
             wait = max(0.05, prog.interval - (time.perf_counter() - prog.last))
             ready, _ = ray.wait(list(pending), num_returns=1, timeout=wait)
             for ref in ready:
-                f = pending.pop(ref)
+                pack = pending.pop(ref)
                 try:
-                    results[f.id] = ray.get(ref)
-                    prog.finished += 1
-                    event = f"{f.id} done in {results[f.id]['wall_s']:.0f} s" + (
-                        f" (attempt {results[f.id]['attempt']})" if results[f.id]["attempt"] > 1 else "")
+                    out = ray.get(ref)
+                    outcomes = out if packed else [(True, out)]
                 except RayTaskError as e:
                     cause = e.cause if getattr(e, "cause", None) is not None else e
-                    failures[f.id] = (str(cause).splitlines() or [type(cause).__name__])[0]
-                    prog.failed += 1
-                    event = f"{f.id} failed: {failures[f.id]}"
+                    outcomes = [(False, (str(cause).splitlines() or [type(cause).__name__])[0])] * len(pack)
                 except RayError as e:  # the worker died more often than retries allow, or the node was lost
-                    failures[f.id] = f"{type(e).__name__}: {(str(e).splitlines() or [''])[0]}"
-                    write_status(out_dir / "fits" / f.id, "failed", error=failures[f.id])
-                    prog.failed += 1
-                    event = f"{f.id} failed: {failures[f.id]}"
-                prog.line([g.id for g in pending.values()], event)
+                    msg = f"{type(e).__name__}: {(str(e).splitlines() or [''])[0]}"
+                    for f in pack:
+                        write_status(out_dir / "fits" / f.id, "failed", error=msg)
+                    outcomes = [(False, msg)] * len(pack)
+                _collect(pack, outcomes, results, failures, prog, pending_ids())
             if not ready and prog.due():
-                prog.line([g.id for g in pending.values()])
+                prog.line(pending_ids())
     except KeyboardInterrupt:
         prog.say(f"sweep {sp.name}: Ctrl-C: cancelling {len(pending)} unfinished fit(s) …")
         for ref in pending:
@@ -329,7 +375,7 @@ def _run_ray(ray, sp, out_dir, todo, results, failures, address, num_cpus, prog)
                 ray.cancel(ref, force=True)
             except Exception:  # noqa: BLE001 - a task that finished meanwhile cannot be cancelled
                 pass
-        for f in pending.values():
+        for f in (g for pack in pending.values() for g in pack):
             st = read_json(out_dir / "fits" / f.id / "status.json")
             if isinstance(st, dict) and st.get("state") == "running":
                 write_status(out_dir / "fits" / f.id, "interrupted", error="interrupted (Ctrl-C)")

@@ -45,6 +45,8 @@ SWEEP_OPTIONS = {
     "threads": (None, "CPU threads of each fit's batches (WARPGAIT_CPU_THREADS; default: cpus_per_fit)"),
     "device": ("cpu", "cpu or cuda (cuda: each fit asks Ray for gpus_per_fit GPUs)"),
     "gpus_per_fit": (1.0, "GPUs each fit asks for with device = cuda; a fraction packs several fits on a GPU"),
+    "pack": (1, "fits per task, run in lockstep in one process (warpgait.lockstep: their batches share "
+                "simulations; for filling a GPU); a task asks for one fit's CPUs and GPUs"),
     "metric": (None, "table column plotted per axis (default: the kind's, see DEFAULT_METRIC)"),
     "progress_interval": (10.0, "seconds between progress lines"),
 }
@@ -187,7 +189,7 @@ def load_spec(spec, out=None) -> SweepSpec:
                 raise OptionError(f"{w}: expected true or false, got {v!r}")
         elif k == "cpus_per_fit":
             v = _number(v, w, 0, low_open=True)
-        elif k == "threads":
+        elif k in ("threads", "pack"):
             v = _number(v, w, 1, whole=True)
         elif k == "device":
             v = check_device(v, w)
