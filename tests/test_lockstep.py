@@ -175,3 +175,19 @@ def test_packing_bench_runs_and_finds_the_same_numbers_in_every_packing(tmp_path
     assert d["same_numbers"] is True and [r["packing"] for r in d["rows"]] == ["sequential", "lockstep"]
     lock = d["rows"][1]["lockstep"]
     assert lock["batches"] > lock["simulations"] > 0 and all(r["wall_s"] > 0 for r in d["rows"])
+
+
+def test_a_failing_simulation_reaches_its_fit_and_leaves_no_one_waiting(problems):
+    """A batch whose simulation fails (here: a bad replica-block size) raises in its own fit; the hub goes on."""
+    args, kwargs, rng = problems
+    hub = Lockstep(wait_s=0.05)
+    good, bad = hub.evaluator(*args[0], **kwargs[0]), hub.evaluator(*args[1], **kwargs[1])
+    X = rng.uniform(0.3, 0.7, (3, good.params.dim))  # 3 candidates: not 2 equal replica blocks for ``bad``
+
+    def fit_bad():
+        with pytest.raises(OptionError, match="not 2 equal replica blocks"):
+            bad(X)
+        return "raised"
+
+    assert hub.run([lambda: good(X).loss.shape, fit_bad]) == [(3,), "raised"]
+    assert good.evaluations == 3 and bad.evaluations == 0  # the good batch, run alone after the merge failed

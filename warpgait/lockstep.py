@@ -64,12 +64,13 @@ def merge_key(ev: BodyEvaluator) -> tuple:
 
 
 class _Request:
-    __slots__ = ("evaluator", "inertials", "start", "result", "error", "done")
+    __slots__ = ("evaluator", "inertials", "start", "result", "error", "done", "merged")
 
     def __init__(self, evaluator, inertials, start):
         self.evaluator, self.inertials, self.start = evaluator, inertials, start
         self.result = self.error = None
         self.done = False
+        self.merged = False  # simulated in a merged batch (else by its own evaluator, which counted it)
 
 
 class LockstepEvaluator:
@@ -93,9 +94,10 @@ class LockstepEvaluator:
     def simulate(self, inertials, start=None, record: bool = False) -> Evaluation:
         if record:
             return self.host.simulate(inertials, start, record=True)
-        out = self.hub.submit(self.host, inertials, start)
-        self.host.evaluations += len(inertials[0])
-        self.host.simulated_seconds += len(inertials[0]) * (self.host.target.num_frames - 1) * self.host.record_dt
+        out, merged = self.hub.submit(self.host, inertials, start)
+        if merged:  # (a batch simulated alone was counted by the host evaluator itself)
+            self.host.evaluations += len(inertials[0])
+            self.host.simulated_seconds += len(inertials[0]) * (self.host.target.num_frames - 1) * self.host.record_dt
         return out
 
     def __call__(self, X, record: bool = False) -> Evaluation:
@@ -165,8 +167,9 @@ class Lockstep:
         return LockstepEvaluator(self, *args, **kwargs)
 
     # -- rounds -----------------------------------------------------------------------------------------------------
-    def submit(self, ev: BodyEvaluator, inertials, start) -> Evaluation:
-        """Evaluate one batch of ``ev`` (as :meth:`BodyEvaluator.simulate`) in the next round."""
+    def submit(self, ev: BodyEvaluator, inertials, start) -> tuple:
+        """Evaluate one batch of ``ev`` (as :meth:`BodyEvaluator.simulate`) in the next round: (the
+        :class:`~warpgait.population.Evaluation`, whether it ran in a merged simulation)."""
         req = _Request(ev, inertials, start)
         with self._cv:
             self._pending.append(req)
@@ -189,22 +192,33 @@ class Lockstep:
                     self._cv.wait(timeout=max(deadline - time.monotonic(), 1e-3))
         if req.error is not None:
             raise req.error
-        return req.result
+        return req.result, req.merged
 
     def _round(self, batch: list) -> None:
-        groups: dict = {}
-        for req in batch:
-            groups.setdefault(merge_key(req.evaluator), []).append(req)
-        for reqs in groups.values():
-            try:
-                outs = self._simulate_merged(reqs)
-                for req, out in zip(reqs, outs):
-                    req.result = out
-            except BaseException as e:  # noqa: BLE001 — each fit gets the error of its simulation
+        """Every request of ``batch`` done: its rows of its group's merged simulation, or — when that simulation
+        fails — its own simulation's result or error (each waiting fit raises its own; no request is left
+        waiting)."""
+        try:
+            groups: dict = {}
+            for req in batch:
+                groups.setdefault(merge_key(req.evaluator), []).append(req)
+            for reqs in groups.values():
+                try:
+                    outs = self._simulate_merged(reqs)
+                    for req, out in zip(reqs, outs):
+                        req.result, req.merged = out, True
+                except Exception:  # noqa: BLE001 — one batch's fault must not fail the others: each alone
+                    for req in reqs:
+                        try:
+                            req.result = req.evaluator.simulate(req.inertials, req.start)
+                        except Exception as e:  # noqa: BLE001 — raised in its own fit's thread
+                            req.error = e
                 for req in reqs:
-                    req.error = e
-            for req in reqs:
-                req.done = True
+                    req.done = True
+        except BaseException as e:  # noqa: BLE001 — grouping failed: every request gets the error
+            for req in batch:
+                if not req.done:
+                    req.error, req.done = e, True
 
     def _simulate_merged(self, reqs: list) -> list:
         sizes = [len(r.inertials[0]) for r in reqs]
