@@ -18,6 +18,7 @@
 #                                        # commits in _base2/ … with `stage_base.sh REV _base2`, each timed)
 #   bash bench/gpu_peers.sh ncu          # Nsight Compute on one plain block-kernel launch of the walk at 20 worlds:
 #                                        # registers, spills, occupancy, stall reasons
+#   bash bench/gpu_peers.sh raysweep     # a GPU sweep through Ray: gpus_per_fit 1 / 0.25 and pack 4 (bench/stage_ray.sh)
 #   bash bench/gpu_peers.sh ncusource    # the same launch with line information: the full report and its stall
 #                                        # samples per source line (CSV), to find where the cycles go
 # Each phase writes its JSON and text under $OUT as it goes; the machine keeps /tmp/site and Warp's kernel cache
@@ -87,6 +88,30 @@ json.dump(parts, open(out, "w"), indent=1)
 PY
         rm -rf "$tmp"
       done ;;
+    raysweep)
+      # a sweep's GPU tasks through Ray on this one-GPU machine (Ray staged by bench/stage_ray.sh, unpacked into
+      # /tmp/site by the call that carried .device/r): four short twins one fit per GPU, four fits sharing it
+      # (gpus_per_fit 0.25: four processes) and four in lockstep (pack 4); one line each into raysweep.txt
+      python -c "import ray" 2>/dev/null || { echo "no Ray in /tmp/site: bash bench/stage_ray.sh here, carry .device/r"; exit 2; }
+      for run in "1 1" "0.25 1" "1 4"; do
+        set -- $run
+        t0=$(date +%s.%N)
+        timeout "${RAYSWEEP_LIMIT:-400}" python -m warpgait.cli sweep bench/sweep_gpu_packing.toml --device cuda \
+          --gpus-per-fit "$1" --pack "$2" --out "/tmp/sweep_g$1_p$2" --quiet
+        rc=$?
+        t1=$(date +%s.%N)
+        python - "$1" "$2" "$rc" "$t0" "$t1" "/tmp/sweep_g$1_p$2" <<'PY' | tee -a "$out/raysweep.txt"
+import json, sys
+g, p, rc, t0, t1, folder = sys.argv[1:]
+try:
+    rows = json.load(open(folder + "/summary.json"))["table"]
+except (OSError, ValueError, KeyError):
+    rows = []
+print(json.dumps({"gpus_per_fit": float(g), "pack": int(p), "rc": int(rc), "wall_s": float(t1) - float(t0),
+                  "fits": [{k: r.get(k) for k in ("fit", "state", "wall_s", "max_error_kg", "loss", "evaluations")}
+                           for r in rows]}))
+PY
+      done ;;
     ncu)
       # launches of kernels named block_step: the instrumented warm-up (10 steps), the plain warm-up (10), then the
       # plain timed launches (100 steps each): skip 2, profile 1
@@ -110,6 +135,6 @@ PY
       cache=$(python -c "import warp as wp; wp.config.quiet = True; wp.init(); print(wp.config.kernel_cache_dir)" | tail -1)
       find "$cache" -name "*.cu" -mmin -15 2>/dev/null \
         | xargs -r grep -l "block_step" | head -2 | xargs -r -I{} cp {} "$out/" ;;
-    *) echo "unknown phase $phase (engine, engine32, agreement, generation, generation32, phases, base, ncu, ncusource)"; exit 2 ;;
+    *) echo "unknown phase $phase (engine, engine32, agreement, generation, generation32, phases, base, raysweep, ncu, ncusource)"; exit 2 ;;
   esac
 done

@@ -279,6 +279,7 @@ def test_gpu_tasks_ask_for_gpus_and_refuse_a_cluster_without_them(session, tmp_p
     ({"sweep": {"kind": "fit"}}, "[sweep].kind: expected one of twin, optimize, convert"),
     ({"sweep": {"kind": "twin", "retires": 2}}, "[sweep].retires: unknown option"),
     ({"sweep": {"kind": "twin", "gpus_per_fit": 1.5}}, "[sweep].gpus_per_fit: expected a fraction"),
+    ({"sweep": {"kind": "twin", "pack": 1.5}}, "[sweep].pack: expected a whole number"),
     ({"sweep": {"kind": "twin"}, "axes": {"seed": 3}}, "[axes].seed: expected a non-empty list"),
     ({"sweep": {"kind": "twin"}, "axes": {"seeds": [1]}}, "[axes].seeds: not a parameter of a twin fit"),
     ({"sweep": {"kind": "twin"}, "axes": {"case": ["knee"]}}, "case: unknown case 'knee'"),
@@ -345,3 +346,5 @@ def test_packed_fits_in_lockstep_match_fits_run_alone(session, tmp_path, serial)
         assert log.count("--- attempt 1 on") == 1, r["fit"]  # its own log: one fit's lines, not its pack-mate's
     with pytest.raises(OptionError, match=r"\[sweep\].pack: expected a number >= 1"):
         load_spec(spec(pack=0))
+    with pytest.raises(OptionError, match="--pack: expected a whole number >= 1, got 0"):
+        run(s, out=tmp_path / "sw0", progress=None, serial=True, pack=0)

@@ -586,7 +586,7 @@ def cmd_sweep(args) -> int:
     from .sweep import run
 
     table = run(args.spec, address=args.address, out=args.out, device=args.device, serial=args.serial,
-                num_cpus=args.cpus, gpus_per_fit=args.gpus_per_fit,
+                num_cpus=args.cpus, gpus_per_fit=args.gpus_per_fit, pack=args.pack,
                 progress=None if args.quiet else (lambda line: print(line, flush=True)))
     return 0 if all(r["state"] == "done" for r in table.rows) else 1
 
@@ -764,6 +764,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="cuda: every fit asks Ray for a GPU (or [sweep].gpus_per_fit of one); default [sweep].device")
     w.add_argument("--gpus-per-fit", type=float, metavar="G",
                    help="GPUs per fit with --device cuda (e.g. 0.25 packs four fits on a GPU; default 1)")
+    w.add_argument("--pack", type=int, metavar="N",
+                   help="N fits per task, in lockstep in one process (their batches share simulations; default "
+                        "[sweep].pack, else 1)")
     w.add_argument("--serial", action="store_true", help="no Ray: run the fits one after another in this process")
     w.add_argument("--quiet", action="store_true", help="no progress lines")
     w.add_argument("--out", help="sweep folder (default [sweep].out, else usd_out/sweep-<name>); rerun with the same "

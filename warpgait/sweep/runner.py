@@ -146,19 +146,24 @@ def _duration(s: float) -> str:
 
 
 def run(spec, address: str | None = None, out=None, device: str | None = None, serial: bool = False,
-        num_cpus: int | None = None, gpus_per_fit: float | None = None, progress=print) -> Table:
+        num_cpus: int | None = None, gpus_per_fit: float | None = None, pack: int | None = None,
+        progress=print) -> Table:
     """Run the sweep ``spec`` (a TOML file path or a dict of its tables) and return its results table
     (:class:`~warpgait.sweep.table.Table`, one row per fit; also written to the sweep folder).
 
     ``address``: a Ray cluster to join (``"auto"`` or ``"HOST:PORT"``); default: the Ray session this process has
     already started, else a local Ray with ``num_cpus`` (default: this machine's cores). ``serial``: no Ray, the
-    fits one after another in this process. ``out``, ``device``, ``gpus_per_fit`` override the spec's [sweep]
-    options. ``progress``: called with each progress line (None: quiet)."""
+    fits one after another in this process. ``out``, ``device``, ``gpus_per_fit``, ``pack`` override the spec's
+    [sweep] options. ``progress``: called with each progress line (None: quiet)."""
     sp = load_spec(spec, out)
     if device is not None:
         sp.options["device"] = check_device(device, "--device")
     if gpus_per_fit is not None:
         sp.options["gpus_per_fit"] = check_gpus(gpus_per_fit, "--gpus-per-fit")
+    if pack is not None:
+        if isinstance(pack, bool) or not isinstance(pack, int) or pack < 1:
+            raise OptionError(f"--pack: expected a whole number >= 1, got {pack!r}")
+        sp.options["pack"] = pack
     if serial and address is not None:
         raise OptionError("--serial runs the fits in this process: it takes no --address")
     if num_cpus is not None and (isinstance(num_cpus, bool) or not isinstance(num_cpus, int) or num_cpus < 1):
