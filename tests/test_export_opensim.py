@@ -249,3 +249,27 @@ def test_opensim_capsule_geometry(tmp_path):
             worst = max(worst, np.abs(p - h * axis - s.p0).max(), np.abs(p + h * axis - s.p1).max())
             n += 1
     assert n == 10 and worst < 1e-12
+
+
+def test_a_fallen_walk_exports_the_frames_it_simulated(tmp_path):
+    """A walk pushed over is terminated and frozen: its recording's later frames repeat the fall's state and time.
+    The simulated motion's .mot (`warpgait capture`, `warpgait optimize`) holds the frames up to the fall, where it
+    used to stop the command with "time must be finite and strictly increasing"."""
+    from warpgait.export.opensim import export_recording_mot
+
+    model = standard_human(1.75, 70.0)
+    controller = canonical_walk()
+    q0, v0 = walk_initial_state(model, controller)
+    eng = Engine(model, SimOptions(), device="cpu", controller=controller)
+    eng.reset(q0, v0)
+    force = np.zeros((1, len(model.bodies), 3))
+    force[0, model.body_names.index("trunk")] = [600.0, 0.0, 0.0]  # a steady sideways shove: it falls
+    eng.set_body_wrench(force, np.zeros_like(force))
+    rec = eng.simulate(3.0, record_dt=1 / 24)
+    n = rec.frames_simulated(0)
+    assert rec.terminated[0, -1] != 0 and 1 < n < rec.num_frames
+    assert np.all(np.diff(rec.time[0][:n]) > 0) and rec.time[0][n] == rec.time[0][n - 1]
+    lines = export_recording_mot(model, rec, tmp_path / "fallen.mot").read_text().splitlines()
+    assert f"nRows={n}" in lines
+    rows = lines[lines.index("endheader") + 2:]
+    assert len(rows) == n and float(rows[-1].split("\t")[0]) == pytest.approx(rec.time[0][n - 1], abs=1e-9)

@@ -334,7 +334,7 @@ def cmd_capture(args) -> int:
     from .export.usd import export_model_usd, export_motion_usd
 
     export_model_usd(model, files["model_usd"])
-    from .export.opensim import export_model_osim, export_motion_mot
+    from .export.opensim import export_model_osim, export_motion_mot, export_recording_mot
 
     export_model_osim(model, files["model_osim"])
     export_motion_mot(model, calibrated.time, qpos_capture, files["captured_mot"], name="captured")
@@ -350,7 +350,7 @@ def cmd_capture(args) -> int:
     engine.set_controller_state(stance=conv["start_stance"], phase=0.0)
     rec = engine.simulate(seconds, record_dt=args.dt)
     rec.save_npz(files["recording"])
-    export_motion_mot(model, rec.time[0], rec.qpos[0], files["simulated_mot"], name="simulated")
+    export_recording_mot(model, rec, files["simulated_mot"], name="simulated")
     walk = walk_summary(rec)
     from .walk_calibration import joint_tracking_rms
 

@@ -334,7 +334,7 @@ def write_run_outputs(run: Path, inputs: dict, cfg: IdentifyConfig, ctrl_info: d
                       t_start: float) -> dict:
     """Fitted models (JSON, USD, OpenSim .osim), difference.csv, plots, captured-vs-simulated USD and GIF, the
     simulated motions as OpenSim .mot, summary.json, report.md."""
-    from .export.opensim import export_model_osim, export_motion_mot
+    from .export.opensim import export_model_osim, export_recording_mot
     from .export.usd import add_character, export_model_usd, new_stage, save_stage
     from .initial_state import sideways_drift
     from .animation import try_write_comparison_gif
@@ -349,7 +349,7 @@ def write_run_outputs(run: Path, inputs: dict, cfg: IdentifyConfig, ctrl_info: d
     _write_difference_csv(run / "difference.csv", diff)
     for key, fit in fits.items():
         rec, tgt = fit.recording, fit.target
-        export_motion_mot(fit.model, rec.time[0], rec.qpos[0], run / f"simulated_{key}.mot", name=f"simulated_{key}")
+        export_recording_mot(fit.model, rec, run / f"simulated_{key}.mot", name=f"simulated_{key}")
         plot_angle_overlays(fit.model, tgt, rec, run / f"angles_{key}.png")
         stage = new_stage(run / f"compare_{key}.usda", fps=1.0 / cfg.record_dt, frames=tgt.num_frames)
         add_character(stage, fit.model, "/World/Captured", body_pos=tgt.body_pos, body_quat=tgt.body_quat,

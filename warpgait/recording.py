@@ -125,6 +125,13 @@ class Recording:
         return Recording(**{n: getattr(self, n)[w:w + 1] for n in ARRAYS}, contact_body=self.contact_body,
                          meta=dict(self.meta))
 
+    def frames_simulated(self, w: int = 0) -> int:
+        """Frames of world ``w`` up to the one where it stopped (a terminated world is frozen: its later frames
+        repeat its last state and time), all of them if it ran to the end."""
+        t = np.asarray(self.time[w], float)
+        stopped = np.flatnonzero(~(np.diff(t) > 0))
+        return int(stopped[0] + 1) if stopped.size else int(t.shape[0])
+
     @property
     def foot_contact(self) -> np.ndarray:
         """(W, F, K) True where any contact point of the k-th contact body (sorted: the feet) carries load."""

@@ -369,6 +369,13 @@ def motion_to_mot(model: Model, time, qpos, in_degrees: bool = True, name: str |
     return "\n".join(lines) + "\n"
 
 
+def export_recording_mot(model: Model, rec, path, world: int = 0, name: str | None = None) -> Path:
+    """World ``world`` of a :class:`~warpgait.recording.Recording` as a ``.mot`` (:func:`export_motion_mot`), up to
+    the frame where it stopped when it was terminated (a fall: the frozen frames after it are left out)."""
+    n = rec.frames_simulated(world)
+    return export_motion_mot(model, rec.time[world][:n], rec.qpos[world][:n], path, name=name)
+
+
 def export_motion_mot(model: Model, time, qpos, path, in_degrees: bool = True, name: str | None = None) -> Path:
     """Write :func:`motion_to_mot` to ``path`` (a ``.mot``) atomically; returns the path. ``time`` (F,) [s],
     ``qpos`` (F, nq) in the layout of ``model.in_dfs_order()`` (e.g. ``recording.time[w]``,
