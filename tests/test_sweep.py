@@ -348,3 +348,21 @@ def test_packed_fits_in_lockstep_match_fits_run_alone(session, tmp_path, serial)
         load_spec(spec(pack=0))
     with pytest.raises(OptionError, match="--pack: expected a whole number >= 1, got 0"):
         run(s, out=tmp_path / "sw0", progress=None, serial=True, pack=0)
+
+
+def test_a_rerun_marks_fits_its_stopped_sweep_left_running_interrupted_and_resumes_them_first(tmp_path):
+    """A sweep stopped with fits running (its machine went away) left their status.json at "running": the rerun
+    neither counts them as running nor queues them last; they are marked interrupted and go first."""
+    from warpgait.sweep.fits import write_status
+    from warpgait.sweep.runner import _prepare
+
+    sp = load_spec(spec(axes={"case": ["shank", "forearm", "trunk"], "seed": [0]}))
+    out = tmp_path / "sw"
+    done, todo = _prepare(sp, out)
+    assert not done and [f.id for f in todo] == [f.id for f in sp.fits]
+    last = sp.fits[-1].id
+    write_status(out / "fits" / last, "running", attempt=1, pid=999999, host="gone", started="2026-01-01T00:00:00")
+    done, todo = _prepare(sp, out)
+    assert todo[0].id == last and sorted(f.id for f in todo) == sorted(f.id for f in sp.fits)
+    st = json.loads((out / "fits" / last / "status.json").read_text())
+    assert st["state"] == "interrupted" and "pid 999999 on gone" in st["error"] and st["attempt"] == 1

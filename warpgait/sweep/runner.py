@@ -95,8 +95,16 @@ def _prepare(spec: SweepSpec, out: Path) -> tuple:
         r = completed(folder, digest)
         if r is not None:
             done[f.id] = r
-        else:
-            todo.append(f)
+            continue
+        st = read_json(folder / "status.json")
+        if isinstance(st, dict) and st.get("state") == "running":
+            # this sweep owns the folder and has started nothing yet: the process that wrote it is gone (the sweep
+            # that ran it was stopped or its machine went away), so it is neither running nor to be counted so
+            write_status(folder, "interrupted", error=f"its sweep stopped while it ran (pid {st.get('pid')} on "
+                         f"{st.get('host')}); it resumes from its checkpoints")
+        todo.append(f)
+    # fits that had started go first: they resume from their checkpoints, and a sweep stopped again loses less
+    todo.sort(key=lambda f: not (read_json(out / "fits" / f.id / "status.json") or {}).get("state") == "interrupted")
     return done, todo
 
 
