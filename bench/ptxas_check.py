@@ -6,6 +6,14 @@ sessions (spills cost the walking step ~26 % of its stall cycles on an H100: doc
 
     python bench/ptxas_check.py [--arch 90] [--precision float64|float32] [--profile] [--json out.json]
     python bench/ptxas_check.py --tree _base      # another commit's packages (bash bench/stage_base.sh REV)
+    python bench/ptxas_check.py --where 25        # + the step loop's spill instructions per Python source line
+
+``--where`` compiles with line information and disassembles the cubin with ``nvdisasm`` (on PATH, or from the
+``nvidia-cuda-nvdisasm`` wheel: ``pip download nvidia-cuda-nvdisasm --no-deps``, unzip, ``NVDISASM=…/bin/nvdisasm``);
+it counts the local-memory loads and stores (LDL / STL) inside the kernel's step loop (the loop over ``n_steps``:
+what runs every step) by the innermost Python line they were inlined from, and by the kernel's own line. These are
+static counts: an instruction in a tree-level loop runs once a level, one in the record branch only when a frame is
+recorded.
 
 The standard model's bodies and contact points size the kernel (as every fit's does). Prints one line per
 function the PTX defines: registers, spill stores / loads [bytes], stack frame [bytes]. Warp may emit a newer PTX
@@ -16,6 +24,7 @@ nothing newer).
 from __future__ import annotations
 
 import argparse
+import collections
 import json
 import os
 import re
@@ -72,6 +81,8 @@ def main(argv=None) -> int:
                     help="WARPGAIT_PRECISION for the kernel (default: the environment's, else float64)")
     ap.add_argument("--profile", action="store_true", help="the instrumented variant (per-phase clocks)")
     ap.add_argument("--json", help="write the report here")
+    ap.add_argument("--where", type=int, default=0, metavar="N",
+                    help="also list the N Python lines with the most spill instructions in the step loop")
     ap.add_argument("--tree", help="import warpgait, its kernels and capture from this source tree instead (a "
                     "folder bench/stage_base.sh made, or a git worktree)")
     args = ap.parse_args(argv)
@@ -86,6 +97,8 @@ def main(argv=None) -> int:
     import warp as wp
 
     wp.config.quiet = True
+    if args.where:
+        wp.config.lineinfo = True
     wp.init()
     from warpgait import standard_human
     from warpgait.kernels import block_step
@@ -107,12 +120,15 @@ def main(argv=None) -> int:
             text = re.sub(r"^\.version \d+\.\d+", _version_line(major, minor), path.read_text(), count=1,
                           flags=re.M)
             path.write_text(text)
-            run = subprocess.run(["ptxas", "-v", f"-arch=sm_{args.arch}", str(path), "-o", os.devnull],
-                                 capture_output=True, text=True)
+            cubin = path.with_suffix(".cubin")
+            run = subprocess.run(["ptxas", "-v", *(["-lineinfo"] if args.where else []), f"-arch=sm_{args.arch}",
+                                  str(path), "-o", str(cubin)], capture_output=True, text=True)
             if run.returncode:
                 print(f"ptxas_check: ptxas failed on {path.name}:\n{run.stderr[-2000:]}", file=sys.stderr)
                 return 1
             report += run.stderr + run.stdout
+            if args.where:
+                where = spills_by_line(disassemble(cubin), "block_step.py")
     funcs = parse(report)
     rows = {k: v for k, v in funcs.items() if "block_step" in k} or funcs
     print(f"block kernel, {nb} bodies, {nc} contact points, sm_{args.arch}, "
@@ -120,11 +136,78 @@ def main(argv=None) -> int:
     for name, r in rows.items():
         print(f"  {name[:60]:60s} {r.get('registers', '?'):>4} registers, spill stores {r.get('spill_stores_B', '?')} B, "
               f"loads {r.get('spill_loads_B', '?')} B, stack {r.get('stack_B', '?')} B")
+    report_json = {"arch": args.arch, "bodies": nb, "contacts": nc,
+                   "precision": os.environ.get("WARPGAIT_PRECISION", "float64"), "profile": args.profile,
+                   "functions": rows}
+    if args.where:
+        print(f"step loop: {where['instructions']} instructions, {where['spills']} of them spill loads/stores "
+              f"({where['spills_outside']} more outside it, run once a launch)")
+        for title, key in (("by the innermost Python line", "inner"), ("by the kernel's line", "outer")):
+            print(f"  {title}:")
+            for loc, n in list(where[key].items())[:args.where]:
+                print(f"    {n:5d}  {loc}")
+        report_json["step_loop_spills"] = {k: (dict(list(v.items())[:args.where]) if isinstance(v, dict) else v)
+                                           for k, v in where.items()}
     if args.json:
-        Path(args.json).write_text(json.dumps({"arch": args.arch, "bodies": nb, "contacts": nc,
-                                               "precision": os.environ.get("WARPGAIT_PRECISION", "float64"),
-                                               "profile": args.profile, "functions": rows}, indent=1))
+        Path(args.json).write_text(json.dumps(report_json, indent=1))
     return 0
+
+
+def disassemble(cubin: Path) -> str:
+    """nvdisasm's SASS with the inlining chain of every instruction's source line."""
+    tool = os.environ.get("NVDISASM") or shutil.which("nvdisasm")
+    if not tool:
+        raise SystemExit("ptxas_check: --where needs nvdisasm (NVDISASM=path, or on PATH; the nvidia-cuda-nvdisasm "
+                         "wheel has one)")
+    return subprocess.run([tool, "-gi", "-c", str(cubin)], capture_output=True, text=True, check=True).stdout
+
+
+def spills_by_line(sass: str, kernel_file: str) -> dict:
+    """Spill instructions (LDL / STL) in the step loop — the widest backward branch whose source line is not the
+    kernel's first (that one is the launch's grid loop) — counted by the innermost and the outermost Python frame
+    of their inlining chain."""
+    instr, labels, pending, block, fresh, chain = [], {}, [], [], True, []
+    for line in sass.splitlines():
+        lab = re.match(r"\s*(\.L_x_\d+):", line)
+        if lab:
+            pending.append(lab.group(1))
+            continue
+        if "//##" in line:
+            if fresh:
+                block = []
+            block.append(line)
+            fresh = False
+            continue
+        m = re.search(r"/\*([0-9a-f]{4,})\*/\s*(.*)", line)
+        if not m:
+            continue
+        if block:
+            chain = block
+        fresh = True
+        addr = int(m.group(1), 16)
+        frames = [(Path(f).name, int(n)) for b in chain for f, n in re.findall(r'"([^"]+\.py)", line (\d+)', b)]
+        instr.append((addr, m.group(2), frames))
+        for p in pending:
+            labels[p] = addr
+        pending = []
+    loops = []
+    for addr, text, frames in instr:
+        b = re.search(r"\bBRA\b.*?\((\.L_x_\d+)\)", text)
+        if b and labels.get(b.group(1), addr) < addr:
+            loops.append((addr - labels[b.group(1)], labels[b.group(1)], addr, frames[:1]))
+    loops.sort(reverse=True)
+    first_line = min((f[0][1] for *_, f in loops if f and f[0][0] == kernel_file), default=None)
+    step = next(((lo, hi) for _, lo, hi, f in loops if f and f[0] != (kernel_file, first_line)), None)
+    if step is None:
+        raise SystemExit("ptxas_check: found no step loop in the disassembly")
+    is_spill = re.compile(r"^(STL|LDL)\b")
+    inside = [x for x in instr if step[0] <= x[0] <= step[1]]
+    spills = [x for x in inside if is_spill.match(x[1])]
+    count = lambda pick: dict(sorted(collections.Counter(  # noqa: E731
+        (f"{pick(x[2])[0]}:{pick(x[2])[1]}" if x[2] else "?") for x in spills).items(), key=lambda kv: -kv[1]))
+    return {"instructions": len(inside), "spills": len(spills),
+            "spills_outside": sum(1 for x in instr if is_spill.match(x[1])) - len(spills),
+            "inner": count(lambda f: f[0]), "outer": count(lambda f: f[-1])}
 
 
 def _version_line(major: int, minor: int) -> str:
