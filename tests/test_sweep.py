@@ -8,6 +8,7 @@ import copy
 import json
 import logging
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -366,3 +367,28 @@ def test_a_rerun_marks_fits_its_stopped_sweep_left_running_interrupted_and_resum
     assert todo[0].id == last and sorted(f.id for f in todo) == sorted(f.id for f in sp.fits)
     st = json.loads((out / "fits" / last / "status.json").read_text())
     assert st["state"] == "interrupted" and "pid 999999 on gone" in st["error"] and st["attempt"] == 1
+
+
+def test_progress_eta_is_the_work_left_over_the_running_fits(tmp_path):
+    """ETA = (queued × mean fit wall + what the running fits have left of it) / fits running at once; the mean
+    counts fits done before a rerun; the running fits' ages come from their status.json."""
+    import datetime as dt
+
+    from warpgait.sweep.fits import write_status
+    from warpgait.sweep.runner import _Progress
+
+    lines = []
+    prog = _Progress(total=6, before=2, todo=4, out=tmp_path, say=lines.append, interval=1.0, walls_before=[100, 300])
+    assert prog.eta(2, [50.0, 250.0]) == pytest.approx((2 * 200 + 150 + 0) / 2)
+    started = (dt.datetime.now() - dt.timedelta(seconds=120)).isoformat(timespec="seconds")
+    for fid in ("a", "b"):
+        write_status(tmp_path / "fits" / fid, "running", started=started)
+    ran = prog.running(["a", "b", "c"])
+    assert len(ran) == 2 and all(119 <= r <= 180 for r in ran)
+    prog.line(["a", "b", "c"])
+    assert "2/6 done (2 before), 2 running, 0 failed, 2 queued" in lines[-1]
+    m, sec = map(int, re.search(r"ETA (\d+)m(\d+)s", lines[-1]).groups())
+    assert (2 * 200 + 2 * 80) / 2 - 62 <= 60 * m + sec <= (2 * 200 + 2 * 80) / 2 + 1, lines[-1]
+    prog.done(500.0)
+    assert prog.eta(0, []) == 0.0 and prog.walls == [100.0, 300.0, 500.0]
+    assert _Progress(6, 0, 6, tmp_path, lines.append, 1.0).eta(3, []) is None

@@ -117,35 +117,66 @@ def _toml_clean(d):
 
 
 class _Progress:
-    """Counts and progress lines: done / running / failed / queued, ETA from this run's finishing rate."""
+    """Counts and progress lines: done / running / failed / queued, and an ETA.
 
-    def __init__(self, total: int, before: int, todo: int, out: Path, say, interval: float):
+    The ETA is the work left over the fits running at once: each queued fit takes the mean wall time of the fits
+    done (this run's and, on a rerun, those done before), each running one that mean less the time it has run
+    (from its ``status.json``), shared by as many slots as fits are running. Before any fit is done it reads "–"."""
+
+    def __init__(self, total: int, before: int, todo: int, out: Path, say, interval: float, walls_before=()):
         self.total, self.before, self.todo, self.out, self.say, self.interval = total, before, todo, out, say, interval
         self.t0 = time.perf_counter()
         self.finished = 0
         self.failed = 0
         self.last = self.t0
+        self.walls = [float(w) for w in walls_before if isinstance(w, (int, float)) and w > 0]
 
-    def running(self, pending_ids) -> int:
-        n = 0
+    def done(self, wall_s) -> None:
+        """A fit finished after ``wall_s`` seconds of its own."""
+        self.finished += 1
+        if isinstance(wall_s, (int, float)) and wall_s > 0:
+            self.walls.append(float(wall_s))
+
+    def running(self, pending_ids) -> list:
+        """Seconds each running fit has run (its status.json's start; 0 where unreadable)."""
+        ran = []
+        now = _dt.datetime.now()
         for fid in pending_ids:
             st = read_json(self.out / "fits" / fid / "status.json")
-            n += isinstance(st, dict) and st.get("state") == "running"
-        return n
+            if isinstance(st, dict) and st.get("state") == "running":
+                try:
+                    ran.append(max(0.0, (now - _dt.datetime.fromisoformat(st["started"])).total_seconds()))
+                except (KeyError, TypeError, ValueError):
+                    ran.append(0.0)
+        return ran
+
+    def eta(self, queued: int, ran: list) -> float | None:
+        """Seconds until the last fit is done, or None while no fit has finished."""
+        if not self.walls:
+            return None
+        mean = sum(self.walls) / len(self.walls)
+        work = queued * mean + sum(max(0.0, mean - r) for r in ran)
+        return work / max(1, len(ran))
 
     def line(self, pending_ids, event: str = "") -> None:
         el = time.perf_counter() - self.t0
         left = self.todo - self.finished - self.failed
-        done = self.finished + self.failed
-        eta = f"ETA {_duration(el / done * left)}" if done and left else ("ETA –" if left else "")
-        run = self.running(pending_ids)
-        self.say(f"sweep: {self.before + self.finished}/{self.total} done ({self.before} before), {run} running, "
-                 f"{self.failed} failed, {max(0, left - run)} queued; {_duration(el)} elapsed"
-                 + (f", {eta}" if eta else "") + (f" — {event}" if event else ""))
+        ran = self.running(pending_ids)
+        queued = max(0, left - len(ran))
+        eta = self.eta(queued, ran) if left else None
+        tail = (f", ETA {_duration(eta)}" if eta is not None else ", ETA –") if left else ""
+        self.say(f"sweep: {self.before + self.finished}/{self.total} done ({self.before} before), {len(ran)} running, "
+                 f"{self.failed} failed, {queued} queued; {_duration(el)} elapsed" + tail
+                 + (f" — {event}" if event else ""))
         self.last = time.perf_counter()
 
     def due(self) -> bool:
         return time.perf_counter() - self.last >= self.interval
+
+
+def progress_of(sp, out_dir: Path, done_before: dict, todo: list, say) -> _Progress:
+    return _Progress(len(sp.fits), len(done_before), len(todo), out_dir, say, sp.options["progress_interval"],
+                     walls_before=[r.get("wall_s") for r in done_before.values()])
 
 
 def _duration(s: float) -> str:
@@ -188,12 +219,10 @@ def run(spec, address: str | None = None, out=None, device: str | None = None, s
     interrupted = False
     try:
         if todo and serial:
-            _run_serial(sp, out_dir, todo, results, failures, _Progress(len(sp.fits), len(done_before), len(todo),
-                                                                        out_dir, say, sp.options["progress_interval"]))
+            _run_serial(sp, out_dir, todo, results, failures, progress_of(sp, out_dir, done_before, todo, say))
         elif todo:
             info.update(_run_ray(ray, sp, out_dir, todo, results, failures, address, num_cpus,
-                                 _Progress(len(sp.fits), len(done_before), len(todo), out_dir, say,
-                                           sp.options["progress_interval"])))
+                                 progress_of(sp, out_dir, done_before, todo, say)))
     except KeyboardInterrupt:
         interrupted = True
     table = _finish(sp, out_dir, done_before, results, failures, info, time.perf_counter() - t0, interrupted)
@@ -235,7 +264,7 @@ def _collect(pack, outcomes, results, failures, prog, pending=()) -> None:
     for f, (ok, value) in zip(pack, outcomes):
         if ok:
             results[f.id] = value
-            prog.finished += 1
+            prog.done(value.get("wall_s"))
             event = f"{f.id} done in {value['wall_s']:.0f} s" + (
                 f" (attempt {value['attempt']})" if value.get("attempt", 1) > 1 else "")
         else:
@@ -263,7 +292,7 @@ def _run_serial(sp, out_dir, todo, results, failures, prog) -> None:
             healthy = shared_healthy(sp, f, out_dir, shared, fit_healthy)
             results[f.id] = run_fit(sp.kind, f.id, f.digest(sp.kind), f.params, folder, sp.options["device"],
                                     sp.options["threads"], healthy)
-            prog.finished += 1
+            prog.done(results[f.id].get("wall_s"))
             prog.line([], f"{f.id} done in {results[f.id]['wall_s']:.0f} s")
         except WarpgaitError as e:
             failures[f.id] = str(e)
