@@ -81,7 +81,7 @@ def _prepare(spec: SweepSpec, out: Path) -> tuple:
 
         atomic_write_text(out / "sweep.toml", tomli_w.dumps(_toml_clean(spec.raw)))
     atomic_write_json(out / "fits.json", [{"id": f.id, "labels": f.labels, "params": f.params} for f in spec.fits])
-    done, todo = {}, []
+    done, todo, resumed = {}, [], []
     for f in spec.fits:
         folder = out / "fits" / f.id
         digest = f.digest(spec.kind)
@@ -102,10 +102,10 @@ def _prepare(spec: SweepSpec, out: Path) -> tuple:
             # that ran it was stopped or its machine went away), so it is neither running nor to be counted so
             write_status(folder, "interrupted", error=f"its sweep stopped while it ran (pid {st.get('pid')} on "
                          f"{st.get('host')}); it resumes from its checkpoints")
-        todo.append(f)
-    # fits that had started go first: they resume from their checkpoints, and a sweep stopped again loses less
-    todo.sort(key=lambda f: not (read_json(out / "fits" / f.id / "status.json") or {}).get("state") == "interrupted")
-    return done, todo
+            st = {"state": "interrupted"}
+        # fits that had started go first: they resume from their checkpoints, and a sweep stopped again loses less
+        (resumed if isinstance(st, dict) and st.get("state") == "interrupted" else todo).append(f)
+    return done, resumed + todo
 
 
 def _toml_clean(d):
