@@ -10,6 +10,8 @@
 #   bash bench/gpu_peers.sh generation   # one CMA generation, MJWarp's time for the same worlds and steps
 #   bash bench/gpu_peers.sh generation32 # the same in float32
 #   bash bench/gpu_peers.sh phases       # the block kernel's cycles per step in each phase (bench/block_phases.py)
+#   bash bench/gpu_peers.sh graphs       # simulate_on_device from a CUDA graph against launch by launch: equal
+#                                        # recordings, time per 4 s walk (bench/cuda_graphs.py)
 #   bash bench/gpu_peers.sh base         # the block kernel of another commit against this one, same machine: the walk's
 #                                        # plain-kernel time (block_phases.py; BASE_WALK_ONLY=1: only it), then the
 #                                        # engine bench (standing), into base_<tree>.json and base.txt, for
@@ -63,6 +65,9 @@ for phase in "$@"; do
     phases)
       timeout "${PHASES_LIMIT:-300}" python bench/block_phases.py --device cuda:0 --worlds "${PHASES_WORLDS:-20,256}" \
         ${PHASES_ARGS:-} --json "$out/block_phases.json" 2>&1 | quiet | tee "$out/block_phases.txt" ;;
+    graphs)
+      timeout "${GRAPHS_LIMIT:-300}" python bench/cuda_graphs.py --device cuda:0 --worlds "${GRAPHS_WORLDS:-20,256}" \
+        --json "$out/cuda_graphs.json" 2>&1 | quiet | tee "$out/cuda_graphs.txt" ;;
     base)
       # per tree one JSON (its walk, then its engine) and one text for all: the device returns at most 8 files a call
       [ -d _base/warpgait ] || { echo "no _base/: bash bench/stage_base.sh REV here, then carry _base"; exit 2; }
@@ -135,6 +140,6 @@ PY
       cache=$(python -c "import warp as wp; wp.config.quiet = True; wp.init(); print(wp.config.kernel_cache_dir)" | tail -1)
       find "$cache" -name "*.cu" -mmin -15 2>/dev/null \
         | xargs -r grep -l "block_step" | head -2 | xargs -r -I{} cp {} "$out/" ;;
-    *) echo "unknown phase $phase (engine, engine32, agreement, generation, generation32, phases, base, raysweep, ncu, ncusource)"; exit 2 ;;
+    *) echo "unknown phase $phase (engine, engine32, agreement, generation, generation32, phases, graphs, base, raysweep, ncu, ncusource)"; exit 2 ;;
   esac
 done

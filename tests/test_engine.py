@@ -179,6 +179,45 @@ def test_repeated_simulations_reuse_buffers_and_agree():
     np.testing.assert_array_equal(host_first.qpos, again.simulate(0.1, 1 / 24).qpos)
 
 
+def test_cuda_graph_key_follows_the_launch_arguments():
+    """A captured CUDA graph replays its launches with the arguments of its capture, so its cache key is every
+    array address and scalar field of the launch's structs: unchanged by in-place writes (set_inertial, reset,
+    set_pd: a generation replays its graph), changed by a replaced array or a changed option. On the CPU no graph
+    is captured; graphs pause while a lockstep hub's fits share the device from several threads."""
+    import threading
+
+    import warp as wp
+
+    import warpgait.engine as engine_module
+    from warpgait.engine import _argument_fingerprint, cuda_graphs_paused
+    from warpgait.lockstep import Lockstep
+
+    m = standard_human()
+    e = Engine(m, SimOptions(), worlds=2, device="cpu")
+    key = _argument_fingerprint(e._args() + e._ctrl_args())
+    e.set_inertial(e.model_arrays.body_mass.numpy() * 1.1, e.model_arrays.body_com.numpy(),
+                   e.model_arrays.body_inertia.numpy())
+    e.reset(standing_qpos(m))
+    e.set_pd(500.0, 50.0)
+    assert _argument_fingerprint(e._args() + e._ctrl_args()) == key
+    e.state.qpos = wp.array(e.state.qpos.numpy(), dtype=e.state.qpos.dtype, device="cpu")  # a new array
+    assert _argument_fingerprint(e._args() + e._ctrl_args()) != key
+    key = _argument_fingerprint(e._args() + e._ctrl_args())
+    e.options_struct.dt = e.options_struct.dt * 0.5
+    assert _argument_fingerprint(e._args() + e._ctrl_args()) != key
+    e.simulate_on_device(0.05, 1 / 24)
+    assert e.cuda_graphs and e._graphs == {}  # the CPU issues its launches one by one
+    seen = []
+    with cuda_graphs_paused():
+        with cuda_graphs_paused():
+            seen.append(engine_module._graph_pauses)
+        seen.append(engine_module._graph_pauses)
+    seen.append(engine_module._graph_pauses)
+    hub = Lockstep()
+    hub.run([lambda: seen.append((threading.current_thread().name, engine_module._graph_pauses))])
+    assert seen[:3] == [2, 1, 0] and seen[3] == ("lockstep-0", 1) and engine_module._graph_pauses == 0
+
+
 @pytest.mark.slow
 def test_float32_engine_agrees_with_float64(tmp_path):
     """WARPGAIT_PRECISION=float32 builds every kernel in float32 (its own process): standing 1 s and walking 1 s

@@ -10,7 +10,10 @@ the Euler integrator only, for now).
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
+import threading
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -194,6 +197,11 @@ class Engine:
         #: CUDA threads per block of the per-world kernels (None: :meth:`world_block_dim` spreads the worlds over
         #: all multiprocessors); ignored on the CPU
         self.block_dim: int | None = None
+        #: on CUDA, :meth:`simulate_on_device` (without pushes) replays a CUDA graph of the whole simulation,
+        #: captured on its first call for that length; False issues the launches one by one (the environment's
+        #: ``WARPGAIT_CUDA_GRAPHS=0`` sets it for a process). Ignored on the CPU
+        self.cuda_graphs: bool = os.environ.get("WARPGAIT_CUDA_GRAPHS", "1").strip() not in ("0", "false", "no")
+        self._graphs: dict = {}
         self.nq, self.nv = self.model.nq, self.model.nv
         self.num_bodies = len(self.model.bodies)
         self.num_contacts = sum(len(b.contact_points) for b in self.model.bodies)
@@ -565,11 +573,38 @@ class Engine:
         # only pushes need the standing wrenches on the host (their sum is uploaded at each change)
         base_force = self.control.body_force.numpy().copy() if pushes else None
         rec = self._record_buffers(frames)
+        graph_key = None
+        if self.cuda_graphs and self.device.is_cuda and not pushes and _graph_pauses == 0:
+            # the whole simulation, every frame's two launches, as one CUDA graph: captured once per length and
+            # arguments (array addresses and scalar fields, so an engine whose arrays or options changed captures
+            # again), replayed with one host call
+            graph_key = (frames, sub, self.world_block_dim(), _argument_fingerprint(
+                self._args() + self._ctrl_args() + [rec] + ([self.tree_levels] if self.schedule == "block" else [])))
+            graph = self._graphs.get(graph_key)
+            if graph is not None:
+                wp.capture_launch(graph)
+                return rec
         # both launches recorded once and replayed per frame with their step count or frame number changed:
         # wp.launch packs every struct argument again on each call, ~0.1 ms on a CPU, as long as a frame's steps
         # of one world take
         step_launch = self._step_launch(sub)
         record_launch = self._record_launch(rec, 0)
+        if graph_key is not None:
+            with wp.ScopedCapture(self.device) as capture:
+                self._replay_frames(step_launch, record_launch, frames, sub, schedule, None)
+            if len(self._graphs) >= 4:  # a few lengths (horizon stages, bootstrap) at most; drop the oldest
+                self._graphs.pop(next(iter(self._graphs)))
+            self._graphs[graph_key] = capture.graph
+            wp.capture_launch(capture.graph)
+            return rec
+        self._replay_frames(step_launch, record_launch, frames, sub, schedule, base_force)
+        if pushes:
+            self.control.body_force.assign(base_force)
+        return rec
+
+    def _replay_frames(self, step_launch, record_launch, frames: int, sub: int, schedule, base_force) -> None:
+        """Issue a simulation's launches: frame 0's record, then per frame its ``sub`` steps (cut where a push
+        starts or ends, the push forces written there) and its record."""
         substeps = sub
         step_index = 0
         for f in range(frames):
@@ -587,9 +622,6 @@ class Engine:
                     step_index = nxt
             record_launch.set_param_by_name("frame", f)
             record_launch.launch()
-        if pushes:
-            self.control.body_force.assign(base_force)
-        return rec
 
     def record_bytes(self, frames: int) -> int:
         """Bytes the recording of ``frames`` frames of every world needs on the device (the host copy of
@@ -667,6 +699,48 @@ class Push:
         if not (t >= 0 and dur > 0 and all(math.isfinite(x) for x in (t, fx, fy, fz, dur))):
             raise OptionError(f"--push: need T >= 0, DURATION > 0 and finite forces, got {text!r}")
         return Push(t, parts[1].strip(), (fx, fy, fz), dur)
+
+
+_graph_pauses = 0
+_graph_pause_lock = threading.Lock()
+
+
+@contextlib.contextmanager
+def cuda_graphs_paused():
+    """While this is active (on any thread), no engine captures or replays a CUDA graph: for code that runs one
+    device's simulations from several threads at once (:class:`warpgait.lockstep.Lockstep`). Warp's current
+    stream belongs to the device, not the thread, so a capture on one thread would take in another thread's
+    launches."""
+    global _graph_pauses
+    with _graph_pause_lock:
+        _graph_pauses += 1
+    try:
+        yield
+    finally:
+        with _graph_pause_lock:
+            _graph_pauses -= 1
+
+
+def _argument_fingerprint(args) -> tuple:
+    """What a captured launch depends on in its struct arguments: every array's address and shape and every
+    scalar field's value, recursively (a CUDA graph replays the launches with the arguments they were captured
+    with)."""
+    out = []
+
+    def visit(value):
+        if isinstance(value, wp.array):
+            out.append((value.ptr, tuple(value.shape)))
+        elif hasattr(value, "_cls") and hasattr(value._cls, "vars"):
+            for name in value._cls.vars:
+                visit(getattr(value, name))
+        elif isinstance(value, (np.ndarray, np.generic)):
+            out.append(np.asarray(value).tobytes())
+        else:
+            out.append(value if isinstance(value, (int, float, bool, str, type(None))) else repr(value))
+
+    for a in args:
+        visit(a)
+    return tuple(out)
 
 
 class _PushSchedule:

@@ -31,6 +31,7 @@ from collections import OrderedDict
 
 import numpy as np
 
+from .engine import cuda_graphs_paused
 from .population import BodyEvaluator, Evaluation
 
 _CURRENT = threading.local()
@@ -153,10 +154,11 @@ class Lockstep:
             self._active += len(jobs)
         threads = [threading.Thread(target=body, args=(k,), name=f"lockstep-{k}", daemon=True)
                    for k in range(len(jobs))]
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join()
+        with cuda_graphs_paused():  # the fits' threads simulate on one device at once
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join()
         for e in errors:
             if e is not None:
                 raise e
