@@ -1,6 +1,8 @@
 """Engine kernels with one thread block per world: one lane per body (and per contact point), the tree's levels
-processed in order with a barrier between them, each lane's joint state in registers and the bodies' shared
-quantities in shared-memory tiles for the whole fused step loop.
+processed in order with a barrier between them, the bodies' shared quantities in shared-memory tiles for the whole
+fused step loop. A lane's joint and contact state is read from the state arrays where a step uses it and written
+back where the step changes it (not held in registers through the step: the step is register-bound, and what a
+lane holds across the controller and the ABA spills to local memory).
 
 This is the same physics as :mod:`.step` (the per-body functions of :mod:`.articulation`, in the same order and
 summation order), scheduled across a block instead of serially in one thread: the serial step is ~20 kflop of
@@ -57,6 +59,46 @@ def whole_body_com(m: ModelArrays, w: int, nb: int, t_rot: Any, t_pos: Any, t_v:
         mc += mass * cb
         mv += mass * vb
     return mc / total, mv / total
+
+
+@wp.func
+def load_joint(st: StateArrays, w: int, jt: int, qs: int, vs: int, nd: int):
+    """A lane's joint state from the world's state arrays: (root only) origin [m], the coordinates (a quaternion, or
+    angles [rad] zero-padded), (root only) linear velocity [m/s], the rates (zero-padded)."""
+    qp = vec3()
+    qa = vec4()
+    qd = vec3()
+    vl = vec3()
+    if jt == JOINT_FREE:
+        qp = vec3(st.qpos[w, qs], st.qpos[w, qs + 1], st.qpos[w, qs + 2])
+        qa = read_quat(st.qpos, w, qs + 3)
+        vl = read_dofs(st.qvel, w, vs, 3)
+        qd = read_dofs(st.qvel, w, vs + 3, 3)
+    else:
+        qa = read_joint_coords(st.qpos, w, qs, jt)
+        qd = read_dofs(st.qvel, w, vs, nd)
+    return qp, qa, vl, qd
+
+
+@wp.func
+def store_joint(st: StateArrays, w: int, jt: int, qs: int, vs: int, nd: int, qp: vec3, qa: vec4, vl: vec3, qd: vec3):
+    """:func:`load_joint`'s inverse: a lane's joint state into the world's state arrays."""
+    if jt == JOINT_FREE:
+        for j in range(3):
+            st.qpos[w, qs + j] = qp[j]
+            st.qvel[w, vs + j] = vl[j]
+            st.qvel[w, vs + 3 + j] = qd[j]
+        for j in range(4):
+            st.qpos[w, qs + 3 + j] = qa[j]
+    elif jt == JOINT_BALL:
+        for j in range(4):
+            st.qpos[w, qs + j] = qa[j]
+        for j in range(3):
+            st.qvel[w, vs + j] = qd[j]
+    else:
+        for j in range(nd):
+            st.qpos[w, qs + j] = qa[j]
+            st.qvel[w, vs + j] = qd[j]
 
 
 #: a body's terms of the whole-body sums: mass [kg], mass × COM [kg·m] and mass × COM velocity [kg·m/s] (world)
@@ -144,33 +186,13 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
         vs = m.v_start[i]
         dt = opt.dt
 
-        # this lane's joint: coordinates and rates (root: origin, quaternion, linear and local angular velocity)
-        qp = vec3()
-        qa = vec4()
-        qd = vec3()
-        vl = vec3()
-        if is_body:
-            if jt == JOINT_FREE:
-                qp = vec3(st.qpos[w, qs], st.qpos[w, qs + 1], st.qpos[w, qs + 2])
-                qa = read_quat(st.qpos, w, qs + 3)
-                vl = read_dofs(st.qvel, w, vs, 3)
-                qd = read_dofs(st.qvel, w, vs + 3, 3)
-            else:
-                qa = read_joint_coords(st.qpos, w, qs, jt)
-                qd = read_dofs(st.qvel, w, vs, nd)
+        # this lane's joint (root: origin, quaternion, linear and local angular velocity) is read from the state
+        # arrays where a step needs it and written back by the integration, not carried in registers through the
+        # step (fewer values live across the controller and the ABA)
         # this lane's contact point
         k = wp.min(lane, wp.max(nc - 1, 0))
-        cbody = int(0)
-        cpos = vec3()
-        anchor = vec3()
-        active = int(0)
-        impulse = vec3()
-        if is_contact:
-            cbody = m.contact_body[k]
-            cpos = m.contact_pos[k]
-            anchor = st.contact_anchor[w, k]
-            active = st.contact_active[w, k]
-            impulse = scr.contact_impulse[w, k]
+        # (its anchor, whether it is stuck, and its force's impulse since the last frame are read from and written
+        # to the state and scratch arrays where a step needs them, not carried in registers)
         time = st.time[w]
         impulse_time = scr.impulse_time[w]
         com0_y = ZERO  # the initial COM height [m] (set at reset; the fall and flight checks' reference)
@@ -227,7 +249,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
             tau = vec3()
             root_force = vec3()  # [N], world, at the root origin
             root_torque = vec3()  # [N·m], root frame
-            heading0 = ZERO  # the pelvis heading [rad] and its frame (the controller's; the FSM's checks reuse them)
+            heading0 = ZERO  # the pelvis heading [rad] and its frame (the controller's; the FSM's checks reuse the heading)
             Rh = wp.identity(3, dtype=real)
             stance = int(0)  # the FSM at the step's start (read by the controller, advanced after the step)
             state = int(0)
@@ -239,6 +261,12 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
             # would take them in turns: the joint types are branches, the hinges' a sin and cos each)
             J0 = wp.identity(3, dtype=real)
             J1 = wp.identity(3, dtype=real)
+            qp = vec3()
+            qa = vec4()
+            vl = vec3()
+            qd = vec3()
+            if is_body:
+                qp, qa, vl, qd = load_joint(st, w, jt, qs, vs, nd)
             if is_body and jt != JOINT_FREE:
                 J0, J1 = joint_rotations(m, i, jt, qa)
             wp.tile_scatter_masked(t_J0, i, J0, is_body)
@@ -264,10 +292,8 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                 wp.tile_scatter_masked(t_S, i, S, mine)
                 wp.tile_scatter_masked(t_c, i, cvp, mine)
             o = wp.tile_extract(t_pos, 0)
-            R = wp.tile_extract(t_rot, i)
-            p = wp.tile_extract(t_pos, i)
-            v = wp.tile_extract(t_v, i)
-            S = wp.tile_extract(t_S, i)
+            # (this lane's body's pose, velocity and motion subspace are read from the tiles where each phase needs
+            # them, not held in registers through the controller and the contacts)
 
             if wp.static(PROFILE):
                 counts, mark = lap(counts, wp.static(PHASE["kinematics"]), mark)
@@ -285,7 +311,8 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                 # COM, and the clearance and support forces' points and forces
                 term = com_term()
                 if is_body:
-                    bmass, bc, bv = body_com_terms(m, w, i, R, p, v, o)
+                    bmass, bc, bv = body_com_terms(m, w, i, wp.tile_extract(t_rot, i), wp.tile_extract(t_pos, i),
+                                                   wp.tile_extract(t_v, i), o)
                     term = body_com_term(bmass, bmass * bc, bmass * bv)
                 wp.tile_scatter_masked(t_com, i, term, is_body)
                 info = body_info()
@@ -358,15 +385,17 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                     if i == 0:
                         # the pelvis's world-frame PD torque, here while the other lanes compute theirs (it needs
                         # only the pelvis's target and state)
-                        tau_root, Rd0 = root_pd_torque(c, w, target, R, v)
+                        tau_root, Rd0 = root_pd_torque(c, w, target, wp.tile_extract(t_rot, 0), wp.tile_extract(t_v, 0))
                         target = rot_to_quat(Rd0)
                     else:
-                        tau_w, target = joint_pd_torque(m, c, w, i, R, wp.tile_extract(t_rot, par), v,
-                                                        wp.tile_extract(t_v, par), S, target, heading_relative, Rh)
+                        tau_w, target = joint_pd_torque(m, c, w, i, wp.tile_extract(t_rot, i), wp.tile_extract(t_rot, par),
+                                                        wp.tile_extract(t_v, i), wp.tile_extract(t_v, par),
+                                                        wp.tile_extract(t_S, i), target, heading_relative, Rh)
                         if info[18] != ZERO and on_leg_chain(m, i, swing_foot, swing_hip):
-                            tau_w = tau_w + ONE * wp.cross(vec3_at(info, 6) - p, vec3_at(info, 9))
+                            tau_w = tau_w + ONE * wp.cross(vec3_at(info, 6) - wp.tile_extract(t_pos, i), vec3_at(info, 9))
                         if info[19] != ZERO and on_leg_chain(m, i, stance_foot, stance_hip):
-                            tau_w = tau_w + (-ONE) * wp.cross(vec3_at(info, 12) - p, vec3_at(info, 15))
+                            tau_w = tau_w + (-ONE) * wp.cross(vec3_at(info, 12) - wp.tile_extract(t_pos, i),
+                                                              vec3_at(info, 15))
                 wp.tile_scatter_masked(t_tau, i, tau_w, is_body)
                 if wp.static(PROFILE):
                     counts, mark = lap(counts, wp.static(PHASE["controller_pd"]), mark)
@@ -382,15 +411,19 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                 wp.tile_scatter_masked(t_makeup, 0, makeup, lane == 0)
                 if loaded and is_body:
                     if i == stance_hip:
-                        tau_w = hip_with_makeup(c, i, R, tau_w, share, wp.tile_extract(t_makeup, 0))
+                        tau_w = hip_with_makeup(c, i, wp.tile_extract(t_rot, i), tau_w, share, wp.tile_extract(t_makeup, 0))
                     elif i == swing_hip:
-                        tau_w = hip_with_makeup(c, i, R, tau_w, ONE - share, wp.tile_extract(t_makeup, 0))
+                        tau_w = hip_with_makeup(c, i, wp.tile_extract(t_rot, i), tau_w, ONE - share,
+                                                wp.tile_extract(t_makeup, 0))
                 if is_body and i > 0:
-                    tau_ctrl, kp_ctrl, kd_ctrl = joint_control(m, c, w, i, S, R, tau_w, control_fade(c, o[1]))
-                if is_body and not record:
-                    # the last step's controller outputs (written every step: nothing is carried to the end)
+                    tau_ctrl, kp_ctrl, kd_ctrl = joint_control(m, c, w, i, wp.tile_extract(t_S, i), wp.tile_extract(t_rot, i),
+                                                               tau_w, control_fade(c, o[1]))
+                if is_body:
+                    # the last step's controller outputs (written every step: nothing is carried to the end; a
+                    # recording reads its frame's target back from here)
                     cs.target[w, i] = target
                     cs.tau_world[w, i] = tau_w
+                if is_body and not record:
                     if jt != JOINT_FREE:
                         for j in range(nd):
                             scr.tau_ctrl[w, vs + j] = tau_ctrl[j]
@@ -401,16 +434,19 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                 wp.tile_scatter_masked(t_sync, 0, wp.int32(0), False)  # a barrier: the block's time, not lane 0's
                 counts, mark = lap(counts, wp.static(PHASE["controller_joints"]), mark)
             # ground forces, one lane per contact point
-            new_anchor = anchor
-            new_active = active
             if is_contact:
-                x = wp.tile_extract(t_pos, cbody) + wp.tile_extract(t_rot, cbody) * cpos
+                cbody = m.contact_body[k]
+                x = wp.tile_extract(t_pos, cbody) + wp.tile_extract(t_rot, cbody) * m.contact_pos[k]
                 F, new_anchor, new_active, depth = contact_point_force(opt, x, o, wp.tile_extract(t_v, cbody),
-                                                                       anchor, active)
+                                                                       st.contact_anchor[w, k],
+                                                                       st.contact_active[w, k])
+                if not record:
+                    # the step's new anchor state (nothing later in the step reads it; a recording changes nothing)
+                    st.contact_anchor[w, k] = new_anchor
+                    st.contact_active[w, k] = new_active
+                    scr.contact_force[w, k] = F
+                    scr.contact_depth[w, k] = depth
             wp.tile_scatter_masked(t_F, k, F, is_contact)
-            if is_contact and not record:
-                scr.contact_force[w, k] = F
-                scr.contact_depth[w, k] = depth
 
             if wp.static(PROFILE):
                 counts, mark = lap(counts, wp.static(PHASE["contacts"]), mark)
@@ -419,7 +455,9 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
             pA = vec6()
             arm = vec3()
             if is_body:
-                M, pA = body_inertia_bias(w, m, opt, ctl, i, R, p, v, o)
+                R = wp.tile_extract(t_rot, i)
+                p = wp.tile_extract(t_pos, i)
+                M, pA = body_inertia_bias(w, m, opt, ctl, i, R, p, wp.tile_extract(t_v, i), o)
                 for kk in range(tree.contact_count[i]):
                     kc = tree.contact_start[i] + kk
                     pA = pA - force_at(p + R * m.contact_pos[kc] - o, wp.tile_extract(t_F, kc))
@@ -427,13 +465,15 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                     root_force = read_dofs(ctl.tau_ff, w, vs, 3)
                     root_torque = read_dofs(ctl.tau_ff, w, vs + 3, 3)
                 else:
+                    qp, qa, vl, qd = load_joint(st, w, jt, qs, vs, nd)
                     tau, arm = joint_force(w, m, opt, ctl, i, jt, qa, qd, tau_ctrl, kp_ctrl, kd_ctrl, h)
             if record:
                 # the frame (kernels.step.record_kernel): state, the evaluation's forces, COM, controller; a
                 # recording needs no accelerations
                 if is_body:
-                    rec.body_pos[w, frame, i] = p
-                    rec.body_quat[w, frame, i] = rot_to_quat(R)
+                    qp, qa, vl, qd = load_joint(st, w, jt, qs, vs, nd)
+                    rec.body_pos[w, frame, i] = wp.tile_extract(t_pos, i)
+                    rec.body_quat[w, frame, i] = rot_to_quat(wp.tile_extract(t_rot, i))
                     if jt == JOINT_FREE:
                         for j in range(3):
                             rec.qpos[w, frame, qs + j] = qp[j]
@@ -455,16 +495,15 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                             rec.qvel[w, frame, vs + j] = qd[j]
                             rec.tau[w, frame, vs + j] = tau[j]
                     if c.enabled != 0:
-                        rec.target[w, frame, i] = target
-                        cs.target[w, i] = target
-                        cs.tau_world[w, i] = tau_w
+                        rec.target[w, frame, i] = cs.target[w, i]
                 if is_contact:
-                    rec.contact_pos[w, frame, k] = wp.tile_extract(t_pos, cbody) + wp.tile_extract(t_rot, cbody) * cpos
+                    cb = m.contact_body[k]
+                    rec.contact_pos[w, frame, k] = wp.tile_extract(t_pos, cb) + wp.tile_extract(t_rot, cb) * m.contact_pos[k]
                     rec.contact_force[w, frame, k] = F
                     rec.contact_depth[w, frame, k] = depth
                     mean = F  # frame 0 (or no step since the last frame): the instantaneous force
                     if frame > 0 and impulse_time > ZERO:
-                        mean = impulse / impulse_time
+                        mean = scr.contact_impulse[w, k] / impulse_time
                     rec.contact_force_mean[w, frame, k] = mean
                     scr.contact_impulse[w, k] = vec3()
                     scr.contact_force[w, k] = F
@@ -572,7 +611,9 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                     for j in range(nd):
                         scr.qacc[w, vs + j] = qdd[j]
             # semi-implicit Euler: velocities, then positions with the new velocities
+            finite = True
             if is_body:
+                qp, qa, vl, qd = load_joint(st, w, jt, qs, vs, nd)
                 if jt == JOINT_FREE:
                     for j in range(3):
                         vl[j] = vl[j] + vdot[j] * dt
@@ -590,10 +631,10 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                         qd[j] = qd[j] + qdd[j] * dt
                     for j in range(nd):
                         qa[j] = qa[j] + qd[j] * dt
+                store_joint(st, w, jt, qs, vs, nd, qp, qa, vl, qd)
+                finite = wp.isfinite(qp[0] + qp[1] + qp[2] + vl[0])
             if is_contact:
-                anchor = new_anchor
-                active = new_active
-                impulse = impulse + dt * F
+                scr.contact_impulse[w, k] = scr.contact_impulse[w, k] + dt * wp.tile_extract(t_F, k)
             impulse_time = impulse_time + dt
             time = time + dt
             if wp.static(PROFILE):
@@ -626,10 +667,11 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                     for ln in range(wp.static(LANES)):
                         n_below += wp.tile_extract(t_below, ln)
                     probe_below = n_below > 0
-                    # the heading and its frame: the controller's, from the same pose (this step's kinematics)
-                    reason = termination_reason_heading(c, w, wp.isfinite(qp[0] + qp[1] + qp[2] + vl[0]),
+                    # the heading: the controller's, from the same pose (this step's kinematics); its frame made
+                    # again here (the same rotation: one sin and cos, not 9 values held through the ABA)
+                    reason = termination_reason_heading(c, w, finite,
                                                         com_y, com0_y, airborne, probe_below,
-                                                        heading0, Rh, wp.tile_extract(t_pos, swing_foot),
+                                                        heading0, rot_y(heading0), wp.tile_extract(t_pos, swing_foot),
                                                         wp.tile_extract(t_pos, stance_foot), stance0)
                     if reason != 0:
                         cs.terminated[w] = reason
@@ -651,27 +693,6 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
         # scratch)
         if record or n_steps == 0:
             return
-        if is_body:
-            if jt == JOINT_FREE:
-                for j in range(3):
-                    st.qpos[w, qs + j] = qp[j]
-                    st.qvel[w, vs + j] = vl[j]
-                    st.qvel[w, vs + 3 + j] = qd[j]
-                for j in range(4):
-                    st.qpos[w, qs + 3 + j] = qa[j]
-            elif jt == JOINT_BALL:
-                for j in range(4):
-                    st.qpos[w, qs + j] = qa[j]
-                for j in range(3):
-                    st.qvel[w, vs + j] = qd[j]
-            else:
-                for j in range(nd):
-                    st.qpos[w, qs + j] = qa[j]
-                    st.qvel[w, vs + j] = qd[j]
-        if is_contact:
-            st.contact_anchor[w, k] = anchor
-            st.contact_active[w, k] = active
-            scr.contact_impulse[w, k] = impulse
         if lane == 0:
             st.time[w] = time
             scr.impulse_time[w] = impulse_time
