@@ -101,6 +101,45 @@ def store_joint(st: StateArrays, w: int, jt: int, qs: int, vs: int, nd: int, qp:
             st.qvel[w, vs + j] = qd[j]
 
 
+@wp.func
+def integrate_joint(st: StateArrays, scr: Scratch, w: int, jt: int, qs: int, vs: int, nd: int, vdot: vec3, qdd: vec3,
+                    dt: real) -> bool:
+    """A lane's joint through one semi-implicit Euler step of ``dt`` [s] from its accelerations (root: ``vdot``
+    [m/s²] and the local angular ``qdd``; a joint: ``qdd``, zero-padded), which also go to ``scr.qacc``: velocities,
+    then positions with the new velocities, written back to the state arrays. Whether the root's new origin and
+    velocity are finite (True for a joint)."""
+    if jt == JOINT_FREE:
+        for j in range(3):
+            scr.qacc[w, vs + j] = vdot[j]
+            scr.qacc[w, vs + 3 + j] = qdd[j]
+    else:
+        for j in range(nd):
+            scr.qacc[w, vs + j] = qdd[j]
+    qp, qa, vl, qd = load_joint(st, w, jt, qs, vs, nd)
+    if jt == JOINT_FREE:
+        for j in range(3):
+            vl[j] = vl[j] + vdot[j] * dt
+        for j in range(3):
+            qd[j] = qd[j] + qdd[j] * dt
+        for j in range(3):
+            qp[j] = qp[j] + vl[j] * dt
+        qa = quat_integrate(qa, qd, dt)
+    elif jt == JOINT_BALL:
+        for j in range(3):
+            qd[j] = qd[j] + qdd[j] * dt
+        qa = quat_integrate(qa, qd, dt)
+    else:
+        for j in range(nd):
+            qd[j] = qd[j] + qdd[j] * dt
+        for j in range(nd):
+            qa[j] = qa[j] + qd[j] * dt
+    store_joint(st, w, jt, qs, vs, nd, qp, qa, vl, qd)
+    finite = True
+    if jt == JOINT_FREE:
+        finite = wp.isfinite(qp[0] + qp[1] + qp[2] + vl[0])
+    return finite
+
+
 #: a body's terms of the whole-body sums: mass [kg], mass × COM [kg·m] and mass × COM velocity [kg·m/s] (world)
 com_term = wp.types.vector(length=7, dtype=real)
 
@@ -116,7 +155,9 @@ PHASES = ("kinematics", "controller_sums", "controller_targets", "controller_pd"
 #: each phase's index in :data:`PHASES`, for the kernel's laps; the controller's four phases: the root lane's
 #: whole-body sums (COM, clearance and support forces) and their broadcast; each joint's target from its
 #: trajectories; its PD torque and the legs' virtual forces; the root's PD torque, the stance-hip makeup and the
-#: generalized forces. "integrate": semi-implicit Euler; "fsm": the root lane's FSM and termination checks
+#: generalized forces. "aba_accelerate": pass 3 with each joint's semi-implicit Euler step (since 2026-12-23; before,
+#: "integrate" held the joints' Euler step); "integrate": the contact impulses and the clock; "fsm": the root lane's
+#: FSM and termination checks
 PHASE = {name: k for k, name in enumerate(PHASES)}
 
 
@@ -238,8 +279,6 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
             # this step's values (declared per step: nothing but the state is carried from step to step)
             F = vec3()
             depth = ZERO
-            qdd = vec3()
-            vdot = vec3()
             tau_ctrl = vec3()
             kp_ctrl = vec3()
             kd_ctrl = vec3()
@@ -247,8 +286,6 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
             target = vec4(ONE, ZERO, ZERO, ZERO)
             o = vec3()
             tau = vec3()
-            root_force = vec3()  # [N], world, at the root origin
-            root_torque = vec3()  # [N·m], root frame
             heading0 = ZERO  # the pelvis heading [rad] and its frame (the controller's; the FSM's checks reuse the heading)
             Rh = wp.identity(3, dtype=real)
             stance = int(0)  # the FSM at the step's start (read by the controller, advanced after the step)
@@ -261,14 +298,8 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
             # would take them in turns: the joint types are branches, the hinges' a sin and cos each)
             J0 = wp.identity(3, dtype=real)
             J1 = wp.identity(3, dtype=real)
-            qp = vec3()
-            qa = vec4()
-            vl = vec3()
-            qd = vec3()
-            if is_body:
-                qp, qa, vl, qd = load_joint(st, w, jt, qs, vs, nd)
             if is_body and jt != JOINT_FREE:
-                J0, J1 = joint_rotations(m, i, jt, qa)
+                J0, J1 = joint_rotations(m, i, jt, read_joint_coords(st.qpos, w, qs, jt))
             wp.tile_scatter_masked(t_J0, i, J0, is_body)
             wp.tile_scatter_masked(t_J1, i, J1, is_body)
             for lev in range(tree.max_depth + 1):
@@ -279,6 +310,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                 v = vec6()
                 cvp = vec6()
                 if mine:
+                    qp, qa, vl, qd = load_joint(st, w, jt, qs, vs, nd)
                     if lev == 0:
                         R, p, v, cvp = root_motion(qp, qa, vl, qd)
                     else:
@@ -461,10 +493,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                 for kk in range(tree.contact_count[i]):
                     kc = tree.contact_start[i] + kk
                     pA = pA - force_at(p + R * m.contact_pos[kc] - o, wp.tile_extract(t_F, kc))
-                if jt == JOINT_FREE:
-                    root_force = read_dofs(ctl.tau_ff, w, vs, 3)
-                    root_torque = read_dofs(ctl.tau_ff, w, vs + 3, 3)
-                else:
+                if jt != JOINT_FREE:  # (the root's force [N, world, at its origin] and torque [N·m, root frame]: ctl.tau_ff)
                     qp, qa, vl, qd = load_joint(st, w, jt, qs, vs, nd)
                     tau, arm = joint_force(w, m, opt, ctl, i, jt, qa, qd, tau_ctrl, kp_ctrl, kd_ctrl, h)
             if record:
@@ -479,8 +508,8 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                             rec.qpos[w, frame, qs + j] = qp[j]
                             rec.qvel[w, frame, vs + j] = vl[j]
                             rec.qvel[w, frame, vs + 3 + j] = qd[j]
-                            rec.tau[w, frame, vs + j] = root_force[j]
-                            rec.tau[w, frame, vs + 3 + j] = root_torque[j]
+                            rec.tau[w, frame, vs + j] = ctl.tau_ff[w, vs + j]
+                            rec.tau[w, frame, vs + 3 + j] = ctl.tau_ff[w, vs + 3 + j]
                         for j in range(4):
                             rec.qpos[w, frame, qs + 3 + j] = qa[j]
                     elif jt == JOINT_BALL:
@@ -577,7 +606,9 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
 
             if wp.static(PROFILE):
                 counts, mark = lap(counts, wp.static(PHASE["aba_articulate"]), mark)
-            # root, then pass 3, root to leaves
+            # root, then pass 3, root to leaves; each lane integrates its joint as soon as it has its accelerations
+            # (semi-implicit Euler: nothing of another body's state is read until the next step)
+            finite = True
             a = vec6()
             root = is_body and dep == 0
             if root:
@@ -588,51 +619,23 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                     for j in range(6):
                         IA0[rr, j] = x0[j]
                     pA0[rr] = x0[6]
-                a, vdot, qdd = root_acceleration(IA0, pA0, wp.tile_extract(t_rot, 0), wp.tile_extract(t_v, 0),
-                                                 root_force, root_torque)
+                a, vdot0, qdd0 = root_acceleration(IA0, pA0, wp.tile_extract(t_rot, 0), wp.tile_extract(t_v, 0),
+                                                   read_dofs(ctl.tau_ff, w, vs, 3), read_dofs(ctl.tau_ff, w, vs + 3, 3))
+                finite = integrate_joint(st, scr, w, jt, qs, vs, nd, vdot0, qdd0, dt)
             wp.tile_scatter_masked(t_a, i, a, root)
             for lev in range(1, tree.max_depth + 1):
                 mine = is_body and dep == lev
                 a = vec6()
                 if mine:
-                    qdd, a = aba_accelerate(wp.tile_extract(t_a, par), wp.tile_extract(t_c, i), wp.tile_extract(t_S, i),
-                                            wp.tile_extract(t_U, i), wp.tile_extract(t_Dinv, i), wp.tile_extract(t_u, i),
-                                            nd)
+                    qdd_j, a = aba_accelerate(wp.tile_extract(t_a, par), wp.tile_extract(t_c, i), wp.tile_extract(t_S, i),
+                                              wp.tile_extract(t_U, i), wp.tile_extract(t_Dinv, i), wp.tile_extract(t_u, i),
+                                              nd)
+                    integrate_joint(st, scr, w, jt, qs, vs, nd, vec3(), qdd_j, dt)
                 wp.tile_scatter_masked(t_a, i, a, mine)
 
             if wp.static(PROFILE):
                 counts, mark = lap(counts, wp.static(PHASE["aba_accelerate"]), mark)
-            if is_body:
-                if jt == JOINT_FREE:
-                    for j in range(3):
-                        scr.qacc[w, vs + j] = vdot[j]
-                        scr.qacc[w, vs + 3 + j] = qdd[j]
-                else:
-                    for j in range(nd):
-                        scr.qacc[w, vs + j] = qdd[j]
-            # semi-implicit Euler: velocities, then positions with the new velocities
-            finite = True
-            if is_body:
-                qp, qa, vl, qd = load_joint(st, w, jt, qs, vs, nd)
-                if jt == JOINT_FREE:
-                    for j in range(3):
-                        vl[j] = vl[j] + vdot[j] * dt
-                    for j in range(3):
-                        qd[j] = qd[j] + qdd[j] * dt
-                    for j in range(3):
-                        qp[j] = qp[j] + vl[j] * dt
-                    qa = quat_integrate(qa, qd, dt)
-                elif jt == JOINT_BALL:
-                    for j in range(3):
-                        qd[j] = qd[j] + qdd[j] * dt
-                    qa = quat_integrate(qa, qd, dt)
-                else:
-                    for j in range(nd):
-                        qd[j] = qd[j] + qdd[j] * dt
-                    for j in range(nd):
-                        qa[j] = qa[j] + qd[j] * dt
-                store_joint(st, w, jt, qs, vs, nd, qp, qa, vl, qd)
-                finite = wp.isfinite(qp[0] + qp[1] + qp[2] + vl[0])
+            # the contact impulses and the clock (semi-implicit Euler's rest)
             if is_contact:
                 scr.contact_impulse[w, k] = scr.contact_impulse[w, k] + dt * wp.tile_extract(t_F, k)
             impulse_time = impulse_time + dt
