@@ -38,8 +38,9 @@ def read_quat(q: wp.array2d(dtype=real), w: int, k: int) -> vec4:
 def read_dofs(qd: wp.array2d(dtype=real), w: int, k: int, n: int) -> vec3:
     """Up to 3 consecutive entries from column k, zero-padded to 3."""
     r = vec3()
-    for j in range(n):
-        r[j] = qd[w, k + j]
+    for j in range(3):  # a constant range, unrolled: r stays in registers (indexed at run time it would not)
+        if j < n:
+            r[j] = qd[w, k + j]
     return r
 
 
@@ -55,8 +56,10 @@ def read_joint_coords(q: wp.array2d(dtype=real), w: int, qs: int, jt: int) -> ve
     if jt == JOINT_BALL:
         return read_quat(q, w, qs)
     r = vec4()
-    for k in range(joint_ndof(jt)):
-        r[k] = q[w, qs + k]
+    n = joint_ndof(jt)
+    for k in range(3):  # (a constant range: see read_dofs)
+        if k < n:
+            r[k] = q[w, qs + k]
     return r
 
 

@@ -96,9 +96,10 @@ def store_joint(st: StateArrays, w: int, jt: int, qs: int, vs: int, nd: int, qp:
         for j in range(3):
             st.qvel[w, vs + j] = qd[j]
     else:
-        for j in range(nd):
-            st.qpos[w, qs + j] = qa[j]
-            st.qvel[w, vs + j] = qd[j]
+        for j in range(3):
+            if j < nd:
+                st.qpos[w, qs + j] = qa[j]
+                st.qvel[w, vs + j] = qd[j]
 
 
 @wp.func
@@ -113,8 +114,9 @@ def integrate_joint(st: StateArrays, scr: Scratch, w: int, jt: int, qs: int, vs:
             scr.qacc[w, vs + j] = vdot[j]
             scr.qacc[w, vs + 3 + j] = qdd[j]
     else:
-        for j in range(nd):
-            scr.qacc[w, vs + j] = qdd[j]
+        for j in range(3):
+            if j < nd:
+                scr.qacc[w, vs + j] = qdd[j]
     qp, qa, vl, qd = load_joint(st, w, jt, qs, vs, nd)
     if jt == JOINT_FREE:
         for j in range(3):
@@ -129,10 +131,12 @@ def integrate_joint(st: StateArrays, scr: Scratch, w: int, jt: int, qs: int, vs:
             qd[j] = qd[j] + qdd[j] * dt
         qa = quat_integrate(qa, qd, dt)
     else:
-        for j in range(nd):
-            qd[j] = qd[j] + qdd[j] * dt
-        for j in range(nd):
-            qa[j] = qa[j] + qd[j] * dt
+        for j in range(3):
+            if j < nd:
+                qd[j] = qd[j] + qdd[j] * dt
+        for j in range(3):
+            if j < nd:
+                qa[j] = qa[j] + qd[j] * dt
     store_joint(st, w, jt, qs, vs, nd, qp, qa, vl, qd)
     finite = True
     if jt == JOINT_FREE:
