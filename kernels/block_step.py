@@ -461,10 +461,11 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                     cs.tau_world[w, i] = tau_w
                 if is_body and not record:
                     if jt != JOINT_FREE:
-                        for j in range(nd):
-                            scr.tau_ctrl[w, vs + j] = tau_ctrl[j]
-                            scr.ctrl_kp[w, vs + j] = kp_ctrl[j]
-                            scr.ctrl_kd[w, vs + j] = kd_ctrl[j]
+                        for j in range(3):
+                            if j < nd:
+                                scr.tau_ctrl[w, vs + j] = tau_ctrl[j]
+                                scr.ctrl_kp[w, vs + j] = kp_ctrl[j]
+                                scr.ctrl_kd[w, vs + j] = kd_ctrl[j]
 
             if wp.static(PROFILE):
                 wp.tile_scatter_masked(t_sync, 0, wp.int32(0), False)  # a barrier: the block's time, not lane 0's

@@ -313,13 +313,14 @@ def joint_control(m: ModelArrays, c: ControllerArrays, w: int, i: int, S: mat63,
         nd = 2
         if jt == JOINT_HINGE:
             nd = 1
-        for k in range(nd):
-            a = vec3(S[0, k], S[1, k], S[2, k])
-            ac = wp.transpose(Ri) * a
-            s_eff = sc[0] * ac[0] * ac[0] + sc[1] * ac[1] * ac[1] + sc[2] * ac[2] * ac[2]
-            t_out[k] = wp.dot(tau, a)
-            kp_out[k] = kp * s_eff
-            kd_out[k] = kd * s_eff
+        for k in range(2):  # a constant range, unrolled (S and the outputs stay in registers)
+            if k < nd:
+                a = vec3(S[0, k], S[1, k], S[2, k])
+                ac = wp.transpose(Ri) * a
+                s_eff = sc[0] * ac[0] * ac[0] + sc[1] * ac[1] * ac[1] + sc[2] * ac[2] * ac[2]
+                t_out[k] = wp.dot(tau, a)
+                kp_out[k] = kp * s_eff
+                kd_out[k] = kd * s_eff
     return t_out, kp_out, kd_out
 
 
