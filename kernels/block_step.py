@@ -306,27 +306,38 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                 J0, J1 = joint_rotations(m, i, jt, read_joint_coords(st.qpos, w, qs, jt))
             wp.tile_scatter_masked(t_J0, i, J0, is_body)
             wp.tile_scatter_masked(t_J1, i, J1, is_body)
-            for lev in range(tree.max_depth + 1):
+            # the root (level 0) by its lane, then the levels below it
+            root = is_body and dep == 0
+            R = wp.identity(3, dtype=real)
+            p = vec3()
+            v = vec6()
+            cvp = vec6()
+            if root:
+                qp, qa, vl, qd = load_joint(st, w, jt, qs, vs, nd)
+                R, p, v, cvp = root_motion(qp, qa, vl, qd)
+            wp.tile_scatter_masked(t_rot, i, R, root)
+            wp.tile_scatter_masked(t_pos, i, p, root)
+            wp.tile_scatter_masked(t_v, i, v, root)
+            wp.tile_scatter_masked(t_S, i, mat63(), root)
+            wp.tile_scatter_masked(t_c, i, cvp, root)
+            for lev in range(1, tree.max_depth + 1):
                 mine = is_body and dep == lev
-                R = wp.identity(3, dtype=real)
-                p = vec3()
-                S = mat63()
-                v = vec6()
-                cvp = vec6()
+                R_k = wp.identity(3, dtype=real)
+                p_k = vec3()
+                S_k = mat63()
+                v_k = vec6()
+                c_k = vec6()
                 if mine:
-                    qp, qa, vl, qd = load_joint(st, w, jt, qs, vs, nd)
-                    if lev == 0:
-                        R, p, v, cvp = root_motion(qp, qa, vl, qd)
-                    else:
-                        R, p, S, v, cvp = child_motion_from(m, i, jt, wp.tile_extract(t_rot, par),
-                                                          wp.tile_extract(t_pos, par), wp.tile_extract(t_v, par),
-                                                          wp.tile_extract(t_pos, 0), wp.tile_extract(t_J0, i),
-                                                          wp.tile_extract(t_J1, i), qd)
-                wp.tile_scatter_masked(t_rot, i, R, mine)
-                wp.tile_scatter_masked(t_pos, i, p, mine)
-                wp.tile_scatter_masked(t_v, i, v, mine)
-                wp.tile_scatter_masked(t_S, i, S, mine)
-                wp.tile_scatter_masked(t_c, i, cvp, mine)
+                    R_k, p_k, S_k, v_k, c_k = child_motion_from(m, i, jt, wp.tile_extract(t_rot, par),
+                                                           wp.tile_extract(t_pos, par), wp.tile_extract(t_v, par),
+                                                           wp.tile_extract(t_pos, 0), wp.tile_extract(t_J0, i),
+                                                           wp.tile_extract(t_J1, i),
+                                                           read_dofs(st.qvel, w, vs, nd))
+                wp.tile_scatter_masked(t_rot, i, R_k, mine)
+                wp.tile_scatter_masked(t_pos, i, p_k, mine)
+                wp.tile_scatter_masked(t_v, i, v_k, mine)
+                wp.tile_scatter_masked(t_S, i, S_k, mine)
+                wp.tile_scatter_masked(t_c, i, c_k, mine)
             o = wp.tile_extract(t_pos, 0)
             # (this lane's body's pose, velocity and motion subspace are read from the tiles where each phase needs
             # them, not held in registers through the controller and the contacts)
