@@ -10,6 +10,10 @@
 #   bash bench/gpu_peers.sh generation   # one CMA generation, MJWarp's time for the same worlds and steps
 #   bash bench/gpu_peers.sh generation32 # the same in float32
 #   bash bench/gpu_peers.sh phases       # the block kernel's cycles per step in each phase (bench/block_phases.py)
+#   bash bench/gpu_peers.sh compile      # compile (into Warp's kernel cache) the walking and standing block kernels
+#                                        # of every _base* tree and this one, timing each: a first call on a fresh
+#                                        # machine, so that the timing calls after it find them compiled (on
+#                                        # 2026-12-23 a fresh H100 spent > 170 s per tree before its first result)
 #   bash bench/gpu_peers.sh graphs       # simulate_on_device from a CUDA graph against launch by launch: equal
 #                                        # recordings, time per 4 s walk (bench/cuda_graphs.py)
 #   bash bench/gpu_peers.sh base         # the block kernel of another commit against this one, same machine: the walk's
@@ -65,6 +69,37 @@ for phase in "$@"; do
     phases)
       timeout "${PHASES_LIMIT:-300}" python bench/block_phases.py --device cuda:0 --worlds "${PHASES_WORLDS:-20,256}" \
         ${PHASES_ARGS:-} --json "$out/block_phases.json" 2>&1 | quiet | tee "$out/block_phases.txt" ;;
+    compile)
+      for tree in _base*/ .; do
+        [ -d "$tree/warpgait" ] || continue
+        tree=${tree%/}
+        name=$( [ "$tree" = . ] && echo this || echo "base_$(cat "$tree/REV" 2>/dev/null)" )
+        (cd "$tree" && PYTHONPATH=/tmp/site:$PWD timeout "${COMPILE_LIMIT:-590}" python - "$name" <<'PY' 2>&1 | quiet | tee -a "$out/compile.txt"
+import sys, time
+import warp as wp
+wp.config.quiet = True
+from warpgait import Engine, SimOptions, standard_human
+from warpgait.standard import standing_qpos
+from warpgait.walks import canonical_walk, crude_start
+model = standard_human(1.75, 70.0)
+for workload in ("walking", "standing"):
+    t = time.perf_counter()
+    if workload == "walking":
+        eng = Engine(model, SimOptions(dt=1.0 / 1200.0), device="cuda:0", worlds=20, controller=canonical_walk(),
+                     schedule="block")
+        eng.reset(*crude_start(model))
+    else:
+        eng = Engine(model, SimOptions(), device="cuda:0", worlds=20, schedule="block")
+        eng.reset(standing_qpos(model))
+        eng.set_pd(1000.0, 100.0)
+    eng.step(1)
+    eng.simulate_on_device(1.0 / 24.0)
+    wp.synchronize_device("cuda:0")
+    print(f"{sys.argv[1]}: {workload} block kernel and recording compiled and loaded in {time.perf_counter() - t:.1f} s",
+          flush=True)
+PY
+        )
+      done ;;
     graphs)
       timeout "${GRAPHS_LIMIT:-300}" python bench/cuda_graphs.py --device cuda:0 --worlds "${GRAPHS_WORLDS:-20,256}" \
         --json "$out/cuda_graphs.json" 2>&1 | quiet | tee "$out/cuda_graphs.txt" ;;
@@ -140,6 +175,6 @@ PY
       cache=$(python -c "import warp as wp; wp.config.quiet = True; wp.init(); print(wp.config.kernel_cache_dir)" | tail -1)
       find "$cache" -name "*.cu" -mmin -15 2>/dev/null \
         | xargs -r grep -l "block_step" | head -2 | xargs -r -I{} cp {} "$out/" ;;
-    *) echo "unknown phase $phase (engine, engine32, agreement, generation, generation32, phases, graphs, base, raysweep, ncu, ncusource)"; exit 2 ;;
+    *) echo "unknown phase $phase (engine, engine32, agreement, generation, generation32, phases, compile, graphs, base, raysweep, ncu, ncusource)"; exit 2 ;;
   esac
 done
