@@ -80,6 +80,10 @@ def main(argv=None) -> int:
     ap.add_argument("--precision", choices=("float64", "float32"), default=None,
                     help="WARPGAIT_PRECISION for the kernel (default: the environment's, else float64)")
     ap.add_argument("--profile", action="store_true", help="the instrumented variant (per-phase clocks)")
+    ap.add_argument("--kernel", choices=("block", "world"), default="block",
+                    help="the block kernel (one block per world) or the one-thread-per-world kernels' module "
+                    "(kernels/step.py: step_kernel, the walk's schedule above ~1,000 worlds); --where is for the "
+                    "block kernel")
     ap.add_argument("--json", help="write the report here")
     ap.add_argument("--where", type=int, default=0, metavar="N",
                     help="also list the N Python lines with the most spill instructions in the step loop")
@@ -107,7 +111,14 @@ def main(argv=None) -> int:
         raise SystemExit(f"ptxas_check: the kernels came from {block_step.__file__}, not from {args.tree}")
     model = standard_human(1.75, 70.0)
     nb, nc = len(model.bodies), sum(len(b.contact_points) for b in model.bodies)
-    kernel = block_step.make_block_step_kernel(nb, nc, args.profile)
+    if args.kernel == "world":
+        if args.where:
+            raise SystemExit("ptxas_check: --where reads the block kernel's step loop; not with --kernel world")
+        from warpgait.kernels import step as step_kernels
+
+        kernel = step_kernels.step_kernel
+    else:
+        kernel = block_step.make_block_step_kernel(nb, nc, args.profile)
     major, minor = ptxas_version()
     with tempfile.TemporaryDirectory() as tmp:
         wp.compile_aot_module(kernel.module, arch=args.arch, use_ptx=True, module_dir=tmp)
@@ -130,8 +141,9 @@ def main(argv=None) -> int:
             if args.where:
                 where = spills_by_line(disassemble(cubin), "block_step.py")
     funcs = parse(report)
-    rows = {k: v for k, v in funcs.items() if "block_step" in k} or funcs
-    print(f"block kernel, {nb} bodies, {nc} contact points, sm_{args.arch}, "
+    rows = ({k: v for k, v in funcs.items() if "block_step" in k} if args.kernel == "block" else
+            {k: v for k, v in funcs.items() if k.startswith("step_kernel")}) or funcs
+    print(f"{args.kernel} kernel, {nb} bodies, {nc} contact points, sm_{args.arch}, "
           f"{os.environ.get('WARPGAIT_PRECISION', 'float64')}{', instrumented' if args.profile else ''}:")
     for name, r in rows.items():
         print(f"  {name[:60]:60s} {r.get('registers', '?'):>4} registers, spill stores {r.get('spill_stores_B', '?')} B, "

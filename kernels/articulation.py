@@ -199,25 +199,23 @@ def joint_force(w: int, m: ModelArrays, opt: Options, ctl: ControlArrays, i: int
             d = vs + k
             arm[k] = h * (ctl.kd[w, d] + kd_ctrl[k] + m.dof_damping[d]) + h * h * (ctl.kp[w, d] + kp_ctrl[k])
     else:
-        nd = joint_ndof(jt)
-        for k in range(2):  # a hinge's or universal joint's 1-2 DOFs (a constant range: see read_dofs)
-            if k < nd:
-                d = vs + k
-                qk = qa[k]
-                qdk = qd[k]
-                t = ctl.tau_ff[w, d] + tau_ctrl[k] + ctl.kp[w, d] * (ctl.qpos_target[w, qs + k] - qk) \
-                    - (ctl.kd[w, d] + m.dof_damping[d]) * qdk
-                a = h * (ctl.kd[w, d] + kd_ctrl[k] + m.dof_damping[d]) + h * h * (ctl.kp[w, d] + kp_ctrl[k])
-                lo = m.dof_lower[d]
-                hi = m.dof_upper[d]
-                if qk < lo:
-                    t = t + limit_force(lo - qk, -qdk, opt.limit_stiffness, opt.limit_damping)
-                    a = a + h * opt.limit_damping + h * h * opt.limit_stiffness
-                if qk > hi:
-                    t = t - limit_force(qk - hi, qdk, opt.limit_stiffness, opt.limit_damping)
-                    a = a + h * opt.limit_damping + h * h * opt.limit_stiffness
-                tau[k] = t
-                arm[k] = a
+        for k in range(joint_ndof(jt)):
+            d = vs + k
+            qk = qa[k]
+            qdk = qd[k]
+            t = ctl.tau_ff[w, d] + tau_ctrl[k] + ctl.kp[w, d] * (ctl.qpos_target[w, qs + k] - qk) \
+                - (ctl.kd[w, d] + m.dof_damping[d]) * qdk
+            a = h * (ctl.kd[w, d] + kd_ctrl[k] + m.dof_damping[d]) + h * h * (ctl.kp[w, d] + kp_ctrl[k])
+            lo = m.dof_lower[d]
+            hi = m.dof_upper[d]
+            if qk < lo:
+                t = t + limit_force(lo - qk, -qdk, opt.limit_stiffness, opt.limit_damping)
+                a = a + h * opt.limit_damping + h * h * opt.limit_stiffness
+            if qk > hi:
+                t = t - limit_force(qk - hi, qdk, opt.limit_stiffness, opt.limit_damping)
+                a = a + h * opt.limit_damping + h * h * opt.limit_stiffness
+            tau[k] = t
+            arm[k] = a
     return tau, arm
 
 
