@@ -218,6 +218,43 @@ def test_cuda_graph_key_follows_the_launch_arguments():
     assert seen[:3] == [2, 1, 0] and seen[3] == ("lockstep-0", 1) and engine_module._graph_pauses == 0
 
 
+def test_failed_cuda_graph_capture_falls_back_to_launches(monkeypatch):
+    """A CUDA graph capture that fails (a driver or stream that refuses it) runs nothing; the simulation then issues
+    its launches one by one, with the same recording, warns once and does not try again (the capture is forced
+    here on the CPU, where it cannot work)."""
+    import warp as wp
+
+    m = standard_human()
+
+    def run(engine):
+        engine.reset(standing_qpos(m))
+        engine.set_pd(1000.0, 100.0)
+        return engine.simulate_on_device(0.1, 1 / 24).qpos.numpy().copy()
+
+    plain = run(Engine(m, SimOptions(), worlds=2, device="cpu"))
+    e = Engine(m, SimOptions(), worlds=2, device="cpu")
+    monkeypatch.setattr(Engine, "_graphs_usable", lambda self: self.cuda_graphs)
+    captures = []
+
+    class RefusingCapture:
+        def __init__(self, device):
+            captures.append(device)
+
+        def __enter__(self):
+            raise RuntimeError("stream capture refused")
+
+        def __exit__(self, *exc):
+            return False
+
+    monkeypatch.setattr(wp, "ScopedCapture", RefusingCapture)
+    with pytest.warns(RuntimeWarning, match="CUDA graph capture failed"):
+        first = run(e)
+    np.testing.assert_array_equal(first, plain)
+    assert e.cuda_graphs is False and e._graphs == {}
+    np.testing.assert_array_equal(run(e), plain)  # no second try
+    assert len(captures) == 1
+
+
 @pytest.mark.slow
 def test_float32_engine_agrees_with_float64(tmp_path):
     """WARPGAIT_PRECISION=float32 builds every kernel in float32 (its own process): standing 1 s and walking 1 s

@@ -14,6 +14,7 @@ import contextlib
 import math
 import os
 import threading
+import warnings
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -574,7 +575,7 @@ class Engine:
         base_force = self.control.body_force.numpy().copy() if pushes else None
         rec = self._record_buffers(frames)
         graph_key = None
-        if self.cuda_graphs and self.device.is_cuda and not pushes and _graph_pauses == 0:
+        if self._graphs_usable() and not pushes:
             # the whole simulation, every frame's two launches, as one CUDA graph: captured once per length and
             # arguments (array addresses and scalar fields, so an engine whose arrays or options changed captures
             # again), replayed with one host call
@@ -590,17 +591,28 @@ class Engine:
         step_launch = self._step_launch(sub)
         record_launch = self._record_launch(rec, 0)
         if graph_key is not None:
-            with wp.ScopedCapture(self.device) as capture:
-                self._replay_frames(step_launch, record_launch, frames, sub, schedule, None)
-            if len(self._graphs) >= 4:  # a few lengths (horizon stages, bootstrap) at most; drop the oldest
-                self._graphs.pop(next(iter(self._graphs)))
-            self._graphs[graph_key] = capture.graph
-            wp.capture_launch(capture.graph)
-            return rec
+            try:
+                with wp.ScopedCapture(self.device) as capture:
+                    self._replay_frames(step_launch, record_launch, frames, sub, schedule, None)
+            except Exception as e:  # noqa: BLE001 — a capture that fails ran nothing: launch one by one instead
+                self.cuda_graphs = False
+                warnings.warn(f"CUDA graph capture failed on {self.device} ({type(e).__name__}: {e}); this engine "
+                              "issues its launches one by one from now on", RuntimeWarning, stacklevel=2)
+            else:
+                if len(self._graphs) >= 4:  # a few lengths (horizon stages, bootstrap) at most; drop the oldest
+                    self._graphs.pop(next(iter(self._graphs)))
+                self._graphs[graph_key] = capture.graph
+                wp.capture_launch(capture.graph)
+                return rec
         self._replay_frames(step_launch, record_launch, frames, sub, schedule, base_force)
         if pushes:
             self.control.body_force.assign(base_force)
         return rec
+
+    def _graphs_usable(self) -> bool:
+        """Whether :meth:`simulate_on_device` captures and replays CUDA graphs now: on CUDA, with
+        :attr:`cuda_graphs` on and no :func:`cuda_graphs_paused` active."""
+        return bool(self.cuda_graphs and self.device.is_cuda and _graph_pauses == 0)
 
     def _replay_frames(self, step_launch, record_launch, frames: int, sub: int, schedule, base_force) -> None:
         """Issue a simulation's launches: frame 0's record, then per frame its ``sub`` steps (cut where a push
