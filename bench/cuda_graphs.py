@@ -87,22 +87,33 @@ def measure(worlds: int, device: str, seconds: float, repeat: int, seed: int = 0
             "bitwise_equal": all(v == 0.0 for d in list(diffs.values()) + [diffs_capture] for v in d.values())}
 
 
+def _world_counts(text: str) -> list:
+    try:
+        counts = [int(x) for x in text.split(",")]
+    except ValueError:
+        counts = []
+    if not counts or min(counts) < 1:
+        raise argparse.ArgumentTypeError(f"expected world counts >= 1 separated by commas, got {text!r}")
+    return counts
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--device", default="cuda:0")
-    p.add_argument("--worlds", default="20,256")
+    p.add_argument("--worlds", type=_world_counts, default="20,256")
     p.add_argument("--seconds", type=float, default=4.0)
     p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--json")
     args = p.parse_args(argv)
     rows = []
     ok = True
-    for n in (int(x) for x in args.worlds.split(",")):
+    for n in args.worlds:
         r = measure(n, args.device, args.seconds, args.repeat)
         rows.append(r)
         ok = ok and r["bitwise_equal"]
-        print(f"{n:6d} worlds ({r['schedule']}): launches {r['launches_s_best']:.4f} s, graph {r['graph_s_best']:.4f} s "
-              f"({r['launches_s_best'] / r['graph_s_best']:.3f}x), capture + first run {r['capture_and_first_run_s']:.3f} s; "
+        print(f"{n:6d} worlds ({r['schedule']}): launches {r['launches_s_best']:.4f} s, "
+              f"graph {r['graph_s_best']:.4f} s ({r['launches_s_best'] / r['graph_s_best']:.3f}x), "
+              f"capture + first run {r['capture_and_first_run_s']:.3f} s; "
               f"recordings bit for bit equal: {r['bitwise_equal']} (max difference "
               f"{max(r['max_difference_replays'], r['max_difference_capture_run']):.3g})", flush=True)
         if args.json:

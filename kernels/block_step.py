@@ -290,7 +290,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
             target = vec4(ONE, ZERO, ZERO, ZERO)
             o = vec3()
             tau = vec3()
-            heading0 = ZERO  # the pelvis heading [rad] and its frame (the controller's; the FSM's checks reuse the heading)
+            heading0 = ZERO  # the pelvis heading [rad] and its frame (the controller's; the FSM reuses the heading)
             Rh = wp.identity(3, dtype=real)
             stance = int(0)  # the FSM at the step's start (read by the controller, advanced after the step)
             state = int(0)
@@ -432,14 +432,17 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                     if i == 0:
                         # the pelvis's world-frame PD torque, here while the other lanes compute theirs (it needs
                         # only the pelvis's target and state)
-                        tau_root, Rd0 = root_pd_torque(c, w, target, wp.tile_extract(t_rot, 0), wp.tile_extract(t_v, 0))
+                        tau_root, Rd0 = root_pd_torque(c, w, target, wp.tile_extract(t_rot, 0),
+                                                       wp.tile_extract(t_v, 0))
                         target = rot_to_quat(Rd0)
                     else:
-                        tau_w, target = joint_pd_torque(m, c, w, i, wp.tile_extract(t_rot, i), wp.tile_extract(t_rot, par),
-                                                        wp.tile_extract(t_v, i), wp.tile_extract(t_v, par),
+                        tau_w, target = joint_pd_torque(m, c, w, i, wp.tile_extract(t_rot, i),
+                                                        wp.tile_extract(t_rot, par), wp.tile_extract(t_v, i),
+                                                        wp.tile_extract(t_v, par),
                                                         wp.tile_extract(t_S, i), target, heading_relative, Rh)
                         if info[18] != ZERO and on_leg_chain(m, i, swing_foot, swing_hip):
-                            tau_w = tau_w + ONE * wp.cross(vec3_at(info, 6) - wp.tile_extract(t_pos, i), vec3_at(info, 9))
+                            tau_w = tau_w + ONE * wp.cross(vec3_at(info, 6) - wp.tile_extract(t_pos, i),
+                                                           vec3_at(info, 9))
                         if info[19] != ZERO and on_leg_chain(m, i, stance_foot, stance_hip):
                             tau_w = tau_w + (-ONE) * wp.cross(vec3_at(info, 12) - wp.tile_extract(t_pos, i),
                                                               vec3_at(info, 15))
@@ -458,13 +461,14 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                 wp.tile_scatter_masked(t_makeup, 0, makeup, lane == 0)
                 if loaded and is_body:
                     if i == stance_hip:
-                        tau_w = hip_with_makeup(c, i, wp.tile_extract(t_rot, i), tau_w, share, wp.tile_extract(t_makeup, 0))
+                        tau_w = hip_with_makeup(c, i, wp.tile_extract(t_rot, i), tau_w, share,
+                                                wp.tile_extract(t_makeup, 0))
                     elif i == swing_hip:
                         tau_w = hip_with_makeup(c, i, wp.tile_extract(t_rot, i), tau_w, ONE - share,
                                                 wp.tile_extract(t_makeup, 0))
                 if is_body and i > 0:
-                    tau_ctrl, kp_ctrl, kd_ctrl = joint_control(m, c, w, i, wp.tile_extract(t_S, i), wp.tile_extract(t_rot, i),
-                                                               tau_w, control_fade(c, o[1]))
+                    tau_ctrl, kp_ctrl, kd_ctrl = joint_control(m, c, w, i, wp.tile_extract(t_S, i),
+                                                               wp.tile_extract(t_rot, i), tau_w, control_fade(c, o[1]))
                 if is_body:
                     # the last step's controller outputs (written every step: nothing is carried to the end; a
                     # recording reads its frame's target back from here)
@@ -509,7 +513,8 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                 for kk in range(tree.contact_count[i]):
                     kc = tree.contact_start[i] + kk
                     pA = pA - force_at(p + R * m.contact_pos[kc] - o, wp.tile_extract(t_F, kc))
-                if jt != JOINT_FREE:  # (the root's force [N, world, at its origin] and torque [N·m, root frame]: ctl.tau_ff)
+                # (the root's force [N, world, at its origin] and torque [N·m, root frame] are ctl.tau_ff's)
+                if jt != JOINT_FREE:
                     qp, qa, vl, qd = load_joint(st, w, jt, qs, vs, nd)
                     tau, arm = joint_force(w, m, opt, ctl, i, jt, qa, qd, tau_ctrl, kp_ctrl, kd_ctrl, h)
             if record:
@@ -543,7 +548,8 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                         rec.target[w, frame, i] = cs.target[w, i]
                 if is_contact:
                     cb = m.contact_body[k]
-                    rec.contact_pos[w, frame, k] = wp.tile_extract(t_pos, cb) + wp.tile_extract(t_rot, cb) * m.contact_pos[k]
+                    rec.contact_pos[w, frame, k] = (wp.tile_extract(t_pos, cb)
+                                                    + wp.tile_extract(t_rot, cb) * m.contact_pos[k])
                     rec.contact_force[w, frame, k] = F
                     rec.contact_depth[w, frame, k] = depth
                     mean = F  # frame 0 (or no step since the last frame): the instantaneous force
@@ -626,8 +632,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
             # (semi-implicit Euler: nothing of another body's state is read until the next step)
             finite = True
             a = vec6()
-            root = is_body and dep == 0
-            if root:
+            if root:  # (the root lane, as in the kinematics)
                 IA0 = mat66()
                 pA0 = vec6()
                 for rr in range(6):
@@ -643,9 +648,9 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                 mine = is_body and dep == lev
                 a = vec6()
                 if mine:
-                    qdd_j, a = aba_accelerate(wp.tile_extract(t_a, par), wp.tile_extract(t_c, i), wp.tile_extract(t_S, i),
-                                              wp.tile_extract(t_U, i), wp.tile_extract(t_Dinv, i), wp.tile_extract(t_u, i),
-                                              nd)
+                    qdd_j, a = aba_accelerate(wp.tile_extract(t_a, par), wp.tile_extract(t_c, i),
+                                              wp.tile_extract(t_S, i), wp.tile_extract(t_U, i),
+                                              wp.tile_extract(t_Dinv, i), wp.tile_extract(t_u, i), nd)
                     integrate_joint(st, scr, w, jt, qs, vs, nd, vec3(), qdd_j, dt)
                 wp.tile_scatter_masked(t_a, i, a, mine)
 
@@ -708,8 +713,8 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
             if lane == 0 and not record:
                 for ph in range(wp.static(len(PHASES))):
                     phase_cycles[w, ph] += counts[ph]
-        # back to the state (and the last evaluation's accelerations, contact forces and controller outputs to the
-        # scratch)
+        # the clock back to the state (the joints, contacts and the scratch were written where the steps changed
+        # them)
         if record or n_steps == 0:
             return
         if lane == 0:
