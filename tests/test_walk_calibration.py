@@ -118,9 +118,10 @@ def test_rescue_when_the_template_falls_from_every_onset(simulated):
 
 def test_a_rescue_that_walks_only_through_the_capture_is_kept_and_said(simulated, monkeypatch):
     """When the rescue calibration finds nothing that walks ``sim_seconds``, its best candidate is kept if it walks
-    through the capture's end (+ CAPTURE_ONLY_MARGIN_S): the report says ``walks_capture_only``, and a tracking
-    candidate must walk that long to be taken; it is refused, naming both durations, when it falls inside the
-    capture. The calibration is stubbed — it returns the template (fwalk, which falls within a second) reported as
+    as long as the capture lasts (+ CAPTURE_ONLY_MARGIN_S): the report says ``walks_capture_only``, and a tracking
+    candidate must walk that long to be taken; it is refused, naming both durations, when it falls sooner — also
+    when it walks through the capture's end from a late step onset. The rescue's search simulates at least that
+    long. The calibration is stubbed — it returns the template (fwalk, which falls within a second) reported as
     walking a chosen time — so both sides of the line are exercised, and no tracking candidate can be taken."""
     import warpgait.convert as conv_mod
     from warpgait.walk_calibration import Calibration
@@ -130,21 +131,36 @@ def test_a_rescue_that_walks_only_through_the_capture_is_kept_and_said(simulated
     walked = {}
 
     def stub(model_, template, grid, values, target, step_time, start, qpos_seg, time, start_frame, **kw):
-        walked["remaining"] = remaining = float(time[-1] - time[start_frame])
+        walked["duration"] = duration = float(time[-1] - time[0])
+        walked["remaining"] = float(time[-1] - time[start_frame])
+        walked["searched"] = kw["sim_seconds"]
         return Calibration(copy.deepcopy(template), settings_from_unit(unit_from_settings({})), 10.5, False, {}, 1,
-                           12, [], remaining + walked["extra"])
+                           12, [], duration + walked["extra"])
 
     monkeypatch.setattr(conv_mod, "calibrate_walk", stub)
-    longer = float(calibrated.time[-1]) + 1.5  # sim_seconds: longer than any onset's remaining capture + 1 s
-    walked["extra"] = -0.5  # falls inside the capture: refused
-    with pytest.raises(Exception, match="no controller found that walks through the capture's end"):
+    margin = conv_mod.CAPTURE_ONLY_MARGIN_S
+    longer = float(calibrated.time[-1]) + 1.5  # sim_seconds: longer than the capture + 1 s
+    walked["extra"] = -0.5  # falls before the capture's duration: refused
+    with pytest.raises(Exception, match="no controller found that walks as long as the capture"):
         convert(calibrated, personal, stance, template=fwalk(), iterations=0, calibration_generations=12,
                 sim_seconds=longer)
-    walked["extra"] = 1.0  # through the capture's end, short of sim_seconds: kept and said
+    assert walked["searched"] == longer
+    # through the capture's end from its (late) step onset, but not the capture's duration: refused too
+    walked["extra"] = margin - walked["duration"] + walked["remaining"] + 0.01
+    assert walked["extra"] < 0
+    with pytest.raises(Exception, match="no controller found that walks as long as the capture"):
+        convert(calibrated, personal, stance, template=fwalk(), iterations=0, calibration_generations=12,
+                sim_seconds=longer)
+    # a search shorter than the capture + the margin simulates that instead
+    with pytest.raises(Exception, match="no controller found that walks as long as the capture"):
+        convert(calibrated, personal, stance, template=fwalk(), iterations=0, calibration_generations=12,
+                sim_seconds=walked["duration"] + 0.5 * margin)
+    assert walked["searched"] == pytest.approx(walked["duration"] + margin)
+    walked["extra"] = 1.0  # the capture's duration, short of sim_seconds: kept and said
     _, _, _, report = convert(calibrated, personal, stance, template=fwalk(), iterations=2,
                               calibration_generations=12, sim_seconds=longer)
     assert report["rescued"] and report["walks_capture_only"]
-    assert report["must_walk_s"] == pytest.approx(walked["remaining"] + conv_mod.CAPTURE_ONLY_MARGIN_S)
+    assert report["must_walk_s"] == pytest.approx(walked["duration"] + margin)
     # fwalk falls long before must_walk_s: the tracking iterations take no candidate
     assert report["tracking"][-1].get("note") in ("no candidate walked closer; stopped",
                                                   "fewer than two simulated steps; no tracking iterations")
@@ -186,7 +202,7 @@ def test_calibration_improves_tracking_of_a_trendelenburg_like_walk(walk):
 def test_calibration_goes_on_only_while_nothing_walks():
     """The search runs its generations and stops there once a candidate walks (the canonical walk's own settings
     walk: 1 generation); when none walks (a template with no joint stiffness collapses) it goes on up to
-    max_generations."""
+    max_generations, after three times its generations only while it still improves."""
     from warpgait.standard import standard_human
     from warpgait.walk_calibration import calibrate_walk
 
@@ -204,3 +220,13 @@ def test_calibration_goes_on_only_while_nothing_walks():
                              np.repeat(q0[None], len(t), 0), t, 0, options=opts, generations=1, popsize=4,
                              sim_seconds=1.0, max_generations=3)
         assert cal.generations == expect and cal.walks == (expect == 1)
+    # past three budgets the search goes on only while its best candidate walks longer: it stopped before its cap
+    # exactly when the last generation brought nothing (the history is the best objective so far)
+    cal = calibrate_walk(model, template, grid, values, values, template.states[0].duration, (q0, v0, "left"),
+                         np.repeat(q0[None], len(t), 0), t, 0, options=opts, generations=1, popsize=4,
+                         sim_seconds=1.0, max_generations=12)
+    h = cal.history
+    assert not cal.walks and 3 <= cal.generations <= 12 and len(h) == cal.generations
+    assert all(b <= a for a, b in zip(h, h[1:]))
+    assert (cal.generations < 12) == (h[-1] >= h[-2])
+    assert all(b < a for a, b in zip(h[1:-1], h[2:-1]))  # it improved in every generation it went on after

@@ -42,14 +42,17 @@ from .walks import canonical_walk
 #: the step time; the reverse-stance state mirrors it for the other side. More steps average out noise and the
 #: difference between the sides (an asymmetric gait's steps average into one curve).
 MIN_STEPS = 1
-#: step onsets a rescue calibration tries (those the template survived longest) before the conversion gives up
-RESCUE_STARTS = 3
+#: step onsets a rescue calibration tries (those the template survived longest, in turn) before the conversion gives
+#: up
+RESCUE_STARTS = 8
 #: a calibration that has found no walking candidate after its generations goes on up to this many times as many
-CALIBRATION_EXTENSION = 3
+#: (past three times as many only while its best candidate still walks longer)
+CALIBRATION_EXTENSION = 10
 #: the calibrated walk must go on this long past the capture's end [s] (checked in one batch of its best candidates)
 VERIFY_EXTRA_S = 10.0
-#: a rescued capture from which no controller walks ``sim_seconds`` keeps the best one that walks this long past the
-#: capture's end [s] (its report's ``walks_capture_only``): a short pathological capture is converted for what it shows
+#: a rescued capture from which no controller walks the capture + VERIFY_EXTRA_S keeps the best one that walks this
+#: much longer than the capture lasts [s] (its report's ``walks_capture_only``): a short pathological capture is converted for
+#: what it shows
 CAPTURE_ONLY_MARGIN_S = 0.25
 #: what a conversion's ``tracking_rms_rad`` compares the simulated joint angles with: the capture's joint angles by
 #: whole-skeleton IK and the noise-adaptive filter, without the fixed 2 Hz low-pass. On the synthetic round trip
@@ -191,8 +194,9 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     tune the blend toward the captured curves, the step duration, the feedback gains, the pelvis and leg target
     offsets and the initial velocity for walking and time-aligned tracking of hips, knees and ankles. It also
     rescues captures from which the template falls at every step onset (pathological gaits): it then starts from
-    the onset the template survived longest; a rescue is kept only if it walks through the capture's end (+
-    :data:`CAPTURE_ONLY_MARGIN_S`). When it walks that long but not ``sim_seconds``, the report's
+    the onsets the template survived longest, in turn (up to :data:`RESCUE_STARTS`); a rescue is kept only if it
+    walks as long as the capture lasts (+ :data:`CAPTURE_ONLY_MARGIN_S`), and its search simulates at least that
+    long. When it walks that long but not the capture + :data:`VERIFY_EXTRA_S`, the report's
     ``walks_capture_only`` is true, and the tracking candidates must walk that long instead of the capture +
     :data:`VERIFY_EXTRA_S`. The report's ``calibration`` and ``tracking_rms_rad`` (per joint, over the capture from
     the start frame; against :data:`TRACKING_REFERENCE`, and as ``tracking_rms_rad_segments_lowpass`` against
@@ -262,13 +266,18 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     verify = max(sim_seconds, float(capture.time[-1]) + VERIFY_EXTRA_S)
     # calibrated in turn from each try (a rescue: until one walks); the best result (walks, walked longest, tracks
     # closest) is kept when it walks verify s — or, for a rescue, when it walks at least sim_seconds
+    # a rescue is kept only when it walks as long as the capture lasts (+ CAPTURE_ONLY_MARGIN_S; what `capture`
+    # checks, and more than a fit from the start frame simulates), so its search simulates at least that long: with
+    # sim_seconds alone, a capture longer than that (a fused walk) got candidates chosen for walking sim_seconds
+    need = float(capture.time[-1] - capture.time[0]) + CAPTURE_ONLY_MARGIN_S
+    search_seconds = max(sim_seconds, need) if rescued else sim_seconds
     results = []
     for w in tries if calibration_generations > 0 else []:
         k, margin = trials[w]
         cal = calibrate_walk(model, template, grid, values, target, float(step_time * margin),
                              (*states[k], starts[k][1]), qpos_seg, capture.time, starts[k][0], options=options,
                              device=device, generations=calibration_generations, popsize=calibration_popsize,
-                             sim_seconds=sim_seconds, verify_seconds=verify,
+                             sim_seconds=search_seconds, verify_seconds=verify,
                              max_generations=CALIBRATION_EXTENSION * calibration_generations)
         results.append((cal, w))
         if cal.walks:
@@ -277,16 +286,15 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     must_walk = verify  # how long every kept controller (and every tracking candidate below) must walk [s]
     if results:
         cal, w_cal = max(results, key=lambda r: (r[0].walks, r[0].survived_s, -r[0].objective))
-        # a rescue is kept only when it walks through the capture's end (the capture's whole duration from its
-        # start frame: all a fit to this capture simulates); when it does not walk sim_seconds, that is all it does
-        need = float(capture.time[-1] - capture.time[starts[trials[w_cal][0]][0]]) + CAPTURE_ONLY_MARGIN_S
+        # a rescue must walk the capture's duration; when it does not walk the capture + VERIFY_EXTRA_S, that
+        # (not verify) is what the tracking candidates below must walk too
         if rescued and cal.survived_s < need:
-            raise WarpgaitError(f"{capture.source}: no controller found that walks through the capture's end "
-                                f"({need:.2f} s from its step onset; {sim_seconds:g} s preferred): the template "
+            raise WarpgaitError(f"{capture.source}: no controller found that walks as long as the capture "
+                                f"({need:.2f} s from its step onset; {verify:g} s preferred): the template "
                                 f"falls from all {len(starts)} step onsets and the calibration from the {len(tries)} "
-                                f"it survived longest found none ({cal.evaluations} candidates each; best "
-                                f"{cal.survived_s:.2f} s)")
-        if rescued and cal.survived_s < sim_seconds:
+                                f"it survived longest found none (best {cal.survived_s:.2f} s, after "
+                                f"{cal.evaluations} candidates)")
+        if rescued and cal.survived_s < verify:
             must_walk = need
         if cal.walks or rescued:
             calibration, tries = cal, [w_cal]

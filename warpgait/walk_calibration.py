@@ -218,8 +218,9 @@ def calibrate_walk(model, template: Controller, grid: np.ndarray, template_value
     initial state, whose velocities the ``initial_velocity`` setting scales. One engine batch per generation.
 
     ``generations`` generations are run; when no candidate has walked ``sim_seconds`` by then, the same search goes
-    on, up to ``max_generations`` (default: no more), until one does (pathological captures whose walking settings
-    are rare: measured, a lurch file the 20-generation search missed walks after more).
+    on, up to ``max_generations`` (default: no more), until one does; after ``3 × generations`` only as long as its
+    best candidate walked longer within the last ``generations`` generations (pathological captures whose walking settings are rare: measured,
+    a lurch file the 20-generation search missed walks after more, a fused antalgic walk after 120).
 
     A walk that survives the search's ``sim_seconds`` can still fall later. With ``verify_seconds``, the
     ``verify_top`` best distinct walking candidates of the whole search walk that long in one more batch, and the
@@ -273,6 +274,10 @@ def calibrate_walk(model, template: Controller, grid: np.ndarray, template_value
             best = (scores[k], np.asarray(xs[k]), ctrls[k], tracks[k])
         history.append(float(best[0]))
         if len(history) >= generations and best[0] < 10.0:  # the budget is spent and a candidate walks
+            break
+        # past three budgets without a walker: go on only while the search still walks longer (its best improved
+        # within the last ``generations`` generations)
+        if len(history) >= 3 * generations and history[-1] >= history[-1 - generations]:
             break
     objective, x, ctrl, track = best
     walks, seconds = bool(objective < 10.0), survived(objective, sim_seconds)
