@@ -117,12 +117,12 @@ def test_rescue_when_the_template_falls_from_every_onset(simulated):
 
 
 def test_a_rescue_that_walks_only_through_the_capture_is_kept_and_said(simulated, monkeypatch):
-    """When the rescue calibration finds nothing that walks ``sim_seconds``, its best candidate is kept if it walks
-    as long as the capture lasts (+ CAPTURE_ONLY_MARGIN_S): the report says ``walks_capture_only``, and a tracking
-    candidate must walk that long to be taken; it is refused, naming both durations, when it falls sooner — also
-    when it walks through the capture's end from a late step onset. The rescue's search simulates at least that
-    long. The calibration is stubbed — it returns the template (fwalk, which falls within a second) reported as
-    walking a chosen time — so both sides of the line are exercised, and no tracking candidate can be taken."""
+    """When the rescue calibration finds nothing that walks the capture + VERIFY_EXTRA_S, its best candidate is kept
+    if it walks through the capture's end from its step onset (+ CAPTURE_ONLY_MARGIN_S): the report says
+    ``walks_capture_only``, and a tracking candidate must walk that long to be taken; it is refused, naming both
+    durations, when it falls inside the capture. The rescue's search simulates at least that long. The calibration
+    is stubbed — it returns the template (fwalk, which falls within a second) reported as walking a chosen time — so
+    both sides of the line are exercised, and no tracking candidate can be taken."""
     import warpgait.convert as conv_mod
     from warpgait.walk_calibration import Calibration
 
@@ -131,36 +131,39 @@ def test_a_rescue_that_walks_only_through_the_capture_is_kept_and_said(simulated
     walked = {}
 
     def stub(model_, template, grid, values, target, step_time, start, qpos_seg, time, start_frame, **kw):
-        walked["duration"] = duration = float(time[-1] - time[0])
-        walked["remaining"] = float(time[-1] - time[start_frame])
-        walked["searched"] = kw["sim_seconds"]
+        remaining = float(time[-1] - time[start_frame])
+        walked["calls"].append((remaining, kw["sim_seconds"]))
         return Calibration(copy.deepcopy(template), settings_from_unit(unit_from_settings({})), 10.5, False, {}, 1,
-                           12, [], duration + walked["extra"])
+                           12, [], remaining + walked["extra"])
 
     monkeypatch.setattr(conv_mod, "calibrate_walk", stub)
     margin = conv_mod.CAPTURE_ONLY_MARGIN_S
-    longer = float(calibrated.time[-1]) + 1.5  # sim_seconds: longer than the capture + 1 s
-    walked["extra"] = -0.5  # falls before the capture's duration: refused
-    with pytest.raises(Exception, match="no controller found that walks as long as the capture"):
+    longer = float(calibrated.time[-1]) + 1.5  # sim_seconds: longer than any onset's remaining capture + 1 s
+    walked.update(extra=-0.5, calls=[])  # falls inside the capture: refused, after every onset it survived
+    with pytest.raises(Exception, match="no controller found that walks through the capture's end"):
         convert(calibrated, personal, stance, template=fwalk(), iterations=0, calibration_generations=12,
                 sim_seconds=longer)
-    assert walked["searched"] == longer
-    # through the capture's end from its (late) step onset, but not the capture's duration: refused too
-    walked["extra"] = margin - walked["duration"] + walked["remaining"] + 0.01
-    assert walked["extra"] < 0
-    with pytest.raises(Exception, match="no controller found that walks as long as the capture"):
-        convert(calibrated, personal, stance, template=fwalk(), iterations=0, calibration_generations=12,
-                sim_seconds=longer)
-    # a search shorter than the capture + the margin simulates that instead
-    with pytest.raises(Exception, match="no controller found that walks as long as the capture"):
-        convert(calibrated, personal, stance, template=fwalk(), iterations=0, calibration_generations=12,
-                sim_seconds=walked["duration"] + 0.5 * margin)
-    assert walked["searched"] == pytest.approx(walked["duration"] + margin)
-    walked["extra"] = 1.0  # the capture's duration, short of sim_seconds: kept and said
+    assert 1 <= len(walked["calls"]) <= conv_mod.RESCUE_STARTS
+    assert len({r for r, _ in walked["calls"]}) == len(walked["calls"])  # one try per onset
+    assert all(searched == longer for _, searched in walked["calls"])
+    # a search shorter than an onset's remaining capture + the margin simulates that instead
+    # (a template with no joint stiffness, which collapses at once from every onset, so that it is still a rescue)
+    short = min(r for r, _ in walked["calls"]) + 0.5 * margin
+    limp = fwalk()
+    for g in limp.gains.values():
+        g.kp, g.kd = 0.0, 1.0
+    walked["calls"] = []
+    with pytest.raises(Exception, match="no controller found that walks through the capture's end"):
+        convert(calibrated, personal, stance, template=limp, iterations=0, calibration_generations=12,
+                sim_seconds=short)
+    assert walked["calls"] and all(searched == pytest.approx(max(short, r + margin)) for r, searched in walked["calls"])
+    assert any(searched > short for _, searched in walked["calls"])
+    walked.update(extra=1.0, calls=[])  # through the capture's end, short of the capture + VERIFY_EXTRA_S: kept, said
     _, _, _, report = convert(calibrated, personal, stance, template=fwalk(), iterations=2,
                               calibration_generations=12, sim_seconds=longer)
     assert report["rescued"] and report["walks_capture_only"]
-    assert report["must_walk_s"] == pytest.approx(walked["duration"] + margin)
+    # every try walked 1 s past its need: the first (the onset the template survived longest) is kept
+    assert report["must_walk_s"] == pytest.approx(walked["calls"][0][0] + margin)
     # fwalk falls long before must_walk_s: the tracking iterations take no candidate
     assert report["tracking"][-1].get("note") in ("no candidate walked closer; stopped",
                                                   "fewer than two simulated steps; no tracking iterations")

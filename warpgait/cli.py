@@ -401,9 +401,9 @@ def cmd_capture(args) -> int:
                                                       for j in ("hip", "knee", "ankle"))
           + f" rad; wrote {run}/")
     if conv.get("walks_capture_only"):
-        print(f"warning: {prepared.path}: no controller found that walks well past the capture; the one kept walks "
-              f"{conv['must_walk_s']:.2f} s from its start frame, through the capture's end, and may fall after it "
-              f"(conversion.walks_capture_only in summary.json)", file=sys.stderr)
+        print(f"warning: {prepared.path}: no controller found that walks 10 s past the capture; the one kept walks "
+              f"at least {conv['must_walk_s']:.2f} s from its start frame, through the capture's end, and may fall "
+              f"after it (conversion.walks_capture_only in summary.json)", file=sys.stderr)
     return 0
 
 

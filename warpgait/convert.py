@@ -51,7 +51,7 @@ CALIBRATION_EXTENSION = 10
 #: the calibrated walk must go on this long past the capture's end [s] (checked in one batch of its best candidates)
 VERIFY_EXTRA_S = 10.0
 #: a rescued capture from which no controller walks the capture + VERIFY_EXTRA_S keeps the best one that walks this
-#: much longer than the capture lasts [s] (its report's ``walks_capture_only``): a short pathological capture is converted for
+#: long past the capture's end [s] (its report's ``walks_capture_only``): a short pathological capture is converted for
 #: what it shows
 CAPTURE_ONLY_MARGIN_S = 0.25
 #: what a conversion's ``tracking_rms_rad`` compares the simulated joint angles with: the capture's joint angles by
@@ -195,7 +195,7 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     offsets and the initial velocity for walking and time-aligned tracking of hips, knees and ankles. It also
     rescues captures from which the template falls at every step onset (pathological gaits): it then starts from
     the onsets the template survived longest, in turn (up to :data:`RESCUE_STARTS`); a rescue is kept only if it
-    walks as long as the capture lasts (+ :data:`CAPTURE_ONLY_MARGIN_S`), and its search simulates at least that
+    walks through the capture's end (+ :data:`CAPTURE_ONLY_MARGIN_S`), and its search simulates at least that
     long. When it walks that long but not the capture + :data:`VERIFY_EXTRA_S`, the report's
     ``walks_capture_only`` is true, and the tracking candidates must walk that long instead of the capture +
     :data:`VERIFY_EXTRA_S`. The report's ``calibration`` and ``tracking_rms_rad`` (per joint, over the capture from
@@ -264,32 +264,36 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
         tries = [min(scores)[2]]
     # a kept walk must go on VERIFY_EXTRA_S past the capture's end (from any start frame: what `capture` simulates)
     verify = max(sim_seconds, float(capture.time[-1]) + VERIFY_EXTRA_S)
-    # calibrated in turn from each try (a rescue: until one walks); the best result (walks, walked longest, tracks
-    # closest) is kept when it walks verify s — or, for a rescue, when it walks at least sim_seconds
-    # a rescue is kept only when it walks as long as the capture lasts (+ CAPTURE_ONLY_MARGIN_S; what `capture`
-    # checks, and more than a fit from the start frame simulates), so its search simulates at least that long: with
-    # sim_seconds alone, a capture longer than that (a fused walk) got candidates chosen for walking sim_seconds
-    need = float(capture.time[-1] - capture.time[0]) + CAPTURE_ONLY_MARGIN_S
-    search_seconds = max(sim_seconds, need) if rescued else sim_seconds
+    # calibrated in turn from each try (a rescue: until one walks); the best result (walks, walked longest past its
+    # need, tracks closest) is kept when it walks verify s — or, for a rescue, when it walks through the capture's end
+
+    def through_the_end(w: int) -> float:
+        """From try w's step onset through the capture's end + CAPTURE_ONLY_MARGIN_S [s]: all a fit to this capture
+        simulates from that start frame, and what a rescue must walk. Its search simulates at least that long:
+        with sim_seconds alone, a capture longer than that (a fused walk) got candidates chosen for walking
+        sim_seconds that then fell inside it."""
+        return float(capture.time[-1] - capture.time[starts[trials[w][0]][0]]) + CAPTURE_ONLY_MARGIN_S
+
     results = []
     for w in tries if calibration_generations > 0 else []:
         k, margin = trials[w]
         cal = calibrate_walk(model, template, grid, values, target, float(step_time * margin),
                              (*states[k], starts[k][1]), qpos_seg, capture.time, starts[k][0], options=options,
                              device=device, generations=calibration_generations, popsize=calibration_popsize,
-                             sim_seconds=search_seconds, verify_seconds=verify,
-                             max_generations=CALIBRATION_EXTENSION * calibration_generations)
+                             sim_seconds=max(sim_seconds, through_the_end(w)) if rescued else sim_seconds,
+                             verify_seconds=verify, max_generations=CALIBRATION_EXTENSION * calibration_generations)
         results.append((cal, w))
         if cal.walks:
             break
     calibration = None
     must_walk = verify  # how long every kept controller (and every tracking candidate below) must walk [s]
     if results:
-        cal, w_cal = max(results, key=lambda r: (r[0].walks, r[0].survived_s, -r[0].objective))
-        # a rescue must walk the capture's duration; when it does not walk the capture + VERIFY_EXTRA_S, that
+        cal, w_cal = max(results, key=lambda r: (r[0].walks, r[0].survived_s - through_the_end(r[1]), -r[0].objective))
+        # a rescue must walk through the capture's end; when it does not walk the capture + VERIFY_EXTRA_S, that
         # (not verify) is what the tracking candidates below must walk too
+        need = through_the_end(w_cal)
         if rescued and cal.survived_s < need:
-            raise WarpgaitError(f"{capture.source}: no controller found that walks as long as the capture "
+            raise WarpgaitError(f"{capture.source}: no controller found that walks through the capture's end "
                                 f"({need:.2f} s from its step onset; {verify:g} s preferred): the template "
                                 f"falls from all {len(starts)} step onsets and the calibration from the {len(tries)} "
                                 f"it survived longest found none (best {cal.survived_s:.2f} s, after "
