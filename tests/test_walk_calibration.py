@@ -120,9 +120,9 @@ def test_a_rescue_that_walks_only_through_the_capture_is_kept_and_said(simulated
     """When the rescue calibration finds nothing that walks the capture + VERIFY_EXTRA_S, its best candidate is kept
     if it walks through the capture's end from its step onset (+ CAPTURE_ONLY_MARGIN_S): the report says
     ``walks_capture_only``, and a tracking candidate must walk that long to be taken; it is refused, naming both
-    durations, when it falls inside the capture. The rescue's search simulates at least that long. The calibration
-    is stubbed — it returns the template (fwalk, which falls within a second) reported as walking a chosen time — so
-    both sides of the line are exercised, and no tracking candidate can be taken."""
+    durations, when it falls inside the capture. The rescue's search simulates at least the capture's duration.
+    The calibration is stubbed — it returns the template (fwalk, which falls within a second) reported as walking a
+    chosen time — so both sides of the line are exercised, and no tracking candidate can be taken."""
     import warpgait.convert as conv_mod
     from warpgait.walk_calibration import Calibration
 
@@ -146,7 +146,7 @@ def test_a_rescue_that_walks_only_through_the_capture_is_kept_and_said(simulated
     assert 1 <= len(walked["calls"]) <= conv_mod.RESCUE_STARTS
     assert len({r for r, _ in walked["calls"]}) == len(walked["calls"])  # one try per onset
     assert all(searched == longer for _, searched in walked["calls"])
-    # a search shorter than an onset's remaining capture + the margin simulates that instead
+    # a search shorter than the capture + the margin simulates that instead
     # (a template with no joint stiffness, which collapses at once from every onset, so that it is still a rescue)
     short = min(r for r, _ in walked["calls"]) + 0.5 * margin
     limp = fwalk()
@@ -156,7 +156,9 @@ def test_a_rescue_that_walks_only_through_the_capture_is_kept_and_said(simulated
     with pytest.raises(Exception, match="no controller found that walks through the capture's end"):
         convert(calibrated, personal, stance, template=limp, iterations=0, calibration_generations=12,
                 sim_seconds=short)
-    assert walked["calls"] and all(searched == pytest.approx(max(short, r + margin)) for r, searched in walked["calls"])
+    duration = float(calibrated.time[-1] - calibrated.time[0])
+    assert walked["calls"] and all(searched == pytest.approx(max(short, duration + margin))
+                                   for _, searched in walked["calls"])
     assert any(searched > short for _, searched in walked["calls"])
     walked.update(extra=1.0, calls=[])  # through the capture's end, short of the capture + VERIFY_EXTRA_S: kept, said
     _, _, _, report = convert(calibrated, personal, stance, template=fwalk(), iterations=2,

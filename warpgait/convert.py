@@ -269,10 +269,14 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
 
     def through_the_end(w: int) -> float:
         """From try w's step onset through the capture's end + CAPTURE_ONLY_MARGIN_S [s]: all a fit to this capture
-        simulates from that start frame, and what a rescue must walk. Its search simulates at least that long:
-        with sim_seconds alone, a capture longer than that (a fused walk) got candidates chosen for walking
-        sim_seconds that then fell inside it."""
+        simulates from that start frame, and what a rescue must walk."""
         return float(capture.time[-1] - capture.time[starts[trials[w][0]][0]]) + CAPTURE_ONLY_MARGIN_S
+
+    # a rescue's search simulates at least the capture's whole duration (+ the margin) from its onset: with
+    # sim_seconds alone, a capture longer than that (a fused walk) got candidates chosen for walking sim_seconds
+    # that then fell inside it; the duration rather than through_the_end, so that a walk from a late onset is
+    # chosen for walking as long as the capture lasts (measured on the fused antalgic2 and lurch2 walks)
+    rescue_search_s = max(sim_seconds, float(capture.time[-1] - capture.time[0]) + CAPTURE_ONLY_MARGIN_S)
 
     results = []
     for w in tries if calibration_generations > 0 else []:
@@ -280,8 +284,9 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
         cal = calibrate_walk(model, template, grid, values, target, float(step_time * margin),
                              (*states[k], starts[k][1]), qpos_seg, capture.time, starts[k][0], options=options,
                              device=device, generations=calibration_generations, popsize=calibration_popsize,
-                             sim_seconds=max(sim_seconds, through_the_end(w)) if rescued else sim_seconds,
-                             verify_seconds=verify, max_generations=CALIBRATION_EXTENSION * calibration_generations)
+                             sim_seconds=rescue_search_s if rescued else sim_seconds,
+                             verify_seconds=verify, max_generations=CALIBRATION_EXTENSION * calibration_generations,
+                             captured_step_s=float(step_time))
         results.append((cal, w))
         if cal.walks:
             break

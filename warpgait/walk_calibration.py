@@ -77,6 +77,9 @@ ASSIST_AT_FULL_BLEND = {"height": 0.12, "kp": 2000.0, "kd": 100.0, "max_force": 
                         "phase_end": 0.7, "gravity_compensation": 0.6}
 #: objective added per unit fraction of steps ended by the state's clock instead of the swing foot's contact [rad]
 CLOCK_PENALTY = 0.5
+#: objective added per unit relative difference between the simulated and the captured step time [rad] (the median
+#: simulated step after the first two against the capture's mean step): 0 = off
+STEP_TIME_WEIGHT = 0.0
 #: joints whose tracking the objective and the reports measure
 TRACKED_JOINTS = ("hip_l", "hip_r", "knee_l", "knee_r", "ankle_l", "ankle_r")
 _GROUPS = {"legs": ("hip", "knee", "ankle"), "arms": ("shoulder", "elbow", "wrist"), "trunk": ("spine", "neck", "root")}
@@ -156,6 +159,17 @@ def steps_ended_by_contact(model, rec, world: int = 0, skip: int = 2) -> float:
                           for n, i in enumerate(change)]))
 
 
+def median_step_time(rec, world: int = 0, skip: int = 2) -> float | None:
+    """Median duration [s] of a recording's steps (stance changes to stance changes, after the first ``skip``,
+    before any termination); None when it has none."""
+    st = rec.stance[world]
+    term = np.nonzero(rec.terminated[world])[0]
+    last = term[0] if len(term) else len(st) - 1
+    change = np.nonzero(np.diff(st[: last + 1]) != 0)[0] + 1
+    t = rec.time[world][change]
+    return float(np.median(np.diff(t)[skip:])) if len(t) > skip + 1 else None
+
+
 def _joint_angle_error(joint, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(F,) angle [rad] between two series of one joint's coordinates: the geodesic angle between orientations
     for ball (and free: its rotation part) joints, the norm of the angle differences otherwise."""
@@ -213,7 +227,8 @@ def calibrate_walk(model, template: Controller, grid: np.ndarray, template_value
                    step_time: float, start: tuple, captured_qpos: np.ndarray, capture_time: np.ndarray, start_frame: int,
                    options=None, device="cpu", generations: int = 30, popsize: int = 16, sim_seconds: float = 6.0,
                    sigma0: float = 0.25, seed: int = 1, verify_seconds: float | None = None,
-                   verify_top: int = 8, max_generations: int | None = None) -> Calibration:
+                   verify_top: int = 8, max_generations: int | None = None,
+                   captured_step_s: float | None = None) -> Calibration:
     """CMA-ES over :data:`SETTINGS` (see the module docstring); ``start`` = (qpos, qvel, stance side) of the walk's
     initial state, whose velocities the ``initial_velocity`` setting scales. One engine batch per generation.
 
@@ -249,8 +264,13 @@ def calibrate_walk(model, template: Controller, grid: np.ndarray, template_value
             if len(term):
                 scores.append(10.0 + 10.0 * (1.0 - rec.time[w][term[0]] / seconds))
             else:  # steps must end at the swing foot's contact, not by the clock (the converter's rule)
-                scores.append(float(np.mean(list(track.values())))
-                              + CLOCK_PENALTY * (1.0 - steps_ended_by_contact(model, rec, w)))
+                score = (float(np.mean(list(track.values())))
+                         + CLOCK_PENALTY * (1.0 - steps_ended_by_contact(model, rec, w)))
+                if STEP_TIME_WEIGHT and captured_step_s:
+                    sim_step = median_step_time(rec, w)
+                    score += STEP_TIME_WEIGHT * (1.0 if sim_step is None else
+                                                 min(abs(sim_step / captured_step_s - 1.0), 1.0))
+                scores.append(score)
             tracks.append(track)
         return scores, ctrls, tracks
 
