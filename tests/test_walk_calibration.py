@@ -18,8 +18,8 @@ from warpgait.controller import Component, Trajectory
 from warpgait.convert import _template_values, convert
 from warpgait.kinematics import _axis_angle
 from warpgait.model import matrix_to_quat
-from warpgait.walk_calibration import (SETTINGS, apply_settings, joint_tracking_rms, settings_from_unit,
-                                       unit_from_settings)
+from warpgait.walk_calibration import (SETTINGS, apply_settings, joint_tracking_rms, median_step_time,
+                                       settings_from_unit, unit_from_settings)
 from warpgait.walks import canonical_walk, fwalk, walk_initial_state
 
 
@@ -86,6 +86,21 @@ def test_joint_tracking_rms_hand_values(walk):
     term[0, 20:] = True
     rec2 = SimpleNamespace(time=rec.time, qpos=sim2[None, start:], terminated=term)
     assert joint_tracking_rms(model, cap, time, start, rec2)["knee_l"] == pytest.approx(1.0 / np.sqrt(21))
+
+
+def test_median_step_time_hand_values():
+    """Steps are stance changes to stance changes, the first two skipped, none after a termination."""
+    time = np.arange(100) / 100.0
+    stance = np.zeros(100, int)
+    for a, b in ((10, 30), (50, 80)):  # changes at 0.10, 0.30, 0.50, 0.80 s: steps 0.2, 0.2, 0.3 s
+        stance[a:b] = 1
+    rec = SimpleNamespace(time=time[None], stance=stance[None], terminated=np.zeros((1, 100), bool))
+    assert median_step_time(rec, skip=0) == pytest.approx(0.2)
+    assert median_step_time(rec, skip=1) == pytest.approx(0.25)
+    assert median_step_time(rec, skip=2) == pytest.approx(0.3)
+    assert median_step_time(rec, skip=3) is None
+    rec.terminated[0, 60:] = True  # the change at 0.80 s comes after the fall
+    assert median_step_time(rec, skip=0) == pytest.approx(0.2)
 
 
 def _pipeline(model, rec, seed=3):
