@@ -134,8 +134,8 @@ def test_rescue_when_the_template_falls_from_every_onset(simulated):
 def test_a_rescue_that_walks_only_through_the_capture_is_kept_and_said(simulated, monkeypatch):
     """When the rescue calibration finds nothing that walks the capture + VERIFY_EXTRA_S, its best candidate is kept
     if it walks through the capture's end from its step onset (+ CAPTURE_ONLY_MARGIN_S): the report says
-    ``walks_capture_only``, and a tracking candidate must walk that long to be taken; it is refused, naming both
-    durations, when it falls inside the capture. The rescue's search simulates at least the capture's duration.
+    ``walks_capture_only``, and a tracking candidate must walk as long as it does to be taken; it is refused,
+    naming both durations, when it falls inside the capture. The rescue's search simulates at least the capture's duration.
     The calibration is stubbed — it returns the template (fwalk, which falls within a second) reported as walking a
     chosen time — so both sides of the line are exercised, and no tracking candidate can be taken."""
     import warpgait.convert as conv_mod
@@ -179,8 +179,11 @@ def test_a_rescue_that_walks_only_through_the_capture_is_kept_and_said(simulated
     _, _, _, report = convert(calibrated, personal, stance, template=fwalk(), iterations=2,
                               calibration_generations=12, sim_seconds=longer)
     assert report["rescued"] and report["walks_capture_only"]
-    # every try walked 1 s past its need: the first (the onset the template survived longest) is kept
-    assert report["must_walk_s"] == pytest.approx(walked["calls"][0][0] + margin)
+    # the longest walk is kept (the earliest onset: each try walked its remaining capture + 1 s), and the tracking
+    # candidates must walk as long as it does
+    first = max(r for r, _ in walked["calls"])
+    assert report["must_walk_s"] == pytest.approx(first + 1.0)
+    assert report["start_time_s"] == pytest.approx(float(calibrated.time[-1]) - first)
     # fwalk falls long before must_walk_s: the tracking iterations take no candidate
     assert report["tracking"][-1].get("note") in ("no candidate walked closer; stopped",
                                                   "fewer than two simulated steps; no tracking iterations")

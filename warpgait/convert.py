@@ -197,7 +197,7 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     the onsets the template survived longest, in turn (up to :data:`RESCUE_STARTS`); a rescue is kept only if it
     walks through the capture's end (+ :data:`CAPTURE_ONLY_MARGIN_S`), and its search simulates at least that
     long. When it walks that long but not the capture + :data:`VERIFY_EXTRA_S`, the report's
-    ``walks_capture_only`` is true, and the tracking candidates must walk that long instead of the capture +
+    ``walks_capture_only`` is true, and the tracking candidates must walk as long as it does instead of the capture +
     :data:`VERIFY_EXTRA_S`. The report's ``calibration`` and ``tracking_rms_rad`` (per joint, over the capture from
     the start frame; against :data:`TRACKING_REFERENCE`, and as ``tracking_rms_rad_segments_lowpass`` against
     the segment-wise ``cutoff``-filtered angles the calibration aims at) say what it found.
@@ -264,8 +264,8 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
         tries = [min(scores)[2]]
     # a kept walk must go on VERIFY_EXTRA_S past the capture's end (from any start frame: what `capture` simulates)
     verify = max(sim_seconds, float(capture.time[-1]) + VERIFY_EXTRA_S)
-    # calibrated in turn from each try (a rescue: until one walks); the best result (walks, walked longest past its
-    # need, tracks closest) is kept when it walks verify s — or, for a rescue, when it walks through the capture's end
+    # calibrated in turn from each try (a rescue: until one walks); the best result (walks, walked longest, tracks
+    # closest) is kept when it walks verify s — or, for a rescue, when it walks through the capture's end
 
     def through_the_end(w: int) -> float:
         """From try w's step onset through the capture's end + CAPTURE_ONLY_MARGIN_S [s]: all a fit to this capture
@@ -293,9 +293,11 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     calibration = None
     must_walk = verify  # how long every kept controller (and every tracking candidate below) must walk [s]
     if results:
-        cal, w_cal = max(results, key=lambda r: (r[0].walks, r[0].survived_s - through_the_end(r[1]), -r[0].objective))
-        # a rescue must walk through the capture's end; when it does not walk the capture + VERIFY_EXTRA_S, that
-        # (not verify) is what the tracking candidates below must walk too
+        # (walked longest, not longest past its own need: that prefers the latest onsets, which cover the least)
+        cal, w_cal = max(results, key=lambda r: (r[0].walks, r[0].survived_s, -r[0].objective))
+        # a rescue must walk through the capture's end; when it does not walk the capture + VERIFY_EXTRA_S, the
+        # tracking candidates below must walk as long as it does (not verify, which none would; not only through the
+        # capture's end, which let them trade the walk's length for tracking)
         need = through_the_end(w_cal)
         if rescued and cal.survived_s < need:
             raise WarpgaitError(f"{capture.source}: no controller found that walks through the capture's end "
@@ -304,7 +306,7 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
                                 f"it survived longest found none (best {cal.survived_s:.2f} s, after "
                                 f"{cal.evaluations} candidates)")
         if rescued and cal.survived_s < verify:
-            must_walk = need
+            must_walk = cal.survived_s
         if cal.walks or rescued:
             calibration, tries = cal, [w_cal]
     w = tries[0]
