@@ -134,8 +134,9 @@ def test_rescue_when_the_template_falls_from_every_onset(simulated):
 def test_a_rescue_that_walks_only_through_the_capture_is_kept_and_said(simulated, monkeypatch):
     """When the rescue calibration finds nothing that walks the capture + VERIFY_EXTRA_S, its best candidate is kept
     if it walks through the capture's end from its step onset (+ CAPTURE_ONLY_MARGIN_S): the report says
-    ``walks_capture_only``, and a tracking candidate must walk as long as it does to be taken; it is refused,
-    naming both durations, when it falls inside the capture. The rescue's search simulates at least the capture's duration.
+    ``walks_capture_only``, and a tracking candidate must walk through the capture's end, and as long as the
+    capture lasts where the kept one did, to be taken; it is refused, naming both durations, when it falls inside
+    the capture. The rescue's search simulates at least the capture's duration.
     The calibration is stubbed — it returns the template (fwalk, which falls within a second) reported as walking a
     chosen time — so both sides of the line are exercised, and no tracking candidate can be taken."""
     import warpgait.convert as conv_mod
@@ -180,9 +181,9 @@ def test_a_rescue_that_walks_only_through_the_capture_is_kept_and_said(simulated
                               calibration_generations=12, sim_seconds=longer)
     assert report["rescued"] and report["walks_capture_only"]
     # the longest walk is kept (the earliest onset: each try walked its remaining capture + 1 s), and the tracking
-    # candidates must walk as long as it does
+    # candidates must walk through the capture's end and as long as the capture lasts where it did
     first = max(r for r, _ in walked["calls"])
-    assert report["must_walk_s"] == pytest.approx(first + 1.0)
+    assert report["must_walk_s"] == pytest.approx(max(first + margin, min(first + 1.0, duration)))
     assert report["start_time_s"] == pytest.approx(float(calibrated.time[-1]) - first)
     # fwalk falls long before must_walk_s: the tracking iterations take no candidate
     assert report["tracking"][-1].get("note") in ("no candidate walked closer; stopped",

@@ -197,7 +197,8 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     the onsets the template survived longest, in turn (up to :data:`RESCUE_STARTS`); a rescue is kept only if it
     walks through the capture's end (+ :data:`CAPTURE_ONLY_MARGIN_S`), and its search simulates at least that
     long. When it walks that long but not the capture + :data:`VERIFY_EXTRA_S`, the report's
-    ``walks_capture_only`` is true, and the tracking candidates must walk as long as it does instead of the capture +
+    ``walks_capture_only`` is true, and the tracking candidates must walk through the capture's end and as long as
+    the capture lasts where it did, instead of the capture +
     :data:`VERIFY_EXTRA_S`. The report's ``calibration`` and ``tracking_rms_rad`` (per joint, over the capture from
     the start frame; against :data:`TRACKING_REFERENCE`, and as ``tracking_rms_rad_segments_lowpass`` against
     the segment-wise ``cutoff``-filtered angles the calibration aims at) say what it found.
@@ -296,8 +297,9 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
         # (walked longest, not longest past its own need: that prefers the latest onsets, which cover the least)
         cal, w_cal = max(results, key=lambda r: (r[0].walks, r[0].survived_s, -r[0].objective))
         # a rescue must walk through the capture's end; when it does not walk the capture + VERIFY_EXTRA_S, the
-        # tracking candidates below must walk as long as it does (not verify, which none would; not only through the
-        # capture's end, which let them trade the walk's length for tracking)
+        # tracking candidates below must walk through the capture's end and as long as the capture lasts where it
+        # did (not verify, which none would; not only through the end, which let them trade the walk's length for
+        # tracking: measured, trendelenburg1 sensor 6 then fell at 2.5 s of its 3.5 s capture)
         need = through_the_end(w_cal)
         if rescued and cal.survived_s < need:
             raise WarpgaitError(f"{capture.source}: no controller found that walks through the capture's end "
@@ -306,7 +308,7 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
                                 f"it survived longest found none (best {cal.survived_s:.2f} s, after "
                                 f"{cal.evaluations} candidates)")
         if rescued and cal.survived_s < verify:
-            must_walk = cal.survived_s
+            must_walk = max(need, min(cal.survived_s, float(capture.time[-1] - capture.time[0])))
         if cal.walks or rescued:
             calibration, tries = cal, [w_cal]
     w = tries[0]
