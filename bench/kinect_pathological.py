@@ -131,7 +131,8 @@ def summarize(rows: list) -> dict:
                 for j in ("hip", "knee", "ankle")} if tr else None
 
     for g in out.values():
-        g["tracking_rms_median_rad"] = medians(g.pop("_track"))
+        track = g.pop("_track")  # against the reference: only where every row of the group has it
+        g["tracking_rms_median_rad"] = medians(track) if all(track) else None
         g["tracking_rms_segments_lowpass_median_rad"] = medians(g.pop("_low"))
     return out
 
