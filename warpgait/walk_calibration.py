@@ -234,8 +234,9 @@ def calibrate_walk(model, template: Controller, grid: np.ndarray, template_value
 
     ``generations`` generations are run; when no candidate has walked ``sim_seconds`` by then, the same search goes
     on, up to ``max_generations`` (default: no more), until one does; after ``3 × generations`` only as long as its
-    best candidate walked longer within the last ``generations`` generations (pathological captures whose walking settings are rare: measured,
-    a lurch file the 20-generation search missed walks after more, a fused antalgic walk after 120).
+    best candidate walked longer within the last ``generations`` generations (pathological captures whose walking
+    settings are rare: measured, a lurch file the 20-generation search missed walks after more).
+    ``captured_step_s``: the capture's step time [s], for the objective's :data:`STEP_TIME_WEIGHT` term.
 
     A walk that survives the search's ``sim_seconds`` can still fall later. With ``verify_seconds``, the
     ``verify_top`` best distinct walking candidates of the whole search walk that long in one more batch, and the
