@@ -32,11 +32,11 @@ sys.path.insert(0, HERE)
 
 def convert_aimed(path: str, aim: str) -> dict:
     import warpgait.convert as conversion
+    import warpgait.walk_calibration as calibration
     from kinect_pathological import HEIGHT, ITERATIONS, MASS, RESAMPLE_DT
+    from warpgait import Engine, SimOptions
     from warpgait.capture.motion import capture_qpos
     from warpgait.prepare import prepare_capture
-
-    import warpgait.walk_calibration as calibration
 
     prepared = prepare_capture(path, HEIGHT, MASS, "male", dt=RESAMPLE_DT, min_contacts=0)
     capture, model = prepared.calibrated, prepared.model
@@ -59,8 +59,6 @@ def convert_aimed(path: str, aim: str) -> dict:
     finally:
         conversion.calibrate_walk, calibration.STEP_TIME_WEIGHT = calibrate, weight
     wall = time.perf_counter() - t
-    from warpgait import Engine, SimOptions
-
     engine = Engine(model, SimOptions(), controller=controller)  # the converted walk, for its cadence
     engine.reset(q0, v0)
     engine.set_controller_state(stance=report["start_stance"], phase=0.0)
@@ -96,11 +94,11 @@ def main(argv=None) -> int:
         print(f"{os.path.join(args.data, missing[0])}: no such file", file=sys.stderr)
         return 2
     out = json.load(open(args.out)) if os.path.exists(args.out) else {"what": __doc__.split("\n\n")[0], "rows": []}
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, capture_output=True,
+                            text=True).stdout.strip()
     for f in args.files:
         for aim in variants:
-            row = {"file": f, "commit": subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=HERE,
-                                                      capture_output=True, text=True).stdout.strip(),
-                   **convert_aimed(os.path.join(args.data, f), aim)}
+            row = {"file": f, "commit": commit, **convert_aimed(os.path.join(args.data, f), aim)}
             print(json.dumps(row), flush=True)
             out["rows"].append(row)
             atomic_write_json(args.out, out)

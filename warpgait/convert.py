@@ -35,7 +35,7 @@ from .capture.recording import Capture, CaptureError
 from .controller import Controller, resolve_joint
 from .kinematics import forward_kinematics
 from .model import Model, quat_to_matrix
-from .walk_calibration import calibrate_walk, joint_tracking_rms, steps_ended_by_contact
+from .walk_calibration import calibrate_walk, joint_tracking_rms, stance_changes, steps_ended_by_contact
 from .walks import canonical_walk
 
 #: steps a capture needs: one step (two contacts, one of each foot) gives every trajectory's curve over a step and
@@ -169,9 +169,7 @@ def recording_rotations(rec, world: int = 0) -> dict:
 def recording_steps(rec, world: int = 0) -> list:
     """Completed steps [(side, start, end)] of a controlled recording (before any termination)."""
     st = rec.stance[world]
-    term = np.nonzero(rec.terminated[world])[0]
-    last = term[0] if len(term) else len(st) - 1
-    change = np.nonzero(np.diff(st[: last + 1]) != 0)[0] + 1
+    change = stance_changes(rec, world)
     return [("left" if st[a] == 0 else "right", int(a), int(b)) for a, b in zip(change[:-1], change[1:]) if b - a >= 3]
 
 
@@ -277,7 +275,8 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     # sim_seconds alone, a capture longer than that (a fused walk) got candidates chosen for walking sim_seconds
     # that then fell inside it; the duration rather than through_the_end, so that a walk from a late onset is
     # chosen for walking as long as the capture lasts (measured on the fused antalgic2 and lurch2 walks)
-    rescue_search_s = max(sim_seconds, float(capture.time[-1] - capture.time[0]) + CAPTURE_ONLY_MARGIN_S)
+    duration = float(capture.time[-1] - capture.time[0])
+    rescue_search_s = max(sim_seconds, duration + CAPTURE_ONLY_MARGIN_S)
 
     results = []
     for w in tries if calibration_generations > 0 else []:
@@ -308,7 +307,7 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
                                 f"it survived longest found none (best {cal.survived_s:.2f} s, after "
                                 f"{cal.evaluations} candidates)")
         if rescued and cal.survived_s < verify:
-            must_walk = max(need, min(cal.survived_s, float(capture.time[-1] - capture.time[0])))
+            must_walk = max(need, min(cal.survived_s, duration))
         if cal.walks or rescued:
             calibration, tries = cal, [w_cal]
     w = tries[0]

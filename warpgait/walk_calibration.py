@@ -159,14 +159,18 @@ def steps_ended_by_contact(model, rec, world: int = 0, skip: int = 2) -> float:
                           for n, i in enumerate(change)]))
 
 
-def median_step_time(rec, world: int = 0, skip: int = 2) -> float | None:
-    """Median duration [s] of a recording's steps (stance changes to stance changes, after the first ``skip``,
-    before any termination); None when it has none."""
+def stance_changes(rec, world: int = 0) -> np.ndarray:
+    """Frames of a controlled recording at which the stance side changed, before any termination."""
     st = rec.stance[world]
     term = np.nonzero(rec.terminated[world])[0]
     last = term[0] if len(term) else len(st) - 1
-    change = np.nonzero(np.diff(st[: last + 1]) != 0)[0] + 1
-    t = rec.time[world][change]
+    return np.nonzero(np.diff(st[: last + 1]) != 0)[0] + 1
+
+
+def median_step_time(rec, world: int = 0, skip: int = 2) -> float | None:
+    """Median duration [s] of a recording's steps (stance changes to stance changes, after the first ``skip``,
+    before any termination); None when it has none."""
+    t = rec.time[world][stance_changes(rec, world)]
     return float(np.median(np.diff(t)[skip:])) if len(t) > skip + 1 else None
 
 
@@ -315,4 +319,5 @@ def calibrate_walk(model, template: Controller, grid: np.ndarray, template_value
 
 
 __all__ = ["ASSIST_AT_FULL_BLEND", "SETTINGS", "SETTING_NAMES", "TRACKED_JOINTS", "Calibration", "apply_settings",
-           "calibrate_walk", "joint_tracking_rms", "settings_from_unit", "unit_from_settings"]
+           "calibrate_walk", "joint_tracking_rms", "median_step_time", "settings_from_unit", "stance_changes",
+           "unit_from_settings"]
