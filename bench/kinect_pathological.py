@@ -77,6 +77,8 @@ def run_file(path, calibration_generations: int = 20) -> dict:
     row.update(converted=True, capture_s=round(duration, 3), steps_found=conv["steps"], rescued=conv["rescued"],
                walks_capture_only=conv["walks_capture_only"],
                start_time_s=round(conv["start_time_s"], 3),
+               calibrated_start_time_s=conv.get("calibrated_start_time_s"),
+               covered_fraction=round((duration - conv["start_time_s"]) / (duration - float(calibrated.time[0])), 3),
                terminated=s["terminated"], termination_reason=s["termination_reason"],
                termination_time_s=None if t_end is None else round(float(t_end), 3),
                walks=not s["terminated"],
@@ -111,7 +113,7 @@ def summarize(rows: list) -> dict:
     for r in rows:
         g = out.setdefault(("fused " if r["fused"] else "") + r["gait"],
                            {"units": 0, "converted": 0, "walks": 0, "walks_capture_duration": 0, "rescued": 0,
-                            "not_converted": {}, "_track": [], "_low": []})
+                            "not_converted": {}, "_track": [], "_low": [], "_covered": []})
         g["units"] += 1
         for k in ("converted", "walks", "walks_capture_duration", "rescued"):
             g[k] += bool(r.get(k))
@@ -119,6 +121,8 @@ def summarize(rows: list) -> dict:
             why = ("too few steps" if "step(s); need at least" in r["error"] else
                    "no walking controller found" if "no controller found that walks" in r["error"] else "other")
             g["not_converted"][why] = g["not_converted"].get(why, 0) + 1
+        if r.get("converted"):
+            g["_covered"].append(r.get("covered_fraction"))
         if r.get("walks_capture_duration"):
             # rows from before the tracking reference changed (2026-12-20) have only the segment-wise 2 Hz one
             new = bool(r.get("tracking_reference"))
@@ -134,19 +138,24 @@ def summarize(rows: list) -> dict:
         track = g.pop("_track")  # against the reference: only where every row of the group has it
         g["tracking_rms_median_rad"] = medians(track) if all(track) else None
         g["tracking_rms_segments_lowpass_median_rad"] = medians(g.pop("_low"))
+        covered = g.pop("_covered")  # the share of the capture the walk starts before the end of (rows since 2026-12-24)
+        g["covered_fraction_median"] = (round(float(np.median(covered)), 2) if covered and None not in covered
+                                        else None)
     return out
 
 
 def markdown(out: dict) -> str:
     head = ("| gait | units | converted | walks capture + 10 s | walks the capture | rescued (template fell) | "
             "tracking RMS hip / knee / ankle [rad] (median) | the same against the segment-wise 2 Hz angles | "
-            "not converted |\n|---|---|---|---|---|---|---|---|---|")
+            "capture walked from the onset (median share) | not converted |\n|---|---|---|---|---|---|---|---|---|---|")
     lines = [head]
     for gait, g in sorted(out["summary"].items(), key=lambda kv: (kv[0].startswith("fused"), kv[0])):
         t, low = g["tracking_rms_median_rad"], g["tracking_rms_segments_lowpass_median_rad"]
         lines.append(f"| {gait} | {g['units']} | {g['converted']} | {g['walks']} | {g['walks_capture_duration']} | "
                      f"{g['rescued']} | " + (f"{t['hip']:.2f} / {t['knee']:.2f} / {t['ankle']:.2f}" if t else "–")
                      + " | " + (f"{low['hip']:.2f} / {low['knee']:.2f} / {low['ankle']:.2f}" if low else "–")
+                     + " | " + (f"{g['covered_fraction_median']:.2f}" if g.get("covered_fraction_median") is not None
+                                else "–")
                      + " | " + (", ".join(f"{k}: {v}" for k, v in g["not_converted"].items()) or "–") + " |")
     return ("# Kinect v2 pathological gaits through `warpgait capture` (bench/kinect_pathological.py)\n\n"
             f"{out['what']}. Commit {out['commit']}; {out['wall_s']:.0f} s on {out['machine']}.\n\n"

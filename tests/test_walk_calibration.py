@@ -15,7 +15,7 @@ from warpgait.capture.personal import personal_model
 from warpgait.capture.stance import detect_stance
 from warpgait.capture.synthetic import synthetic_kinect
 from warpgait.controller import Component, Trajectory
-from warpgait.convert import _template_values, convert
+from warpgait.convert import _set_knots, _template_values, convert
 from warpgait.kinematics import _axis_angle
 from warpgait.model import matrix_to_quat
 from warpgait.walk_calibration import (SETTINGS, apply_settings, joint_tracking_rms, median_step_time,
@@ -180,6 +180,7 @@ def test_a_rescue_that_walks_only_through_the_capture_is_kept_and_said(simulated
     _, _, _, report = convert(calibrated, personal, stance, template=fwalk(), iterations=2,
                               calibration_generations=12, sim_seconds=longer)
     assert report["rescued"] and report["walks_capture_only"]
+    assert report["calibrated_start_time_s"] is None  # fwalk falls from every earlier onset: the walk stays where it was
     # the longest walk is kept (the earliest onset: each try walked its remaining capture + 1 s), and the tracking
     # candidates must walk through the capture's end and as long as the capture lasts where it did
     first = max(r for r, _ in walked["calls"])
@@ -189,6 +190,43 @@ def test_a_rescue_that_walks_only_through_the_capture_is_kept_and_said(simulated
     assert report["tracking"][-1].get("note") in ("no candidate walked closer; stopped",
                                                   "fewer than two simulated steps; no tracking iterations")
     assert len(report["tracking"]) <= 2
+
+
+def test_a_walk_calibrated_from_a_late_onset_starts_from_the_earliest_it_walks_from(simulated, monkeypatch):
+    """A controller the calibration found from a late step onset (the rescues of long fused captures) covers little
+    of the capture: the converter simulates it from every earlier onset in one batch and starts the walk from the
+    earliest one it walks from as the kept walk did (here the capture + VERIFY_EXTRA_S); the report keeps the onset
+    it was calibrated from. The calibration is stubbed: from the template (fwalk, which falls from every onset) the
+    rescue calibrates; the stub's result from the capture's earliest onset falls at once, from any other it is the
+    canonical walk, reported as walking the verification."""
+    import warpgait.convert as conv_mod
+    from warpgait.convert import steps_from_stance
+    from warpgait.walk_calibration import Calibration
+
+    model, rec = simulated
+    calibrated, personal, stance = _pipeline(model, rec)
+    earliest = min(a for _, a, _ in steps_from_stance(calibrated.time, stance))
+    calls = []
+
+    def stub(model_, template, grid, values, target, step_time, start, qpos_seg, time, start_frame, **kw):
+        calls.append(start_frame)
+        neutral = settings_from_unit(unit_from_settings({}))
+        if start_frame == earliest:
+            return Calibration(copy.deepcopy(template), neutral, 19.0, False, {}, 1, 12, [], 0.1)
+        walker = canonical_walk()
+        _set_knots(walker, grid, _template_values(walker, grid))  # on the converter's knots, as the calibration's
+        return Calibration(walker, neutral, 0.4, True, {}, 1, 12, [], kw["verify_seconds"])
+
+    monkeypatch.setattr(conv_mod, "calibrate_walk", stub)
+    controller, q0, v0, report = convert(calibrated, personal, stance, template=fwalk(), iterations=0,
+                                         calibration_generations=12)
+    kept = calls[-1]
+    assert report["rescued"] and kept != earliest
+    assert report["calibrated_start_time_s"] == pytest.approx(float(calibrated.time[kept]))
+    assert report["start_time_s"] < report["calibrated_start_time_s"]
+    assert not report["walks_capture_only"]
+    verify = max(6.0, float(calibrated.time[-1]) + conv_mod.VERIFY_EXTRA_S)
+    assert _walks(personal, controller, q0, v0, report, verify)
 
 
 def test_calibration_improves_tracking_of_a_trendelenburg_like_walk(walk):

@@ -310,6 +310,27 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
             must_walk = max(need, min(cal.survived_s, duration))
         if cal.walks or rescued:
             calibration, tries = cal, [w_cal]
+    moved_from = None
+    if calibration is not None:
+        # the kept controller from every earlier step onset, in one batch: a walk found from a late onset (the
+        # rescues of long fused captures: the antalgic2 walk from 5.54 s of its 7.38) covers little of the capture,
+        # and the same controller can walk from an earlier one. The earliest onset it walks from as the kept walk
+        # does (the capture + VERIFY_EXTRA_S where that one did, else through the capture's end) is taken.
+        k_cal, margin = trials[w_cal]
+        earlier = [kk for kk in range(len(starts)) if starts[kk][0] < starts[k_cal][0]]
+        full = calibration.survived_s >= verify
+        walked = _walk_times(model, calibration.controller, [states[kk][0] for kk in earlier],
+                             [states[kk][1] * calibration.settings["initial_velocity"] for kk in earlier],
+                             [starts[kk][1] for kk in earlier], verify, options, device)
+        ok = [(starts[kk][0], -t, kk) for kk, t in zip(earlier, walked)
+              if t >= (verify if full else through_the_end(trials.index((kk, margin))))]
+        if ok:
+            _, t, kk = min(ok)
+            moved_from = float(capture.time[starts[k_cal][0]])
+            w_cal = trials.index((kk, margin))
+            tries = [w_cal]
+            if not full:
+                must_walk = max(through_the_end(w_cal), min(-t, duration))
     w = tries[0]
     k, margin = trials[w]
     first, first_side, start_pose = starts[k]
@@ -380,7 +401,7 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
               "state_duration_s": template.states[0].duration, "duration_margin": float(template.states[0].duration / step_time),
               "steps_ended_by_contact": float(-by_contact),
               "start_frame": int(first), "start_stance": first_side, "start_pose": start_pose, "start_time_s": float(capture.time[first]),
-              "tracking": history, "rescued": bool(rescued),
+              "tracking": history, "rescued": bool(rescued), "calibrated_start_time_s": moved_from,
               "walks_capture_only": bool(must_walk < verify), "must_walk_s": float(must_walk),
               "calibration": None if calibration is None else {
                   "settings": calibration.settings, "objective": calibration.objective,
@@ -401,6 +422,20 @@ def _walked(rec, w: int, seconds: float) -> float:
     """How long world ``w`` of a recording walked [s]: its first termination's time, else ``seconds``."""
     term = np.nonzero(rec.terminated[w])[0]
     return float(rec.time[w][term[0]]) if len(term) else float(seconds)
+
+
+def _walk_times(model, controller, qpos: list, qvel: list, sides: list, seconds: float, options, device) -> list:
+    """How long ``controller`` walks [s] from each initial state (qpos (nq,), qvel (nv,), stance side), in one
+    batch: the first termination's time, else ``seconds``."""
+    from .engine import Engine
+
+    if not qpos:
+        return []
+    eng = Engine(model, options, device=device, worlds=len(qpos), controller=[controller] * len(qpos))
+    eng.reset(np.array(qpos), np.array(qvel))
+    eng.set_controller_state(stance=list(sides), phase=0.0)
+    rec = eng.simulate(seconds, record_dt=1 / 24)
+    return [_walked(rec, w, seconds) for w in range(len(qpos))]
 
 
 def _final_tracking(model, controller, qpos, qvel, side, references, time, first, seconds, options, device) -> list:
