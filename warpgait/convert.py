@@ -197,7 +197,9 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     long. When it walks that long but not the capture + :data:`VERIFY_EXTRA_S`, the report's
     ``walks_capture_only`` is true, and the tracking candidates must walk through the capture's end and as long as
     the capture lasts where it did, instead of the capture +
-    :data:`VERIFY_EXTRA_S`. The report's ``calibration`` and ``tracking_rms_rad`` (per joint, over the capture from
+    :data:`VERIFY_EXTRA_S`. The kept controller then starts from the earliest step onset it walks from as the kept
+    walk did (all earlier onsets in one batch; ``calibrated_start_time_s`` is the onset it was calibrated from, None
+    when it stays there). The report's ``calibration`` and ``tracking_rms_rad`` (per joint, over the capture from
     the start frame; against :data:`TRACKING_REFERENCE`, and as ``tracking_rms_rad_segments_lowpass`` against
     the segment-wise ``cutoff``-filtered angles the calibration aims at) say what it found.
     """
