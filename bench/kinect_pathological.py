@@ -88,6 +88,11 @@ def run_file(path, calibration_generations: int = 20) -> dict:
                tracking_reference=conv.get("tracking_reference"),
                tracking_rms_rad_segments_lowpass={k: round(v, 4) for k, v in
                                                    conv.get("tracking_rms_rad_segments_lowpass", {}).items()},
+               tracking_rms_rad_step_aligned={k: round(v, 4) for k, v in
+                                              conv["tracking_step_aligned"]["rms_rad"].items()},
+               aligned_steps=conv["tracking_step_aligned"]["steps"],
+               step_time_ratio=conv["tracking_step_aligned"]["step_time_ratio"] and
+               round(conv["tracking_step_aligned"]["step_time_ratio"], 3),
                calibration=conv["calibration"] and {k: round(v, 4) for k, v in conv["calibration"]["settings"].items()},
                wall_s=round(time.perf_counter() - t0, 1))
     return row
@@ -113,7 +118,8 @@ def summarize(rows: list) -> dict:
     for r in rows:
         g = out.setdefault(("fused " if r["fused"] else "") + r["gait"],
                            {"units": 0, "converted": 0, "walks": 0, "walks_capture_duration": 0, "rescued": 0,
-                            "not_converted": {}, "_track": [], "_low": [], "_covered": []})
+                            "not_converted": {}, "_track": [], "_low": [], "_covered": [], "_aligned": [],
+                            "_ratio": []})
         g["units"] += 1
         for k in ("converted", "walks", "walks_capture_duration", "rescued"):
             g[k] += bool(r.get(k))
@@ -128,6 +134,8 @@ def summarize(rows: list) -> dict:
             new = bool(r.get("tracking_reference"))
             g["_track"].append(r["tracking_rms_rad"] if new else None)
             g["_low"].append(r["tracking_rms_rad_segments_lowpass"] if new else r["tracking_rms_rad"])
+            g["_aligned"].append(r.get("tracking_rms_rad_step_aligned"))
+            g["_ratio"].append(r.get("step_time_ratio"))
 
     def medians(tr):
         tr = [t for t in tr if t]
@@ -138,6 +146,9 @@ def summarize(rows: list) -> dict:
         track = g.pop("_track")  # against the reference: only where every row of the group has it
         g["tracking_rms_median_rad"] = medians(track) if all(track) else None
         g["tracking_rms_segments_lowpass_median_rad"] = medians(g.pop("_low"))
+        aligned, ratio = g.pop("_aligned"), g.pop("_ratio")  # rows since 2026-12-24
+        g["tracking_rms_step_aligned_median_rad"] = medians(aligned) if all(aligned) else None
+        g["step_time_ratio_median"] = (round(float(np.median(ratio)), 2) if ratio and None not in ratio else None)
         covered = g.pop("_covered")  # the share of the capture the walk starts before the end of (rows since 2026-12-24)
         g["covered_fraction_median"] = (round(float(np.median(covered)), 2) if covered and None not in covered
                                         else None)
@@ -147,13 +158,18 @@ def summarize(rows: list) -> dict:
 def markdown(out: dict) -> str:
     head = ("| gait | units | converted | walks capture + 10 s | walks the capture | rescued (template fell) | "
             "tracking RMS hip / knee / ankle [rad] (median) | the same against the segment-wise 2 Hz angles | "
-            "capture walked from the onset (median share) | not converted |\n|---|---|---|---|---|---|---|---|---|---|")
+            "step by step (no phase drift) | simulated / captured step time (median) | "
+            "capture walked from the onset (median share) | not converted |\n|---|---|---|---|---|---|---|---|---|---|---|---|")
     lines = [head]
     for gait, g in sorted(out["summary"].items(), key=lambda kv: (kv[0].startswith("fused"), kv[0])):
         t, low = g["tracking_rms_median_rad"], g["tracking_rms_segments_lowpass_median_rad"]
+        al = g.get("tracking_rms_step_aligned_median_rad")
         lines.append(f"| {gait} | {g['units']} | {g['converted']} | {g['walks']} | {g['walks_capture_duration']} | "
                      f"{g['rescued']} | " + (f"{t['hip']:.2f} / {t['knee']:.2f} / {t['ankle']:.2f}" if t else "–")
                      + " | " + (f"{low['hip']:.2f} / {low['knee']:.2f} / {low['ankle']:.2f}" if low else "–")
+                     + " | " + (f"{al['hip']:.2f} / {al['knee']:.2f} / {al['ankle']:.2f}" if al else "–")
+                     + " | " + (f"{g['step_time_ratio_median']:.2f}" if g.get("step_time_ratio_median") is not None
+                                else "–")
                      + " | " + (f"{g['covered_fraction_median']:.2f}" if g.get("covered_fraction_median") is not None
                                 else "–")
                      + " | " + (", ".join(f"{k}: {v}" for k, v in g["not_converted"].items()) or "–") + " |")

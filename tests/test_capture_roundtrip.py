@@ -144,10 +144,11 @@ def test_converted_controller_walks_the_round_trip_capture(tmp_path, simulated):
     assert s["simulation"]["duration_s"] >= cap.time[-1] + 10.0 - 0.1
     track = s["conversion"]["tracking"]
     assert track[-1]["rms_angle_error_rad"] <= track[0]["rms_angle_error_rad"]
-    for key in ("joints", "joints_vs_captured_usda", "joints_vs_segments_lowpass"):
+    for key in ("joints", "joints_vs_captured_usda", "joints_vs_segments_lowpass", "joints_step_aligned"):
         joints = s["tracking_rms_rad"][key]
         assert set(joints) == {"hip_l", "hip_r", "knee_l", "knee_r", "ankle_l", "ankle_r"}
         assert all(0.0 <= v < 1.0 for v in joints.values()), joints
+    assert 0.5 < s["tracking_rms_rad"]["step_time_ratio"] < 2.0  # its own walk's cadence, converted
     assert s["conversion"]["calibration"]["verified"] and not s["conversion"]["rescued"]
     for f in ("model.json", "model.usda", "model.osim", "controller.json", "captured.usda", "simulated.usda",
               "captured.mot", "simulated.mot", "compare.usda", "compare.gif"):

@@ -19,7 +19,7 @@ from warpgait.convert import _set_knots, _template_values, convert
 from warpgait.kinematics import _axis_angle
 from warpgait.model import matrix_to_quat
 from warpgait.walk_calibration import (SETTINGS, apply_settings, joint_tracking_rms, median_step_time,
-                                       settings_from_unit, unit_from_settings)
+                                       settings_from_unit, step_aligned_tracking, unit_from_settings)
 from warpgait.walks import canonical_walk, fwalk, walk_initial_state
 
 
@@ -86,6 +86,39 @@ def test_joint_tracking_rms_hand_values(walk):
     term[0, 20:] = True
     rec2 = SimpleNamespace(time=rec.time, qpos=sim2[None, start:], terminated=term)
     assert joint_tracking_rms(model, cap, time, start, rec2)["knee_l"] == pytest.approx(1.0 / np.sqrt(21))
+
+
+def test_step_aligned_tracking_removes_the_cadence(walk):
+    """A simulated walk with the captured knee curve but steps 0.6 × as long: the time-aligned RMS holds the phase
+    drift, the step-aligned one compares each step at the same fraction of it (0 here, up to the nearest-frame
+    rounding) and gives the step time ratio; a constant offset stays in both; steps after a termination are not
+    compared."""
+    model = walk[0]
+    qs = model.q_starts()
+    knee = qs[model.joint_index("knee_l")]
+    cap_t = np.arange(0, 4.0, 1 / 24)
+    step = 15 / 24  # captured steps: 0.625 s (15 frames); simulated: 0.375 s
+    cap = np.repeat(model.zero_qpos()[None], len(cap_t), 0)
+    cap[:, knee] = 0.5 * (1 - np.cos(2 * np.pi * (cap_t % step) / step))
+    onsets = np.arange(0, len(cap_t), int(round(step * 24)))
+    steps = [("left" if k % 2 == 0 else "right", a, b) for k, (a, b) in enumerate(zip(onsets[:-1], onsets[1:]))]
+    sim_t = np.arange(0, 3.0, 1 / 960)
+    sim_step = 0.6 * step
+    sim = np.repeat(model.zero_qpos()[None], len(sim_t), 0)
+    sim[:, knee] = 0.5 * (1 - np.cos(2 * np.pi * (sim_t % sim_step) / sim_step)) + 0.05
+    stance = (np.floor(sim_t / sim_step + 1e-9) % 2).astype(int)
+    rec = SimpleNamespace(time=sim_t[None], qpos=sim[None], stance=stance[None],
+                          terminated=np.zeros((1, len(sim_t)), bool))
+    out = step_aligned_tracking(model, cap, cap_t, steps, 0, rec)
+    assert out["step_time_ratio"] == pytest.approx(0.6, rel=0.01)
+    assert out["steps"] == min(len(steps), int(3.0 / sim_step))
+    assert out["rms_rad"]["knee_l"] == pytest.approx(0.05, abs=0.01)
+    assert out["rms_rad"]["ankle_l"] == pytest.approx(0.0, abs=1e-12)
+    assert joint_tracking_rms(model, cap, cap_t, 0, rec)["knee_l"] > 0.2
+    # from a later start frame the pairs begin at the first captured step from it
+    assert step_aligned_tracking(model, cap, cap_t, steps, int(onsets[2]), rec)["steps"] == len(steps) - 2
+    rec.terminated[0, int(1.0 * 960):] = True  # fell at 1.0 s: the two steps that ended before it
+    assert step_aligned_tracking(model, cap, cap_t, steps, 0, rec)["steps"] == int(1.0 / sim_step)
 
 
 def test_median_step_time_hand_values():

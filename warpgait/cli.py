@@ -386,7 +386,12 @@ def cmd_capture(args) -> int:
                                      "angles from the start frame to the capture's end (geodesic angle for the "
                                      f"ball-jointed hips); captured: {conv['tracking_reference']}",
                              "joints_vs_captured_usda": tracking,
-                             "joints_vs_segments_lowpass": conv["tracking_rms_rad_segments_lowpass"]},
+                             "joints_vs_segments_lowpass": conv["tracking_rms_rad_segments_lowpass"],
+                             "joints_step_aligned": conv["tracking_step_aligned"]["rms_rad"],
+                             "step_aligned": "the same step by step: each simulated step against the captured one "
+                                             "of the same index at the same fraction of it, without the phase drift "
+                                             "of a cadence unlike the capture's",
+                             "step_time_ratio": conv["tracking_step_aligned"]["step_time_ratio"]},
         "outputs": {k: str(v) for k, v in files.items()}, "animation": animation,
         "wall_time_s": time.perf_counter() - t0,
     }

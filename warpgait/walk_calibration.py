@@ -212,6 +212,43 @@ def joint_tracking_rms(model, captured_qpos: np.ndarray, capture_time: np.ndarra
     return out
 
 
+def step_aligned_tracking(model, captured_qpos: np.ndarray, capture_time: np.ndarray, capture_steps: list,
+                          start_frame: int, rec, world: int = 0, joints=TRACKED_JOINTS) -> dict:
+    """The tracking error without the cadence: the k-th simulated step (start → first stance change, then stance
+    change to stance change, before any termination) against the k-th captured step from ``start_frame``
+    (``capture_steps``: (side, onset frame, end frame) as :func:`warpgait.convert.steps_from_stance`), each
+    captured frame of a step compared with the simulated frame at the same fraction of its step (nearest recorded
+    frame). Returns ``{"rms_rad": {joint: RMS [rad]}, "steps": pairs compared, "step_time_ratio": median simulated
+    over median captured step duration}``; the time-aligned :func:`joint_tracking_rms` holds this error plus the
+    phase drift of a walk whose cadence differs from the capture's."""
+    time = rec.time[world]
+    term = np.nonzero(rec.terminated[world])[0]
+    t_end = time[term[0]] if len(term) else time[-1]
+    bounds = np.concatenate([[0.0], time[stance_changes(rec, world)]])
+    sim_steps = [(a, b) for a, b in zip(bounds[:-1], bounds[1:]) if b <= t_end]
+    cap_steps = [(a, b) for _, a, b in capture_steps if a >= start_frame]
+    pairs = list(zip(cap_steps, sim_steps))
+    if not pairs:
+        return {"rms_rad": {j: float("nan") for j in joints}, "steps": 0, "step_time_ratio": None}
+    cap_idx, sim_idx = [], []
+    for (fa, fb), (sa, sb) in pairs:
+        frames = np.arange(fa, fb)
+        phase = (capture_time[frames] - capture_time[fa]) / (capture_time[fb] - capture_time[fa])
+        cap_idx.append(frames)
+        sim_idx.append(np.clip(np.searchsorted(time, sa + phase * (sb - sa) - 1e-9), 0, len(time) - 1))
+    cap, sim = captured_qpos[np.concatenate(cap_idx)], rec.qpos[world][np.concatenate(sim_idx)]
+    qs = model.q_starts()
+    out = {}
+    for j in joints:
+        i = model.joint_index(j)
+        jt = model.bodies[i].joint
+        sl = slice(qs[i], qs[i] + jt.nq)
+        out[j] = float(np.sqrt(np.mean(_joint_angle_error(jt, sim[:, sl], cap[:, sl]) ** 2)))
+    ratio = (np.median([sb - sa for _, (sa, sb) in pairs])
+             / np.median([capture_time[fb] - capture_time[fa] for (fa, fb), _ in pairs]))
+    return {"rms_rad": out, "steps": len(pairs), "step_time_ratio": float(ratio)}
+
+
 @dataclass
 class Calibration:
     """The result of :func:`calibrate_walk`."""
@@ -320,4 +357,5 @@ def calibrate_walk(model, template: Controller, grid: np.ndarray, template_value
 
 __all__ = ["ASSIST_AT_FULL_BLEND", "SETTINGS", "SETTING_NAMES", "TRACKED_JOINTS", "Calibration", "apply_settings",
            "calibrate_walk", "joint_tracking_rms", "median_step_time", "settings_from_unit", "stance_changes",
+           "step_aligned_tracking",
            "unit_from_settings"]
