@@ -12,7 +12,10 @@ when the conversion succeeds and the simulated walk is not terminated (fall, bod
 time-aligned RMS difference between simulated and captured joint angles over the capture from the start frame
 (:func:`warpgait.walk_calibration.joint_tracking_rms`), the captured ones by IK and the noise-adaptive filter
 (``warpgait.convert.TRACKING_REFERENCE``; rows before 2026-12-20 against the segment-wise 2 Hz angles, which
-``tracking_rms_rad_segments_lowpass`` keeps). Writes bench/results/kinect_pathological.json (per unit,
+``tracking_rms_rad_segments_lowpass`` keeps); ``tracking_rms_rad_step_aligned`` the same step by step, without the
+phase drift of a different cadence, with ``step_time_ratio`` (:func:`warpgait.walk_calibration.
+step_aligned_tracking`); ``covered_fraction``: the share of the capture from the walk's start to its end, and
+``calibrated_start_time_s`` the onset the controller was calibrated from when it starts earlier. Writes bench/results/kinect_pathological.json (per unit,
 rewritten after each, so a rerun resumes) and kinect_pathological.md (the table the README cites).
 
     python bench/kinect_pathological.py [--data DIR] [--jobs N] [--out FILE] [--only normal,lurch] [--no-fused]
