@@ -185,6 +185,18 @@ def _joint_angle_error(joint, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.linalg.norm(a - b, axis=-1)
 
 
+def _joint_rms(model, sim: np.ndarray, cap: np.ndarray, joints) -> dict:
+    """{joint: RMS [rad]} of :func:`_joint_angle_error` between two (F, nq) series of the model's coordinates."""
+    qs = model.q_starts()
+    out = {}
+    for j in joints:
+        i = model.joint_index(j)
+        jt = model.bodies[i].joint
+        sl = slice(qs[i], qs[i] + jt.nq)
+        out[j] = float(np.sqrt(np.mean(_joint_angle_error(jt, sim[:, sl], cap[:, sl]) ** 2)))
+    return out
+
+
 def joint_tracking_rms(model, captured_qpos: np.ndarray, capture_time: np.ndarray, start_frame: int, rec,
                        world: int = 0, joints=TRACKED_JOINTS) -> dict:
     """{joint: RMS [rad]} of the difference between the simulated and the captured joint angles, time-aligned: the
@@ -202,14 +214,7 @@ def joint_tracking_rms(model, captured_qpos: np.ndarray, capture_time: np.ndarra
     idx = np.clip(np.searchsorted(time, t_cap - 1e-9), 0, len(time) - 1)
     sim = rec.qpos[world][idx]
     cap = captured_qpos[start_frame:start_frame + len(t_cap)]
-    qs = model.q_starts()
-    out = {}
-    for j in joints:
-        i = model.joint_index(j)
-        jt = model.bodies[i].joint
-        sl = slice(qs[i], qs[i] + jt.nq)
-        out[j] = float(np.sqrt(np.mean(_joint_angle_error(jt, sim[:, sl], cap[:, sl]) ** 2)))
-    return out
+    return _joint_rms(model, sim, cap, joints)
 
 
 def step_aligned_tracking(model, captured_qpos: np.ndarray, capture_time: np.ndarray, capture_steps: list,
@@ -237,13 +242,7 @@ def step_aligned_tracking(model, captured_qpos: np.ndarray, capture_time: np.nda
         cap_idx.append(frames)
         sim_idx.append(np.clip(np.searchsorted(time, sa + phase * (sb - sa) - 1e-9), 0, len(time) - 1))
     cap, sim = captured_qpos[np.concatenate(cap_idx)], rec.qpos[world][np.concatenate(sim_idx)]
-    qs = model.q_starts()
-    out = {}
-    for j in joints:
-        i = model.joint_index(j)
-        jt = model.bodies[i].joint
-        sl = slice(qs[i], qs[i] + jt.nq)
-        out[j] = float(np.sqrt(np.mean(_joint_angle_error(jt, sim[:, sl], cap[:, sl]) ** 2)))
+    out = _joint_rms(model, sim, cap, joints)
     ratio = (np.median([sb - sa for _, (sa, sb) in pairs])
              / np.median([capture_time[fb] - capture_time[fa] for (fa, fb), _ in pairs]))
     return {"rms_rad": out, "steps": len(pairs), "step_time_ratio": float(ratio)}
