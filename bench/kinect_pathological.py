@@ -15,8 +15,9 @@ time-aligned RMS difference between simulated and captured joint angles over the
 ``tracking_rms_rad_segments_lowpass`` keeps); ``tracking_rms_rad_step_aligned`` the same step by step, without the
 phase drift of a different cadence, with ``step_time_ratio`` (:func:`warpgait.walk_calibration.
 step_aligned_tracking`); ``covered_fraction``: the share of the capture from the walk's start to its end, and
-``calibrated_start_time_s`` the onset the controller was calibrated from when it starts earlier. Writes bench/results/kinect_pathological.json (per unit,
-rewritten after each, so a rerun resumes) and kinect_pathological.md (the table the README cites).
+``calibrated_start_time_s`` the onset the controller was calibrated from when it starts earlier. Writes
+bench/results/kinect_pathological.json (per unit, rewritten after each, so a rerun resumes) and
+kinect_pathological.md (the table the README cites).
 
     python bench/kinect_pathological.py [--data DIR] [--jobs N] [--out FILE] [--only normal,lurch] [--no-fused]
 """
@@ -162,7 +163,7 @@ def markdown(out: dict) -> str:
     head = ("| gait | units | converted | walks capture + 10 s | walks the capture | rescued (template fell) | "
             "tracking RMS hip / knee / ankle [rad] (median) | the same against the segment-wise 2 Hz angles | "
             "step by step (no phase drift) | simulated / captured step time (median) | "
-            "capture walked from the onset (median share) | not converted |\n|---|---|---|---|---|---|---|---|---|---|---|---|")
+            "capture walked from the onset (median share) | not converted |\n" + "|---" * 12 + "|")
     lines = [head]
     for gait, g in sorted(out["summary"].items(), key=lambda kv: (kv[0].startswith("fused"), kv[0])):
         t, low = g["tracking_rms_median_rad"], g["tracking_rms_segments_lowpass_median_rad"]

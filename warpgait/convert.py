@@ -271,10 +271,10 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     # calibrated in turn from each try (a rescue: until one walks); the best result (walks, walked longest, tracks
     # closest) is kept when it walks verify s — or, for a rescue, when it walks through the capture's end
 
-    def through_the_end(w: int) -> float:
-        """From try w's step onset through the capture's end + CAPTURE_ONLY_MARGIN_S [s]: all a fit to this capture
+    def through_the_end(k: int) -> float:
+        """From start k's step onset through the capture's end + CAPTURE_ONLY_MARGIN_S [s]: all a fit to this capture
         simulates from that start frame, and what a rescue must walk."""
-        return float(capture.time[-1] - capture.time[starts[trials[w][0]][0]]) + CAPTURE_ONLY_MARGIN_S
+        return float(capture.time[-1] - capture.time[starts[k][0]]) + CAPTURE_ONLY_MARGIN_S
 
     # a rescue's search simulates at least the capture's whole duration (+ the margin) from its onset: with
     # sim_seconds alone, a capture longer than that (a fused walk) got candidates chosen for walking sim_seconds
@@ -304,7 +304,7 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
         # tracking candidates below must walk through the capture's end and as long as the capture lasts where it
         # did (not verify, which none would; not only through the end, which let them trade the walk's length for
         # tracking: measured, trendelenburg1 sensor 6 then fell at 2.5 s of its 3.5 s capture)
-        need = through_the_end(w_cal)
+        need = through_the_end(trials[w_cal][0])
         if rescued and cal.survived_s < need:
             raise WarpgaitError(f"{capture.source}: no controller found that walks through the capture's end "
                                 f"({need:.2f} s from its step onset; {verify:g} s preferred): the template "
@@ -328,14 +328,13 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
                              [states[kk][1] * calibration.settings["initial_velocity"] for kk in earlier],
                              [starts[kk][1] for kk in earlier], verify, options, device)
         ok = [(starts[kk][0], -t, kk) for kk, t in zip(earlier, walked)
-              if t >= (verify if full else through_the_end(trials.index((kk, margin))))]
-        if ok:
-            _, t, kk = min(ok)
+              if t >= (verify if full else through_the_end(kk))]
+        if ok:  # the earliest onset; of its two start poses the one that walks longer
+            _, minus_walked, kk = min(ok)
             moved_from = float(capture.time[starts[k_cal][0]])
-            w_cal = trials.index((kk, margin))
-            tries = [w_cal]
+            tries = [trials.index((kk, margin))]
             if not full:
-                must_walk = max(through_the_end(w_cal), min(-t, duration))
+                must_walk = max(through_the_end(kk), min(-minus_walked, duration))
     w = tries[0]
     k, margin = trials[w]
     first, first_side, start_pose = starts[k]

@@ -93,7 +93,8 @@ def _controller_source(spec: str | None, healthy_cap):
     return controller, {"source": "converted from the healthy capture",
                         "conversion": {k: conv[k] for k in ("steps", "state_duration_s", "start_frame",
                                                             "start_stance", "tracking", "tracking_rms_rad",
-                                                            "tracking_rms_rad_segments_lowpass", "tracking_step_aligned", "tracking_reference",
+                                                            "tracking_rms_rad_segments_lowpass",
+                                                            "tracking_step_aligned", "tracking_reference",
                                                             "rescued", "walks_capture_only", "calibration")}}
 
 

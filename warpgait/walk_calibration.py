@@ -227,10 +227,8 @@ def step_aligned_tracking(model, captured_qpos: np.ndarray, capture_time: np.nda
     over median captured step duration}``; the time-aligned :func:`joint_tracking_rms` holds this error plus the
     phase drift of a walk whose cadence differs from the capture's."""
     time = rec.time[world]
-    term = np.nonzero(rec.terminated[world])[0]
-    t_end = time[term[0]] if len(term) else time[-1]
-    bounds = np.concatenate([[0.0], time[stance_changes(rec, world)]])
-    sim_steps = [(a, b) for a, b in zip(bounds[:-1], bounds[1:]) if b <= t_end]
+    bounds = np.concatenate([[0.0], time[stance_changes(rec, world)]])  # (stance changes stop at a termination)
+    sim_steps = list(zip(bounds[:-1], bounds[1:]))
     cap_steps = [(a, b) for _, a, b in capture_steps if a >= start_frame]
     pairs = list(zip(cap_steps, sim_steps))
     if not pairs:
@@ -356,5 +354,4 @@ def calibrate_walk(model, template: Controller, grid: np.ndarray, template_value
 
 __all__ = ["ASSIST_AT_FULL_BLEND", "SETTINGS", "SETTING_NAMES", "TRACKED_JOINTS", "Calibration", "apply_settings",
            "calibrate_walk", "joint_tracking_rms", "median_step_time", "settings_from_unit", "stance_changes",
-           "step_aligned_tracking",
-           "unit_from_settings"]
+           "step_aligned_tracking", "unit_from_settings"]
