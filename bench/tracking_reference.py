@@ -26,7 +26,7 @@ def main(argv=None) -> int:
     from warpgait.capture.motion import capture_qpos
     from warpgait.capture.personal import personal_model
     from warpgait.capture.synthetic import synthetic_kinect
-    from warpgait.walk_calibration import _joint_angle_error
+    from warpgait.capture.agreement import joint_angle_error
     from warpgait.walks import canonical_walk, walk_initial_state
 
     model = standard_human(1.75, 70.0)
@@ -55,7 +55,7 @@ def main(argv=None) -> int:
             for j in ("hip_l", "hip_r", "knee_l", "knee_r", "ankle_l", "ankle_r"):
                 i = model.joint_index(j)
                 sl = slice(qs[i], qs[i] + model.bodies[i].joint.nq)
-                err = _joint_angle_error(model.bodies[i].joint, rec.qpos[0][frames][30:-30, sl], q[30:-30, sl])
+                err = joint_angle_error(model.bodies[i].joint, rec.qpos[0][frames][30:-30, sl], q[30:-30, sl])
                 group.setdefault(j.split("_")[0], []).append(err)
             rms = [float(np.sqrt(np.mean(np.concatenate(group[g]) ** 2))) for g in ("hip", "knee", "ankle")]
             lines.append(f"| {100 * noise:.1f} cm | {label} | " + " | ".join(f"{v:.3f}" for v in rms) + " |")

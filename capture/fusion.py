@@ -248,6 +248,24 @@ def unwrap_clock(captures: list, period: float) -> tuple:
     return out, changed
 
 
+def on_common_clock(captures: list, clock_period: float | str | None = "auto") -> tuple:
+    """(captures, names of those changed): the captures of one walk with their times continued across the clock's
+    wraps (:func:`unwrap_clock`); ``clock_period`` as :func:`fuse_captures`'s."""
+    caps = list(captures)
+    if clock_period == "auto":
+        fmts = {c.report.get("format") for c in caps}
+        fmt = fmts.pop() if len(fmts) == 1 else None
+        clock_period = WRAPPING_CLOCKS.get(fmt)
+        # the reader already continued a file's own times across its wraps (they may pass the period, as a
+        # file that starts at 59.8 s does); the set is unwrapped jointly when each file spans less than one period
+        if clock_period is not None and not all(c.time[0] >= 0 and c.time[-1] - c.time[0] < clock_period
+                                                for c in caps):
+            clock_period = None
+    if clock_period is None or len(caps) < 2:
+        return caps, []
+    return unwrap_clock(caps, float(clock_period))
+
+
 def fuse_captures(captures: list, registered: bool = False, min_overlap: float = 0.3, max_gap: float = 0.25,
                   max_residual: float = 0.25, taper: float = 0.25, inferred_variance: float = 4.0,
                   default_noise: float = 0.015, dt: float | None = None, clock_period: float | str | None = "auto"
@@ -283,18 +301,7 @@ def fuse_captures(captures: list, registered: bool = False, min_overlap: float =
         if c.frame != caps[0].frame:
             raise CaptureError(f"{_name(c)}: coordinate frame {c.frame!r} differs from {_name(caps[0])}'s "
                                f"{caps[0].frame!r}")
-    unwrapped = []
-    if clock_period == "auto":
-        fmts = {c.report.get("format") for c in caps}
-        fmt = fmts.pop() if len(fmts) == 1 else None
-        clock_period = WRAPPING_CLOCKS.get(fmt)
-        # the reader already continued a file's own times across its wraps (they may pass the period, as a
-        # file that starts at 59.8 s does); the set is unwrapped jointly when each file spans less than one period
-        if clock_period is not None and not all(c.time[0] >= 0 and c.time[-1] - c.time[0] < clock_period
-                                                for c in caps):
-            clock_period = None
-    if clock_period is not None and len(caps) > 1:
-        caps, unwrapped = unwrap_clock(caps, float(clock_period))
+    caps, unwrapped = on_common_clock(caps, clock_period)
     n = len(caps)
     J = len(caps[0].joint_names)
     names = list(caps[0].joint_names)
@@ -469,4 +476,4 @@ def read_and_fuse(paths, **kw) -> tuple:
     return fuse_captures([read_capture(p) for p in paths], **kw)
 
 
-__all__ = ["FusionReport", "fuse_captures", "read_and_fuse", "robust_rigid_fit"]
+__all__ = ["FusionReport", "fuse_captures", "on_common_clock", "read_and_fuse", "robust_rigid_fit"]

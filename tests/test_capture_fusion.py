@@ -247,3 +247,81 @@ def test_the_six_sensors_of_a_real_walk():
     p13 = next(p for p in d["pairs"] if p["index"] == [0, 2])
     assert p13["residual_before_m"] > 1.0
     assert np.isfinite(fused.positions).all(axis=2).mean() > 0.95
+
+
+# ---- how closely the sensors agree on the joint angles ---------------------------------------------------------
+
+AGREEMENT_WINDOWS = ((0.0, 5.0), (1.0, 6.0), (3.5, 8.0))  # overlaps 4.0, 1.5, 2.5 s
+
+
+def _agreement_against_truth(simulated, noise: float, seed: int = 4):
+    """(view_agreement of the virtual sensors' reference angles, {pair: {joint: √(e_a² + e_b²)}} with e the RMS
+    error of each view's angles against the generating walk over the pair's overlap)."""
+    from warpgait.capture.agreement import interpolate_qpos, joint_rms, view_agreement
+    from warpgait.prepare import sensor_angles
+
+    model, rec = simulated
+    caps, _ = _sensors(simulated, seed=seed, windows=AGREEMENT_WINDOWS, noise=noise)
+    angles, left_out = sensor_angles(caps, model, 1.75, 1 / 24)
+    assert not left_out
+    m = model.in_dfs_order()
+    agreement = view_agreement(m, angles)
+    views = {n: (t, q) for n, t, q in angles}
+    predicted = {}
+    for p in agreement["pairs"]:
+        (ta, qa), (tb, qb) = views[p["views"][0]], views[p["views"][1]]
+        sel = (ta >= max(ta[0], tb[0])) & (ta <= min(ta[-1], tb[-1]))
+        truth = rec.qpos[0, np.clip(np.round(ta[sel] * 120).astype(int), 0, rec.num_frames - 1)]
+        ea, eb = joint_rms(m, qa[sel], truth), joint_rms(m, interpolate_qpos(m, tb, qb, ta[sel]), truth)
+        predicted[tuple(p["views"])] = {j: float(np.hypot(ea[j], eb[j])) for j in ea}
+    return agreement, predicted
+
+
+def test_two_sensors_angles_differ_by_their_independent_errors(simulated):
+    """Three virtual Kinects of the canonical walk (own frames, independent noise): every overlapping pair is
+    compared over its overlap; the RMS difference of two views' angles never exceeds what their errors against the
+    true walk allow (√(e_a² + e_b²), +15 %: the difference cancels what both share, so / √2 is a lower bound on a
+    view's error) and, for hips and knees, carries most of it (median ratio ≥ 0.6; measured over seeds 3–5 at 1.5
+    and 3 cm: 0.7–0.95 per pair; the ankles' error is mostly shared, the filter's attenuation of the pitch, their
+    ratio 0.1–0.8); doubling the noise raises the hips' and knees' single-view estimate."""
+    low, pred_low = _agreement_against_truth(simulated, 0.015)
+    high, pred_high = _agreement_against_truth(simulated, 0.03)
+    for agreement, predicted in ((low, pred_low), (high, pred_high)):
+        overlaps = sorted(round(p["overlap_s"], 1) for p in agreement["pairs"])
+        assert overlaps == [1.5, 2.5, 4.0], overlaps
+        ratios = []
+        for p in agreement["pairs"]:
+            pred = predicted[tuple(p["views"])]
+            for j, d in p["rms_difference_rad"].items():
+                assert d <= 1.15 * pred[j], (p["views"], j, d, pred[j])
+                if not j.startswith("ankle"):
+                    ratios.append(d / pred[j])
+        assert np.median(ratios) >= 0.6, ratios
+        sv = agreement["single_view_error_rad"]
+        assert set(sv) == {"hip", "knee", "ankle"}
+        assert sv["hip"] == pytest.approx(agreement["median_rms_difference_rad"]["hip"] / np.sqrt(2))
+    for j in ("hip", "knee"):
+        assert high["single_view_error_rad"][j] > 1.2 * low["single_view_error_rad"][j], j
+
+
+def test_a_sensor_too_short_to_calibrate_is_left_out_by_name(simulated):
+    from warpgait.prepare import sensor_agreement
+
+    model, _ = simulated
+    caps, _ = _sensors(simulated, windows=((0.0, 4.0), (1.5, 6.0), (6.0, 6.3)))
+    out = sensor_agreement(caps, model, 1.75, 1 / 24)
+    assert list(out["views_left_out"]) == ["sensor2.csv"] and "0.5 s" in out["views_left_out"]["sensor2.csv"]
+    assert [p["views"] for p in out["pairs"]] == [["sensor0.csv", "sensor1.csv"]]
+
+
+def test_prepared_fused_capture_reports_the_sensors_agreement(simulated, tmp_path):
+    """`warpgait capture A,B` / `optimize` read several files through prepare_capture: its fusion report (summary.json
+    → fusion) carries the views' joint-angle agreement, JSON-able."""
+    from warpgait.prepare import prepare_capture
+
+    caps, _ = _sensors(simulated, windows=WINDOWS[:2])
+    paths = [write_warpgait_csv(c, tmp_path / f"s{k}.csv") for k, c in enumerate(caps)]
+    prepared = prepare_capture([str(p) for p in paths], 1.75, 70.0)
+    agreement = json.loads(json.dumps(prepared.fusion))["joint_angle_agreement"]
+    assert [len(p["views"]) for p in agreement["pairs"]] == [2] and agreement["pairs"][0]["overlap_s"] > 2.0
+    assert 0.0 < agreement["single_view_error_rad"]["hip"] < 0.3 and agreement["views_left_out"] == {}

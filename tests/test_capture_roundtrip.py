@@ -173,7 +173,7 @@ def test_tracking_reference_is_the_estimate_closest_to_the_true_angles(simulated
     the true hip, knee and ankle angles, noise-free and with 1.5 cm noise, while the segment-wise 2 Hz angles the
     walk calibration aims at are ~0.1 rad off the truth even noise-free (the filter takes out real motion)."""
     from warpgait.capture.motion import capture_qpos
-    from warpgait.walk_calibration import TRACKED_JOINTS, _joint_angle_error
+    from warpgait.capture.agreement import TRACKED_JOINTS, joint_angle_error
 
     model, rec = simulated
     qs = model.q_starts()
@@ -190,7 +190,7 @@ def test_tracking_reference_is_the_estimate_closest_to_the_true_angles(simulated
             for j in TRACKED_JOINTS:
                 i = model.joint_index(j)
                 sl = slice(qs[i], qs[i] + model.bodies[i].joint.nq)
-                err = _joint_angle_error(model.bodies[i].joint, rec.qpos[0][frames][inner, sl], q[inner, sl])
+                err = joint_angle_error(model.bodies[i].joint, rec.qpos[0][frames][inner, sl], q[inner, sl])
                 rms[name, j] = float(np.sqrt(np.mean(err ** 2)))
         for j in TRACKED_JOINTS:
             assert rms["reference", j] < rms["segments_2hz", j], (noise, j, rms)

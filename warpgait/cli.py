@@ -395,8 +395,10 @@ def cmd_capture(args) -> int:
         "outputs": {k: str(v) for k, v in files.items()}, "animation": animation,
         "wall_time_s": time.perf_counter() - t0,
     }
+    agreement = (prepared.fusion or {}).get("joint_angle_agreement") or {}
     if prepared.fusion is not None:
         summary["fusion"] = prepared.fusion
+        summary["tracking_rms_rad"]["single_sensor_floor_rad"] = agreement.get("single_view_error_rad")
     _write_summary(run, summary)
     print(f"{prepared.path}: {raw_report.get('rows_dropped')} row(s) dropped, up {cal.up_axis}, forward "
           f"{cal.forward_axis}, {conv['steps']} steps; converted walk "
@@ -405,6 +407,13 @@ def cmd_capture(args) -> int:
           + "; tracking RMS hip/knee/ankle " + "/".join(f"{(tracking[j + '_l'] + tracking[j + '_r']) / 2:.2f}"
                                                       for j in ("hip", "knee", "ankle"))
           + f" rad; wrote {run}/")
+    if agreement.get("median_rms_difference_rad"):
+        d, f = agreement["median_rms_difference_rad"], agreement["single_view_error_rad"]
+        print(f"{prepared.path}: where two sensors saw the same moments their joint angles differ by hip/knee/ankle "
+              + "/".join(f"{d[j]:.2f}" for j in ("hip", "knee", "ankle")) + f" rad (median RMS over "
+              f"{len(agreement['pairs'])} pairs): one sensor's angles are at least "
+              + "/".join(f"{f[j]:.2f}" for j in ("hip", "knee", "ankle")) + " rad off (summary.json: fusion → "
+              "joint_angle_agreement)")
     if conv.get("walks_capture_only"):
         print(f"warning: {prepared.path}: no controller found that walks 10 s past the capture; the one kept walks "
               f"at least {conv['must_walk_s']:.2f} s from its start frame, through the capture's end, and may fall "

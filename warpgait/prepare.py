@@ -46,15 +46,63 @@ def capture_label(path) -> str:
 
 
 def _read(path) -> tuple:
-    """(Capture, fusion report dict | None) of a path, a list of paths (several sensors of one walk on a common
-    clock, fused by :func:`warpgait.capture.fusion.fuse_captures`) or a Capture (used as it is)."""
-    from .capture.fusion import read_and_fuse
+    """(Capture, fusion report dict | None, the sensors' own captures | None) of a path, a list of paths (several
+    sensors of one walk on a common clock, fused by :func:`warpgait.capture.fusion.fuse_captures`) or a Capture
+    (used as it is)."""
+    from .capture.fusion import fuse_captures
+    from .capture.readers import read_capture
     from .capture.recording import Capture
 
     if isinstance(path, Capture):
-        return path, None
-    capture, fusion = read_and_fuse(path)
-    return capture, (fusion.to_dict() if fusion is not None else None)
+        return path, None, None
+    paths = [path] if isinstance(path, (str, Path)) else list(path)
+    if len(paths) == 1:
+        return read_capture(paths[0]), None, None
+    views = [read_capture(p) for p in paths]
+    capture, fusion = fuse_captures(views)
+    return capture, fusion.to_dict(), views
+
+
+def sensor_angles(views: list, model, height: float, dt: float) -> tuple:
+    """([(name, time (F,) [s] on the walk's clock, qpos (F, nq) of ``model.in_dfs_order()``)], {name: why left
+    out}) of the sensors of one walk: each sensor's capture cleaned (``dt`` [s]), calibrated (``height`` [m]) and
+    turned into the tracking reference's angles (IK, noise-adaptive filter, no fixed low-pass); a view that cannot
+    be calibrated alone is left out."""
+    from .capture.calibrate import calibrate
+    from .capture.clean import clean
+    from .capture.fusion import on_common_clock
+    from .capture.motion import capture_qpos
+    from .capture.recording import CaptureError
+
+    model = model.in_dfs_order()
+    caps, _ = on_common_clock(views)
+    angles, left_out = [], {}
+    for c in caps:
+        name = str(c.source)
+        try:
+            cleaned = clean(c, dt=dt)
+            calibrated, _ = calibrate(cleaned, height)
+        except CaptureError as e:
+            left_out[name] = str(e)
+            continue
+        angles.append((name, cleaned.report["kept"][0] + calibrated.time,
+                       capture_qpos(calibrated, model, cutoff=None, ik=True, denoise=True)))
+    return angles, left_out
+
+
+def sensor_agreement(views: list, model, height: float, dt: float) -> dict:
+    """How closely the sensors of one walk agree on its joint angles where they watched the same moments
+    (:func:`warpgait.capture.agreement.view_agreement` of :func:`sensor_angles`), with ``views_left_out``. Its
+    ``single_view_error_rad`` is the floor under any tracking RMS against one sensor's angles."""
+    from .capture.agreement import view_agreement
+
+    angles, left_out = sensor_angles(views, model, height, dt)
+    out = view_agreement(model.in_dfs_order(), angles)
+    out["views_left_out"] = left_out
+    out["what"] = ("RMS difference of two sensors' joint angles (the tracking reference's: IK, noise-adaptive "
+                   "filter) at the same moments, per overlapping pair; single_view_error_rad = median / sqrt(2), a "
+                   "lower bound on one sensor's angle error where the two err independently")
+    return out
 
 
 def prepare_capture(path, height: float, mass: float, sex: str = "male", model=None, cutoff: float = 2.0,
@@ -78,7 +126,7 @@ def prepare_capture(path, height: float, mass: float, sex: str = "male", model=N
     from .capture.personal import personal_model
     from .capture.stance import detect_stance, load_stance_override
 
-    raw, fusion = _read(path)
+    raw, fusion, views = _read(path)
     cleaned = clean(raw, dt=dt)
     calibrated, cal = calibrate(cleaned, height, allow_standing=min_contacts == 0)
     segments = None
@@ -86,6 +134,8 @@ def prepare_capture(path, height: float, mass: float, sex: str = "male", model=N
         model, segments = personal_model(calibrated, height, mass, sex, name="personal")
     stance = load_stance_override(stance_override, calibrated) if stance_override else detect_stance(calibrated)
     qpos = capture_qpos(calibrated, model, cutoff=cutoff, denoise=denoise)
+    if views is not None:
+        fusion["joint_angle_agreement"] = sensor_agreement(views, model, height, dt)
     contacts = sum(1 for s in ("left", "right") for f in range(1, len(stance[s])) if stance[s][f] and not stance[s][f - 1])
     if contacts < min_contacts:
         raise WarpgaitError(f"{capture_label(path)}: the capture is too short: {contacts} foot contact(s) found, at "

@@ -50,6 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .capture.agreement import TRACKED_JOINTS, joint_rms
 from .controller import Controller, SwingClearance
 
 #: name → (low, high, template value) of the calibrated settings (see the module docstring)
@@ -80,8 +81,6 @@ CLOCK_PENALTY = 0.5
 #: objective added per unit relative difference between the simulated and the captured step time [rad] (the median
 #: simulated step after the first two against the capture's mean step): 0 = off
 STEP_TIME_WEIGHT = 0.0
-#: joints whose tracking the objective and the reports measure
-TRACKED_JOINTS = ("hip_l", "hip_r", "knee_l", "knee_r", "ankle_l", "ankle_r")
 _GROUPS = {"legs": ("hip", "knee", "ankle"), "arms": ("shoulder", "elbow", "wrist"), "trunk": ("spine", "neck", "root")}
 
 
@@ -174,29 +173,6 @@ def median_step_time(rec, world: int = 0, skip: int = 2) -> float | None:
     return float(np.median(np.diff(t)[skip:])) if len(t) > skip + 1 else None
 
 
-def _joint_angle_error(joint, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(F,) angle [rad] between two series of one joint's coordinates: the geodesic angle between orientations
-    for ball (and free: its rotation part) joints, the norm of the angle differences otherwise."""
-    if joint.type in ("ball", "free"):
-        k = 3 if joint.type == "free" else 0
-        qa, qb = a[:, k:k + 4], b[:, k:k + 4]
-        dot = np.abs(np.sum(qa * qb, -1)) / (np.linalg.norm(qa, axis=-1) * np.linalg.norm(qb, axis=-1))
-        return 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))
-    return np.linalg.norm(a - b, axis=-1)
-
-
-def _joint_rms(model, sim: np.ndarray, cap: np.ndarray, joints) -> dict:
-    """{joint: RMS [rad]} of :func:`_joint_angle_error` between two (F, nq) series of the model's coordinates."""
-    qs = model.q_starts()
-    out = {}
-    for j in joints:
-        i = model.joint_index(j)
-        jt = model.bodies[i].joint
-        sl = slice(qs[i], qs[i] + jt.nq)
-        out[j] = float(np.sqrt(np.mean(_joint_angle_error(jt, sim[:, sl], cap[:, sl]) ** 2)))
-    return out
-
-
 def joint_tracking_rms(model, captured_qpos: np.ndarray, capture_time: np.ndarray, start_frame: int, rec,
                        world: int = 0, joints=TRACKED_JOINTS) -> dict:
     """{joint: RMS [rad]} of the difference between the simulated and the captured joint angles, time-aligned: the
@@ -214,7 +190,7 @@ def joint_tracking_rms(model, captured_qpos: np.ndarray, capture_time: np.ndarra
     idx = np.clip(np.searchsorted(time, t_cap - 1e-9), 0, len(time) - 1)
     sim = rec.qpos[world][idx]
     cap = captured_qpos[start_frame:start_frame + len(t_cap)]
-    return _joint_rms(model, sim, cap, joints)
+    return joint_rms(model, sim, cap, joints)
 
 
 def step_aligned_tracking(model, captured_qpos: np.ndarray, capture_time: np.ndarray, capture_steps: list,
@@ -240,7 +216,7 @@ def step_aligned_tracking(model, captured_qpos: np.ndarray, capture_time: np.nda
         cap_idx.append(frames)
         sim_idx.append(np.clip(np.searchsorted(time, sa + phase * (sb - sa) - 1e-9), 0, len(time) - 1))
     cap, sim = captured_qpos[np.concatenate(cap_idx)], rec.qpos[world][np.concatenate(sim_idx)]
-    out = _joint_rms(model, sim, cap, joints)
+    out = joint_rms(model, sim, cap, joints)
     ratio = (np.median([sb - sa for _, (sa, sb) in pairs])
              / np.median([capture_time[fb] - capture_time[fa] for (fa, fb), _ in pairs]))
     return {"rms_rad": out, "steps": len(pairs), "step_time_ratio": float(ratio)}

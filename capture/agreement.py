@@ -1,0 +1,100 @@
+"""Joint-angle differences: between two series of a model's coordinates, and between the views of several sensors
+that watched the same moments of one walk.
+
+:func:`joint_angle_error` / :func:`joint_rms` are the measure of every tracking number (a simulated walk against
+the captured angles, :mod:`warpgait.walk_calibration`): ball (and free) joints by the geodesic angle between the
+two orientations, hinges and universal joints by the norm of the angle differences.
+
+:func:`view_agreement` applies the same measure to two sensors' estimates of the same angles. Where the two views'
+errors are independent and equally large, the RMS of their difference is √2 × the error of one view's angles; an
+error both share (the sensor's skeleton model, a landmark's bias, the joint model) cancels in the difference, so
+difference / √2 is a **lower bound** on a single view's error — and on the tracking RMS that a walk which moved
+exactly like the person could reach against that view.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: the joints every tracking number reports
+TRACKED_JOINTS = ("hip_l", "hip_r", "knee_l", "knee_r", "ankle_l", "ankle_r")
+
+
+def joint_angle_error(joint, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(F,) angle [rad] between two series of one joint's coordinates: the geodesic angle between orientations
+    for ball (and free: its rotation part) joints, the norm of the angle differences otherwise."""
+    if joint.type in ("ball", "free"):
+        k = 3 if joint.type == "free" else 0
+        qa, qb = a[:, k:k + 4], b[:, k:k + 4]
+        dot = np.abs(np.sum(qa * qb, -1)) / (np.linalg.norm(qa, axis=-1) * np.linalg.norm(qb, axis=-1))
+        return 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))
+    return np.linalg.norm(a - b, axis=-1)
+
+
+def joint_rms(model, a: np.ndarray, b: np.ndarray, joints=TRACKED_JOINTS) -> dict:
+    """{joint: RMS [rad]} of :func:`joint_angle_error` between two (F, nq) series of the model's coordinates."""
+    qs = model.q_starts()
+    out = {}
+    for j in joints:
+        i = model.joint_index(j)
+        jt = model.bodies[i].joint
+        sl = slice(qs[i], qs[i] + jt.nq)
+        out[j] = float(np.sqrt(np.mean(joint_angle_error(jt, a[:, sl], b[:, sl]) ** 2)))
+    return out
+
+
+def interpolate_qpos(model, t_src: np.ndarray, q_src: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(len(t), nq) the coordinates ``q_src`` (F, nq) at times ``t_src`` (F,) [s], linearly interpolated at ``t``;
+    each quaternion series is first made continuous in sign, the interpolated quaternions renormalized."""
+    q_src = np.array(q_src, float)
+    qs = model.q_starts()
+    quats = []
+    for i, b in enumerate(model.bodies):
+        if b.joint.type not in ("ball", "free"):
+            continue
+        k = qs[i] + (3 if b.joint.type == "free" else 0)
+        quats.append(slice(k, k + 4))
+        block = q_src[:, k:k + 4]
+        flip = np.concatenate([[1.0], np.sign(np.sum(block[1:] * block[:-1], axis=1) + 1e-300)])
+        block *= np.cumprod(flip)[:, None]
+    out = np.stack([np.interp(t, t_src, q_src[:, c]) for c in range(q_src.shape[1])], axis=1)
+    for s in quats:
+        out[:, s] /= np.linalg.norm(out[:, s], axis=1, keepdims=True)
+    return out
+
+
+def view_agreement(model, views: list, min_overlap: float = 0.5, joints=TRACKED_JOINTS) -> dict:
+    """How closely several sensors' views of one walk agree on the joint angles at the same moments.
+
+    Args:
+        model: the model whose coordinates every view is in.
+        views: [(name, time (F_k,) [s] on the views' common clock, qpos (F_k, nq))].
+        min_overlap: [s] of common time for a pair to be compared.
+        joints: the joints compared.
+
+    Returns ``{"pairs": [{"views": [a, b], "overlap_s", "frames", "rms_difference_rad": {joint}}],
+    "median_rms_difference_rad": {joint kind (hip, knee, ankle, … both sides pooled)}, "single_view_error_rad":
+    {kind: that / √2, the lower bound on one view's error; module docstring}}`` — empty medians where no pair
+    overlaps ≥ ``min_overlap``. The second view of a pair is interpolated at the first one's frames inside the
+    overlap (:func:`interpolate_qpos`)."""
+    pairs = []
+    for a in range(len(views)):
+        for b in range(a + 1, len(views)):
+            (na, ta, qa), (nb, tb, qb) = views[a], views[b]
+            lo, hi = max(ta[0], tb[0]), min(ta[-1], tb[-1])
+            if hi - lo < min_overlap:
+                continue
+            sel = (ta >= lo) & (ta <= hi)
+            rms = joint_rms(model, qa[sel], interpolate_qpos(model, tb, qb, ta[sel]), joints)
+            pairs.append({"views": [na, nb], "overlap_s": float(hi - lo), "frames": int(sel.sum()),
+                          "rms_difference_rad": rms})
+    kinds = {}
+    for j in joints:
+        kinds.setdefault(j.rsplit("_", 1)[0] if j[-2:] in ("_l", "_r") else j, []).append(j)
+    med = {k: float(np.median([p["rms_difference_rad"][j] for p in pairs for j in js])) for k, js in kinds.items()
+           } if pairs else {}
+    return {"pairs": pairs, "median_rms_difference_rad": med,
+            "single_view_error_rad": {k: v / np.sqrt(2.0) for k, v in med.items()}}
+
+
+__all__ = ["TRACKED_JOINTS", "interpolate_qpos", "joint_angle_error", "joint_rms", "view_agreement"]
