@@ -105,6 +105,32 @@ def _walking_direction(base: np.ndarray, along: np.ndarray | None = None) -> tup
     return fwd, float(np.dot(base[-1] - base[0], fwd))
 
 
+def _feet_to_head(capture: Capture) -> np.ndarray:
+    """Unit direction from the feet to the head (medians over frames): the up direction before the tilt is removed."""
+    head = np.nanmedian(capture.joint("Head"), axis=0)
+    up0 = head - np.nanmedian(0.5 * (capture.joint("FootLeft") + capture.joint("FootRight")), axis=0)
+    if not np.all(np.isfinite(up0)) or np.linalg.norm(up0) < 0.5:
+        raise CaptureError(f"{capture.source}: cannot find the up direction (head–feet distance "
+                           f"{np.linalg.norm(up0):.2f} m)")
+    return up0 / np.linalg.norm(up0)
+
+
+def vertical(capture: Capture) -> np.ndarray:
+    """The capture's up direction (unit, its own frame) as :func:`calibrate` finds it: feet → head, made
+    orthogonal to the SpineBase trajectory line where the subject travels ≥ 0.3 m (else feet → head as it is).
+    Raises :class:`CaptureError` where it cannot be found."""
+    up0 = _feet_to_head(capture)
+    base = capture.joint("SpineBase")
+    base = base[np.all(np.isfinite(base), axis=1)]
+    if len(base) < 3:
+        return up0
+    fwd, travel = _walking_direction(base)
+    if travel < 0.3:
+        return up0
+    up = up0 - np.dot(up0, fwd) * fwd
+    return up / np.linalg.norm(up)
+
+
 def _toes_forward(capture: Capture, up: np.ndarray) -> np.ndarray:
     """The horizontal direction the toes point (median Foot − Ankle of both feet), for a standing trial."""
     toes = np.concatenate([capture.joint(f"Foot{s}") - capture.joint(f"Ankle{s}") for s in ("Left", "Right")])
@@ -199,13 +225,8 @@ def calibrate(capture: Capture, height: float, foot_joint_height: float = 0.03, 
     if not (0.5 < height < 2.6):
         raise CaptureError(f"{capture.source}: height {height} m is outside 0.5–2.6 m")
     P = capture.positions
-    head = np.nanmedian(capture.joint("Head"), axis=0)
     feet = 0.5 * (capture.joint("FootLeft") + capture.joint("FootRight"))
-    up0 = head - np.nanmedian(feet, axis=0)
-    if not np.all(np.isfinite(up0)) or np.linalg.norm(up0) < 0.5:
-        raise CaptureError(f"{capture.source}: cannot find the up direction (head–feet distance "
-                           f"{np.linalg.norm(up0):.2f} m)")
-    up0 /= np.linalg.norm(up0)
+    up0 = _feet_to_head(capture)
     base = capture.joint("SpineBase")
     ok = np.all(np.isfinite(base), axis=1)
     if ok.sum() < 3:

@@ -14,9 +14,16 @@ side by side down the walkway, consecutive pairs overlapping by about a second).
 3. **pairs** — for each pair overlapping by ≥ ``min_overlap`` s, the second capture is linearly interpolated
    at the first one's frames in the overlap (where its bracketing frames are ≤ ``max_gap`` apart) and the RMS
    3-D landmark distance between them is the residual *before* registration.
-4. **register** — per overlapping pair, the rigid transform x_first = R·x_second + t minimising
+4. **register** — each view's vertical is found as :func:`~warpgait.capture.calibrate.calibrate` finds it (feet →
+   head, made orthogonal to the pelvis's trajectory line: :func:`~warpgait.capture.calibrate.vertical`) and turned
+   onto the first view's, so the pair fits below turn about that common vertical alone (4 degrees of freedom,
+   ``level``, the default): landmarks matched over a second of walking at the sensors' far edges pin a pair's
+   tilt down poorly — on the pathological sample's human1_antalgic2, full fits tilted sensors 3–6 by ~9° against
+   1–2, the fused floor fell 0.5 m along the walkway, and stance detection found 4 steps in 7.4 s (12 leveled).
+   Then per overlapping pair, the rigid transform x_first = R·x_second + t minimising
    Σ w‖x_first − R x_second − t‖² over the matched landmarks (weighted Kabsch: the weighted centroids give t, the
-   rotation is :meth:`scipy.spatial.transform.Rotation.align_vectors` of the centred points), with weights
+   rotation is :meth:`scipy.spatial.transform.Rotation.align_vectors` of the centred points; leveled, the
+   weighted least-squares turn about the vertical of the leveled points), with weights
    w = 1/(σ_first² + σ_second²) (an inferred sample's variance ×``inferred_variance``) times a Tukey bisquare
    weight of the residual, iterated (IRLS) so that mis-tracked landmarks (a swapped leg, a lost hand) do not pull
    the fit; the bisquare's cut-off is ``4.5``× the per-axis residual scale, read robustly as the median residual
@@ -54,6 +61,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import breadth_first_order, connected_components, minimum_spanning_tree
 from scipy.spatial.transform import Rotation
 
+from .calibrate import vertical
 from .clean import clean
 from .kinect import INFERRED, NOT_TRACKED
 from .noise import measured_noise
@@ -85,6 +93,8 @@ class FusionReport:
         noise_after_m: {landmark: σ [m]} of the fused capture (same estimator).
         duration_s, frames, dt_s: the fused capture's span [s], frame count and grid interval [s].
         registered: True when the caller declared the frames already registered (identity transforms).
+        leveled: True when the pair fits turned about the views' common vertical only (each input's
+            ``vertical``: its up direction in its own frame).
     """
 
     inputs: list = field(default_factory=list)
@@ -94,13 +104,14 @@ class FusionReport:
     frames: int = 0
     dt_s: float = 0.0
     registered: bool = False
+    leveled: bool = False
 
     def to_dict(self) -> dict:
         return _jsonable({"inputs": self.inputs, "pairs": self.pairs, "noise_after_m": self.noise_after_m,
                           "noise_before_median_m": [_median(i["noise_m"]) for i in self.inputs],
                           "noise_after_median_m": _median(self.noise_after_m),
                           "duration_s": self.duration_s, "frames": self.frames, "dt_s": self.dt_s,
-                          "registered": self.registered})
+                          "registered": self.registered, "leveled": self.leveled})
 
 
 def _median(d: dict) -> float | None:
@@ -176,10 +187,20 @@ def _apply(R: np.ndarray, t: np.ndarray, P: np.ndarray) -> np.ndarray:
     return P @ R.T + t
 
 
-def robust_rigid_fit(a: np.ndarray, b: np.ndarray, w: np.ndarray, iterations: int = 10) -> tuple:
+def _turn_about(a: np.ndarray, b: np.ndarray, w: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """The rotation about the unit ``axis`` that best maps the centred points ``b`` onto ``a`` (weighted least
+    squares: the angle whose tangent is Σw (b × a)·n / Σw (a·b − (a·n)(b·n)))."""
+    cross = np.sum(w * (np.cross(b, a) @ axis))
+    dot = np.sum(w * (np.sum(a * b, axis=1) - (a @ axis) * (b @ axis)))
+    return Rotation.from_rotvec(np.arctan2(cross, dot) * axis).as_matrix()
+
+
+def robust_rigid_fit(a: np.ndarray, b: np.ndarray, w: np.ndarray, iterations: int = 10,
+                     axis: np.ndarray | None = None) -> tuple:
     """(R (3, 3), t (3,), robust weights (N,)) of the rigid map a ≈ R·b + t for matched points ``a``, ``b``
     (N, 3) [m] with prior weights ``w`` (N,) > 0: weighted Kabsch (``Rotation.align_vectors`` about the weighted
-    centroids) iterated with Tukey bisquare weights of the residual norms (module docstring)."""
+    centroids; with a unit ``axis``, the rotation about that axis alone: both point sets already share it as their
+    vertical) iterated with Tukey bisquare weights of the residual norms (module docstring)."""
     rho = np.ones(len(a))
     R, t = np.eye(3), np.zeros(3)
     for it in range(iterations + 1):
@@ -189,8 +210,11 @@ def robust_rigid_fit(a: np.ndarray, b: np.ndarray, w: np.ndarray, iterations: in
             break
         ca = np.average(a[keep], axis=0, weights=ww[keep])
         cb = np.average(b[keep], axis=0, weights=ww[keep])
-        rot, _ = Rotation.align_vectors(a[keep] - ca, b[keep] - cb, weights=ww[keep])
-        R_new = rot.as_matrix()
+        if axis is None:
+            rot, _ = Rotation.align_vectors(a[keep] - ca, b[keep] - cb, weights=ww[keep])
+            R_new = rot.as_matrix()
+        else:
+            R_new = _turn_about(a[keep] - ca, b[keep] - cb, ww[keep], axis)
         t_new = ca - R_new @ cb
         converged = it > 0 and np.abs(R_new - R).max() < 1e-9 and np.abs(t_new - t).max() < 1e-9
         R, t = R_new, t_new
@@ -268,8 +292,8 @@ def on_common_clock(captures: list, clock_period: float | str | None = "auto") -
 
 def fuse_captures(captures: list, registered: bool = False, min_overlap: float = 0.3, max_gap: float = 0.25,
                   max_residual: float = 0.25, taper: float = 0.25, inferred_variance: float = 4.0,
-                  default_noise: float = 0.015, dt: float | None = None, clock_period: float | str | None = "auto"
-                  ) -> tuple:
+                  default_noise: float = 0.015, dt: float | None = None, clock_period: float | str | None = "auto",
+                  level: bool = True) -> tuple:
     """(fused Capture, :class:`FusionReport`) of ``captures`` of one walk on a common clock (module docstring).
 
     Args:
@@ -288,6 +312,8 @@ def fuse_captures(captures: list, registered: bool = False, min_overlap: float =
             format's (:data:`WRAPPING_CLOCKS`) when every capture is of one such format, starts at t ≥ 0 and
             spans less than one period (a file's own wraps are already continued by its reader, so its times
             may pass the period); None: the clock does not wrap.
+        level: the pair fits turn only about the common vertical (module docstring, step 4); False: full
+            6-degree-of-freedom fits.
 
     A single capture is returned as it is (with its report). Raises :class:`CaptureError` naming the file."""
     caps = list(captures)
@@ -329,6 +355,19 @@ def fuse_captures(captures: list, registered: bool = False, min_overlap: float =
                            f"neither overlap nor continue those of {_name(caps[0])} and the captures chained to it "
                            "(another walk, or not on the same clock?)")
 
+    # each view's vertical, turned onto the first one's: the pair fits then turn about it alone
+    ups = None
+    if level and not registered:
+        try:
+            ups = [vertical(c) for c in caps]
+        except CaptureError:
+            ups = None
+    lev = [np.eye(3) if ups is None else Rotation.align_vectors([ups[0]], [ups[k]])[0].as_matrix()
+           for k in range(n)]
+    if ups is not None:
+        for k in range(n):
+            inputs[k]["vertical"] = ups[k].tolist()
+
     # 2.–4. pairs: residual before, robust rigid fit, residual after
     pairs, fits = [], {}
     for i in range(n):
@@ -351,6 +390,9 @@ def fuse_captures(captures: list, registered: bool = False, min_overlap: float =
             before = _rms(A, B)
             if registered:
                 R, t, rho = np.eye(3), np.zeros(3), np.ones(len(A))
+            elif ups is not None:  # a' = L_i a ≈ R_v L_j b + t_v  ⇒  a ≈ L_iᵀ R_v L_j b + L_iᵀ t_v
+                R_v, t_v, rho = robust_rigid_fit(A @ lev[i].T, B @ lev[j].T, 1.0 / var, axis=ups[0])
+                R, t = lev[i].T @ R_v @ lev[j], lev[i].T @ t_v
             else:
                 R, t, rho = robust_rigid_fit(A, B, 1.0 / var)
             after = _rms(A, _apply(R, t, B))
@@ -453,7 +495,7 @@ def fuse_captures(captures: list, registered: bool = False, min_overlap: float =
     fused.report["fusion_summary"] = {"inputs": len(caps), "duration_s": float(grid[-1] - grid[0]),
                                       "frames": int(len(grid))}
     rep = FusionReport(inputs, pairs, dict(zip(names, noise_after.tolist())), float(grid[-1] - grid[0]),
-                       int(len(grid)), step, registered)
+                       int(len(grid)), step, registered, ups is not None)
     return fused, rep
 
 

@@ -48,8 +48,10 @@ def _window(cap: Capture, a: float, b: float) -> Capture:
     return cap.subset(np.nonzero((cap.time >= a - 1e-9) & (cap.time <= b + 1e-9))[0])
 
 
-def test_fusion_recovers_the_sensor_frames_and_lowers_the_noise(simulated):
-    """Rotation error < 1° and translation error < 2 cm for every sensor (chained through up to two pairs);
+@pytest.mark.parametrize("level", [True, False])
+def test_fusion_recovers_the_sensor_frames_and_lowers_the_noise(simulated, level):
+    """Rotation error < 1° and translation error < 2 cm for every sensor (chained through up to two pairs), with
+    the pair fits turning about the views' common vertical (the default) and with full 6-DOF fits;
     inside the two-view overlap of sensors 0 and 1 the fused noise is the inverse-variance prediction
     1/√(1/σ0² + 1/σ1²) (≈ σ/√2 for these equal views).
 
@@ -58,7 +60,8 @@ def test_fusion_recovers_the_sensor_frames_and_lowers_the_noise(simulated):
     (SD 0.04) and fused/single view 0.64–0.74 (prediction 0.707), so ±15 % of the prediction (≈ 3.5 SD) and
     "below 0.8 of either view" hold without flaking and still fail a fusion that does not average (ratio 1)."""
     caps, truth = _sensors(simulated)
-    fused, rep = fuse_captures(caps)
+    fused, rep = fuse_captures(caps, level=level)
+    assert rep.leveled == level and all(("vertical" in inp) == level for inp in rep.inputs)
     for k, inp in enumerate(rep.inputs):
         R, t = truth[k]
         R_true, t_true = R.T, -R.T @ t  # sensor k → sensor 0 (= camera) frame
@@ -97,6 +100,29 @@ def test_fusion_recovers_the_sensor_frames_and_lowers_the_noise(simulated):
     assert pair01["noise_in_overlap_m"]["fused"] < 0.8 * min(pair01["noise_in_overlap_m"]["first"],
                                                              pair01["noise_in_overlap_m"]["second"])
     assert d["noise_after_median_m"] < min(d["noise_before_median_m"])
+
+
+def test_a_fit_about_an_axis_turns_about_it_alone():
+    """robust_rigid_fit(axis=n): points b turned about n by 40° and shifted, plus 1 cm noise and 10 % gross
+    outliers, are mapped back within 0.3° and 5 mm; the rotation found is one about n (n fixed by it), also when the
+    true map tilts a little away from n (the fit then takes the best turn about n)."""
+    from warpgait.capture.fusion import robust_rigid_fit
+
+    rng = np.random.default_rng(0)
+    n = np.array([0.1, 0.98, -0.17])
+    n /= np.linalg.norm(n)
+    b = rng.normal(size=(400, 3)) * [0.3, 0.8, 1.5]
+    R_true = Rotation.from_rotvec(np.radians(40.0) * n).as_matrix()
+    t_true = np.array([1.0, -0.2, 3.0])
+    a = b @ R_true.T + t_true + rng.normal(scale=0.01, size=b.shape)
+    a[:40] += rng.normal(scale=0.5, size=(40, 3))
+    R, t, rho = robust_rigid_fit(a, b, np.ones(len(a)), axis=n)
+    assert np.degrees(Rotation.from_matrix(R @ R_true.T).magnitude()) < 0.3
+    assert np.linalg.norm(t - t_true) < 0.005 and rho[:40].mean() < 0.2
+    np.testing.assert_allclose(R @ n, n, atol=1e-12)
+    tilted = Rotation.from_rotvec(np.radians(2.0) * np.cross(n, [1.0, 0.0, 0.0])).as_matrix() @ R_true
+    R2, _, _ = robust_rigid_fit(b @ tilted.T, b, np.ones(len(b)), axis=n)
+    np.testing.assert_allclose(R2 @ n, n, atol=1e-12)
 
 
 def test_fusion_resists_a_mistracked_leg(simulated):
@@ -325,3 +351,45 @@ def test_prepared_fused_capture_reports_the_sensors_agreement(simulated, tmp_pat
     agreement = json.loads(json.dumps(prepared.fusion))["joint_angle_agreement"]
     assert [len(p["views"]) for p in agreement["pairs"]] == [2] and agreement["pairs"][0]["overlap_s"] > 2.0
     assert 0.0 < agreement["single_view_error_rad"]["hip"] < 0.3 and agreement["views_left_out"] == {}
+
+
+def _view_floor_heights(caps, rep, up=(0.0, 0.0, 1.0)) -> list:
+    """Per view of a fusion: the 10th percentile of its foot landmarks' heights along ``up`` of the fused (= the
+    first view's) frame where they are nearly still (< 0.3 m/s: the stance foot) [m]. The pathological-gait files'
+    frames are floor-aligned, Z up (their README)."""
+    up = np.asarray(up)
+    feet = [i for i, n in enumerate(caps[0].joint_names) if n.startswith(("Foot", "Ankle"))]
+    out = []
+    for c, inp in zip(caps, rep.inputs):
+        R, t = np.array(inp["transform"]["rotation"]), np.array(inp["transform"]["translation_m"])
+        P = c.positions[:, feet]
+        speed = np.linalg.norm(np.gradient(P, c.time, axis=0), axis=-1)
+        still = (speed < 0.3) & np.isfinite(P[..., 0])
+        out.append(float(np.percentile((P[still] @ R.T + t) @ up, 10)))
+    return out
+
+
+@pytest.mark.skipif(not os.path.isdir(os.path.join(DATASET, "human1_antalgic2")),
+                    reason="shared/data/kinect2-pathological is not here")
+def test_the_fused_walkway_floor_is_level():
+    """human1_antalgic2's six Kinects: full 6-DOF pair fits tilt sensors 3–6 by ~9° against 1–2 (their one-second
+    overlaps at the sensors' far edges pin the pitch down poorly), so the fused floor falls ~0.5 m along the walkway
+    and stance detection finds 4 steps in 7.4 s where every single file finds 2–6 in ~3 s. Turning about the common
+    vertical only, the views' floors lie within 6 cm of one another (4 cm; each raw file's own floor-aligned frame
+    puts them within 1.6 cm) and the fused walk has ≥ 10 steps (12)."""
+    from warpgait.capture.fusion import on_common_clock
+    from warpgait.capture.readers import read_capture
+    from warpgait.convert import steps_from_stance
+    from warpgait.prepare import prepare_capture
+
+    paths = [os.path.join(DATASET, "human1_antalgic2", f"human1_antalgic2_SkeletonData{k}.csv") for k in range(1, 7)]
+    caps, _ = on_common_clock([read_capture(p) for p in paths])
+    floors = {}
+    for level in (True, False):
+        _, rep = fuse_captures(caps, level=level)
+        floors[level] = _view_floor_heights(caps, rep)
+        print("leveled" if level else "6-DOF", [round(h, 3) for h in floors[level]])
+    assert np.ptp(floors[True]) < 0.06 < 0.3 < np.ptp(floors[False])
+    prepared = prepare_capture(paths, 1.70, 65.0)
+    assert prepared.fusion["leveled"]
+    assert len(steps_from_stance(prepared.calibrated.time, prepared.stance)) >= 10
