@@ -265,7 +265,8 @@ def test_a_walk_calibrated_from_a_late_onset_starts_from_the_earliest_it_walks_f
 def test_calibration_improves_tracking_of_a_trendelenburg_like_walk(walk):
     """A walk with a pelvis drop and a trunk lean toward the stance side, made by the controller itself (a root roll
     and a spine lean trajectory), through synthetic Kinect and the pipeline: it converts, walks the capture's
-    duration + 4 s, and the calibration tracks the hips, knees and ankles closer than the template's settings."""
+    duration + 4 s, and the calibration tracks the hips, knees and ankles closer than the template's settings; the
+    learning iterations after it never track worse in time."""
     model = walk[0]
     c = copy.deepcopy(canonical_walk())
     st = c.states[0]
@@ -284,8 +285,15 @@ def test_calibration_improves_tracking_of_a_trendelenburg_like_walk(walk):
     assert np.ptp(roll) > 0.12  # the pelvis drops and rises ≥ 7° per step (the canonical walk: a few degrees)
     calibrated, personal, stance = _pipeline(model, rec, seed=5)
     _, _, _, plain = convert(calibrated, personal, stance, iterations=0, calibration_generations=0)
-    controller, q0, v0, report = convert(calibrated, personal, stance, iterations=0, calibration_generations=10)
+    controller, q0, v0, report = convert(calibrated, personal, stance, iterations=3, calibration_generations=10)
     assert _walks(personal, controller, q0, v0, report, float(calibrated.time[-1]) + 4.0)
+    # the learning iterations keep a candidate only where it tracks the capture closer in time (the calibration's
+    # objective), not merely closer step-averaged: it never gets worse than what the calibration handed over
+    ta = [h["time_aligned_rms_rad"] for h in report["tracking"]]
+    assert all(b <= a for a, b in zip(ta, ta[1:])), report["tracking"]
+    # the same measure as the report's against the segment-wise angles (the final walk, simulated again)
+    final = float(np.mean(list(report["tracking_rms_rad_segments_lowpass"].values())))
+    assert final == pytest.approx(ta[-1], abs=0.02), (final, report["tracking"])
     # against the angles the calibration aims at (segment-wise, low-passed): the report's tracking_rms_rad is against
     # a closer estimate of the captured angles (convert.TRACKING_REFERENCE)
     key = "tracking_rms_rad_segments_lowpass"

@@ -184,8 +184,9 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     Trajectories start at the template's (a controller that walks) and move toward the captured joint angles
     by iterative learning control: each iteration simulates candidates with step sizes 0.05, 0.1, 0.25, 0.5 and 1 of the
     remaining difference between the captured and the *simulated* step-averaged angles (PD tracking lags, so
-    the targets must lead the motion), in one batch, and keeps the best candidate that walks the capture's
-    duration + :data:`VERIFY_EXTRA_S` without terminating. ``iterations=0`` gives the template's trajectories with the capture's
+    the targets must lead the motion), in one batch, and keeps, of the candidates that walk the capture's
+    duration + :data:`VERIFY_EXTRA_S` without terminating, the one that tracks the capture closest in time (the
+    calibration's objective), if it beats the current controller. ``iterations=0`` gives the template's trajectories with the capture's
     step time; the report says how far the simulated angles are from the captured ones.
 
     Between the two, ``calibration_generations`` generations of batched CMA-ES
@@ -371,6 +372,9 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     def rms(err):
         return float(np.sqrt(np.mean(np.concatenate([e.ravel() for e in err.values()]) ** 2)))
 
+    def time_aligned(rec, w):  # the calibration's objective: mean time-aligned RMS of hips, knees, ankles
+        return float(np.mean(list(joint_tracking_rms(model, qpos_seg, capture.time, first, rec, w).values())))
+
     rec = simulate([template])
     sim = curves_of(rec, 0)
     if sim is None:  # too few simulated steps to compare (a capture-only walk of a very short capture)
@@ -379,7 +383,13 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
         iterations = 0
     else:
         err = {ti: target[ti] - sim[ti] for ti in target}
-        history.append({"iteration": 0, "alpha": 0.0, "rms_angle_error_rad": rms(err)})
+        history.append({"iteration": 0, "alpha": 0.0, "rms_angle_error_rad": rms(err),
+                        "time_aligned_rms_rad": time_aligned(rec, 0)})
+    # each iteration steps the knots along the step-averaged difference (the learning signal) and keeps the walking
+    # candidate that tracks the capture closest in time — the calibration's objective; the step-averaged error alone
+    # leaves out the phase, and a candidate that lowered it could track the capture far worse in time (measured on a
+    # synthetic Trendelenburg-like walk: step-averaged 0.079 → 0.072 rad, time-aligned against the true angles
+    # 0.14 → 0.38 rad)
     for it in range(1, iterations + 1):
         cands = candidates(values, err)
         rec = simulate([c for _, c in cands])
@@ -391,14 +401,17 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
             if s is None:
                 continue
             e = {ti: target[ti] - s[ti] for ti in target}
-            if best is None or rms(e) < rms(best[2]):
-                best = (alpha, {ti: values[ti] + alpha * err[ti] for ti in values}, e)
-        if best is None or rms(best[2]) >= history[-1]["rms_angle_error_rad"]:
+            ta = time_aligned(rec, w)
+            if best is None or ta < best[3]:
+                best = (alpha, {ti: values[ti] + alpha * err[ti] for ti in values}, e, ta)
+        if best is None or best[3] >= history[-1]["time_aligned_rms_rad"]:
             history.append({"iteration": it, "alpha": None, "rms_angle_error_rad": history[-1]["rms_angle_error_rad"],
+                            "time_aligned_rms_rad": history[-1]["time_aligned_rms_rad"],
                             "note": "no candidate walked closer; stopped"})
             break
         values, err = best[1], best[2]
-        history.append({"iteration": it, "alpha": best[0], "rms_angle_error_rad": rms(err)})
+        history.append({"iteration": it, "alpha": best[0], "rms_angle_error_rad": rms(err),
+                        "time_aligned_rms_rad": best[3]})
     _set_knots(template, grid, values)
     template.validate(joint_names=model.joint_names)
     report = {"steps": len(steps), "step_durations_s": durations, "step_time_s": float(step_time),
