@@ -32,6 +32,12 @@ DEFAULT_DATA = os.path.join(HERE, "..", "..", "shared", "data", "kinect2-patholo
 HEIGHT, RESAMPLE_DT = 1.70, 1 / 24
 
 
+def walk_folders(data: str) -> list:
+    """The walk folders of the pathological-gait sample under ``data``: those holding ``*_SkeletonData*.csv``."""
+    return sorted(f for f in glob.glob(os.path.join(data, "*")) if os.path.isdir(f)
+                  and glob.glob(os.path.join(f, "*_SkeletonData*.csv")))
+
+
 def _steps(capture) -> int | None:
     """Foot contacts (rising edges of the detected stance) of a capture, after the pipeline's clean/calibrate."""
     from warpgait.capture.calibrate import calibrate
@@ -124,8 +130,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out-json", default=os.path.join(HERE, "results", "kinect_fusion.json"))
     ap.add_argument("--out-md", default=os.path.join(HERE, "results", "kinect_fusion.md"))
     args = ap.parse_args(argv)
-    folders = sorted(f for f in glob.glob(os.path.join(args.data, "*")) if os.path.isdir(f)
-                     and glob.glob(os.path.join(f, "*_SkeletonData*.csv")))
+    folders = walk_folders(args.data)
     if not folders:
         print(f"no walks (*/…_SkeletonData*.csv) under {args.data}", file=sys.stderr)
         return 2

@@ -60,7 +60,7 @@ def walk_pairs(folder: str) -> dict:
     from warpgait.capture.readers import read_capture
     from warpgait.prepare import prepare_capture, sensor_angles
 
-    paths = sorted(glob.glob(os.path.join(folder, "*.csv")))
+    paths = sorted(glob.glob(os.path.join(folder, "*_SkeletonData*.csv")))
     model = prepare_capture(paths, HEIGHT, MASS, "male", dt=RESAMPLE_DT).model.in_dfs_order()
     angles, left_out = sensor_angles([read_capture(p) for p in paths], model, HEIGHT, RESAMPLE_DT)
     agreement = view_agreement(model, angles, min_overlap=MIN_OVERLAP_S)
@@ -104,9 +104,11 @@ def main(argv=None) -> int:
     ap.add_argument("--data", default=DEFAULT_DATA)
     ap.add_argument("--json", default=os.path.join(HERE, "results", "tracking_floor.json"))
     args = ap.parse_args(argv)
-    folders = sorted(f for f in glob.glob(os.path.join(args.data, "human*")) if os.path.isdir(f))
+    from kinect_fusion import walk_folders
+
+    folders = walk_folders(args.data)
     if not folders:
-        print(f"{args.data}: no walk folders (human*/)", file=sys.stderr)
+        print(f"no walks (*/…_SkeletonData*.csv) under {args.data}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
     rows = []

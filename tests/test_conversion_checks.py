@@ -233,13 +233,15 @@ def test_14_targets_within_joint_limits(conv):
 
 
 def test_15_fall_criterion_is_early_enough(conv):
-    """A 600 N, 0.3 s forward push topples the converted walk. The termination fires while the COM is still at
+    """A 1000 N, 0.3 s forward push topples the converted walk. The termination fires while the COM is still at
     0.7 × its initial height, before the body lies down (without termination the COM passes 0.5 × later: 0.86 s
     later with the uncalibrated conversion, ≥ 0.05 s with the calibrated one, whose stiffer legs fold later and
-    faster); the report's 0.1 × would fire only once the COM is below 0.5 ×; an unpushed walk is not terminated."""
+    faster: 0.08 s measured at 838aa9c); the report's 0.1 × would fire only once the COM is below 0.5 ×; an unpushed
+    walk is not terminated. (600 N, the push until 838aa9c, now leaves the calibrated walk crouched at 0.68 × of its
+    COM height without falling; 800 N topples it too, 0.06 s apart.)"""
     import copy
 
-    push = [Push(1.0, "trunk", (0.0, 0.0, 600.0), 0.3)]
+    push = [Push(1.0, "trunk", (0.0, 0.0, 1000.0), 0.3)]
 
     def run(termination=None, pushes=push):
         c = dict(conv)
