@@ -57,12 +57,15 @@ def walk_pairs(folder: str) -> dict:
     hip_components_rms_rad {hip: [flexion, adduction, rotation] RMS [rad]}], "views_left_out"} of one walk
     folder (:func:`warpgait.prepare.sensor_angles`, :func:`warpgait.capture.agreement.view_agreement`)."""
     from warpgait.capture.agreement import interpolate_qpos, view_agreement
+    from warpgait.capture.fusion import fuse_captures
     from warpgait.capture.readers import read_capture
     from warpgait.prepare import prepare_capture, sensor_angles
 
     paths = sorted(glob.glob(os.path.join(folder, "*_SkeletonData*.csv")))
-    model = prepare_capture(paths, HEIGHT, MASS, "male", dt=RESAMPLE_DT).model.in_dfs_order()
-    angles, left_out = sensor_angles([read_capture(p) for p in paths], model, HEIGHT, RESAMPLE_DT)
+    views = [read_capture(p) for p in paths]
+    fused, _ = fuse_captures(views)  # the fused walk's personal model (prepared as a Capture: no agreement, done below)
+    model = prepare_capture(fused, HEIGHT, MASS, "male", dt=RESAMPLE_DT).model.in_dfs_order()
+    angles, left_out = sensor_angles(views, model, HEIGHT, RESAMPLE_DT)
     agreement = view_agreement(model, angles, min_overlap=MIN_OVERLAP_S)
     by_name = {n: (t, q) for n, t, q in angles}
     for p in agreement["pairs"]:

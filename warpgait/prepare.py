@@ -67,7 +67,7 @@ def sensor_angles(views: list, model, height: float, dt: float) -> tuple:
     """([(name, time (F,) [s] on the walk's clock, qpos (F, nq) of ``model.in_dfs_order()``)], {name: why left
     out}) of the sensors of one walk: each sensor's capture cleaned (``dt`` [s]), calibrated (``height`` [m]) and
     turned into the tracking reference's angles (IK, noise-adaptive filter, no fixed low-pass); a view that cannot
-    be calibrated alone is left out."""
+    be calibrated or posed alone is left out."""
     from .capture.calibrate import calibrate
     from .capture.clean import clean
     from .capture.fusion import on_common_clock
@@ -82,11 +82,11 @@ def sensor_angles(views: list, model, height: float, dt: float) -> tuple:
         try:
             cleaned = clean(c, dt=dt)
             calibrated, _ = calibrate(cleaned, height)
+            q = capture_qpos(calibrated, model, cutoff=None, ik=True, denoise=True)
         except CaptureError as e:
             left_out[name] = str(e)
             continue
-        angles.append((name, cleaned.report["kept"][0] + calibrated.time,
-                       capture_qpos(calibrated, model, cutoff=None, ik=True, denoise=True)))
+        angles.append((name, cleaned.report["kept"][0] + calibrated.time, q))
     return angles, left_out
 
 
