@@ -374,13 +374,12 @@ def stance_side(time: np.ndarray, stance: dict) -> np.ndarray:
 def body_com_trajectory(model: Model, body_pos: np.ndarray, body_quat: np.ndarray) -> np.ndarray:
     """Whole-body COM (F, 3) [m] of body poses (F, B, 3), (F, B, 4) with ``model``'s masses and COMs (depth-first
     body order)."""
-    from .model import quat_to_matrix
+    from .kinematics import quat_to_matrix_batch
 
     model = model.in_dfs_order()
     mass = np.array([b.mass for b in model.bodies])
     com = np.array([b.com for b in model.bodies])
-    q = np.asarray(body_quat, float).reshape(-1, 4)
-    R = np.array([quat_to_matrix(x) for x in q]).reshape(body_quat.shape[:-1] + (3, 3))
+    R = quat_to_matrix_batch(body_quat)
     p = np.asarray(body_pos, float) + np.einsum("fbij,bj->fbi", R, com)
     return np.einsum("fbi,b->fi", p, mass) / mass.sum()
 
@@ -438,8 +437,12 @@ class DeviceLoss:
         if any(r.body_names != names for r in refs):
             raise OptionError("DeviceLoss: reference_model has other bodies than the engine's model")
         com = np.zeros((W, F, 3))
+        trajectories = {}  # each distinct (reference, target) once: a batch of one problem repeats one pair W times
         for w, t in enumerate(targets):
-            com[w, :t.num_frames] = body_com_trajectory(refs[w], t.body_pos, t.body_quat)
+            key = (id(refs[w]), id(t))
+            if key not in trajectories:
+                trajectories[key] = body_com_trajectory(refs[w], t.body_pos, t.body_quat)
+            com[w, :t.num_frames] = trajectories[key]
         ta.com_pos = wp.array(com, dtype=vec3, device=dev)
         fw = np.ones((W, F)) if frame_weights is None else np.asarray(frame_weights, float)
         if fw.shape != (W, F) or not np.all(np.isfinite(fw)) or np.any(fw < 0):

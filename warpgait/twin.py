@@ -257,7 +257,11 @@ def run_twin(add_mass, noise_cm: float = 0.0, seeds: int = 1, cfg: IdentifyConfi
                                       for h in (getattr(fit, "segment_sets", None) or [])[:8]] or None,
                      "loss": fit.loss, "fell": fit.fell, "evaluations": fit.evaluations
                      + (0 if healthy is not None or h_model is None else h_model.evaluations),
-                     "wall_s": time.perf_counter() - t1, "largest_body": largest, "relative_error": rel,
+                     "wall_s": time.perf_counter() - t1,
+                     # each CMA-ES generation's wall time (ask, batch evaluation, tell) [s]: what a fit's wall time
+                     # is made of besides its one-off costs (kernel compilation on a fresh machine, engine builds)
+                     "generation_wall_s": [float(h["wall_s"]) for h in (fit.history or []) if "wall_s" in h],
+                     "largest_body": largest, "relative_error": rel,
                      "largest_on_weighted": largest in weighted,
                      "initial_states": {k: (v.to_dict() if v is not None else None)
                                         for k, v in out["initial_states"].items()}})
