@@ -43,6 +43,51 @@ def joint_rms(model, a: np.ndarray, b: np.ndarray, joints=TRACKED_JOINTS) -> dic
     return out
 
 
+#: a ball joint's anatomical angles: the Cardan sequence X (flexion/extension: the left–right axis), Z
+#: (ab/adduction: the forward axis), Y (axial rotation: the segment's long axis) of its rotation relative to the
+#: T-pose, R = Rx(flexion)·Rz(adduction)·Ry(rotation) — the hip's sequence of the ISB recommendation (Wu et al.
+#: 2002) in this project's axes (X left, Y up, Z forward)
+BALL_AXES = ("flexion", "adduction", "rotation")
+
+
+def ball_joint_angles(quat: np.ndarray) -> np.ndarray:
+    """(F, 3) [rad] flexion, adduction, axial rotation (:data:`BALL_AXES`) of (F, 4) joint quaternions (w, x, y, z)."""
+    q = np.asarray(quat, float)
+    w, x, y, z = np.moveaxis(q / np.linalg.norm(q, axis=-1, keepdims=True), -1, 0)
+    r01 = 2 * (x * y - w * z)
+    r02 = 2 * (x * z + w * y)
+    r00 = 1 - 2 * (y * y + z * z)
+    r21 = 2 * (y * z + w * x)
+    r11 = 1 - 2 * (x * x + z * z)
+    return np.stack([np.arctan2(r21, r11), np.arcsin(np.clip(-r01, -1.0, 1.0)), np.arctan2(r02, r00)], -1)
+
+
+def joint_axis_rms(model, a: np.ndarray, b: np.ndarray, joints=TRACKED_JOINTS) -> dict:
+    """{joint: {angle: RMS [rad]}} of the differences between two (F, nq) series of the model's coordinates, angle
+    by angle, as a gait lab compares joint-angle curves: a ball joint's :data:`BALL_AXES` (Cardan angles of each
+    series, :func:`ball_joint_angles`), a hinge's ``"flexion"``, a universal joint's ``"flexion"`` (its first
+    axis) and ``"inversion"`` (its second). Where an axis is poorly seen by the sensor (a thigh's axial rotation
+    from Kinect's joint centres), this separates its error from the others, which :func:`joint_rms`'s one
+    geodesic angle per joint mixes."""
+    qs = model.q_starts()
+    out = {}
+    for j in joints:
+        i = model.joint_index(j)
+        jt = model.bodies[i].joint
+        sl = slice(qs[i], qs[i] + jt.nq)
+        if jt.type == "ball":
+            d = ball_joint_angles(a[:, sl]) - ball_joint_angles(b[:, sl])
+            d = (d + np.pi) % (2 * np.pi) - np.pi
+            names = BALL_AXES
+        elif jt.type in ("hinge", "universal"):
+            d = a[:, sl] - b[:, sl]
+            names = ("flexion", "inversion")[:jt.nq]
+        else:
+            continue
+        out[j] = {n: float(np.sqrt(np.mean(d[:, k] ** 2))) for k, n in enumerate(names)}
+    return out
+
+
 def interpolate_qpos(model, t_src: np.ndarray, q_src: np.ndarray, t: np.ndarray) -> np.ndarray:
     """(len(t), nq) the coordinates ``q_src`` (F, nq) at times ``t_src`` (F,) [s], linearly interpolated at ``t``;
     each quaternion series is first made continuous in sign, the interpolated quaternions renormalized."""
@@ -97,4 +142,5 @@ def view_agreement(model, views: list, min_overlap: float = 0.5, joints=TRACKED_
             "single_view_error_rad": {k: v / np.sqrt(2.0) for k, v in med.items()}}
 
 
-__all__ = ["TRACKED_JOINTS", "interpolate_qpos", "joint_angle_error", "joint_rms", "view_agreement"]
+__all__ = ["BALL_AXES", "TRACKED_JOINTS", "ball_joint_angles", "interpolate_qpos", "joint_angle_error", "joint_axis_rms",
+           "joint_rms", "view_agreement"]

@@ -391,7 +391,11 @@ def cmd_capture(args) -> int:
                              "step_aligned": "the same step by step: each simulated step against the captured one "
                                              "of the same index at the same fraction of it, without the phase drift "
                                              "of a cadence unlike the capture's",
-                             "step_time_ratio": conv["tracking_step_aligned"]["step_time_ratio"]},
+                             "step_time_ratio": conv["tracking_step_aligned"]["step_time_ratio"],
+                             "by_angle": conv["tracking_rms_rad_by_angle"],
+                             "by_angle_what": "the time-aligned RMS angle by angle, as a gait lab compares curves: "
+                                              "a hip's Cardan flexion (X), adduction (Z) and axial rotation (Y), a "
+                                              "knee's flexion, an ankle's flexion and inversion"},
         "outputs": {k: str(v) for k, v in files.items()}, "animation": animation,
         "wall_time_s": time.perf_counter() - t0,
     }

@@ -35,8 +35,8 @@ from .capture.recording import Capture, CaptureError
 from .controller import Controller, resolve_joint
 from .kinematics import forward_kinematics
 from .model import Model, quat_to_matrix
-from .walk_calibration import (calibrate_walk, joint_tracking_rms, stance_changes, step_aligned_tracking,
-                               steps_ended_by_contact)
+from .walk_calibration import (calibrate_walk, joint_tracking_axis_rms, joint_tracking_rms, stance_changes,
+                               step_aligned_tracking, steps_ended_by_contact)
 from .walks import canonical_walk
 
 #: steps a capture needs: one step (two contacts, one of each foot) gives every trajectory's curve over a step and
@@ -205,7 +205,9 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     the start frame; against :data:`TRACKING_REFERENCE`, and as ``tracking_rms_rad_segments_lowpass`` against
     the segment-wise ``cutoff``-filtered angles the calibration aims at) say what it found;
     ``tracking_step_aligned`` the same against :data:`TRACKING_REFERENCE` step by step, without the cadence's phase
-    drift, and the ratio of the simulated to the captured step time.
+    drift, and the ratio of the simulated to the captured step time; ``tracking_rms_rad_by_angle`` the
+    time-aligned one angle by angle ({joint: {angle: RMS}}: a hip's flexion, adduction and axial rotation, a
+    knee's flexion, an ankle's flexion and inversion).
     """
     from .engine import Engine
     from .errors import WarpgaitError
@@ -428,8 +430,8 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     # the final walk's tracking against the best estimate of the captured joint angles there is (whole-skeleton IK
     # with the noise-adaptive filter, no fixed low-pass), and against the calibration's own reference
     reference = capture_qpos(capture, model, cutoff=None, ik=True, denoise=True)
-    (report["tracking_rms_rad"], report["tracking_rms_rad_segments_lowpass"],
-     report["tracking_step_aligned"]) = _final_tracking(model, template, qpos, qvel, first_side, (reference, qpos_seg),
+    (report["tracking_rms_rad"], report["tracking_rms_rad_segments_lowpass"], report["tracking_step_aligned"],
+     report["tracking_rms_rad_by_angle"]) = _final_tracking(model, template, qpos, qvel, first_side, (reference, qpos_seg),
                                                         capture.time, first, sim_seconds, options, device, steps)
     report["tracking_reference"] = TRACKING_REFERENCE
     return template, qpos, qvel, report
@@ -460,7 +462,8 @@ def _final_tracking(model, controller, qpos, qvel, side, references, time, first
     """Per-joint time-aligned tracking RMS [rad] of the final controller over the capture against each of
     ``references`` ((F, nq) captured joint coordinates; see :func:`warpgait.walk_calibration.joint_tracking_rms`),
     then the step-aligned tracking against the first (:func:`warpgait.walk_calibration.step_aligned_tracking`,
-    over the capture's ``steps``), from one simulation."""
+    over the capture's ``steps``) and the time-aligned one against the first angle by angle
+    (:func:`~warpgait.walk_calibration.joint_tracking_axis_rms`), from one simulation."""
     from .engine import Engine
 
     eng = Engine(model, options, device=device, controller=controller)
@@ -468,7 +471,8 @@ def _final_tracking(model, controller, qpos, qvel, side, references, time, first
     eng.set_controller_state(stance=side, phase=0.0)
     rec = eng.simulate(max(seconds, float(time[-1] - time[first])), record_dt=1 / 240)
     return ([joint_tracking_rms(model, ref, time, first, rec) for ref in references]
-            + [step_aligned_tracking(model, references[0], time, steps, first, rec)])
+            + [step_aligned_tracking(model, references[0], time, steps, first, rec),
+               joint_tracking_axis_rms(model, references[0], time, first, rec)])
 
 
 def initial_state(model: Model, time: np.ndarray, qpos_all: np.ndarray, frame: int) -> tuple:

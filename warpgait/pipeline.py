@@ -94,7 +94,8 @@ def _controller_source(spec: str | None, healthy_cap):
                         "conversion": {k: conv[k] for k in ("steps", "state_duration_s", "start_frame",
                                                             "start_stance", "tracking", "tracking_rms_rad",
                                                             "tracking_rms_rad_segments_lowpass",
-                                                            "tracking_step_aligned", "tracking_reference",
+                                                            "tracking_step_aligned", "tracking_rms_rad_by_angle",
+                                                            "tracking_reference",
                                                             "rescued", "walks_capture_only", "calibration")}}
 
 

@@ -50,7 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .capture.agreement import TRACKED_JOINTS, joint_rms
+from .capture.agreement import TRACKED_JOINTS, joint_axis_rms, joint_rms
 from .controller import Controller, SwingClearance
 
 #: name → (low, high, template value) of the calibrated settings (see the module docstring)
@@ -173,24 +173,41 @@ def median_step_time(rec, world: int = 0, skip: int = 2) -> float | None:
     return float(np.median(np.diff(t)[skip:])) if len(t) > skip + 1 else None
 
 
-def joint_tracking_rms(model, captured_qpos: np.ndarray, capture_time: np.ndarray, start_frame: int, rec,
-                       world: int = 0, joints=TRACKED_JOINTS) -> dict:
-    """{joint: RMS [rad]} of the difference between the simulated and the captured joint angles, time-aligned: the
-    simulation started at capture frame ``start_frame`` and is compared at every later capture frame it reached
-    before terminating (nearest recorded frame). ``captured_qpos``: (F, nq) the capture on the model's joints
-    (:func:`warpgait.capture.motion.capture_qpos`); ``rec``: a :class:`~warpgait.recording.Recording`. Ball
-    joints (hips) compare orientations (geodesic angle), hinges and universal joints their angles."""
+def time_aligned_frames(captured_qpos: np.ndarray, capture_time: np.ndarray, start_frame: int, rec,
+                        world: int = 0) -> tuple:
+    """(simulated (K, nq), captured (K, nq)) coordinates at the same moments: the simulation started at capture
+    frame ``start_frame``; every later capture frame it reached before terminating, with the nearest recorded
+    frame (K = 0 when it reached none)."""
     time = rec.time[world]
     term = np.nonzero(rec.terminated[world])[0]
     t_end = time[term[0]] if len(term) else time[-1]
     t_cap = capture_time[start_frame:] - capture_time[start_frame]
     t_cap = t_cap[t_cap <= t_end + 1e-9]
-    if len(t_cap) == 0:
-        return {j: float("nan") for j in joints}
     idx = np.clip(np.searchsorted(time, t_cap - 1e-9), 0, len(time) - 1)
-    sim = rec.qpos[world][idx]
-    cap = captured_qpos[start_frame:start_frame + len(t_cap)]
+    return rec.qpos[world][idx], captured_qpos[start_frame:start_frame + len(t_cap)]
+
+
+def joint_tracking_rms(model, captured_qpos: np.ndarray, capture_time: np.ndarray, start_frame: int, rec,
+                       world: int = 0, joints=TRACKED_JOINTS) -> dict:
+    """{joint: RMS [rad]} of the difference between the simulated and the captured joint angles, time-aligned
+    (:func:`time_aligned_frames`). ``captured_qpos``: (F, nq) the capture on the model's joints
+    (:func:`warpgait.capture.motion.capture_qpos`); ``rec``: a :class:`~warpgait.recording.Recording`. Ball
+    joints (hips) compare orientations (geodesic angle), hinges and universal joints their angles."""
+    sim, cap = time_aligned_frames(captured_qpos, capture_time, start_frame, rec, world)
+    if len(sim) == 0:
+        return {j: float("nan") for j in joints}
     return joint_rms(model, sim, cap, joints)
+
+
+def joint_tracking_axis_rms(model, captured_qpos: np.ndarray, capture_time: np.ndarray, start_frame: int, rec,
+                            world: int = 0, joints=TRACKED_JOINTS) -> dict:
+    """:func:`joint_tracking_rms` angle by angle: {joint: {angle: RMS [rad]}}
+    (:func:`warpgait.capture.agreement.joint_axis_rms`: a hip's flexion, adduction and axial rotation, a knee's
+    flexion, an ankle's flexion and inversion)."""
+    sim, cap = time_aligned_frames(captured_qpos, capture_time, start_frame, rec, world)
+    if len(sim) == 0:
+        return {}
+    return joint_axis_rms(model, sim, cap, joints)
 
 
 def step_aligned_tracking(model, captured_qpos: np.ndarray, capture_time: np.ndarray, capture_steps: list,
@@ -329,5 +346,5 @@ def calibrate_walk(model, template: Controller, grid: np.ndarray, template_value
 
 
 __all__ = ["ASSIST_AT_FULL_BLEND", "SETTINGS", "SETTING_NAMES", "TRACKED_JOINTS", "Calibration", "apply_settings",
-           "calibrate_walk", "joint_tracking_rms", "median_step_time", "settings_from_unit", "stance_changes",
+           "calibrate_walk", "joint_tracking_axis_rms", "joint_tracking_rms", "time_aligned_frames", "median_step_time", "settings_from_unit", "stance_changes",
            "step_aligned_tracking", "unit_from_settings"]
