@@ -63,6 +63,10 @@ def run_file(path, calibration_generations: int = 20) -> dict:
         prepared = prepare_capture(files if len(files) > 1 else files[0], HEIGHT, MASS, "male", dt=RESAMPLE_DT,
                                    min_contacts=0)
         calibrated, model = prepared.calibrated, prepared.model
+        fl = prepared.report.get("foot_landmark")
+        if fl is not None:
+            row["foot_landmark"] = {"used": fl["used"], "pitch_deg": round(fl.get("pitch_deg", float("nan")), 1),
+                                    "offset_m": [round(x, 4) for x in fl.get("offset_m", [])]}
         if prepared.fusion:
             fu = prepared.fusion
             row["fusion"] = {"sensors": len(fu["inputs"]), "duration_s": fu["duration_s"],

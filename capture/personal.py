@@ -65,6 +65,88 @@ def personal_model(capture: Capture, height: float, mass: float, sex: str = "mal
     return model, seg
 
 
+#: the foot body's site of Kinect's Foot landmark when a capture measured it (:func:`calibrate_foot_landmark`)
+FOOT_SITE = "kinect_Foot"
+
+
+def default_foot_landmark(foot) -> np.ndarray:
+    """Where the tables put Kinect's Foot landmark on a foot body (its frame [m]): above the ball contact point,
+    3 cm over the sole (``calibrate.foot_joint_height``), on the foot's mid-line."""
+    ball = np.asarray(foot.contact_points[2], float).copy()
+    ball[0] = 0.0
+    ball[1] += 0.03
+    return ball
+
+
+def foot_landmark(foot) -> np.ndarray:
+    """Kinect's Foot landmark on a foot body (its frame [m]): the measured site :data:`FOOT_SITE` when the model
+    has one, else :func:`default_foot_landmark`."""
+    site = foot.sites.get(FOOT_SITE)
+    return np.asarray(site, float).copy() if site is not None else default_foot_landmark(foot)
+
+
+#: flat-foot frames of a stance: this fraction of a side's stance frames whose Ankle and Foot landmarks move least
+FLAT_FOOT_SHARE = 0.4
+#: the capture's Foot landmark replaces the default when they are apart by more than this many standard errors of
+#: the capture's estimate (in either coordinate), each at least :data:`FOOT_LANDMARK_TOLERANCE_M`: a capture that
+#: agrees with the tables within its noise keeps them
+FOOT_LANDMARK_SIGNIFICANCE = 3.0
+#: [m] the least standard error counted: a landmark's placement is not known better than this (a noise-free walk's
+#: flat-foot frames are level to ~3 mm, not exactly)
+FOOT_LANDMARK_TOLERANCE_M = 0.005
+
+
+def calibrate_foot_landmark(model: Model, capture: Capture, stance: dict) -> tuple:
+    """(model, report): Kinect's Foot landmark located on the feet from the capture's flat-foot frames — a static
+    calibration by the foot itself: while a foot stands flat (its stance frames whose Ankle and Foot landmarks
+    move least, :data:`FLAT_FOOT_SHARE`), the foot body is level and points along the walk, so the landmark's
+    height below the Ankle landmark and its distance ahead of it are the site's height and forward offset in the
+    foot's frame. Kinect puts its Foot joint nearer and lower than the tables' ball of the foot (on the dataset of
+    ``shared/data/kinect2-pathological``: 8–10 cm ahead and 6–7 cm below the ankle, against the tables' 14 and 3.6
+    cm, so every flat foot read ~22° toes-down, and the ankle angles with it). Sides pooled (the model is
+    symmetric). The returned model is a copy with the site :data:`FOOT_SITE` on both feet when the estimate is
+    :data:`FOOT_LANDMARK_SIGNIFICANCE` standard errors from the default, else ``model`` itself.
+
+    ``stance``: {"left", "right"} (F,) contact flags. ``report``: ``{"used", "offset_m": [up, forward] of the
+    capture, "default_m", "standard_error_m", "frames", "pitch_deg": the landmark's angle below the ankle's
+    horizontal, "default_pitch_deg"}``, or ``{"used": False, "reason"}``."""
+    import copy
+
+    ups, fwds = [], []
+    for side, key in (("Left", "left"), ("Right", "right")):
+        on = np.asarray(stance[key], bool)
+        a, f = capture.joint(f"Ankle{side}"), capture.joint(f"Foot{side}")
+        ok = on & np.all(np.isfinite(a), axis=1) & np.all(np.isfinite(f), axis=1)
+        if ok.sum() < 5:
+            continue
+        speed = np.full(len(a), np.inf)
+        idx = np.nonzero(ok)[0]
+        speed[idx] = (np.linalg.norm(np.gradient(a[idx], axis=0), axis=1)
+                      + np.linalg.norm(np.gradient(f[idx], axis=0), axis=1))
+        flat = ok & (speed <= np.quantile(speed[idx], FLAT_FOOT_SHARE))
+        v = f[flat] - a[flat]
+        ups.append(v[:, 1])
+        fwds.append(np.hypot(v[:, 0], v[:, 2]))
+    if not ups:
+        return model, {"used": False, "reason": "no stance frames with both Ankle and Foot landmarks seen"}
+    up, fwd = np.concatenate(ups), np.concatenate(fwds)
+    est = np.array([np.median(up), np.median(fwd)])
+    se = np.array([1.253 * 1.4826 * np.median(np.abs(x - np.median(x))) / np.sqrt(len(x)) for x in (up, fwd)])
+    d = default_foot_landmark(model.body("foot_l"))
+    ankle_to_default = np.array([d[1], np.hypot(d[0], d[2])])
+    used = bool(np.any(np.abs(est - ankle_to_default) > FOOT_LANDMARK_SIGNIFICANCE * np.maximum(se, FOOT_LANDMARK_TOLERANCE_M)))
+    report = {"used": used, "offset_m": est.tolist(), "default_m": ankle_to_default.tolist(),
+              "standard_error_m": se.tolist(), "frames": int(len(up)),
+              "pitch_deg": float(np.degrees(np.arctan2(-est[0], est[1]))),
+              "default_pitch_deg": float(np.degrees(np.arctan2(-ankle_to_default[0], ankle_to_default[1])))}
+    if not used:
+        return model, report
+    out = copy.deepcopy(model)
+    for s in ("l", "r"):
+        out.body(f"foot_{s}").sites[FOOT_SITE] = np.array([0.0, est[0], est[1]])
+    return out, report
+
+
 def kinect_landmarks(model: Model) -> dict:
     """Kinect joint → (body name, point in that body's frame [m]) on ``model`` (the standard model's layout)."""
     b = model.body
@@ -74,11 +156,7 @@ def kinect_landmarks(model: Model) -> dict:
         lm[f"Hip{side}"] = (f"thigh_{s}", np.zeros(3))
         lm[f"Knee{side}"] = (f"shank_{s}", np.zeros(3))
         lm[f"Ankle{side}"] = (f"foot_{s}", np.zeros(3))
-        foot = b(f"foot_{s}")
-        ball = foot.contact_points[2].copy()
-        ball[0] = 0.0
-        ball[1] += 0.03  # the foot joint sits ~3 cm above the sole (calibrate.foot_joint_height)
-        lm[f"Foot{side}"] = (f"foot_{s}", ball)
+        lm[f"Foot{side}"] = (f"foot_{s}", foot_landmark(b(f"foot_{s}")))
         lm[f"Shoulder{side}"] = (f"upper_arm_{s}", np.zeros(3))
         lm[f"Elbow{side}"] = (f"forearm_{s}", np.zeros(3))
         lm[f"Wrist{side}"] = (f"hand_{s}", np.zeros(3))

@@ -316,7 +316,8 @@ def cmd_capture(args) -> int:
     files_in = capture_files(args.file)
     prepared = prepare_capture(files_in if len(files_in) > 1 else files_in[0], args.height, args.mass, args.sex,
                                cutoff=args.cutoff, dt=args.dt,
-                               stance_override=args.stance, denoise=not args.no_denoise, min_contacts=0)
+                               stance_override=args.stance, denoise=not args.no_denoise, min_contacts=0,
+                               foot_landmark=args.foot_landmark)
     calibrated, cal, model, segments = prepared.calibrated, prepared.calibration, prepared.model, prepared.segments
     stance, qpos_capture, raw_report, cleaning = prepared.stance, prepared.qpos, prepared.raw_report, prepared.cleaning
     controller, q0, v0, conv = convert(calibrated, model, stance, iterations=args.iterations,
@@ -377,6 +378,7 @@ def cmd_capture(args) -> int:
                                                           ("filled_joint_samples", "pieces", "kept", "frames")},
         "frame_detected": {"input_frame": prepared.raw_frame, **cal.to_dict()},
         "landmark_noise_m": {j: float(v) for j, v in zip(calibrated.joint_names, capture_noise(calibrated))},
+        "foot_landmark": prepared.report.get("foot_landmark"),
         "steps_found": conv["steps"], "step_durations_s": conv["step_durations_s"],
         "model": {"total_mass_kg": model.total_mass, "masses_kg": {b.name: b.mass for b in model.bodies},
                   "segment_lengths_m": segments},
@@ -679,6 +681,10 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--no-denoise", action="store_true",
                    help="skip the noise-adaptive filter of joint rotations (warpgait.capture.denoise); only the low-pass")
     c.add_argument("--stance", help="stance override JSON {\"left\": [[t0, t1], ...], \"right\": [...]} [s]")
+    c.add_argument("--foot-landmark", choices=("capture", "tables"), default="capture",
+                   help="where the sensor's Foot landmark sits on the personal model's feet: located from the "
+                        "capture's flat-foot stance frames (default; summary.json 'foot_landmark') or the tables' "
+                        "ball of the foot (use it for a gait without a flat foot, e.g. toe walking)")
     c.add_argument("--iterations", type=int, default=6,
                    help="iterative-learning iterations moving the walk's targets toward the capture (default 6)")
     c.add_argument("--calibration-generations", type=int, default=20,

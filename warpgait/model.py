@@ -239,6 +239,9 @@ class Body:
         inertia_quat: principal axes as a rotation of the body frame (w, x, y, z).
         shapes: collision/visual shapes.
         contact_points: ground-contact points in the body frame [m] (k, 3); only these touch the ground.
+        sites: named points in the body frame [m] ({name: (3,)}), no physics: where a sensor's landmark sits on
+            the body when a capture measured it (e.g. ``"kinect_Foot"``, :func:`warpgait.capture.personal.
+            kinect_landmarks`); empty for the tables' defaults.
     """
 
     name: str
@@ -250,9 +253,10 @@ class Body:
     inertia_quat: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
     shapes: list = field(default_factory=list)
     contact_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    sites: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
-        return {
+        out = {
             "name": self.name,
             "parent": self.parent,
             "joint": self.joint.to_dict(),
@@ -263,6 +267,9 @@ class Body:
             "shapes": [s.to_dict() for s in self.shapes],
             "contact_points": np.asarray(self.contact_points).reshape(-1, 3).tolist(),
         }
+        if self.sites:
+            out["sites"] = {k: np.asarray(v, float).tolist() for k, v in self.sites.items()}
+        return out
 
     def inertia_matrix(self) -> np.ndarray:
         """Rotational inertia about the COM in the body frame [kg·m²] (3, 3)."""
@@ -477,6 +484,10 @@ class Model:
                 mass = float(bd["mass"])
             except (TypeError, ValueError):
                 raise ModelError(f"{where}.mass: not a number: {bd['mass']!r}") from None
+            sites = bd.get("sites", {})
+            if not isinstance(sites, dict):
+                raise ModelError(f"{where}.sites: expected an object of name: [x, y, z]")
+            sites = {str(k): _vec(v, 3, f"{where}.sites.{k}") for k, v in sites.items()}
             pts = bd.get("contact_points", [])
             pts = np.zeros((0, 3)) if len(pts) == 0 else np.stack(
                 [_vec(p, 3, f"{where}.contact_points[{k}]") for k, p in enumerate(pts)])
@@ -488,7 +499,7 @@ class Model:
                 inertia=_vec(bd["inertia"], 3, f"{where}.inertia"),
                 inertia_quat=_unit_quat(bd.get("inertia_quat", [1, 0, 0, 0]), f"{where}.inertia_quat"),
                 shapes=[Shape.from_dict(s, f"{where}.shapes[{k}]") for k, s in enumerate(bd.get("shapes", []))],
-                contact_points=pts,
+                contact_points=pts, sites=sites,
             ))
         m = Model(name=str(d.get("name", "model")), bodies=bodies)
         try:

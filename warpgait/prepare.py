@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import WarpgaitError
+from .errors import OptionError, WarpgaitError
 
 
 @dataclass
@@ -107,7 +107,7 @@ def sensor_agreement(views: list, model, height: float, dt: float) -> dict:
 
 def prepare_capture(path, height: float, mass: float, sex: str = "male", model=None, cutoff: float = 2.0,
                     dt: float = 1.0 / 24.0, stance_override=None, denoise: bool = True,
-                    min_contacts: int = 2, grf="auto") -> PreparedCapture:
+                    min_contacts: int = 2, grf="auto", foot_landmark: str = "capture") -> PreparedCapture:
     """Read → clean (resampled to ``dt`` [s]) → calibrate (scaled to ``height`` [m]) → personal model from the
     anthropometric tables and ``mass`` [kg] (unless ``model`` is given) → stance (detected, or the override file
     ``stance_override``) → joint coordinates (low-pass ``cutoff`` [Hz], noise-adaptive denoising unless
@@ -119,20 +119,31 @@ def prepare_capture(path, height: float, mass: float, sex: str = "male", model=N
     ``grf``: the measured ground reaction per foot (``ground_forces``, on the calibrated frames, each the mean over
     the frame's interval, NaN where a foot's force is not known — see
     :func:`warpgait.capture.forceplates.foot_ground_forces`): ``"auto"`` reads a C3D trial's force plates when it
-    has any; a path reads an OpenSim GRF ``.mot`` file on the capture's clock; None: none."""
+    has any; a path reads an OpenSim GRF ``.mot`` file on the capture's clock; None: none.
+
+    ``foot_landmark``: where the personal model puts the sensor's Foot landmark on the feet: ``"capture"``
+    (default) locates it from the capture's flat-foot stance frames
+    (:func:`warpgait.capture.personal.calibrate_foot_landmark`; ``report["foot_landmark"]``); ``"tables"`` keeps the
+    tables' ball of the foot. A gait without a flat foot in stance (toe walking) must use ``"tables"``: its
+    plantarflexion would otherwise be read as neutral. A given ``model`` is used as it is."""
     from .capture.calibrate import calibrate
     from .capture.clean import clean
     from .capture.motion import capture_qpos
-    from .capture.personal import personal_model
+    from .capture.personal import calibrate_foot_landmark, personal_model
     from .capture.stance import detect_stance, load_stance_override
 
     raw, fusion, views = _read(path)
     cleaned = clean(raw, dt=dt)
     calibrated, cal = calibrate(cleaned, height, allow_standing=min_contacts == 0)
-    segments = None
-    if model is None:
+    if foot_landmark not in ("capture", "tables"):
+        raise OptionError(f"--foot-landmark: expected 'capture' or 'tables', got {foot_landmark!r}")
+    segments, foot_report = None, None
+    built = model is None
+    if built:
         model, segments = personal_model(calibrated, height, mass, sex, name="personal")
     stance = load_stance_override(stance_override, calibrated) if stance_override else detect_stance(calibrated)
+    if built and foot_landmark == "capture":
+        model, foot_report = calibrate_foot_landmark(model, calibrated, stance)
     qpos = capture_qpos(calibrated, model, cutoff=cutoff, denoise=denoise)
     if views is not None:
         fusion["joint_angle_agreement"] = sensor_agreement(views, model, height, dt)
@@ -143,6 +154,8 @@ def prepare_capture(path, height: float, mass: float, sex: str = "male", model=N
     report = {"rows_read": raw.report.get("rows_read"), "rows_dropped": raw.report.get("rows_dropped"),
               "frames": int(calibrated.num_frames), "duration_s": float(calibrated.time[-1]),
               "frame": cal.to_dict()}
+    if foot_report is not None:
+        report["foot_landmark"] = foot_report
     forces = None
     plates = _force_plates(path, raw, grf)
     if plates is not None and plates.plates:
