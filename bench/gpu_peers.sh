@@ -10,7 +10,8 @@
 #   bash bench/gpu_peers.sh generation   # one CMA generation, MJWarp's time for the same worlds and steps
 #   bash bench/gpu_peers.sh generation32 # the same in float32
 #   bash bench/gpu_peers.sh identify     # a whole 60-parameter fit at λ 256, 60 generations (identify32: float32;
-#                                        # IDENTIFY_TAG=_cold names its output apart, e.g. a first fit that compiles)
+#                                        # IDENTIFY_TAG=_cold names its output apart, e.g. a first fit that compiles;
+#                                        # IDENTIFY_ARGS adds options, e.g. "--seed0 1")
 #   bash bench/gpu_peers.sh phases       # the block kernel's cycles per step in each phase (bench/block_phases.py)
 #   bash bench/gpu_peers.sh compile      # compile (into Warp's kernel cache) the walking and standing block kernels
 #                                        # of every _base* tree and this one, timing each: a first call on a fresh
@@ -74,7 +75,8 @@ for phase in "$@"; do
       prec=$( [ "$phase" = identify32 ] && echo float32 || echo float64 )
       WARPGAIT_PRECISION=$prec timeout "${IDENTIFY_LIMIT:-300}" python -m warpgait.cli bench identify \
         --add-mass shank_r=2.3 --popsize "${IDENTIFY_POPSIZE:-256}" --generations "${IDENTIFY_GENERATIONS:-60}" \
-        --change free --bootstrap 0 --no-initial-fit --device cuda:0 --no-progress --out "$out/identify_$prec${IDENTIFY_TAG:-}" \
+        --change free --bootstrap 0 --no-initial-fit --device cuda:0 --no-progress ${IDENTIFY_ARGS:-} \
+        --out "$out/identify_$prec${IDENTIFY_TAG:-}" \
         2>&1 | quiet | tee "$out/identify_$prec${IDENTIFY_TAG:-}.txt" ;;
     phases)
       timeout "${PHASES_LIMIT:-300}" python bench/block_phases.py --device cuda:0 --worlds "${PHASES_WORLDS:-20,256}" \
