@@ -31,16 +31,19 @@ def joint_angle_error(joint, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.linalg.norm(a - b, axis=-1)
 
 
-def joint_rms(model, a: np.ndarray, b: np.ndarray, joints=TRACKED_JOINTS) -> dict:
-    """{joint: RMS [rad]} of :func:`joint_angle_error` between two (F, nq) series of the model's coordinates."""
+def _joint_columns(model, joints):
+    """(name, Joint, its qpos slice) of each of ``joints``."""
     qs = model.q_starts()
-    out = {}
     for j in joints:
         i = model.joint_index(j)
         jt = model.bodies[i].joint
-        sl = slice(qs[i], qs[i] + jt.nq)
-        out[j] = float(np.sqrt(np.mean(joint_angle_error(jt, a[:, sl], b[:, sl]) ** 2)))
-    return out
+        yield j, jt, slice(qs[i], qs[i] + jt.nq)
+
+
+def joint_rms(model, a: np.ndarray, b: np.ndarray, joints=TRACKED_JOINTS) -> dict:
+    """{joint: RMS [rad]} of :func:`joint_angle_error` between two (F, nq) series of the model's coordinates."""
+    return {j: float(np.sqrt(np.mean(joint_angle_error(jt, a[:, sl], b[:, sl]) ** 2)))
+            for j, jt, sl in _joint_columns(model, joints)}
 
 
 #: a ball joint's anatomical angles: the Cardan sequence X (flexion/extension: the left–right axis), Z
@@ -69,12 +72,8 @@ def joint_axis_rms(model, a: np.ndarray, b: np.ndarray, joints=TRACKED_JOINTS) -
     axis) and ``"inversion"`` (its second). Where an axis is poorly seen by the sensor (a thigh's axial rotation
     from Kinect's joint centres), this separates its error from the others, which :func:`joint_rms`'s one
     geodesic angle per joint mixes."""
-    qs = model.q_starts()
     out = {}
-    for j in joints:
-        i = model.joint_index(j)
-        jt = model.bodies[i].joint
-        sl = slice(qs[i], qs[i] + jt.nq)
+    for j, jt, sl in _joint_columns(model, joints):
         if jt.type == "ball":
             d = ball_joint_angles(a[:, sl]) - ball_joint_angles(b[:, sl])
             d = (d + np.pi) % (2 * np.pi) - np.pi
