@@ -15,8 +15,9 @@ reference angles on that one model; for each pair of files whose time ranges ove
 angles are interpolated linearly at the first one's frames inside the overlap (ball joints: normalized linear
 interpolation of the quaternion, sign-aligned) and the per-joint RMS of the angle difference is taken (ball joints:
 geodesic angle; hinges and universal joints: norm of the angle differences, as the tracking RMS). Also, per hip, the
-difference of its three components (flexion, adduction, internal rotation: the hip's rotation decomposed as the
-converter's trajectories do, about X, Z, Y of the parent frame).
+difference of its three anatomical angles (flexion, adduction, axial rotation: the X-Z-Y Cardan angles of
+:func:`warpgait.capture.agreement.ball_joint_angles`, the measure a conversion's ``tracking_rms_rad_by_angle``
+uses; before 2026-12-24 the converter's decomposition, extrinsic X, Z, Y).
 
     python bench/tracking_floor.py [--data DIR] [--json FILE]
 
@@ -40,23 +41,11 @@ DEFAULT_DATA = os.path.join(HERE, "..", "..", "shared", "data", "kinect2-patholo
 HEIGHT, MASS, RESAMPLE_DT, MIN_OVERLAP_S = 1.70, 65.0, 1 / 24, 0.5
 
 
-def _hip_components(model, q: np.ndarray, joint: str) -> np.ndarray:
-    """(F, 3) a hip's rotation as angles [rad] about the parent's X (flexion), Z (adduction), Y (internal
-    rotation), composed in that order (:func:`warpgait.convert.decompose`)."""
-    from warpgait.convert import decompose
-    from warpgait.model import quat_to_matrix
-
-    i = model.joint_index(joint)
-    k = model.q_starts()[i]
-    R = np.array([quat_to_matrix(x) for x in q[:, k:k + 4]])
-    return decompose(R, [(1.0, 0.0, 0.0), (0.0, 0.0, 1.0), (0.0, 1.0, 0.0)])
-
-
 def walk_pairs(folder: str) -> dict:
     """{"walk", "gait", "pairs": [per overlapping pair: views, overlap_s, frames, rms_difference_rad {joint},
     hip_components_rms_rad {hip: [flexion, adduction, rotation] RMS [rad]}], "views_left_out"} of one walk
     folder (:func:`warpgait.prepare.sensor_angles`, :func:`warpgait.capture.agreement.view_agreement`)."""
-    from warpgait.capture.agreement import interpolate_qpos, view_agreement
+    from warpgait.capture.agreement import BALL_AXES, interpolate_qpos, joint_axis_rms, view_agreement
     from warpgait.capture.fusion import fuse_captures
     from warpgait.capture.readers import read_capture
     from warpgait.prepare import prepare_capture, sensor_angles
@@ -72,11 +61,8 @@ def walk_pairs(folder: str) -> dict:
         (ta, qa), (tb, qb) = by_name[p["views"][0]], by_name[p["views"][1]]
         sel = (ta >= max(ta[0], tb[0])) & (ta <= min(ta[-1], tb[-1]))
         qb_at = interpolate_qpos(model, tb, qb, ta[sel])
-        p["hip_components_rms_rad"] = {}
-        for h in ("hip_l", "hip_r"):
-            d = _hip_components(model, qa[sel], h) - _hip_components(model, qb_at, h)
-            d = (d + np.pi) % (2 * np.pi) - np.pi
-            p["hip_components_rms_rad"][h] = [float(x) for x in np.sqrt(np.mean(d ** 2, axis=0))]
+        by_angle = joint_axis_rms(model, qa[sel], qb_at, ("hip_l", "hip_r"))
+        p["hip_components_rms_rad"] = {h: [by_angle[h][n] for n in BALL_AXES] for h in ("hip_l", "hip_r")}
         p["views"] = [os.path.basename(v) for v in p["views"]]
     walk = os.path.basename(folder)
     return {"walk": walk, "gait": re.sub(r"\d+$", "", walk.split("_", 1)[1]), "pairs": agreement["pairs"],
