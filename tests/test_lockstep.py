@@ -107,7 +107,9 @@ def test_twin_identifications_in_lockstep_equal_each_alone():
     for (c, s), got in zip(cases, together):
         want = twin(c, s)
         for a, b in zip(got["runs"], want["runs"]):
-            assert {k: v for k, v in a.items() if k != "wall_s"} == {k: v for k, v in b.items() if k != "wall_s"}
+            timings = ("wall_s", "generation_wall_s")
+            assert {k: v for k, v in a.items() if k not in timings} == {k: v for k, v in b.items() if k not in timings}
+            assert len(a["generation_wall_s"]) == len(b["generation_wall_s"]) > 0
         assert got["evaluations"] == want["evaluations"] > 0
 
 
