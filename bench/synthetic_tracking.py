@@ -5,7 +5,8 @@ rad off (``bench/tracking_floor.py``). Here the capture is synthetic: a walk sim
 controller (the canonical walk, or one changed into a gait unlike it) watched by a synthetic Kinect
 (:func:`warpgait.capture.synthetic.synthetic_kinect`, noise σ, 2× at the ankles and feet), then taken through the
 capture pipeline and the converter exactly as ``warpgait capture`` does (clean 1/24 s → calibrate at the
-generating body's height → personal model from the tables and its mass → automatic stance → ``convert`` with its
+generating body's height → personal model from the tables and its mass → automatic stance → the Foot landmark's
+location from the flat-foot frames (``calibrate_foot_landmark``) → ``convert`` with its
 defaults: 20 calibration generations, 6 iterative-learning iterations — the Kinect bench's). The converted walk is
 simulated from its start frame through the capture's end and compared with the generating walk's own joint angles
 at the same times (``warpgait.capture.agreement.joint_rms``; hips: geodesic angle of the ball joint), beside the
@@ -69,10 +70,10 @@ def generating_walk(kind: str):
 
 def run_unit(kind: str, noise: float, seed: int = 3) -> dict:
     from warpgait import Engine, SimOptions
-    from warpgait.capture.agreement import joint_rms
+    from warpgait.capture.agreement import joint_axis_rms, joint_rms
     from warpgait.capture.calibrate import calibrate
     from warpgait.capture.clean import clean
-    from warpgait.capture.personal import personal_model
+    from warpgait.capture.personal import calibrate_foot_landmark, personal_model
     from warpgait.capture.stance import detect_stance
     from warpgait.capture.synthetic import synthetic_kinect
     from warpgait.convert import convert
@@ -95,6 +96,7 @@ def run_unit(kind: str, noise: float, seed: int = 3) -> dict:
     calibrated, _ = calibrate(cleaned, height)
     personal, _ = personal_model(calibrated, height, mass)
     stance = detect_stance(calibrated)
+    personal, foot = calibrate_foot_landmark(personal, calibrated, stance)  # as prepare_capture does
     try:
         ctrl, q0, v0, rep = convert(calibrated, personal, stance, iterations=6, calibration_generations=20)
     except WarpgaitError as e:
@@ -112,6 +114,7 @@ def run_unit(kind: str, noise: float, seed: int = 3) -> dict:
     true_t = calibrated.time[start:][keep] + cleaned.report["kept"][0]  # the generating walk's clock
     true_q = truth.qpos[0][np.clip(np.round(true_t * 120).astype(int), 0, truth.num_frames - 1)]
     vs_truth = joint_rms(personal.in_dfs_order(), sim_q, true_q)
+    by_angle = joint_axis_rms(personal.in_dfs_order(), sim_q, true_q)
 
     def kinds(d):
         return {j: float(np.mean([d[f"{j}_l"], d[f"{j}_r"]])) for j in ("hip", "knee", "ankle")}
@@ -119,6 +122,7 @@ def run_unit(kind: str, noise: float, seed: int = 3) -> dict:
     return dict(row, generated=True, converted=True, walks_capture=not len(term), start_frame=int(start),
                 steps=rep["steps"], rescued=rep.get("rescued"), vs_truth_rad=vs_truth, vs_truth_mean_rad=kinds(vs_truth),
                 vs_reference_rad=rep["tracking_rms_rad"], vs_reference_mean_rad=kinds(rep["tracking_rms_rad"]),
+                vs_truth_by_angle_rad=by_angle, foot_landmark_used=foot["used"],
                 step_time_ratio=rep["tracking_step_aligned"]["step_time_ratio"], wall_s=time.perf_counter() - t0)
 
 
