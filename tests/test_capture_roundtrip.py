@@ -149,6 +149,14 @@ def test_converted_controller_walks_the_round_trip_capture(tmp_path, simulated):
         assert set(joints) == {"hip_l", "hip_r", "knee_l", "knee_r", "ankle_l", "ankle_r"}
         assert all(0.0 <= v < 1.0 for v in joints.values()), joints
     assert 0.5 < s["tracking_rms_rad"]["step_time_ratio"] < 2.0  # its own walk's cadence, converted
+    by_angle = s["tracking_rms_rad"]["by_angle"]
+    assert set(by_angle["hip_l"]) == {"flexion", "adduction", "rotation"} and set(by_angle["knee_r"]) == {"flexion"}
+    assert set(by_angle["ankle_l"]) == {"flexion", "inversion"}
+    assert all(0.0 <= v < 1.0 for a in by_angle.values() for v in a.values()), by_angle
+    # a hinge has one angle: the same number both ways
+    assert abs(by_angle["knee_r"]["flexion"] - s["tracking_rms_rad"]["joints"]["knee_r"]) < 1e-12
+    # synthetic Kinect puts the Foot landmark where the tables do: kept
+    assert s["foot_landmark"]["used"] is False and s["foot_landmark"]["frames"] > 20
     assert s["conversion"]["calibration"]["verified"] and not s["conversion"]["rescued"]
     for f in ("model.json", "model.usda", "model.osim", "controller.json", "captured.usda", "simulated.usda",
               "captured.mot", "simulated.mot", "compare.usda", "compare.gif"):
