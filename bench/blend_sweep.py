@@ -97,10 +97,16 @@ def main(argv=None) -> int:
     ap.add_argument("files", nargs="+")
     ap.add_argument("--json", default=os.path.join(HERE, "results", "blend_sweep.json"))
     args = ap.parse_args(argv)
+    from warpgait.errors import WarpgaitError
+
     t0 = time.perf_counter()
     out = {"bench": "blend_sweep", "seconds": SECONDS, "files": []}
     for f in args.files:
-        r = sweep(f)
+        try:
+            r = sweep(f)
+        except WarpgaitError as e:  # a bad file: one line naming it (the error does), nothing written
+            print(f"bench/blend_sweep.py: error: {e}", file=sys.stderr)
+            return 2
         out["files"].append(r)
         for c in r["candidates"] or []:
             t = c["tracking_rad"]

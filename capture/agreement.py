@@ -55,14 +55,11 @@ BALL_AXES = ("flexion", "adduction", "rotation")
 
 def ball_joint_angles(quat: np.ndarray) -> np.ndarray:
     """(F, 3) [rad] flexion, adduction, axial rotation (:data:`BALL_AXES`) of (F, 4) joint quaternions (w, x, y, z)."""
-    q = np.asarray(quat, float)
-    w, x, y, z = np.moveaxis(q / np.linalg.norm(q, axis=-1, keepdims=True), -1, 0)
-    r01 = 2 * (x * y - w * z)
-    r02 = 2 * (x * z + w * y)
-    r00 = 1 - 2 * (y * y + z * z)
-    r21 = 2 * (y * z + w * x)
-    r11 = 1 - 2 * (x * x + z * z)
-    return np.stack([np.arctan2(r21, r11), np.arcsin(np.clip(-r01, -1.0, 1.0)), np.arctan2(r02, r00)], -1)
+    from ..kinematics import quat_to_matrix_batch
+
+    R = quat_to_matrix_batch(quat)  # R = Rx·Rz·Ry: R[2,1]/R[1,1], −R[0,1], R[0,2]/R[0,0] give the three angles
+    return np.stack([np.arctan2(R[..., 2, 1], R[..., 1, 1]), np.arcsin(np.clip(-R[..., 0, 1], -1.0, 1.0)),
+                     np.arctan2(R[..., 0, 2], R[..., 0, 0])], -1)
 
 
 def joint_axis_rms(model, a: np.ndarray, b: np.ndarray, joints=TRACKED_JOINTS) -> dict:
@@ -141,5 +138,5 @@ def view_agreement(model, views: list, min_overlap: float = 0.5, joints=TRACKED_
             "single_view_error_rad": {k: v / np.sqrt(2.0) for k, v in med.items()}}
 
 
-__all__ = ["BALL_AXES", "TRACKED_JOINTS", "ball_joint_angles", "interpolate_qpos", "joint_angle_error", "joint_axis_rms",
-           "joint_rms", "view_agreement"]
+__all__ = ["BALL_AXES", "TRACKED_JOINTS", "ball_joint_angles", "interpolate_qpos", "joint_angle_error",
+           "joint_axis_rms", "joint_rms", "view_agreement"]

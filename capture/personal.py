@@ -134,7 +134,8 @@ def calibrate_foot_landmark(model: Model, capture: Capture, stance: dict) -> tup
     se = np.array([1.253 * 1.4826 * np.median(np.abs(x - np.median(x))) / np.sqrt(len(x)) for x in (up, fwd)])
     d = default_foot_landmark(model.body("foot_l"))
     ankle_to_default = np.array([d[1], np.hypot(d[0], d[2])])
-    used = bool(np.any(np.abs(est - ankle_to_default) > FOOT_LANDMARK_SIGNIFICANCE * np.maximum(se, FOOT_LANDMARK_TOLERANCE_M)))
+    limit = FOOT_LANDMARK_SIGNIFICANCE * np.maximum(se, FOOT_LANDMARK_TOLERANCE_M)
+    used = bool(np.any(np.abs(est - ankle_to_default) > limit))
     report = {"used": used, "offset_m": est.tolist(), "default_m": ankle_to_default.tolist(),
               "standard_error_m": se.tolist(), "frames": int(len(up)),
               "pitch_deg": float(np.degrees(np.arctan2(-est[0], est[1]))),

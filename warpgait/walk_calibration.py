@@ -346,5 +346,6 @@ def calibrate_walk(model, template: Controller, grid: np.ndarray, template_value
 
 
 __all__ = ["ASSIST_AT_FULL_BLEND", "SETTINGS", "SETTING_NAMES", "TRACKED_JOINTS", "Calibration", "apply_settings",
-           "calibrate_walk", "joint_tracking_axis_rms", "joint_tracking_rms", "time_aligned_frames", "median_step_time", "settings_from_unit", "stance_changes",
+           "calibrate_walk", "joint_tracking_axis_rms", "joint_tracking_rms", "time_aligned_frames",
+           "median_step_time", "settings_from_unit", "stance_changes",
            "step_aligned_tracking", "unit_from_settings"]
