@@ -103,6 +103,7 @@ def main(argv=None):
         from warpgait.walks import canonical_walk, walk_initial_state
         import os
 
+        os.makedirs(os.path.dirname(os.path.abspath(args.make_reference)), exist_ok=True)
         q0, v0 = walk_initial_state(standard_human(), canonical_walk())
         np.savez(os.path.join(os.path.dirname(args.make_reference), "walk_state.npz"), q0=q0, v0=v0)
         np.savez(args.make_reference, qpos=standing_run("cpu"), walk_qpos=walk_run("cpu"))

@@ -9,6 +9,7 @@
 #   bash bench/gpu_peers.sh agreement    # 2 s walk of 4 worlds on CUDA against the CPU reference (f64 and f32)
 #   bash bench/gpu_peers.sh generation   # one CMA generation, MJWarp's time for the same worlds and steps
 #   bash bench/gpu_peers.sh generation32 # the same in float32
+#   bash bench/gpu_peers.sh generation32fast  # float32 with fast math (WARPGAIT_FAST_MATH=1; identify32fast too)
 #   bash bench/gpu_peers.sh identify     # a whole 60-parameter fit at λ 256, 60 generations (identify32: float32;
 #                                        # IDENTIFY_TAG=_cold names its output apart, e.g. a first fit that compiles;
 #                                        # IDENTIFY_ARGS adds options, e.g. "--seed0 1")
@@ -56,28 +57,34 @@ for phase in "$@"; do
         --no-peer --mjwarp --schedule world,block --worlds "${ENGINE_WORLDS:-20,256,4096,16384}" \
         --json "$out/engine_mjwarp_float32.json" 2>&1 | quiet | tee "$out/engine_mjwarp_float32.txt" ;;
     agreement)
-      for run in "float64 world" "float64 block" "float32 world" "float32 block"; do
+      for run in "float64 world 0" "float64 block 0" "float32 world 0" "float32 block 0" "float32 block 1"; do
         set -- $run
-        WARPGAIT_PRECISION=$1 timeout 240 python bench/cuda_check.py --device cuda:0 --reference .device/ref/ref.npz \
-          --schedule "$2" --agreement-only --json "$out/agreement_$1_$2.json" 2>&1 | quiet | tee -a "$out/agreement.txt"
+        tag=$( [ "$3" = 1 ] && echo _fast || true )
+        WARPGAIT_PRECISION=$1 WARPGAIT_FAST_MATH=$3 timeout 240 python bench/cuda_check.py --device cuda:0 \
+          --reference .device/ref/ref.npz --schedule "$2" --agreement-only --json "$out/agreement_$1${tag}_$2.json" \
+          2>&1 | quiet | sed "s/^/$1$tag: /" | tee -a "$out/agreement.txt"
       done ;;
     generation)
       timeout "${GENERATION_LIMIT:-480}" python -m warpgait.cli bench generation --device cuda:0 --mjwarp \
         --worlds "${GENERATION_WORLDS:-20,256,4096}" \
         --json "$out/generation_mjwarp.json" 2>&1 | quiet | tee "$out/generation_mjwarp.txt" ;;
-    generation32)
-      WARPGAIT_PRECISION=float32 timeout "${GENERATION_LIMIT:-480}" python -m warpgait.cli bench generation \
-        --device cuda:0 --mjwarp --worlds "${GENERATION_WORLDS:-20,256,4096}" \
-        --json "$out/generation_mjwarp_float32.json" 2>&1 | quiet | tee "$out/generation_mjwarp_float32.txt" ;;
-    identify|identify32)
+    generation32|generation32fast)
+      fast=$( [ "$phase" = generation32fast ] && echo 1 || echo 0 )
+      tag=$( [ "$fast" = 1 ] && echo _fast || true )
+      WARPGAIT_PRECISION=float32 WARPGAIT_FAST_MATH=$fast timeout "${GENERATION_LIMIT:-480}" python -m warpgait.cli \
+        bench generation --device cuda:0 --mjwarp --worlds "${GENERATION_WORLDS:-20,256,4096}" \
+        --json "$out/generation_mjwarp_float32$tag.json" 2>&1 | quiet | tee "$out/generation_mjwarp_float32$tag.txt" ;;
+    identify|identify32|identify32fast)
       # the whole fit: 60 parameters (mass + 3 MOI of 15 bodies), λ 256, 60 generations, the 4 s twin walk
       # with shank_r + 2.3 kg, one CMA-ES run (--change free, no bootstrap, no initial-state fit); wall_s in summary.json
-      prec=$( [ "$phase" = identify32 ] && echo float32 || echo float64 )
-      WARPGAIT_PRECISION=$prec timeout "${IDENTIFY_LIMIT:-300}" python -m warpgait.cli bench identify \
+      prec=$( [ "$phase" = identify ] && echo float64 || echo float32 )
+      fast=$( [ "$phase" = identify32fast ] && echo 1 || echo 0 )
+      prec_tag=$prec$( [ "$fast" = 1 ] && echo _fast || true )
+      WARPGAIT_PRECISION=$prec WARPGAIT_FAST_MATH=$fast timeout "${IDENTIFY_LIMIT:-300}" python -m warpgait.cli bench identify \
         --add-mass shank_r=2.3 --popsize "${IDENTIFY_POPSIZE:-256}" --generations "${IDENTIFY_GENERATIONS:-60}" \
         --change free --bootstrap 0 --no-initial-fit --device cuda:0 --no-progress ${IDENTIFY_ARGS:-} \
-        --out "$out/identify_$prec${IDENTIFY_TAG:-}" \
-        2>&1 | quiet | tee "$out/identify_$prec${IDENTIFY_TAG:-}.txt" ;;
+        --out "$out/identify_$prec_tag${IDENTIFY_TAG:-}" \
+        2>&1 | quiet | tee "$out/identify_$prec_tag${IDENTIFY_TAG:-}.txt" ;;
     phases)
       timeout "${PHASES_LIMIT:-300}" python bench/block_phases.py --device cuda:0 --worlds "${PHASES_WORLDS:-20,256}" \
         ${PHASES_ARGS:-} --json "$out/block_phases.json" 2>&1 | quiet | tee "$out/block_phases.txt" ;;
@@ -187,6 +194,7 @@ PY
       cache=$(python -c "import warp as wp; wp.config.quiet = True; wp.init(); print(wp.config.kernel_cache_dir)" | tail -1)
       find "$cache" -name "*.cu" -mmin -15 2>/dev/null \
         | xargs -r grep -l "block_step" | head -2 | xargs -r -I{} cp {} "$out/" ;;
-    *) echo "unknown phase $phase (engine, engine32, agreement, generation, generation32, phases, compile, graphs, base, raysweep, ncu, ncusource)"; exit 2 ;;
+    *) echo "unknown phase $phase (engine, engine32, agreement, generation, generation32[fast], identify[32[fast]]," \
+         "phases, compile, graphs, base, raysweep, ncu, ncusource)"; exit 2 ;;
   esac
 done

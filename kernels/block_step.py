@@ -29,8 +29,9 @@ from .simbicon import (advance_fsm_from, body_com_terms, clearance_force, contro
                        support_force, termination_reason_heading, trajectory_body, trajectory_rotation)
 from .spatial import ONE, ZERO, force_at, heading_of, quat_integrate, rot_to_quat, rot_y
 from .step import RecordArrays, record_controller_state
-from .types import (JOINT_BALL, JOINT_FREE, ControlArrays, ControllerArrays, ControllerState, ModelArrays, Options,
-                    Scratch, StateArrays, TreeLevels, mat33, mat63, mat66, real, vec3, vec4, vec6, vec7)
+from .types import (JOINT_BALL, JOINT_FREE, MODULE_OPTIONS, ControlArrays, ControllerArrays, ControllerState,
+                    ModelArrays, Options, Scratch, StateArrays, TreeLevels, mat33, mat63, mat66, real, vec3, vec4,
+                    vec6, vec7)
 
 #: what the root lane tells the others about the whole body each step: COM [m] and its velocity [m/s], the
 #: clearance force's point and force, the support force's point and force, the stance foot's share of the ground
@@ -210,7 +211,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
     LANES = block_lanes(num_bodies, num_contacts)
     PROFILE = bool(profile)
 
-    @wp.kernel(enable_backward=False, module="unique")
+    @wp.kernel(enable_backward=False, module="unique", module_options=MODULE_OPTIONS)
     def block_step(m: ModelArrays, opt: Options, st: StateArrays, ctl: ControlArrays, scr: Scratch,
                    c: ControllerArrays, cs: ControllerState, tree: TreeLevels, n_substeps: int,
                    rec: RecordArrays, frame: int, phase_cycles: wp.array2d(dtype=wp.int64)):

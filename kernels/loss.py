@@ -37,7 +37,9 @@ import warp as wp
 
 from .spatial import HALF, ONE, ZERO, heading_of, quat_conj, quat_mul, quat_to_mat, quat_to_rotvec, wrap_angle
 from .step import RecordArrays
-from .types import JOINT_BALL, JOINT_HINGE, ModelArrays, real, vec3, vec4
+from .types import JOINT_BALL, JOINT_HINGE, MODULE_OPTIONS, ModelArrays, real, vec3, vec4
+
+wp.set_module_options(MODULE_OPTIONS)  # fast math when WARPGAIT_FAST_MATH is set (kernels.types)
 
 # term order (index of ``integral``/``terms`` columns): pos, vel, head, local, angvel, end, effort, slide, skip
 FORM_WARPGAIT = wp.constant(0)

@@ -9,8 +9,10 @@ import warp as wp
 from .articulation import articulated_body_algorithm, body_forces, integrate_positions, joint_forces, kinematics
 from .simbicon import com_state, simbicon_advance, simbicon_torques
 from .spatial import ONE, ZERO, rot_to_quat
-from .types import (INTEGRATOR_RK4, ControllerArrays, ControllerState, ControlArrays, ModelArrays, Options,
-                    RK4Arrays, Scratch, StateArrays, real, vec3, vec4)
+from .types import (INTEGRATOR_RK4, MODULE_OPTIONS, ControllerArrays, ControllerState, ControlArrays, ModelArrays,
+                    Options, RK4Arrays, Scratch, StateArrays, real, vec3, vec4)
+
+wp.set_module_options(MODULE_OPTIONS)  # fast math when WARPGAIT_FAST_MATH is set (kernels.types)
 
 
 @wp.struct

@@ -5,6 +5,13 @@ without drift; float64 costs little on CPUs and on H100-class GPUs. ``WARPGAIT_P
 environment (read once, at import) builds every kernel and array in float32 instead, for the whole process; its
 error against float64 is measured in ``bench/precision.py`` (``bench/results/precision_cpu.json``).
 
+Fast math: ``WARPGAIT_FAST_MATH=1`` (read once, at import, like the precision) compiles every engine and loss
+kernel for CUDA with ``--use_fast_math``: float32 division, square root and sin/cos/atan2 by their approximate
+hardware forms and denormals flushed to zero. It changes only float32 arithmetic on a GPU: float64 operations keep
+their IEEE rounding, and Warp's CPU compiler ignores the option, so the CPU backend (and every test that runs on
+it) computes the same with it or without. Its error on a GPU is measured against a CPU float64 reference by
+``bench/cuda_check.py`` (docs/speed.md).
+
 Array shapes use ``W`` worlds, ``B`` bodies, ``C`` contact points, ``nq``/``nv`` position/velocity
 coordinates (MuJoCo layout), ``F`` recorded frames.
 """
@@ -16,6 +23,12 @@ import warp as wp
 PRECISION = os.environ.get("WARPGAIT_PRECISION", "float64").strip().lower()
 if PRECISION not in ("float64", "float32"):
     raise ValueError(f"WARPGAIT_PRECISION: expected float64 or float32, got {PRECISION!r}")
+FAST_MATH = os.environ.get("WARPGAIT_FAST_MATH", "0").strip().lower()
+if FAST_MATH not in ("0", "1", "false", "true", "no", "yes", "off", "on", ""):
+    raise ValueError(f"WARPGAIT_FAST_MATH: expected 1 or 0, got {FAST_MATH!r}")
+FAST_MATH = FAST_MATH in ("1", "true", "yes", "on")
+#: the Warp module options of every kernel module of the engine (``wp.set_module_options`` / ``module_options``)
+MODULE_OPTIONS = {"fast_math": FAST_MATH}
 if PRECISION == "float32":
     real, vec2, vec3, vec4, mat33 = wp.float32, wp.vec2f, wp.vec3f, wp.vec4f, wp.mat33f
     vec6, mat66 = wp.spatial_vectorf, wp.spatial_matrixf

@@ -1,5 +1,7 @@
 """Engine behaviour: ground contact and standing, batching, recording, options."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -293,3 +295,37 @@ def test_precision_setting_is_checked():
     p = subprocess.run([sys.executable, "-c", "import warpgait.kernels.types"], capture_output=True, text=True,
                        env=dict(os.environ, WARPGAIT_PRECISION="float16"))
     assert p.returncode != 0 and "WARPGAIT_PRECISION" in p.stderr
+    p = subprocess.run([sys.executable, "-c", "import warpgait.kernels.types"], capture_output=True, text=True,
+                       env=dict(os.environ, WARPGAIT_FAST_MATH="maybe"))
+    assert p.returncode != 0 and "WARPGAIT_FAST_MATH" in p.stderr
+
+
+def test_fast_math_setting_reaches_every_engine_kernel():
+    """WARPGAIT_FAST_MATH=1 sets Warp's fast_math option on the module of every kernel the engine and the loss
+    launch (the world kernels, the block kernel, the loss kernels), and on no module without it; the CPU compiler
+    ignores the option, so a CPU step is the same either way."""
+    import os
+    import subprocess
+    import sys
+
+    script = (
+        "import json, sys\n"
+        "import numpy as np\n"
+        "from warpgait import Engine, SimOptions, standard_human, standing_qpos\n"
+        "from warpgait.kernels import block_step, loss, step\n"
+        "kernels = [step.step_kernel, step.record_kernel, loss.loss_integrand_kernel, loss.loss_finalize_kernel,\n"
+        "           block_step.make_block_step_kernel(15, 8)]\n"
+        "m = standard_human(); e = Engine(m, SimOptions(), device='cpu'); e.reset(standing_qpos(m))\n"
+        "e.set_pd(1000, 100); e.step(50)\n"
+        "np.save(sys.argv[1], e.state.qpos.numpy())\n"
+        "print(json.dumps([bool(k.module.options.get('fast_math')) for k in kernels]))\n")
+    qpos = {}
+    for flag in ("0", "1"):
+        path = f"{os.environ.get('TMPDIR', '/tmp')}/fast_math_{os.getpid()}_{flag}.npy"
+        p = subprocess.run([sys.executable, "-c", script, path], capture_output=True, text=True, timeout=600,
+                           env=dict(os.environ, WARPGAIT_FAST_MATH=flag))
+        assert p.returncode == 0, p.stderr[-2000:]
+        assert json.loads(p.stdout.strip().splitlines()[-1]) == [flag == "1"] * 5
+        qpos[flag] = np.load(path)
+        os.remove(path)
+    assert np.array_equal(qpos["0"], qpos["1"])
