@@ -18,7 +18,9 @@ step_aligned_tracking`); ``covered_fraction``: the share of the capture from the
 ``calibrated_start_time_s`` the onset the controller was calibrated from when it starts earlier;
 ``tracking_rms_rad_by_angle`` the time-aligned RMS angle by angle (a hip's flexion, adduction and axial rotation, a
 knee's flexion, an ankle's flexion and inversion: :func:`warpgait.walk_calibration.joint_tracking_axis_rms`), whose
-flexion angles the table's sagittal column summarizes. Writes
+flexion angles the table's sagittal column summarizes, and ``tracking_bias_rad_by_angle`` each angle's mean
+difference, simulated − captured (:func:`warpgait.walk_calibration.joint_tracking_axis_bias`; the table's offset
+column: a walk whose knees bend more throughout than the capture's reads positive there). Writes
 bench/results/kinect_pathological.json (per unit, rewritten after each, so a rerun resumes) and
 kinect_pathological.md (the table the README cites).
 
@@ -103,6 +105,8 @@ def run_file(path, calibration_generations: int = 20) -> dict:
                                               conv["tracking_step_aligned"]["rms_rad"].items()},
                tracking_rms_rad_by_angle={j: {k: round(v, 4) for k, v in a.items()}
                                           for j, a in conv["tracking_rms_rad_by_angle"].items()},
+               tracking_bias_rad_by_angle={j: {k: round(v, 4) for k, v in a.items()}
+                                           for j, a in conv["tracking_bias_rad_by_angle"].items()},
                aligned_steps=conv["tracking_step_aligned"]["steps"],
                step_time_ratio=conv["tracking_step_aligned"]["step_time_ratio"] and
                round(conv["tracking_step_aligned"]["step_time_ratio"], 3),
@@ -132,7 +136,7 @@ def summarize(rows: list) -> dict:
         g = out.setdefault(("fused " if r["fused"] else "") + r["gait"],
                            {"units": 0, "converted": 0, "walks": 0, "walks_capture_duration": 0, "rescued": 0,
                             "not_converted": {}, "_track": [], "_low": [], "_covered": [], "_aligned": [],
-                            "_ratio": [], "_flexion": []})
+                            "_ratio": [], "_flexion": [], "_bias": []})
         g["units"] += 1
         for k in ("converted", "walks", "walks_capture_duration", "rescued"):
             g[k] += bool(r.get(k))
@@ -151,6 +155,8 @@ def summarize(rows: list) -> dict:
             g["_ratio"].append(r.get("step_time_ratio"))
             by = r.get("tracking_rms_rad_by_angle")  # rows since 2026-12-24 (second session)
             g["_flexion"].append({j: a["flexion"] for j, a in by.items()} if by else None)
+            bias = r.get("tracking_bias_rad_by_angle")  # rows since 2026-12-24 (third session)
+            g["_bias"].append({j: a["flexion"] for j, a in bias.items()} if bias else None)
 
     def medians(tr):
         tr = [t for t in tr if t]
@@ -165,6 +171,8 @@ def summarize(rows: list) -> dict:
         g["tracking_rms_step_aligned_median_rad"] = medians(aligned) if all(aligned) else None
         flexion = g.pop("_flexion")
         g["tracking_rms_flexion_median_rad"] = medians(flexion) if flexion and all(flexion) else None
+        bias = g.pop("_bias")  # the flexion angles' mean offset, simulated − captured (signed; median)
+        g["tracking_bias_flexion_median_rad"] = medians(bias) if bias and all(bias) else None
         g["step_time_ratio_median"] = (round(float(np.median(ratio)), 2) if ratio and None not in ratio else None)
         covered = g.pop("_covered")  # the share of the capture the walk starts before the end of (rows since 2026-12-24)
         g["covered_fraction_median"] = (round(float(np.median(covered)), 2) if covered and None not in covered
@@ -176,18 +184,20 @@ def markdown(out: dict) -> str:
     head = ("| gait | units | converted | walks capture + 10 s | walks the capture | rescued (template fell) | "
             "tracking RMS hip / knee / ankle [rad] (median) | the same against the segment-wise 2 Hz angles | "
             "step by step (no phase drift) | flexion angles only (sagittal; median) | "
-            "simulated / captured step time (median) | "
-            "capture walked from the onset (median share) | not converted |\n" + "|---" * 13 + "|")
+            "flexion offset, simulated − captured (median) | simulated / captured step time (median) | "
+            "capture walked from the onset (median share) | not converted |\n" + "|---" * 14 + "|")
     lines = [head]
     for gait, g in sorted(out["summary"].items(), key=lambda kv: (kv[0].startswith("fused"), kv[0])):
         t, low = g["tracking_rms_median_rad"], g["tracking_rms_segments_lowpass_median_rad"]
         al = g.get("tracking_rms_step_aligned_median_rad")
         fx = g.get("tracking_rms_flexion_median_rad")
+        fb = g.get("tracking_bias_flexion_median_rad")
         lines.append(f"| {gait} | {g['units']} | {g['converted']} | {g['walks']} | {g['walks_capture_duration']} | "
                      f"{g['rescued']} | " + (f"{t['hip']:.2f} / {t['knee']:.2f} / {t['ankle']:.2f}" if t else "–")
                      + " | " + (f"{low['hip']:.2f} / {low['knee']:.2f} / {low['ankle']:.2f}" if low else "–")
                      + " | " + (f"{al['hip']:.2f} / {al['knee']:.2f} / {al['ankle']:.2f}" if al else "–")
                      + " | " + (f"{fx['hip']:.2f} / {fx['knee']:.2f} / {fx['ankle']:.2f}" if fx else "–")
+                     + " | " + (f"{fb['hip']:+.2f} / {fb['knee']:+.2f} / {fb['ankle']:+.2f}" if fb else "–")
                      + " | " + (f"{g['step_time_ratio_median']:.2f}" if g.get("step_time_ratio_median") is not None
                                 else "–")
                      + " | " + (f"{g['covered_fraction_median']:.2f}" if g.get("covered_fraction_median") is not None

@@ -62,13 +62,11 @@ def ball_joint_angles(quat: np.ndarray) -> np.ndarray:
                      np.arctan2(R[..., 0, 2], R[..., 0, 0])], -1)
 
 
-def joint_axis_rms(model, a: np.ndarray, b: np.ndarray, joints=TRACKED_JOINTS) -> dict:
-    """{joint: {angle: RMS [rad]}} of the differences between two (F, nq) series of the model's coordinates, angle
-    by angle, as a gait lab compares joint-angle curves: a ball joint's :data:`BALL_AXES` (Cardan angles of each
-    series, :func:`ball_joint_angles`), a hinge's ``"flexion"``, a universal joint's ``"flexion"`` (its first
-    axis) and ``"inversion"`` (its second). Where an axis is poorly seen by the sensor (a thigh's axial rotation
-    from Kinect's joint centres), this separates its error from the others, which :func:`joint_rms`'s one
-    geodesic angle per joint mixes."""
+def joint_axis_differences(model, a: np.ndarray, b: np.ndarray, joints=TRACKED_JOINTS) -> dict:
+    """{joint: {angle: (F,) a − b [rad]}} of two (F, nq) series of the model's coordinates, angle by angle: a ball
+    joint's :data:`BALL_AXES` (Cardan angles of each series, :func:`ball_joint_angles`, the difference wrapped
+    into [−π, π)), a hinge's ``"flexion"``, a universal joint's ``"flexion"`` (its first axis) and
+    ``"inversion"`` (its second)."""
     out = {}
     for j, jt, sl in _joint_columns(model, joints):
         if jt.type == "ball":
@@ -80,8 +78,25 @@ def joint_axis_rms(model, a: np.ndarray, b: np.ndarray, joints=TRACKED_JOINTS) -
             names = ("flexion", "inversion")[:jt.nq]
         else:
             continue
-        out[j] = {n: float(np.sqrt(np.mean(d[:, k] ** 2))) for k, n in enumerate(names)}
+        out[j] = {n: d[:, k] for k, n in enumerate(names)}
     return out
+
+
+def joint_axis_rms(model, a: np.ndarray, b: np.ndarray, joints=TRACKED_JOINTS) -> dict:
+    """{joint: {angle: RMS [rad]}} of the differences between two (F, nq) series of the model's coordinates, angle
+    by angle (:func:`joint_axis_differences`), as a gait lab compares joint-angle curves. Where an axis is poorly
+    seen by the sensor (a thigh's axial rotation from Kinect's joint centres), this separates its error from the
+    others, which :func:`joint_rms`'s one geodesic angle per joint mixes."""
+    return {j: {n: float(np.sqrt(np.mean(d ** 2))) for n, d in angles.items()}
+            for j, angles in joint_axis_differences(model, a, b, joints).items()}
+
+
+def joint_axis_bias(model, a: np.ndarray, b: np.ndarray, joints=TRACKED_JOINTS) -> dict:
+    """{joint: {angle: mean of a − b [rad]}} (:func:`joint_axis_differences`): the part of each angle's difference
+    that is a constant offset — a posture unlike the other's (a knee bent more throughout) rather than a curve of
+    another shape. The RMS of :func:`joint_axis_rms` is √(bias² + the differences' variance)."""
+    return {j: {n: float(np.mean(d)) for n, d in angles.items()}
+            for j, angles in joint_axis_differences(model, a, b, joints).items()}
 
 
 def interpolate_qpos(model, t_src: np.ndarray, q_src: np.ndarray, t: np.ndarray) -> np.ndarray:

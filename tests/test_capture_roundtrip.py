@@ -155,6 +155,9 @@ def test_converted_controller_walks_the_round_trip_capture(tmp_path, simulated):
     assert all(0.0 <= v < 1.0 for a in by_angle.values() for v in a.values()), by_angle
     # a hinge has one angle: the same number both ways
     assert abs(by_angle["knee_r"]["flexion"] - s["tracking_rms_rad"]["joints"]["knee_r"]) < 1e-12
+    bias = s["tracking_rms_rad"]["bias_by_angle"]  # each angle's offset: never more than its RMS
+    assert {j: set(a) for j, a in bias.items()} == {j: set(a) for j, a in by_angle.items()}
+    assert all(abs(bias[j][n]) <= by_angle[j][n] + 1e-12 for j in bias for n in bias[j]), (bias, by_angle)
     # synthetic Kinect puts the Foot landmark where the tables do: kept
     assert s["foot_landmark"]["used"] is False and s["foot_landmark"]["frames"] > 20
     assert s["conversion"]["calibration"]["verified"] and not s["conversion"]["rescued"]

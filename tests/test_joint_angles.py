@@ -3,7 +3,8 @@
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from warpgait.capture.agreement import BALL_AXES, ball_joint_angles, joint_axis_rms, joint_rms
+from warpgait.capture.agreement import (BALL_AXES, ball_joint_angles, joint_axis_bias, joint_axis_rms,
+                                       joint_rms)
 from warpgait.standard import standard_human, standing_qpos
 
 
@@ -49,3 +50,12 @@ def test_joint_axis_rms_puts_each_error_on_its_angle():
     assert abs(by["ankle_r"]["inversion"] - 0.05) < 1e-12 and by["ankle_r"]["flexion"] == 0.0
     # a pure axial rotation is also the whole geodesic angle of the joint
     assert abs(joint_rms(model, a, b)["hip_l"] - by["hip_l"]["rotation"]) < 1e-9
+    # the offsets (a − b): the knee's and the ankle's constant ones whole, the twist's cosine none
+    bias = joint_axis_bias(model, a, b)
+    assert abs(bias["knee_r"]["flexion"] + 0.2) < 1e-12 and abs(bias["ankle_r"]["inversion"] - 0.05) < 1e-12
+    assert abs(bias["hip_l"]["rotation"]) < 0.3 * 0.02 and bias["hip_l"]["flexion"] == 0.0
+    # RMS² = bias² + variance, angle by angle
+    b[:, knee] += 0.1 * np.sin(2 * np.pi * t)
+    by, bias = joint_axis_rms(model, a, b), joint_axis_bias(model, a, b)
+    d = a[:, knee] - b[:, knee]
+    np.testing.assert_allclose(by["knee_r"]["flexion"] ** 2, bias["knee_r"]["flexion"] ** 2 + np.var(d), rtol=1e-12)

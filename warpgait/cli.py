@@ -397,7 +397,11 @@ def cmd_capture(args) -> int:
                              "by_angle": conv["tracking_rms_rad_by_angle"],
                              "by_angle_what": "the time-aligned RMS angle by angle, as a gait lab compares curves: "
                                               "a hip's Cardan flexion (X), adduction (Z) and axial rotation (Y), a "
-                                              "knee's flexion, an ankle's flexion and inversion"},
+                                              "knee's flexion, an ankle's flexion and inversion",
+                             "bias_by_angle": conv["tracking_bias_rad_by_angle"],
+                             "bias_what": "each angle's mean difference, simulated minus captured (a posture "
+                                          "offset: RMS² = bias² + the rest; a positive knee bias is a walk with "
+                                          "its knee more flexed than the capture's)"},
         "outputs": {k: str(v) for k, v in files.items()}, "animation": animation,
         "wall_time_s": time.perf_counter() - t0,
     }

@@ -35,8 +35,8 @@ from .capture.recording import Capture, CaptureError
 from .controller import Controller, resolve_joint
 from .kinematics import forward_kinematics
 from .model import Model, quat_to_matrix
-from .walk_calibration import (calibrate_walk, joint_tracking_axis_rms, joint_tracking_rms, stance_changes,
-                               step_aligned_tracking, steps_ended_by_contact)
+from .walk_calibration import (calibrate_walk, joint_tracking_axis_bias, joint_tracking_axis_rms, joint_tracking_rms,
+                               stance_changes, step_aligned_tracking, steps_ended_by_contact)
 from .walks import canonical_walk
 
 #: steps a capture needs: one step (two contacts, one of each foot) gives every trajectory's curve over a step and
@@ -207,7 +207,8 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     ``tracking_step_aligned`` the same against :data:`TRACKING_REFERENCE` step by step, without the cadence's phase
     drift, and the ratio of the simulated to the captured step time; ``tracking_rms_rad_by_angle`` the
     time-aligned one angle by angle ({joint: {angle: RMS}}: a hip's flexion, adduction and axial rotation, a
-    knee's flexion, an ankle's flexion and inversion).
+    knee's flexion, an ankle's flexion and inversion), ``tracking_bias_rad_by_angle`` each angle's mean difference
+    (simulated − captured: the part of that RMS that is a posture offset).
     """
     from .engine import Engine
     from .errors import WarpgaitError
@@ -431,8 +432,9 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     # with the noise-adaptive filter, no fixed low-pass), and against the calibration's own reference
     reference = capture_qpos(capture, model, cutoff=None, ik=True, denoise=True)
     (report["tracking_rms_rad"], report["tracking_rms_rad_segments_lowpass"], report["tracking_step_aligned"],
-     report["tracking_rms_rad_by_angle"]) = _final_tracking(model, template, qpos, qvel, first_side, (reference, qpos_seg),
-                                                        capture.time, first, sim_seconds, options, device, steps)
+     report["tracking_rms_rad_by_angle"], report["tracking_bias_rad_by_angle"]) = _final_tracking(
+        model, template, qpos, qvel, first_side, (reference, qpos_seg), capture.time, first, sim_seconds, options,
+        device, steps)
     report["tracking_reference"] = TRACKING_REFERENCE
     return template, qpos, qvel, report
 
@@ -463,7 +465,8 @@ def _final_tracking(model, controller, qpos, qvel, side, references, time, first
     ``references`` ((F, nq) captured joint coordinates; see :func:`warpgait.walk_calibration.joint_tracking_rms`),
     then the step-aligned tracking against the first (:func:`warpgait.walk_calibration.step_aligned_tracking`,
     over the capture's ``steps``) and the time-aligned one against the first angle by angle
-    (:func:`~warpgait.walk_calibration.joint_tracking_axis_rms`), from one simulation."""
+    (:func:`~warpgait.walk_calibration.joint_tracking_axis_rms`) with its mean offsets
+    (:func:`~warpgait.walk_calibration.joint_tracking_axis_bias`), from one simulation."""
     from .engine import Engine
 
     eng = Engine(model, options, device=device, controller=controller)
@@ -472,7 +475,8 @@ def _final_tracking(model, controller, qpos, qvel, side, references, time, first
     rec = eng.simulate(max(seconds, float(time[-1] - time[first])), record_dt=1 / 240)
     return ([joint_tracking_rms(model, ref, time, first, rec) for ref in references]
             + [step_aligned_tracking(model, references[0], time, steps, first, rec),
-               joint_tracking_axis_rms(model, references[0], time, first, rec)])
+               joint_tracking_axis_rms(model, references[0], time, first, rec),
+               joint_tracking_axis_bias(model, references[0], time, first, rec)])
 
 
 def initial_state(model: Model, time: np.ndarray, qpos_all: np.ndarray, frame: int) -> tuple:

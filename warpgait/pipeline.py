@@ -95,6 +95,7 @@ def _controller_source(spec: str | None, healthy_cap):
                                                             "start_stance", "tracking", "tracking_rms_rad",
                                                             "tracking_rms_rad_segments_lowpass",
                                                             "tracking_step_aligned", "tracking_rms_rad_by_angle",
+                                                            "tracking_bias_rad_by_angle",
                                                             "tracking_reference",
                                                             "rescued", "walks_capture_only", "calibration")}}
 

@@ -50,7 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .capture.agreement import TRACKED_JOINTS, joint_axis_rms, joint_rms
+from .capture.agreement import TRACKED_JOINTS, joint_axis_bias, joint_axis_rms, joint_rms
 from .controller import Controller, SwingClearance
 
 #: name → (low, high, template value) of the calibrated settings (see the module docstring)
@@ -208,6 +208,17 @@ def joint_tracking_axis_rms(model, captured_qpos: np.ndarray, capture_time: np.n
     if len(sim) == 0:
         return {}
     return joint_axis_rms(model, sim, cap, joints)
+
+
+def joint_tracking_axis_bias(model, captured_qpos: np.ndarray, capture_time: np.ndarray, start_frame: int, rec,
+                             world: int = 0, joints=TRACKED_JOINTS) -> dict:
+    """The constant part of :func:`joint_tracking_axis_rms`'s differences: {joint: {angle: mean simulated −
+    captured [rad]}} over the same time-aligned frames (:func:`warpgait.capture.agreement.joint_axis_bias`; a
+    positive knee bias: the walk's knee more flexed than the capture's)."""
+    sim, cap = time_aligned_frames(captured_qpos, capture_time, start_frame, rec, world)
+    if len(sim) == 0:
+        return {}
+    return joint_axis_bias(model, sim, cap, joints)
 
 
 def step_aligned_tracking(model, captured_qpos: np.ndarray, capture_time: np.ndarray, capture_steps: list,
