@@ -118,13 +118,14 @@ def main(argv=None):
     if args.reference:
         import os
 
-        from warpgait.kernels.types import PRECISION
+        from warpgait.kernels.types import FAST_MATH, PRECISION
         from warpgait.device import init_warp
         from warpgait.engine import resolve_schedule
 
         ref = np.load(args.reference)
         result["schedule"] = args.schedule
         result["precision"] = PRECISION
+        result["fast_math"] = FAST_MATH
         result["resolved_schedule_4_worlds"] = resolve_schedule(args.schedule, init_warp().get_device(args.device), 4)
         if not args.walk_only:
             result["cpu_vs_cuda_max_qpos_diff"] = float(np.abs(standing_run(args.device, args.schedule)

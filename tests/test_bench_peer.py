@@ -40,6 +40,7 @@ def test_engine_and_walk_peers_are_valid(tmp_path, monkeypatch, capsys):
         assert r["mujoco_world_steps_per_s"] == max(r["mujoco_runs"])
         assert r["mujoco_contacts_min"] == 8  # standing: every contact point touches the ground
         assert r["warpgait_finite"] and r["warpgait_contacts_min"] == 8
+        assert (r["precision"], r["fast_math"]) == ("float64", False)  # how its kernels were built (environment)
 
     out = tmp_path / "walk.json"
     assert bench.main(["walk", "--worlds", "2", "--seconds", "0.1", "--json", str(out)]) == 0

@@ -42,6 +42,7 @@ import time
 
 import numpy as np
 
+from .device import kernel_build
 from .errors import OptionError, WarpgaitError
 
 DT = 1.0 / 2400.0
@@ -261,7 +262,7 @@ def bench_engine(worlds=(1, 20, 256), device="cpu", kp=1000.0, kd=100.0, seconds
                 if not valid["mujoco_valid"]:
                     break
         row = {"worlds": n, "steps": steps, "schedule": schedules[0], "warpgait_world_steps_per_s": max(runs),
-               **state, "warpgait_runs": runs}
+               **state, "warpgait_runs": runs, **kernel_build()}
         if len(schedules) > 1:
             for s in schedules:
                 row[f"warpgait_{s}_steps_per_s"] = max(by_schedule[s])
@@ -396,7 +397,7 @@ def bench_walk(worlds=(1, 20, 256), device="cpu", peer=True, seconds=2.0, initia
         status = eng.controller_status()
         row = {"worlds": n, "steps": steps, "warpgait_world_steps_per_s": max(runs),
                "warpgait_terminated": sum(1 for r in status["terminated"] if r), **_warpgait_state(model, eng.qpos),
-               "warpgait_runs": runs}
+               "warpgait_runs": runs, **kernel_build()}
         if peer:
             row.update(mujoco_world_steps_per_s=max(mruns), mujoco_steps=msteps, mujoco_runs=mruns,
                        ratio=max(runs) / max(mruns), **valid)
@@ -520,7 +521,9 @@ def bench_generation(worlds=(20,), device="cpu", duration=4.0, dt=1.0 / 1200.0, 
                      "one_at_a_time_s": single, "one_at_a_time_timed": k, "ratio": single / gen,
                      "parameters": P.dim, "dt": dt, "loss": loss_cfg.preset + ("-norms" if loss_cfg.sum_norms else ""),
                      "cpu_threads": len(ev._chunks(lam, False)) if eng.device.is_cpu else None, **block,
-                     "schedule": schedules[0], "schedule_resolved": resolve_schedule(schedules[0], eng.device, lam, opt.integrator), **per_schedule})
+                     "schedule": schedules[0],
+                     "schedule_resolved": resolve_schedule(schedules[0], eng.device, lam, opt.integrator),
+                     **per_schedule, **kernel_build()})
         if mjwarp:
             from .bench_mjwarp import mjwarp_rate
             from .standard import standing_qpos

@@ -75,3 +75,11 @@ def check_device_available(name, where: str = "--device"):
         cuda = wp.get_cuda_device_count() if hasattr(wp, "get_cuda_device_count") else 0
         raise OptionError(f"{where}: {name} is not available ({cuda} CUDA device(s) found): {e}") from None
     return name
+
+
+def kernel_build() -> dict:
+    """How this process built its kernels: {"precision": float64 | float32, "fast_math": bool} (``kernels.types``;
+    both set by the environment at import), for every bench row and fit summary."""
+    from .kernels.types import FAST_MATH, PRECISION
+
+    return {"precision": PRECISION, "fast_math": FAST_MATH}

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .device import kernel_build
 from .errors import OptionError, WarpgaitError
 from .identify import IdentifyConfig
 from .loss import Target
@@ -275,7 +276,7 @@ def run_twin(add_mass, noise_cm: float = 0.0, seeds: int = 1, cfg: IdentifyConfi
             "initial": initial, "plates": plates, "plate_noise_n": plate_noise_n if plates else None,
             "truth_added_kg": {n: v for n, v in true_add.items() if v},
             "runs": rows, "config": cfg.to_dict(), "wall_s": time.perf_counter() - t0,
-            "evaluations": sum(r["evaluations"] for r in rows)}
+            "evaluations": sum(r["evaluations"] for r in rows), "kernels": kernel_build()}
 
 
 def print_table(result: dict) -> None:
