@@ -10,6 +10,10 @@
 #   bash bench/gpu_peers.sh generation   # one CMA generation, MJWarp's time for the same worlds and steps
 #   bash bench/gpu_peers.sh generation32 # the same in float32
 #   bash bench/gpu_peers.sh generation32fast  # float32 with fast math (WARPGAIT_FAST_MATH=1; identify32fast too)
+#   bash bench/gpu_peers.sh fastmath     # float32 with and without fast math on one machine, no MJWarp (the two
+#                                        # builds against each other): the generation at λ 20 / 256, the fast
+#                                        # build's CPU-vs-CUDA agreement (.device/ref), its whole fit, then the
+#                                        # plain build's fit (its kernels compiled by then: both fits warm)
 #   bash bench/gpu_peers.sh identify     # a whole 60-parameter fit at λ 256, 60 generations (identify32: float32;
 #                                        # IDENTIFY_TAG=_cold names its output apart, e.g. a first fit that compiles;
 #                                        # IDENTIFY_ARGS adds options, e.g. "--seed0 1")
@@ -74,6 +78,17 @@ for phase in "$@"; do
       WARPGAIT_PRECISION=float32 WARPGAIT_FAST_MATH=$fast timeout "${GENERATION_LIMIT:-480}" python -m warpgait.cli \
         bench generation --device cuda:0 --mjwarp --worlds "${GENERATION_WORLDS:-20,256,4096}" \
         --json "$out/generation_mjwarp_float32$tag.json" 2>&1 | quiet | tee "$out/generation_mjwarp_float32$tag.txt" ;;
+    fastmath)
+      for fast in 1 0; do
+        tag=$( [ "$fast" = 1 ] && echo _fast || true )
+        WARPGAIT_PRECISION=float32 WARPGAIT_FAST_MATH=$fast timeout "${GENERATION_LIMIT:-240}" python -m warpgait.cli \
+          bench generation --device cuda:0 --worlds "${GENERATION_WORLDS:-20,256}" \
+          --json "$out/generation_float32$tag.json" 2>&1 | quiet | sed "s/^/float32$tag: /" | tee -a "$out/fastmath.txt"
+      done
+      WARPGAIT_PRECISION=float32 WARPGAIT_FAST_MATH=1 timeout 120 python bench/cuda_check.py --device cuda:0 \
+        --reference .device/ref/ref.npz --schedule block --agreement-only --json "$out/agreement_float32_fast_block.json" \
+        2>&1 | quiet | sed "s/^/agreement float32_fast: /" | tee -a "$out/fastmath.txt"
+      IDENTIFY_LIMIT=${IDENTIFY_LIMIT:-150} bash "$0" identify32fast identify32 ;;
     identify|identify32|identify32fast)
       # the whole fit: 60 parameters (mass + 3 MOI of 15 bodies), λ 256, 60 generations, the 4 s twin walk
       # with shank_r + 2.3 kg, one CMA-ES run (--change free, no bootstrap, no initial-state fit); wall_s in summary.json
