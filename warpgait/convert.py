@@ -61,6 +61,11 @@ CAPTURE_ONLY_MARGIN_S = 0.25
 #: segment-wise 2 Hz angles the walk calibration and the learning iterations aim at (``tracking_rms_rad_segments_
 #: lowpass``) are ~0.1 rad off the truth even noise-free, the 2 Hz filter taking out real knee and hip motion.
 TRACKING_REFERENCE = "capture joint angles by IK and the noise-adaptive filter, no fixed low-pass"
+#: the learning iterations' step sizes along the remaining step-averaged difference, and along its mean alone (each
+#: trajectory component's curve shifted by that fraction of its mean difference: the posture offset without the
+#: curve's shape, e.g. a crouched walk's knees)
+LEARNING_STEPS = (0.05, 0.1, 0.25, 0.5, 1.0)
+LEARNING_OFFSET_STEPS = (0.25, 0.5, 1.0)
 
 
 def _heading_rotations(R_pelvis: np.ndarray) -> np.ndarray:
@@ -184,7 +189,8 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     Trajectories start at the template's (a controller that walks) and move toward the captured joint angles
     by iterative learning control: each iteration simulates candidates with step sizes 0.05, 0.1, 0.25, 0.5 and 1 of the
     remaining difference between the captured and the *simulated* step-averaged angles (PD tracking lags, so
-    the targets must lead the motion), in one batch, and keeps, of the candidates that walk the capture's
+    the targets must lead the motion) and 0.25, 0.5 and 1 of that difference's mean alone (a constant shift of each
+    curve: the walk's posture offset; the history's ``signal`` says which kind was kept), in one batch, and keeps, of the candidates that walk the capture's
     duration + :data:`VERIFY_EXTRA_S` without terminating, the one that tracks the capture closest in time (the
     calibration's objective), if it beats the current controller. ``iterations=0`` gives the template's trajectories with the capture's
     step time; the report says how far the simulated angles are from the captured ones.
@@ -353,11 +359,16 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     history = []
 
     def candidates(vals, err):
+        """(signal, step, knot values, controller) of an iteration: steps along the difference, then along its
+        mean over the phase grid alone (per trajectory component)."""
         out = []
-        for alpha in (0.05, 0.1, 0.25, 0.5, 1.0):
-            c = copy.deepcopy(template)
-            _set_knots(c, grid, {ti: vals[ti] + alpha * err[ti] for ti in vals})
-            out.append((alpha, c))
+        mean = {ti: np.broadcast_to(e.mean(axis=0, keepdims=True), e.shape) for ti, e in err.items()}
+        for signal, steps, delta in (("curve", LEARNING_STEPS, err), ("offset", LEARNING_OFFSET_STEPS, mean)):
+            for alpha in steps:
+                new = {ti: vals[ti] + alpha * delta[ti] for ti in vals}
+                c = copy.deepcopy(template)
+                _set_knots(c, grid, new)
+                out.append((signal, alpha, new, c))
         return out
 
     def simulate(controllers):
@@ -395,9 +406,9 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     # 0.14 → 0.38 rad)
     for it in range(1, iterations + 1):
         cands = candidates(values, err)
-        rec = simulate([c for _, c in cands])
+        rec = simulate([c for *_, c in cands])
         best = None
-        for w, (alpha, c) in enumerate(cands):
+        for w, (signal, alpha, new, _c) in enumerate(cands):
             if _walked(rec, w, verify) < must_walk:
                 continue
             s = curves_of(rec, w)
@@ -406,14 +417,14 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
             e = {ti: target[ti] - s[ti] for ti in target}
             ta = time_aligned(rec, w)
             if best is None or ta < best[3]:
-                best = (alpha, {ti: values[ti] + alpha * err[ti] for ti in values}, e, ta)
+                best = (alpha, new, e, ta, signal)
         if best is None or best[3] >= history[-1]["time_aligned_rms_rad"]:
             history.append({"iteration": it, "alpha": None, "rms_angle_error_rad": history[-1]["rms_angle_error_rad"],
                             "time_aligned_rms_rad": history[-1]["time_aligned_rms_rad"],
                             "note": "no candidate walked closer; stopped"})
             break
         values, err = best[1], best[2]
-        history.append({"iteration": it, "alpha": best[0], "rms_angle_error_rad": rms(err),
+        history.append({"iteration": it, "alpha": best[0], "signal": best[4], "rms_angle_error_rad": rms(err),
                         "time_aligned_rms_rad": best[3]})
     _set_knots(template, grid, values)
     template.validate(joint_names=model.joint_names)
