@@ -63,9 +63,12 @@ CAPTURE_ONLY_MARGIN_S = 0.25
 TRACKING_REFERENCE = "capture joint angles by IK and the noise-adaptive filter, no fixed low-pass"
 #: the learning iterations' step sizes along the remaining step-averaged difference, and along its mean alone (each
 #: trajectory component's curve shifted by that fraction of its mean difference: the posture offset without the
-#: curve's shape, e.g. a crouched walk's knees)
+#: curve's shape, e.g. a crouched walk's knees). The offset steps are off by default: measured with (0.25, 0.5, 1.0)
+#: on the Kinect bench (bench/results/kinect_pathological_offset_steps.*) 40 of 84 units tracked closer and 2
+#: farther, but on the synthetic capture of tests/test_conversion_checks.py every step of the kept walk then ended by
+#: the state's clock, not the swing foot's contact — the iterations' choice does not yet count that (docs/capture.md)
 LEARNING_STEPS = (0.05, 0.1, 0.25, 0.5, 1.0)
-LEARNING_OFFSET_STEPS = (0.25, 0.5, 1.0)
+LEARNING_OFFSET_STEPS: tuple = ()
 
 
 def _heading_rotations(R_pelvis: np.ndarray) -> np.ndarray:
@@ -189,8 +192,9 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     Trajectories start at the template's (a controller that walks) and move toward the captured joint angles
     by iterative learning control: each iteration simulates candidates with step sizes 0.05, 0.1, 0.25, 0.5 and 1 of the
     remaining difference between the captured and the *simulated* step-averaged angles (PD tracking lags, so
-    the targets must lead the motion) and 0.25, 0.5 and 1 of that difference's mean alone (a constant shift of each
-    curve: the walk's posture offset; the history's ``signal`` says which kind was kept), in one batch, and keeps, of the candidates that walk the capture's
+    the targets must lead the motion) and, where :data:`LEARNING_OFFSET_STEPS` has any (off by default), of that
+    difference's mean alone (a constant shift of each curve: the walk's posture offset; the history's ``signal`` says
+    which kind was kept), in one batch, and keeps, of the candidates that walk the capture's
     duration + :data:`VERIFY_EXTRA_S` without terminating, the one that tracks the capture closest in time (the
     calibration's objective), if it beats the current controller. ``iterations=0`` gives the template's trajectories with the capture's
     step time; the report says how far the simulated angles are from the captured ones.
