@@ -19,7 +19,7 @@ step_aligned_tracking`); ``covered_fraction``: the share of the capture from the
 ``tracking_rms_rad_by_angle`` the time-aligned RMS angle by angle (a hip's flexion, adduction and axial rotation, a
 knee's flexion, an ankle's flexion and inversion: :func:`warpgait.walk_calibration.joint_tracking_axis_rms`), whose
 flexion angles the table's sagittal column summarizes, and ``tracking_bias_rad_by_angle`` each angle's mean
-difference, simulated − captured (:func:`warpgait.walk_calibration.joint_tracking_axis_bias`; the table's offset
+difference, simulated − captured (:func:`warpgait.walk_calibration.joint_tracking_axis_stats`; the table's offset
 column: a walk whose knees bend more throughout than the capture's reads positive there). Writes
 bench/results/kinect_pathological.json (per unit, rewritten after each, so a rerun resumes) and
 kinect_pathological.md (the table the README cites).

@@ -82,21 +82,27 @@ def joint_axis_differences(model, a: np.ndarray, b: np.ndarray, joints=TRACKED_J
     return out
 
 
+def joint_axis_stats(model, a: np.ndarray, b: np.ndarray, joints=TRACKED_JOINTS) -> tuple:
+    """({joint: {angle: RMS [rad]}}, {joint: {angle: mean [rad]}}) of the differences a − b angle by angle
+    (:func:`joint_axis_differences`, computed once): :func:`joint_axis_rms` and :func:`joint_axis_bias` together."""
+    d = joint_axis_differences(model, a, b, joints)
+    return ({j: {n: float(np.sqrt(np.mean(x ** 2))) for n, x in angles.items()} for j, angles in d.items()},
+            {j: {n: float(np.mean(x)) for n, x in angles.items()} for j, angles in d.items()})
+
+
 def joint_axis_rms(model, a: np.ndarray, b: np.ndarray, joints=TRACKED_JOINTS) -> dict:
     """{joint: {angle: RMS [rad]}} of the differences between two (F, nq) series of the model's coordinates, angle
     by angle (:func:`joint_axis_differences`), as a gait lab compares joint-angle curves. Where an axis is poorly
     seen by the sensor (a thigh's axial rotation from Kinect's joint centres), this separates its error from the
     others, which :func:`joint_rms`'s one geodesic angle per joint mixes."""
-    return {j: {n: float(np.sqrt(np.mean(d ** 2))) for n, d in angles.items()}
-            for j, angles in joint_axis_differences(model, a, b, joints).items()}
+    return joint_axis_stats(model, a, b, joints)[0]
 
 
 def joint_axis_bias(model, a: np.ndarray, b: np.ndarray, joints=TRACKED_JOINTS) -> dict:
     """{joint: {angle: mean of a − b [rad]}} (:func:`joint_axis_differences`): the part of each angle's difference
     that is a constant offset — a posture unlike the other's (a knee bent more throughout) rather than a curve of
     another shape. The RMS of :func:`joint_axis_rms` is √(bias² + the differences' variance)."""
-    return {j: {n: float(np.mean(d)) for n, d in angles.items()}
-            for j, angles in joint_axis_differences(model, a, b, joints).items()}
+    return joint_axis_stats(model, a, b, joints)[1]
 
 
 def interpolate_qpos(model, t_src: np.ndarray, q_src: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -154,4 +160,5 @@ def view_agreement(model, views: list, min_overlap: float = 0.5, joints=TRACKED_
 
 
 __all__ = ["BALL_AXES", "TRACKED_JOINTS", "ball_joint_angles", "interpolate_qpos", "joint_angle_error",
-           "joint_axis_rms", "joint_rms", "view_agreement"]
+           "joint_axis_bias", "joint_axis_differences", "joint_axis_rms", "joint_axis_stats", "joint_rms",
+           "view_agreement"]

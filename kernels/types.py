@@ -23,10 +23,10 @@ import warp as wp
 PRECISION = os.environ.get("WARPGAIT_PRECISION", "float64").strip().lower()
 if PRECISION not in ("float64", "float32"):
     raise ValueError(f"WARPGAIT_PRECISION: expected float64 or float32, got {PRECISION!r}")
-FAST_MATH = os.environ.get("WARPGAIT_FAST_MATH", "0").strip().lower()
-if FAST_MATH not in ("0", "1", "false", "true", "no", "yes", "off", "on", ""):
-    raise ValueError(f"WARPGAIT_FAST_MATH: expected 1 or 0, got {FAST_MATH!r}")
-FAST_MATH = FAST_MATH in ("1", "true", "yes", "on")
+_fast_math = os.environ.get("WARPGAIT_FAST_MATH", "0").strip().lower()
+if _fast_math not in ("0", "1", "false", "true", "no", "yes", "off", "on", ""):
+    raise ValueError(f"WARPGAIT_FAST_MATH: expected 1 or 0, got {_fast_math!r}")
+FAST_MATH = _fast_math in ("1", "true", "yes", "on")
 #: the Warp module options of every kernel module of the engine (``wp.set_module_options`` / ``module_options``)
 MODULE_OPTIONS = {"fast_math": FAST_MATH}
 if PRECISION == "float32":

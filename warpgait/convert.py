@@ -35,8 +35,8 @@ from .capture.recording import Capture, CaptureError
 from .controller import Controller, resolve_joint
 from .kinematics import forward_kinematics
 from .model import Model, quat_to_matrix
-from .walk_calibration import (calibrate_walk, joint_tracking_axis_bias, joint_tracking_axis_rms, joint_tracking_rms,
-                               stance_changes, step_aligned_tracking, steps_ended_by_contact)
+from .walk_calibration import (calibrate_walk, joint_tracking_axis_stats, joint_tracking_rms, stance_changes,
+                               step_aligned_tracking, steps_ended_by_contact)
 from .walks import canonical_walk
 
 #: steps a capture needs: one step (two contacts, one of each foot) gives every trajectory's curve over a step and
@@ -480,8 +480,7 @@ def _final_tracking(model, controller, qpos, qvel, side, references, time, first
     ``references`` ((F, nq) captured joint coordinates; see :func:`warpgait.walk_calibration.joint_tracking_rms`),
     then the step-aligned tracking against the first (:func:`warpgait.walk_calibration.step_aligned_tracking`,
     over the capture's ``steps``) and the time-aligned one against the first angle by angle
-    (:func:`~warpgait.walk_calibration.joint_tracking_axis_rms`) with its mean offsets
-    (:func:`~warpgait.walk_calibration.joint_tracking_axis_bias`), from one simulation."""
+    with its mean offsets (:func:`~warpgait.walk_calibration.joint_tracking_axis_stats`), from one simulation."""
     from .engine import Engine
 
     eng = Engine(model, options, device=device, controller=controller)
@@ -490,8 +489,7 @@ def _final_tracking(model, controller, qpos, qvel, side, references, time, first
     rec = eng.simulate(max(seconds, float(time[-1] - time[first])), record_dt=1 / 240)
     return ([joint_tracking_rms(model, ref, time, first, rec) for ref in references]
             + [step_aligned_tracking(model, references[0], time, steps, first, rec),
-               joint_tracking_axis_rms(model, references[0], time, first, rec),
-               joint_tracking_axis_bias(model, references[0], time, first, rec)])
+               *joint_tracking_axis_stats(model, references[0], time, first, rec)])
 
 
 def initial_state(model: Model, time: np.ndarray, qpos_all: np.ndarray, frame: int) -> tuple:

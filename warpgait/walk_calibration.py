@@ -50,7 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .capture.agreement import TRACKED_JOINTS, joint_axis_bias, joint_axis_rms, joint_rms
+from .capture.agreement import TRACKED_JOINTS, joint_axis_stats, joint_rms
 from .controller import Controller, SwingClearance
 
 #: name → (low, high, template value) of the calibrated settings (see the module docstring)
@@ -204,21 +204,19 @@ def joint_tracking_axis_rms(model, captured_qpos: np.ndarray, capture_time: np.n
     """:func:`joint_tracking_rms` angle by angle: {joint: {angle: RMS [rad]}}
     (:func:`warpgait.capture.agreement.joint_axis_rms`: a hip's flexion, adduction and axial rotation, a knee's
     flexion, an ankle's flexion and inversion)."""
-    sim, cap = time_aligned_frames(captured_qpos, capture_time, start_frame, rec, world)
-    if len(sim) == 0:
-        return {}
-    return joint_axis_rms(model, sim, cap, joints)
+    return joint_tracking_axis_stats(model, captured_qpos, capture_time, start_frame, rec, world, joints)[0]
 
 
-def joint_tracking_axis_bias(model, captured_qpos: np.ndarray, capture_time: np.ndarray, start_frame: int, rec,
-                             world: int = 0, joints=TRACKED_JOINTS) -> dict:
-    """The constant part of :func:`joint_tracking_axis_rms`'s differences: {joint: {angle: mean simulated −
-    captured [rad]}} over the same time-aligned frames (:func:`warpgait.capture.agreement.joint_axis_bias`; a
-    positive knee bias: the walk's knee more flexed than the capture's)."""
+def joint_tracking_axis_stats(model, captured_qpos: np.ndarray, capture_time: np.ndarray, start_frame: int, rec,
+                              world: int = 0, joints=TRACKED_JOINTS) -> tuple:
+    """(:func:`joint_tracking_axis_rms`, the constant part of its differences: {joint: {angle: mean simulated −
+    captured [rad]}}) over the same time-aligned frames, aligned once
+    (:func:`warpgait.capture.agreement.joint_axis_stats`; a positive knee bias: the walk's knee more flexed than the
+    capture's). Both ``{}`` when the walk reached no capture frame."""
     sim, cap = time_aligned_frames(captured_qpos, capture_time, start_frame, rec, world)
     if len(sim) == 0:
-        return {}
-    return joint_axis_bias(model, sim, cap, joints)
+        return {}, {}
+    return joint_axis_stats(model, sim, cap, joints)
 
 
 def step_aligned_tracking(model, captured_qpos: np.ndarray, capture_time: np.ndarray, capture_steps: list,
@@ -357,6 +355,6 @@ def calibrate_walk(model, template: Controller, grid: np.ndarray, template_value
 
 
 __all__ = ["ASSIST_AT_FULL_BLEND", "SETTINGS", "SETTING_NAMES", "TRACKED_JOINTS", "Calibration", "apply_settings",
-           "calibrate_walk", "joint_tracking_axis_rms", "joint_tracking_rms", "time_aligned_frames",
-           "median_step_time", "settings_from_unit", "stance_changes",
+           "calibrate_walk", "joint_tracking_axis_rms", "joint_tracking_axis_stats", "joint_tracking_rms",
+           "time_aligned_frames", "median_step_time", "settings_from_unit", "stance_changes",
            "step_aligned_tracking", "unit_from_settings"]
