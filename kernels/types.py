@@ -20,14 +20,12 @@ import os
 
 import warp as wp
 
-from ..errors import OptionError
-
 PRECISION = os.environ.get("WARPGAIT_PRECISION", "float64").strip().lower()
 if PRECISION not in ("float64", "float32"):
-    raise OptionError(f"WARPGAIT_PRECISION (environment): expected float64 or float32, got {PRECISION!r}")
+    raise ValueError(f"WARPGAIT_PRECISION (environment): expected float64 or float32, got {PRECISION!r}")
 _fast_math = os.environ.get("WARPGAIT_FAST_MATH", "0").strip().lower()
 if _fast_math not in ("0", "1", "false", "true", "no", "yes", "off", "on", ""):
-    raise OptionError(f"WARPGAIT_FAST_MATH (environment): expected 1 or 0, got {_fast_math!r}")
+    raise ValueError(f"WARPGAIT_FAST_MATH (environment): expected 1 or 0, got {_fast_math!r}")
 FAST_MATH = _fast_math in ("1", "true", "yes", "on")
 #: the Warp module options of every kernel module of the engine (``wp.set_module_options`` / ``module_options``)
 MODULE_OPTIONS = {"fast_math": FAST_MATH}

@@ -811,6 +811,11 @@ def main(argv=None) -> int:
         return 0
     from .runfolder import mark_failed
 
+    try:  # the kernels' build settings, read from the environment at import: a bad one is the user's input
+        from .kernels import types as _build  # noqa: F401
+    except ValueError as e:
+        print(f"warpgait {args.command}: error: {e}", file=sys.stderr)
+        return 2
     try:
         return int(args.func(args) or 0)
     except WarpgaitError as e:
