@@ -13,7 +13,9 @@
 #   bash bench/gpu_peers.sh fastmath     # float32 with and without fast math on one machine, no MJWarp (the two
 #                                        # builds against each other): the generation at λ 20 / 256, the fast
 #                                        # build's CPU-vs-CUDA agreement (.device/ref), its whole fit, then the
-#                                        # plain build's fit (its kernels compiled by then: both fits warm)
+#                                        # plain build's fit (its kernels compiled by then: both fits warm).
+#                                        # A fresh H200 compiled each build's block kernel for > 230 s (2026-12-24):
+#                                        # there, one build per call (FASTMATH_BUILDS="1", then "0")
 #   bash bench/gpu_peers.sh identify     # a whole 60-parameter fit at λ 256, 60 generations (identify32: float32;
 #                                        # IDENTIFY_TAG=_cold names its output apart, e.g. a first fit that compiles;
 #                                        # IDENTIFY_ARGS adds options, e.g. "--seed0 1")
@@ -79,7 +81,7 @@ for phase in "$@"; do
         bench generation --device cuda:0 --mjwarp --worlds "${GENERATION_WORLDS:-20,256,4096}" \
         --json "$out/generation_mjwarp_float32$tag.json" 2>&1 | quiet | tee "$out/generation_mjwarp_float32$tag.txt" ;;
     fastmath)
-      for fast in 1 0; do
+      for fast in ${FASTMATH_BUILDS:-1 0}; do
         tag=$( [ "$fast" = 1 ] && echo _fast || true )
         WARPGAIT_PRECISION=float32 WARPGAIT_FAST_MATH=$fast timeout "${GENERATION_LIMIT:-240}" python -m warpgait.cli \
           bench generation --device cuda:0 --worlds "${GENERATION_WORLDS:-20,256}" \
