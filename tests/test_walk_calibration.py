@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from warpgait import Engine, SimOptions
+from warpgait import Engine, SimOptions, standard_human
 from warpgait.capture.calibrate import calibrate
 from warpgait.capture.clean import clean
 from warpgait.capture.personal import personal_model
@@ -19,7 +19,8 @@ from warpgait.convert import _set_knots, _template_values, convert
 from warpgait.kinematics import _axis_angle
 from warpgait.model import matrix_to_quat
 from warpgait.walk_calibration import (SETTINGS, apply_settings, joint_tracking_rms, median_step_time,
-                                       settings_from_unit, step_aligned_tracking, unit_from_settings)
+                                       settings_from_unit, step_aligned_tracking, steps_ended_by_contact,
+                                       unit_from_settings)
 from warpgait.walks import canonical_walk, fwalk, walk_initial_state
 
 
@@ -134,6 +135,29 @@ def test_median_step_time_hand_values():
     assert median_step_time(rec, skip=3) is None
     rec.terminated[0, 60:] = True  # the change at 0.80 s comes after the fall
     assert median_step_time(rec, skip=0) == pytest.approx(0.2)
+
+
+@pytest.mark.parametrize("record_dt", [1 / 120, 1 / 240])
+def test_steps_ended_by_contact_tells_the_clock_from_the_foot(record_dt):
+    """The canonical walk's steps end at the swing foot's contact: all of them count. The same walk with its state
+    ended by time, 10 % before its step time, walks on with every step ended by the clock: none count — though
+    the new stance foot carries load within 3 frames of each change (the load alone counted all of them)."""
+    model = standard_human(1.75, 70.0)
+    q0, v0 = walk_initial_state(model, canonical_walk())
+    fractions = []
+    for transition, scale in (("foot_contact", 1.0), ("time", 0.9)):
+        c = canonical_walk()
+        c.states[0].transition, c.states[0].duration = transition, c.states[0].duration * scale
+        eng = Engine(model, SimOptions(), controller=c)
+        eng.reset(q0, v0)
+        rec = eng.simulate(6.0, record_dt=record_dt)
+        assert not rec.terminated[0].any() and len(np.nonzero(np.diff(rec.stance[0]))[0]) > 10
+        fractions.append(steps_ended_by_contact(model, rec, 0))
+        feet = np.array([model.joint_index("ankle_l"), model.joint_index("ankle_r")])
+        change = np.nonzero(np.diff(rec.stance[0]) != 0)[0][2:] + 1
+        on = rec.contact_body == feet[rec.stance[0][change]][:, None]
+        assert all(rec.contact_force[0, i:i + 3, on[n], 1].sum(-1).max() > 20.0 for n, i in enumerate(change))
+    assert fractions == [1.0, 0.0]
 
 
 def _pipeline(model, rec, seed=3):
@@ -287,10 +311,13 @@ def test_calibration_improves_tracking_of_a_trendelenburg_like_walk(walk):
     _, _, _, plain = convert(calibrated, personal, stance, iterations=0, calibration_generations=0)
     controller, q0, v0, report = convert(calibrated, personal, stance, iterations=3, calibration_generations=10)
     assert _walks(personal, controller, q0, v0, report, float(calibrated.time[-1]) + 4.0)
-    # the learning iterations keep a candidate only where it tracks the capture closer in time (the calibration's
-    # objective), not merely closer step-averaged: it never gets worse than what the calibration handed over
+    # the learning iterations keep a candidate only where it scores better by the calibration's rule (tracking in
+    # time + the clock penalty), not merely closer step-averaged: it never gets worse than what the calibration
+    # handed over
+    score = [h["selection_score"] for h in report["tracking"]]
+    assert all(b <= a for a, b in zip(score, score[1:])), report["tracking"]
     ta = [h["time_aligned_rms_rad"] for h in report["tracking"]]
-    assert all(b <= a for a, b in zip(ta, ta[1:])), report["tracking"]
+    assert all(s >= t for s, t in zip(score, ta))
     # the same measure as the report's against the segment-wise angles (the final walk, simulated again)
     final = float(np.mean(list(report["tracking_rms_rad_segments_lowpass"].values())))
     assert final == pytest.approx(ta[-1], abs=0.02), (final, report["tracking"])

@@ -35,8 +35,8 @@ from .capture.recording import Capture, CaptureError
 from .controller import Controller, resolve_joint
 from .kinematics import forward_kinematics
 from .model import Model, quat_to_matrix
-from .walk_calibration import (calibrate_walk, joint_tracking_axis_stats, joint_tracking_rms, stance_changes,
-                               step_aligned_tracking, steps_ended_by_contact)
+from .walk_calibration import (CLOCK_PENALTY, calibrate_walk, joint_tracking_axis_stats, joint_tracking_rms,
+                               stance_changes, step_aligned_tracking, steps_ended_by_contact)
 from .walks import canonical_walk
 
 #: steps a capture needs: one step (two contacts, one of each foot) gives every trajectory's curve over a step and
@@ -63,12 +63,15 @@ CAPTURE_ONLY_MARGIN_S = 0.25
 TRACKING_REFERENCE = "capture joint angles by IK and the noise-adaptive filter, no fixed low-pass"
 #: the learning iterations' step sizes along the remaining step-averaged difference, and along its mean alone (each
 #: trajectory component's curve shifted by that fraction of its mean difference: the posture offset without the
-#: curve's shape, e.g. a crouched walk's knees). The offset steps are off by default: measured with (0.25, 0.5, 1.0)
-#: on the Kinect bench (bench/results/kinect_pathological_offset_steps.*) 40 of 84 units tracked closer and 2
-#: farther, but on the synthetic capture of tests/test_conversion_checks.py every step of the kept walk then ended by
-#: the state's clock, not the swing foot's contact — the iterations' choice does not yet count that (docs/capture.md)
+#: curve's shape, e.g. a crouched walk's knees). The iterations choose by the calibration's rule, the time-aligned
+#: tracking + CLOCK_PENALTY × the fraction of steps ended by the state's clock: by the tracking alone, the offset
+#: steps (measured on the Kinect bench, bench/results/kinect_pathological_offset_steps.*: 40 of 84 units closer, 2
+#: farther) ended every step of the synthetic capture of tests/test_conversion_checks.py by the clock (docs/capture.md)
 LEARNING_STEPS = (0.05, 0.1, 0.25, 0.5, 1.0)
-LEARNING_OFFSET_STEPS: tuple = ()
+LEARNING_OFFSET_STEPS: tuple = (0.25, 0.5, 1.0)
+#: how much less often than from the kept step onset the kept walk's steps may end by the swing foot's contact
+#: from an earlier onset it is moved to (a fraction of the steps)
+RELOCATION_CONTACT_SLACK = 0.05
 
 
 def _heading_rotations(R_pelvis: np.ndarray) -> np.ndarray:
@@ -192,11 +195,12 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     Trajectories start at the template's (a controller that walks) and move toward the captured joint angles
     by iterative learning control: each iteration simulates candidates with step sizes 0.05, 0.1, 0.25, 0.5 and 1 of the
     remaining difference between the captured and the *simulated* step-averaged angles (PD tracking lags, so
-    the targets must lead the motion) and, where :data:`LEARNING_OFFSET_STEPS` has any (off by default), of that
+    the targets must lead the motion) and, with :data:`LEARNING_OFFSET_STEPS`, of that
     difference's mean alone (a constant shift of each curve: the walk's posture offset; the history's ``signal`` says
     which kind was kept), in one batch, and keeps, of the candidates that walk the capture's
-    duration + :data:`VERIFY_EXTRA_S` without terminating, the one that tracks the capture closest in time (the
-    calibration's objective), if it beats the current controller. ``iterations=0`` gives the template's trajectories with the capture's
+    duration + :data:`VERIFY_EXTRA_S` without terminating, the one that scores best by the calibration's rule
+    (time-aligned tracking + ``CLOCK_PENALTY`` × the fraction of steps the state's clock ended), if it beats the
+    current controller. ``iterations=0`` gives the template's trajectories with the capture's
     step time; the report says how far the simulated angles are from the captured ones.
 
     Between the two, ``calibration_generations`` generations of batched CMA-ES
@@ -334,15 +338,19 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
         # the kept controller from every earlier step onset, in one batch: a walk found from a late onset (the
         # rescues of long fused captures: the antalgic2 walk from 5.54 s of its 7.38) covers little of the capture,
         # and the same controller can walk from an earlier one. The earliest onset it walks from as the kept walk
-        # does (the capture + VERIFY_EXTRA_S where that one did, else through the capture's end) is taken.
+        # does (the capture + VERIFY_EXTRA_S where that one did, else through the capture's end) with its steps ended
+        # by the swing foot's contact as often as from the kept onset (less RELOCATION_CONTACT_SLACK) is taken: with
+        # the walk's length alone, a synthetic Trendelenburg-like capture's walk moved from 1.63 s to 0.25 s, where
+        # half its steps ended by the clock and it tracked 0.07 rad worse
         k_cal, margin = trials[w_cal]
         earlier = [kk for kk in range(len(starts)) if starts[kk][0] < starts[k_cal][0]]
         full = calibration.survived_s >= verify
-        walked = _walk_times(model, calibration.controller, [states[kk][0] for kk in earlier],
-                             [states[kk][1] * calibration.settings["initial_velocity"] for kk in earlier],
-                             [starts[kk][1] for kk in earlier], verify, options, device)
-        ok = [(starts[kk][0], -t, kk) for kk, t in zip(earlier, walked)
-              if t >= (verify if full else through_the_end(kk))]
+        batch = [*earlier, k_cal]
+        walked, contact = _walk_times(model, calibration.controller, [states[kk][0] for kk in batch],
+                                      [states[kk][1] * calibration.settings["initial_velocity"] for kk in batch],
+                                      [starts[kk][1] for kk in batch], verify, options, device)
+        ok = [(starts[kk][0], -t, kk) for kk, t, f in zip(earlier, walked, contact)
+              if t >= (verify if full else through_the_end(kk)) and f >= contact[-1] - RELOCATION_CONTACT_SLACK]
         if ok:  # the earliest onset; of its two start poses the one that walks longer
             _, minus_walked, kk = min(ok)
             moved_from = float(capture.time[starts[k_cal][0]])
@@ -390,8 +398,16 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     def rms(err):
         return float(np.sqrt(np.mean(np.concatenate([e.ravel() for e in err.values()]) ** 2)))
 
-    def time_aligned(rec, w):  # the calibration's objective: mean time-aligned RMS of hips, knees, ankles
+    def time_aligned(rec, w):  # mean time-aligned RMS of hips, knees, ankles [rad]
         return float(np.mean(list(joint_tracking_rms(model, qpos_seg, capture.time, first, rec, w).values())))
+
+    def selection(rec, w):
+        """(score, time-aligned RMS [rad]): the calibration's rule — the time-aligned RMS + CLOCK_PENALTY × the
+        fraction of steps ended by the state's clock, not the swing foot's contact (with the tracking alone, a
+        candidate that tracked closer by ending every step on the clock was kept: measured on the synthetic capture
+        of test_conversion_checks with the offset steps on)."""
+        ta = time_aligned(rec, w)
+        return ta + CLOCK_PENALTY * (1.0 - steps_ended_by_contact(model, rec, w)), ta
 
     rec = simulate([template])
     sim = curves_of(rec, 0)
@@ -401,8 +417,9 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
         iterations = 0
     else:
         err = {ti: target[ti] - sim[ti] for ti in target}
+        score, ta = selection(rec, 0)
         history.append({"iteration": 0, "alpha": 0.0, "rms_angle_error_rad": rms(err),
-                        "time_aligned_rms_rad": time_aligned(rec, 0)})
+                        "time_aligned_rms_rad": ta, "selection_score": score})
     # each iteration steps the knots along the step-averaged difference (the learning signal) and keeps the walking
     # candidate that tracks the capture closest in time — the calibration's objective; the step-averaged error alone
     # leaves out the phase, and a candidate that lowered it could track the capture far worse in time (measured on a
@@ -419,17 +436,17 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
             if s is None:
                 continue
             e = {ti: target[ti] - s[ti] for ti in target}
-            ta = time_aligned(rec, w)
-            if best is None or ta < best[3]:
-                best = (alpha, new, e, ta, signal)
-        if best is None or best[3] >= history[-1]["time_aligned_rms_rad"]:
-            history.append({"iteration": it, "alpha": None, "rms_angle_error_rad": history[-1]["rms_angle_error_rad"],
-                            "time_aligned_rms_rad": history[-1]["time_aligned_rms_rad"],
-                            "note": "no candidate walked closer; stopped"})
+            score, ta = selection(rec, w)
+            if best is None or score < best[5]:
+                best = (alpha, new, e, ta, signal, score)
+        if best is None or best[5] >= history[-1]["selection_score"]:
+            history.append({**{k: history[-1][k] for k in ("rms_angle_error_rad", "time_aligned_rms_rad",
+                                                            "selection_score")},
+                            "iteration": it, "alpha": None, "note": "no candidate walked closer; stopped"})
             break
         values, err = best[1], best[2]
         history.append({"iteration": it, "alpha": best[0], "signal": best[4], "rms_angle_error_rad": rms(err),
-                        "time_aligned_rms_rad": best[3]})
+                        "time_aligned_rms_rad": best[3], "selection_score": best[5]})
     _set_knots(template, grid, values)
     template.validate(joint_names=model.joint_names)
     report = {"steps": len(steps), "step_durations_s": durations, "step_time_s": float(step_time),
@@ -460,18 +477,21 @@ def _walked(rec, w: int, seconds: float) -> float:
     return float(rec.time[w][term[0]]) if len(term) else float(seconds)
 
 
-def _walk_times(model, controller, qpos: list, qvel: list, sides: list, seconds: float, options, device) -> list:
+def _walk_times(model, controller, qpos: list, qvel: list, sides: list, seconds: float, options,
+                device) -> tuple:
     """How long ``controller`` walks [s] from each initial state (qpos (nq,), qvel (nv,), stance side), in one
-    batch: the first termination's time, else ``seconds``."""
+    batch — the first termination's time, else ``seconds`` — and the fraction of its steps ended by the swing
+    foot's contact (:func:`~warpgait.walk_calibration.steps_ended_by_contact`): two lists."""
     from .engine import Engine
 
     if not qpos:
-        return []
+        return [], []
     eng = Engine(model, options, device=device, worlds=len(qpos), controller=[controller] * len(qpos))
     eng.reset(np.array(qpos), np.array(qvel))
     eng.set_controller_state(stance=list(sides), phase=0.0)
-    rec = eng.simulate(seconds, record_dt=1 / 24)
-    return [_walked(rec, w, seconds) for w in range(len(qpos))]
+    rec = eng.simulate(seconds, record_dt=1 / 120)
+    return ([_walked(rec, w, seconds) for w in range(len(qpos))],
+            [steps_ended_by_contact(model, rec, w) for w in range(len(qpos))])
 
 
 def _final_tracking(model, controller, qpos, qvel, side, references, time, first, seconds, options, device,

@@ -146,16 +146,26 @@ def _sagittal_component(t) -> int | None:
 
 
 def steps_ended_by_contact(model, rec, world: int = 0, skip: int = 2) -> float:
-    """Fraction of a recording's stance changes (after the first ``skip``) at which the new stance foot carries
-    vertical load (> 20 N within 3 frames): steps ended by the swing foot's contact, not by the state's clock
-    (research notes §A.3, causes 1 and 2). 0 when there are none."""
+    """Fraction of a recording's stance changes (after the first ``skip``) that the swing foot's contact ended, not
+    the state's clock (research notes §A.3, causes 1 and 2): the phase at the last frame before the change, advanced
+    by one frame, is still short of 1 (the clock had not run out by the frame after it), and the new stance foot
+    carries vertical load (> 20 N) within 3 frames. 0 when there are none.
+
+    The load alone is not enough: a step the clock ends a few milliseconds before the foot lands has the foot loaded
+    within 3 frames all the same (measured on a converted walk whose every step timed out at phase 0.995: 100 % by
+    load at 120 Hz, 46 % at 240 Hz, 0 % by the clock)."""
     feet_idx = np.array([model.joint_index("ankle_l"), model.joint_index("ankle_r")])
-    change = np.nonzero(np.diff(rec.stance[world]) != 0)[0][skip:] + 1
+    st, phase = rec.stance[world], rec.phase[world]
+    change = np.nonzero(np.diff(st) != 0)[0][skip:] + 1
     if not len(change):
         return 0.0
-    feet = rec.contact_body == feet_idx[rec.stance[world][change]][:, None]  # (n, C)
-    return float(np.mean([rec.contact_force[world, i:i + 3, feet[n], 1].sum(-1).max() > 20.0
-                          for n, i in enumerate(change)]))
+    rising = np.diff(phase)
+    rising = rising[(rising > 0.0) & (np.diff(st) == 0)]
+    per_frame = float(np.median(rising)) if len(rising) else 0.0  # the clock's advance per recorded frame
+    before_clock = phase[change - 1] + per_frame * (1.0 - 1e-3) < 1.0
+    feet = rec.contact_body == feet_idx[st[change]][:, None]  # (n, C)
+    loaded = [rec.contact_force[world, i:i + 3, feet[n], 1].sum(-1).max() > 20.0 for n, i in enumerate(change)]
+    return float(np.mean(before_clock & np.array(loaded)))
 
 
 def stance_changes(rec, world: int = 0) -> np.ndarray:
