@@ -46,6 +46,12 @@ MIN_STEPS = 1
 #: step onsets a rescue calibration tries (those the template survived longest, in turn) before the conversion gives
 #: up
 RESCUE_STARTS = 8
+#: a rescue goes on to the next onset while the walks found cover less of the capture than this share from their
+#: onset, and keeps a walk that covers at least this much if one does (0: the first walk found is kept). Measured
+#: with 0.75 on the three rescued Kinect units whose walk covered least (the fused human1_trendelenburg1,
+#: trendelenburg1 #4, lurch2 #4): coverage 0.48 / 0.28 / 0.51 → 0.95 / 0.99 / 0.95 and tracking 0.63 / 0.61 / 0.69
+#: → 0.58 / 0.49 / 0.38 rad; lurch1 #2 found no walk from another onset (0.46 as before, 104 s instead of 25 s)
+RESCUE_MIN_COVERAGE = 0.75
 #: a calibration that has found no walking candidate after its generations goes on up to this many times as many
 #: (past three times as many only while its best candidate still walks longer)
 CALIBRATION_EXTENSION = 10
@@ -208,7 +214,8 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     tune the blend toward the captured curves, the step duration, the feedback gains, the pelvis and leg target
     offsets and the initial velocity for walking and time-aligned tracking of hips, knees and ankles. It also
     rescues captures from which the template falls at every step onset (pathological gaits): it then starts from
-    the onsets the template survived longest, in turn (up to :data:`RESCUE_STARTS`); a rescue is kept only if it
+    the onsets the template survived longest, in turn (up to :data:`RESCUE_STARTS`; past the first that walks while
+    the walks found cover less than :data:`RESCUE_MIN_COVERAGE` of the capture); a rescue is kept only if it
     walks through the capture's end (+ :data:`CAPTURE_ONLY_MARGIN_S`), and its search simulates at least that
     long. When it walks that long but not the capture + :data:`VERIFY_EXTRA_S`, the report's
     ``walks_capture_only`` is true, and the tracking candidates must walk through the capture's end and as long as
@@ -301,6 +308,10 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     duration = float(capture.time[-1] - capture.time[0])
     rescue_search_s = max(sim_seconds, duration + CAPTURE_ONLY_MARGIN_S)
 
+    def covered(k: int) -> float:
+        """The share of the capture from start k's step onset to its end."""
+        return float(capture.time[-1] - capture.time[starts[k][0]]) / max(duration, 1e-9)
+
     results = []
     for w in tries if calibration_generations > 0 else []:
         k, margin = trials[w]
@@ -311,13 +322,14 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
                              verify_seconds=verify, max_generations=CALIBRATION_EXTENSION * calibration_generations,
                              captured_step_s=float(step_time))
         results.append((cal, w))
-        if cal.walks:
+        if cal.walks and (not rescued or covered(trials[w][0]) >= RESCUE_MIN_COVERAGE):
             break
     calibration = None
     must_walk = verify  # how long every kept controller (and every tracking candidate below) must walk [s]
     if results:
         # (walked longest, not longest past its own need: that prefers the latest onsets, which cover the least)
-        cal, w_cal = max(results, key=lambda r: (r[0].walks, r[0].survived_s, -r[0].objective))
+        cal, w_cal = max(results, key=lambda r: (r[0].walks, r[0].walks and covered(trials[r[1]][0]) >= RESCUE_MIN_COVERAGE,
+                                                  r[0].survived_s, -r[0].objective))
         # a rescue must walk through the capture's end; when it does not walk the capture + VERIFY_EXTRA_S, the
         # tracking candidates below must walk through the capture's end and as long as the capture lasts where it
         # did (not verify, which none would; not only through the end, which let them trade the walk's length for
