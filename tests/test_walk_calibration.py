@@ -275,6 +275,9 @@ def test_a_walk_calibrated_from_a_late_onset_starts_from_the_earliest_it_walks_f
         return Calibration(walker, neutral, 0.4, True, {}, 1, 12, [], kw["verify_seconds"])
 
     monkeypatch.setattr(conv_mod, "calibrate_walk", stub)
+    # the first walk found is kept (the rescue does not go on for coverage: the next test), so that the relocation
+    # to an earlier onset is what this one sees
+    monkeypatch.setattr(conv_mod, "RESCUE_MIN_COVERAGE", 0.0)
     controller, q0, v0, report = convert(calibrated, personal, stance, template=fwalk(), iterations=0,
                                          calibration_generations=12)
     kept = calls[-1]
@@ -284,6 +287,49 @@ def test_a_walk_calibrated_from_a_late_onset_starts_from_the_earliest_it_walks_f
     assert not report["walks_capture_only"]
     verify = max(6.0, float(calibrated.time[-1]) + conv_mod.VERIFY_EXTRA_S)
     assert _walks(personal, controller, q0, v0, report, verify)
+
+
+def test_a_rescue_goes_on_while_its_walks_cover_little_of_the_capture(simulated, monkeypatch):
+    """A rescue tries the step onsets in the order the template survived them; past the first one that walks it goes
+    on while the walks found start so late that they cover less than RESCUE_MIN_COVERAGE of the capture, and keeps
+    one that covers that much (measured on Kinect rescues whose first walk started at 4.1 s of an 8 s capture). With
+    RESCUE_MIN_COVERAGE 0 the first walk is kept. The calibration is stubbed: the canonical walk, reported as walking
+    the verification, from every onset."""
+    import warpgait.convert as conv_mod
+    from warpgait.walk_calibration import Calibration
+
+    model, rec = simulated
+    calibrated, personal, stance = _pipeline(model, rec)
+    t = calibrated.time
+    calls = []
+
+    def stub(model_, template, grid, values, target, step_time, start, qpos_seg, time, start_frame, **kw):
+        calls.append(start_frame)
+        walker = canonical_walk()
+        _set_knots(walker, grid, _template_values(walker, grid))
+        # the later the onset, the better its objective: coverage, not the objective, must decide
+        return Calibration(walker, settings_from_unit(unit_from_settings({})), 1.0 / (1.0 + start_frame), True, {},
+                           1, 12, [], kw["verify_seconds"])
+
+    monkeypatch.setattr(conv_mod, "calibrate_walk", stub)
+
+    def coverage(frame):
+        return (t[-1] - t[frame]) / (t[-1] - t[0])
+
+    for goal in (0.0, 0.98):
+        monkeypatch.setattr(conv_mod, "RESCUE_MIN_COVERAGE", goal)
+        calls.clear()
+        _, _, _, report = convert(calibrated, personal, stance, template=fwalk(), iterations=0,
+                                  calibration_generations=12)
+        assert report["rescued"]
+        if goal == 0.0:
+            assert len(calls) == 1
+        else:
+            assert all(coverage(f) < goal for f in calls[:-1])
+            assert coverage(calls[-1]) >= goal or len(calls) == conv_mod.RESCUE_STARTS
+            assert len(calls) > 1  # the synthetic capture's onsets: the template's best is not its first 2 %
+            kept = report["calibrated_start_time_s"] or report["start_time_s"]
+            assert coverage(int(np.argmin(np.abs(t - kept)))) >= goal or len(calls) == conv_mod.RESCUE_STARTS
 
 
 def test_calibration_improves_tracking_of_a_trendelenburg_like_walk(walk):
