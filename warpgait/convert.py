@@ -35,7 +35,7 @@ from .capture.recording import Capture, CaptureError
 from .controller import Controller, resolve_joint
 from .kinematics import forward_kinematics
 from .model import Model, quat_to_matrix
-from .walk_calibration import (CLOCK_PENALTY, calibrate_walk, joint_tracking_axis_stats, joint_tracking_rms,
+from .walk_calibration import (calibrate_walk, clock_penalized, joint_tracking_axis_stats, joint_tracking_rms,
                                stance_changes, step_aligned_tracking, steps_ended_by_contact)
 from .walks import canonical_walk
 
@@ -74,7 +74,7 @@ TRACKING_REFERENCE = "capture joint angles by IK and the noise-adaptive filter, 
 #: steps (measured on the Kinect bench, bench/results/kinect_pathological_offset_steps.*: 40 of 84 units closer, 2
 #: farther) ended every step of the synthetic capture of tests/test_conversion_checks.py by the clock (docs/capture.md)
 LEARNING_STEPS = (0.05, 0.1, 0.25, 0.5, 1.0)
-LEARNING_OFFSET_STEPS: tuple = (0.25, 0.5, 1.0)
+LEARNING_OFFSET_STEPS = (0.25, 0.5, 1.0)
 #: how much less often than from the kept step onset the kept walk's steps may end by the swing foot's contact
 #: from an earlier onset it is moved to (a fraction of the steps)
 RELOCATION_CONTACT_SLACK = 0.05
@@ -308,9 +308,10 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     duration = float(capture.time[-1] - capture.time[0])
     rescue_search_s = max(sim_seconds, duration + CAPTURE_ONLY_MARGIN_S)
 
-    def covered(k: int) -> float:
-        """The share of the capture from start k's step onset to its end."""
-        return float(capture.time[-1] - capture.time[starts[k][0]]) / max(duration, 1e-9)
+    def covers_enough(w: int) -> bool:
+        """Whether trial w's step onset leaves RESCUE_MIN_COVERAGE of the capture after it."""
+        onset = capture.time[starts[trials[w][0]][0]]
+        return float(capture.time[-1] - onset) / max(duration, 1e-9) >= RESCUE_MIN_COVERAGE
 
     results = []
     for w in tries if calibration_generations > 0 else []:
@@ -322,14 +323,14 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
                              verify_seconds=verify, max_generations=CALIBRATION_EXTENSION * calibration_generations,
                              captured_step_s=float(step_time))
         results.append((cal, w))
-        if cal.walks and (not rescued or covered(trials[w][0]) >= RESCUE_MIN_COVERAGE):
+        if cal.walks and (not rescued or covers_enough(w)):
             break
     calibration = None
     must_walk = verify  # how long every kept controller (and every tracking candidate below) must walk [s]
     if results:
         # (walked longest, not longest past its own need: that prefers the latest onsets, which cover the least)
-        cal, w_cal = max(results, key=lambda r: (r[0].walks, r[0].walks and covered(trials[r[1]][0]) >= RESCUE_MIN_COVERAGE,
-                                                  r[0].survived_s, -r[0].objective))
+        cal, w_cal = max(results, key=lambda r: (r[0].walks, r[0].walks and covers_enough(r[1]), r[0].survived_s,
+                                                  -r[0].objective))
         # a rescue must walk through the capture's end; when it does not walk the capture + VERIFY_EXTRA_S, the
         # tracking candidates below must walk through the capture's end and as long as the capture lasts where it
         # did (not verify, which none would; not only through the end, which let them trade the walk's length for
@@ -419,7 +420,7 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
         candidate that tracked closer by ending every step on the clock was kept: measured on the synthetic capture
         of test_conversion_checks with the offset steps on)."""
         ta = time_aligned(rec, w)
-        return ta + CLOCK_PENALTY * (1.0 - steps_ended_by_contact(model, rec, w)), ta
+        return clock_penalized(model, rec, w, ta), ta
 
     rec = simulate([template])
     sim = curves_of(rec, 0)
@@ -433,7 +434,7 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
         history.append({"iteration": 0, "alpha": 0.0, "rms_angle_error_rad": rms(err),
                         "time_aligned_rms_rad": ta, "selection_score": score})
     # each iteration steps the knots along the step-averaged difference (the learning signal) and keeps the walking
-    # candidate that tracks the capture closest in time — the calibration's objective; the step-averaged error alone
+    # candidate that scores best by the calibration's rule (tracking in time + the clock penalty); the step-averaged error alone
     # leaves out the phase, and a candidate that lowered it could track the capture far worse in time (measured on a
     # synthetic Trendelenburg-like walk: step-averaged 0.079 → 0.072 rad, time-aligned against the true angles
     # 0.14 → 0.38 rad)

@@ -168,6 +168,12 @@ def steps_ended_by_contact(model, rec, world: int = 0, skip: int = 2) -> float:
     return float(np.mean(before_clock & np.array(loaded)))
 
 
+def clock_penalized(model, rec, world: int, tracking_rad: float) -> float:
+    """A walking candidate's score: its tracking [rad] + :data:`CLOCK_PENALTY` × the fraction of its steps the
+    state's clock ended (:func:`steps_ended_by_contact`) — the calibration's rule, and the learning iterations'."""
+    return tracking_rad + CLOCK_PENALTY * (1.0 - steps_ended_by_contact(model, rec, world))
+
+
 def stance_changes(rec, world: int = 0) -> np.ndarray:
     """Frames of a controlled recording at which the stance side changed, before any termination."""
     st = rec.stance[world]
@@ -315,8 +321,7 @@ def calibrate_walk(model, template: Controller, grid: np.ndarray, template_value
             if len(term):
                 scores.append(10.0 + 10.0 * (1.0 - rec.time[w][term[0]] / seconds))
             else:  # steps must end at the swing foot's contact, not by the clock (the converter's rule)
-                score = (float(np.mean(list(track.values())))
-                         + CLOCK_PENALTY * (1.0 - steps_ended_by_contact(model, rec, w)))
+                score = clock_penalized(model, rec, w, float(np.mean(list(track.values()))))
                 if STEP_TIME_WEIGHT and captured_step_s:
                     sim_step = median_step_time(rec, w)
                     score += STEP_TIME_WEIGHT * (1.0 if sim_step is None else
@@ -365,6 +370,7 @@ def calibrate_walk(model, template: Controller, grid: np.ndarray, template_value
 
 
 __all__ = ["ASSIST_AT_FULL_BLEND", "SETTINGS", "SETTING_NAMES", "TRACKED_JOINTS", "Calibration", "apply_settings",
-           "calibrate_walk", "joint_tracking_axis_rms", "joint_tracking_axis_stats", "joint_tracking_rms",
+           "calibrate_walk", "clock_penalized", "joint_tracking_axis_rms", "joint_tracking_axis_stats",
+           "joint_tracking_rms",
            "time_aligned_frames", "median_step_time", "settings_from_unit", "stance_changes",
            "step_aligned_tracking", "unit_from_settings"]
