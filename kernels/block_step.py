@@ -26,7 +26,8 @@ from .articulation import (aba_accelerate, aba_articulate_row, aba_articulate_u_
                            read_joint_coords, read_quat, root_acceleration, root_motion)
 from .simbicon import (advance_fsm_from, body_com_terms, clearance_force, control_fade, hip_with_makeup, joint_control,
                        joint_pd_torque, on_leg_chain, probe_below_ground, root_pd_torque, stance_bodies, stance_share,
-                       support_force, termination_reason_heading, trajectory_body, trajectory_rotation)
+                       support_force, swing_leg_lift, termination_reason_heading, trajectory_body,
+                       trajectory_rotation)
 from .spatial import ONE, ZERO, force_at, heading_of, quat_integrate, rot_to_quat, rot_y
 from .step import RecordArrays, record_controller_state
 from .types import (JOINT_BALL, JOINT_FREE, MODULE_OPTIONS, ControlArrays, ControllerArrays, ControllerState,
@@ -425,6 +426,39 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                                 heading_relative = True
                     if mine_t >= 0:
                         target = trajectory_rotation(c, w, mine_t, stance, phi, d, vh)
+                    # the swing leg's lift (kernels.simbicon.swing_leg_lift): the swing hip's and knee's lanes each
+                    # evaluate both joints' targets and keep their own
+                    swing_knee = m.body_parent[swing_foot]
+                    if c.swing_lift[w][0] > ZERO and (i == swing_hip or i == swing_knee) and swing_knee > 0 \
+                            and m.body_parent[swing_knee] == swing_hip:
+                        hip_t = int(-1)
+                        knee_t = int(-1)
+                        knee_heading = int(0)
+                        for t in range(t_start, t_start + c.state_traj_count[state]):
+                            driven = trajectory_body(c, t, stance)
+                            if driven == swing_hip:
+                                hip_t = t
+                            if driven == swing_knee:
+                                knee_t = t
+                                knee_heading = c.traj_frame[t]
+                        q_h = vec4(ONE, ZERO, ZERO, ZERO)
+                        q_k = vec4(ONE, ZERO, ZERO, ZERO)
+                        if hip_t >= 0:
+                            q_h = trajectory_rotation(c, w, hip_t, stance, phi, d, vh)
+                        if knee_t >= 0:
+                            q_k = trajectory_rotation(c, w, knee_t, stance, phi, d, vh)
+                        if knee_heading != 1:
+                            par_hip = m.body_parent[swing_hip]
+                            lifted, q_h, q_k = swing_leg_lift(m, c, w, phi, swing_hip, swing_knee, swing_foot, Rh,
+                                                              wp.tile_extract(t_rot, par_hip),
+                                                              wp.tile_extract(t_pos, par_hip),
+                                                              wp.tile_extract(t_rot, swing_foot),
+                                                              wp.tile_extract(t_pos, swing_foot), q_h, q_k)
+                            if lifted != 0:
+                                if i == swing_hip:
+                                    target = q_h
+                                else:
+                                    target = q_k
                 if wp.static(PROFILE):
                     wp.tile_scatter_masked(t_sync, 0, wp.int32(0), False)  # a barrier: the block's time, not lane 0's
                     counts, mark = lap(counts, wp.static(PHASE["controller_targets"]), mark)

@@ -211,6 +211,93 @@ def clearance_force(m: ModelArrays, c: ControllerArrays, w: int, phase: real, sw
 
 
 @wp.func
+def lowest_contact_y(m: ModelArrays, foot: int, Rf: mat33, pf: vec3) -> real:
+    """The height [m] of ``foot``'s lowest contact point from its rotation and origin (1e9 when it has none)."""
+    y_low = real(1.0e9)
+    for k in range(m.contact_body.shape[0]):
+        if m.contact_body[k] == foot:
+            y_low = wp.min(y_low, (pf + Rf * m.contact_pos[k])[1])
+    return y_low
+
+
+@wp.func
+def quat_between(u: vec3, t: vec3) -> vec4:
+    """The shortest rotation (unit quaternion) turning direction ``u`` onto direction ``t`` (identity when
+    either is zero or they are opposite)."""
+    lu = wp.length(u)
+    lt = wp.length(t)
+    if lu < real(1e-9) or lt < real(1e-9):
+        return vec4(ONE, ZERO, ZERO, ZERO)
+    a = u / lu
+    b = t / lt
+    x = wp.cross(a, b)
+    q = vec4(ONE + wp.dot(a, b), x[0], x[1], x[2])
+    n = wp.length(q)
+    if n < real(1e-9):
+        return vec4(ONE, ZERO, ZERO, ZERO)
+    return q / n
+
+
+@wp.func
+def swing_leg_lift(m: ModelArrays, c: ControllerArrays, w: int, phase: real, thigh: int, shank: int, foot: int,
+                   Rh: mat33, R_pelvis: mat33, p_pelvis: vec3, R_foot: mat33, p_foot: vec3, q_hip: vec4,
+                   q_knee: vec4):
+    """The swing leg's hip and knee targets lifted by inverse kinematics so that its foot clears a height curve
+    h(φ): (1 when they changed, the hip's heading-relative target, the knee's parent-relative target).
+
+    Where the trajectories' own targets (``q_hip`` relative to the heading frame ``Rh``, ``q_knee`` to the thigh)
+    would put the ankle lower than the height its foot's lowest contact point needs — h(φ) plus that point's
+    current depth below the ankle — the ankle's target moves up by a weight (0…1) of the difference,
+    its horizontal place kept (the balance feedback lives there): the knee bends about its hinge until the hip–ankle
+    distance is the new one, and the thigh turns by the shortest rotation that points the leg at the new place.
+    ``c.swing_lift[w]``: (weight, peak height h [m], phase start, phase end) of h(φ) = h·sin(π(φ − start) / (end −
+    start)) inside the window."""
+    lift_w = c.swing_lift[w]
+    weight = lift_w[0]
+    if weight <= ZERO or lift_w[1] <= ZERO or phase <= lift_w[2] or phase >= lift_w[3] \
+            or m.joint_type[shank] != JOINT_HINGE:
+        return int(0), q_hip, q_knee
+    y_low = lowest_contact_y(m, foot, R_foot, p_foot)
+    if y_low > real(1.0e8):
+        return int(0), q_hip, q_knee
+    ankle_now = p_foot + R_foot * m.joint_pos_child[foot]
+    need_y = lift_w[1] * wp.sin(real(3.141592653589793) * (phase - lift_w[2]) / (lift_w[3] - lift_w[2])) \
+        + (ankle_now[1] - y_low)
+    hip = p_pelvis + R_pelvis * m.joint_pos_parent[thigh]
+    T = Rh * quat_to_mat(q_hip)  # the thigh's desired world rotation
+    Kd = quat_to_mat(q_knee)
+    k = m.joint_pos_parent[shank] - m.joint_pos_child[thigh]  # hip → knee, thigh frame
+    a = Kd * (m.joint_pos_parent[foot] - m.joint_pos_child[shank])  # knee → ankle at the knee's target, thigh frame
+    u = T * (k + a)  # hip → ankle at the targets, world
+    lift = weight * (need_y - (hip[1] + u[1]))
+    if lift <= ZERO:
+        return int(0), q_hip, q_knee
+    t = vec3(u[0], u[1] + lift, u[2])
+    r = wp.length(t)
+    # the knee's hinge angle change delta: |k + rot(n, delta) a| = r, i.e. A cos(delta) + B sin(delta) = C
+    n = wp.normalize(m.joint_rot_parent[shank] * m.joint_axis0[shank])
+    nk = wp.dot(n, k)
+    na = wp.dot(n, a)
+    A = wp.dot(k, a) - nk * na
+    B = wp.dot(k, wp.cross(n, a))
+    C = real(0.5) * (r * r - wp.dot(k, k) - wp.dot(a, a)) - nk * na
+    R = wp.sqrt(A * A + B * B)
+    if R < real(1e-9):
+        return int(0), q_hip, q_knee
+    base = wp.atan2(B, A)
+    spread = wp.acos(wp.clamp(C / R, -ONE, ONE))
+    d1 = wrap_angle(base + spread)
+    d2 = wrap_angle(base - spread)
+    delta = d1
+    if wp.abs(d2) < wp.abs(d1):
+        delta = d2
+    q_turn = quat_axis_angle(n, delta)
+    leg = k + quat_to_mat(q_turn) * a  # hip → ankle with the new knee, thigh frame
+    T_new = quat_to_mat(quat_between(T * leg, t)) * T
+    return int(1), rot_to_quat(wp.transpose(Rh) * T_new), quat_mul(q_turn, q_knee)
+
+
+@wp.func
 def swing_clearance(w: int, m: ModelArrays, st: StateArrays, scr: Scratch, c: ControllerArrays,
                     cs: ControllerState, swing_foot: int, swing_hip: int):
     """Add to cs.tau_world the swing leg's share of an upward force on the swing foot's lowest contact point."""
@@ -365,6 +452,18 @@ def simbicon_torques(w: int, m: ModelArrays, opt: Options, st: StateArrays, scr:
             if c.traj_frame[t] == 1:
                 char_frame = char_frame | (wp.uint64(1) << wp.uint64(body))
     char_frame = char_frame | (wp.uint64(1) << wp.uint64(swing_hip))  # the swing hip is always heading-relative
+    # the swing leg's targets lifted where the foot would not clear the lift's height curve
+    swing_knee = m.body_parent[swing_foot]
+    if swing_knee > 0 and m.body_parent[swing_knee] == swing_hip \
+            and (char_frame >> wp.uint64(swing_knee)) & wp.uint64(1) == wp.uint64(0):
+        par_hip = m.body_parent[swing_hip]
+        lifted, q_hip, q_knee = swing_leg_lift(m, c, w, phi, swing_hip, swing_knee, swing_foot, Rh,
+                                               scr.rot[w, par_hip], scr.pos[w, par_hip], scr.rot[w, swing_foot],
+                                               scr.pos[w, swing_foot], cs.target[w, swing_hip],
+                                               cs.target[w, swing_knee])
+        if lifted != 0:
+            cs.target[w, swing_hip] = q_hip
+            cs.target[w, swing_knee] = q_knee
 
     # PD torques of every joint, world axes
     for i in range(1, nb):

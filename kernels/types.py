@@ -234,6 +234,8 @@ class ControllerArrays:
     desired_heading: wp.array(dtype=real)  # (W,) [rad]
     clearance: wp.array(dtype=vec4)  # (W,) swing-foot clearance: peak height [m], kp [N/m], kd [N·s/m], max force [N]
     clearance_phase: wp.array(dtype=vec2)  # (W,) its phase window (start, end)
+    swing_lift: wp.array(dtype=vec4)  # (W,) the swing leg's targets lifted by IK: weight 0…1, peak height [m], phase
+    # window (start, end) of its height curve
     support: wp.array(dtype=real)  # (W,) gravity compensation through the stance leg: fraction of the weight
 
 

@@ -33,6 +33,14 @@ Semantics follow Cartwheel-3d's SimBiController (``shared/research/simbicon-cart
   transpose (τ_j = (p − o_j) × F for the ankle, knee and swing hip; the stance hip takes the pelvis's share as for
   every hip torque). A PD curve alone cannot lift a foot whose knee and ankle targets are the capture's: the
   ankle's PD is weak and the toe drags (docs/capture.md).
+* **Swing lift** (``swing_lift``, warpgait's addition, off by default): the swing leg's PD *targets* follow a
+  height curve h(φ) = ``height``·sin(π·(φ − phase_start)/(phase_end − phase_start)) of the swing foot's lowest
+  contact point above the ground. Where the swing hip's and knee's trajectory targets would put the ankle lower
+  than the curve needs (h(φ) plus the lowest point's current depth below the ankle), the ankle's target rises by
+  ``weight`` of the difference at the same horizontal place (so the balance feedback's foot placement stays), and
+  two-link inverse kinematics turns that into the knee's angle about its hinge and the shortest turn of the
+  thigh. Joint-space targets keep the swing foot up however the pelvis sinks or tilts, so that the foot lands
+  near the end of the state, not at ``min_phase`` (docs/capture.md, "The cadence").
 * **Gravity compensation** (``gravity_compensation``, a fraction of the weight, off by default; Coros et al. 2010):
   the stance leg's joints (ankle, knee, hip) add the Jacobian-transpose torques of an upward virtual force of that
   fraction of the weight of every body but the stance foot, at their centre of mass, times the stance foot's
@@ -168,6 +176,20 @@ class SwingClearance:
 
 
 @dataclass
+class SwingLift:
+    """The swing leg's targets lifted by inverse kinematics (see the module docstring); ``weight`` 0 turns it off."""
+
+    weight: float = 0.0  #: share (0…1) of the missing height the swing ankle's target rises by
+    height: float = 0.0  #: [m] peak of the height curve of the swing foot's lowest contact point
+    phase_start: float = 0.05  #: phase of the state where the curve starts
+    phase_end: float = 0.9  #: ... and ends
+
+    @property
+    def enabled(self) -> bool:
+        return self.weight > 0 and self.height > 0
+
+
+@dataclass
 class Controller:
     """A SIMBICON controller (see the module docstring for semantics)."""
 
@@ -181,6 +203,7 @@ class Controller:
     fade_end: float = 0.2
     termination: Termination = field(default_factory=Termination)
     swing_clearance: SwingClearance = field(default_factory=SwingClearance)
+    swing_lift: SwingLift = field(default_factory=SwingLift)
     gravity_compensation: float = 0.0  # fraction of the weight carried by the stance leg's virtual force (0: off)
 
     # ---- validation -----------------------------------------------------------------------------
@@ -282,6 +305,14 @@ class Controller:
         if not (_finite(sc.phase_start) and _finite(sc.phase_end) and 0 <= sc.phase_start < sc.phase_end <= 1):
             err("swing_clearance.phase_start/phase_end", "need 0 <= phase_start < phase_end <= 1, got "
                 f"{sc.phase_start!r}, {sc.phase_end!r}")
+        sl = self.swing_lift
+        if not (_finite(sl.weight) and 0 <= sl.weight <= 1):
+            err("swing_lift.weight", f"must be a fraction in [0, 1], got {sl.weight!r}")
+        if not (_finite(sl.height) and 0 <= sl.height <= 1):
+            err("swing_lift.height", f"must be in [0, 1] m, got {sl.height!r}")
+        if not (_finite(sl.phase_start) and _finite(sl.phase_end) and 0 <= sl.phase_start < sl.phase_end <= 1):
+            err("swing_lift.phase_start/phase_end", "need 0 <= phase_start < phase_end <= 1, got "
+                f"{sl.phase_start!r}, {sl.phase_end!r}")
         return self
 
     def gains_for(self, joint: str) -> Gains | None:
@@ -322,6 +353,8 @@ class Controller:
         }
         if self.swing_clearance.enabled:  # written only when on: files without it stay as they were
             out["swing_clearance"] = dict(vars(self.swing_clearance))
+        if self.swing_lift.enabled:
+            out["swing_lift"] = dict(vars(self.swing_lift))
         if self.gravity_compensation:
             out["gravity_compensation"] = self.gravity_compensation
         return out
@@ -351,7 +384,7 @@ class Controller:
 
         obj(d, "top level")
         known(d, {"format", "version", "name", "start_state", "start_stance", "desired_heading", "fade_start",
-                  "fade_end", "termination", "swing_clearance", "gravity_compensation", "gains",
+                  "fade_end", "termination", "swing_clearance", "swing_lift", "gravity_compensation", "gains",
                   "states"}, "top level")
         gains = {}
         for k, g in obj(d.get("gains", {}), "gains").items():
@@ -414,11 +447,17 @@ class Controller:
             known(sc, set(vars(clearance)), "swing_clearance")
             for k in sc:
                 setattr(clearance, k, num(sc, k, "swing_clearance"))
+        lift = SwingLift()
+        if d.get("swing_lift") is not None:
+            sl = obj(d["swing_lift"], "swing_lift")
+            known(sl, set(vars(lift)), "swing_lift")
+            for k in sl:
+                setattr(lift, k, num(sl, k, "swing_lift"))
         c = Controller(name=str(d.get("name", "controller")), states=states, gains=gains,
                        start_state=d.get("start_state"), start_stance=d.get("start_stance", "left"),
                        desired_heading=num(d, "desired_heading", "top level", 0.0),
                        fade_start=num(d, "fade_start", "top level", 0.4), fade_end=num(d, "fade_end", "top level", 0.2),
-                       termination=term, swing_clearance=clearance,
+                       termination=term, swing_clearance=clearance, swing_lift=lift,
                        gravity_compensation=num(d, "gravity_compensation", "top level", 0.0))
         return c.validate(source=source)
 
