@@ -441,18 +441,17 @@ class Controller:
             known(t, set(vars(term)), "termination")
             for k, v in t.items():
                 setattr(term, k, v)
-        clearance = SwingClearance()
-        if d.get("swing_clearance") is not None:
-            sc = obj(d["swing_clearance"], "swing_clearance")
-            known(sc, set(vars(clearance)), "swing_clearance")
-            for k in sc:
-                setattr(clearance, k, num(sc, k, "swing_clearance"))
-        lift = SwingLift()
-        if d.get("swing_lift") is not None:
-            sl = obj(d["swing_lift"], "swing_lift")
-            known(sl, set(vars(lift)), "swing_lift")
-            for k in sl:
-                setattr(lift, k, num(sl, k, "swing_lift"))
+        def numeric_section(key: str, section):
+            """``section`` (a dataclass of numbers) with the fields of ``d[key]``, when present."""
+            if d.get(key) is not None:
+                given = obj(d[key], key)
+                known(given, set(vars(section)), key)
+                for k in given:
+                    setattr(section, k, num(given, k, key))
+            return section
+
+        clearance = numeric_section("swing_clearance", SwingClearance())
+        lift = numeric_section("swing_lift", SwingLift())
         c = Controller(name=str(d.get("name", "controller")), states=states, gains=gains,
                        start_state=d.get("start_state"), start_stance=d.get("start_stance", "left"),
                        desired_heading=num(d, "desired_heading", "top level", 0.0),
