@@ -33,7 +33,7 @@ from .capture.ik import fit_frames
 from .capture.motion import capture_qpos, segment_rotations
 from .capture.recording import Capture, CaptureError
 from .controller import Controller, resolve_joint
-from .kinematics import forward_kinematics
+from .kinematics import forward_kinematics, forward_kinematics_batch
 from .model import Model, quat_to_matrix
 from .walk_calibration import (calibrate_walk, clock_penalized, joint_tracking_axis_stats, joint_tracking_rms,
                                stance_changes, step_aligned_tracking, steps_ended_by_contact)
@@ -64,8 +64,12 @@ CAPTURE_ONLY_MARGIN_S = 0.25
 #: what a conversion's ``tracking_rms_rad`` compares the simulated joint angles with: the capture's joint angles by
 #: whole-skeleton IK and the noise-adaptive filter, without the fixed 2 Hz low-pass. On the synthetic round trip
 #: (tests/test_capture_roundtrip.py) that is the estimate closest to the true angles, noise-free and at 1.5 cm; the
-#: segment-wise 2 Hz angles the walk calibration and the learning iterations aim at (``tracking_rms_rad_segments_
-#: lowpass``) are ~0.1 rad off the truth even noise-free, the 2 Hz filter taking out real knee and hip motion.
+#: segment-wise 2 Hz angles the walk calibration aims at (``tracking_rms_rad_segments_lowpass``) are ~0.1 rad off
+#: the truth even noise-free, the 2 Hz filter taking out real knee and hip motion. The learning iterations aim at
+#: this reference (its step-averaged curves) and choose by the time-aligned tracking against it (since 2026-12-24;
+#: before, both against the segment-wise angles: measured on the Kinect bench's 12 normal and 12 Trendelenburg files,
+#: mean tracking 0.462 → 0.416 and 0.589 → 0.568 rad, 19 of 24 closer; against the true angles of the synthetic
+#: captures mixed: docs/capture.md).
 TRACKING_REFERENCE = "capture joint angles by IK and the noise-adaptive filter, no fixed low-pass"
 #: the learning iterations' step sizes along the remaining step-averaged difference, and along its mean alone (each
 #: trajectory component's curve shifted by that fraction of its mean difference: the posture offset without the
@@ -184,6 +188,12 @@ def recording_rotations(rec, world: int = 0) -> dict:
     return {name: Rotation.from_quat(q[:, i][:, [1, 2, 3, 0]]).as_matrix() for i, name in enumerate(rec.body_names)}
 
 
+def qpos_rotations(model: Model, qpos: np.ndarray) -> dict:
+    """Body name → (F, 3, 3) world rotations of joint coordinates ``qpos`` (F, nq) (forward kinematics)."""
+    _, rot = forward_kinematics_batch(model, qpos)
+    return {name: rot[:, i] for i, name in enumerate(model.body_names)}
+
+
 def recording_steps(rec, world: int = 0) -> list:
     """Completed steps [(side, start, end)] of a controlled recording (before any termination)."""
     st = rec.stance[world]
@@ -200,13 +210,13 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
 
     Trajectories start at the template's (a controller that walks) and move toward the captured joint angles
     by iterative learning control: each iteration simulates candidates with step sizes 0.05, 0.1, 0.25, 0.5 and 1 of the
-    remaining difference between the captured and the *simulated* step-averaged angles (PD tracking lags, so
-    the targets must lead the motion) and, with :data:`LEARNING_OFFSET_STEPS`, of that
+    remaining difference between the captured (:data:`TRACKING_REFERENCE`) and the *simulated* step-averaged
+    angles (PD tracking lags, so the targets must lead the motion) and, with :data:`LEARNING_OFFSET_STEPS`, of that
     difference's mean alone (a constant shift of each curve: the walk's posture offset; the history's ``signal`` says
     which kind was kept), in one batch, and keeps, of the candidates that walk the capture's
     duration + :data:`VERIFY_EXTRA_S` without terminating, the one that scores best by the calibration's rule
-    (time-aligned tracking + ``CLOCK_PENALTY`` × the fraction of steps the state's clock ended), if it beats the
-    current controller. ``iterations=0`` gives the template's trajectories with the capture's
+    (time-aligned tracking against the same reference + ``CLOCK_PENALTY`` × the fraction of steps the state's clock
+    ended), if it beats the current controller. ``iterations=0`` gives the template's trajectories with the capture's
     step time; the report says how far the simulated angles are from the captured ones.
 
     Between the two, ``calibration_generations`` generations of batched CMA-ES
@@ -244,6 +254,11 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     grid = np.linspace(0.0, 1.0, knots)
     target = {ti: v[0] for ti, v in component_curves(segment_rotations(capture, model), model, steps, template,
                                                      grid).items()}
+    # the best estimate of the captured joint angles (TRACKING_REFERENCE): what the learning iterations aim at and
+    # choose by, and what the report measures the walk against
+    reference = capture_qpos(capture, model, cutoff=None, ik=True, denoise=True)
+    learning_target = {ti: v[0] for ti, v in component_curves(qpos_rotations(model, reference), model, steps,
+                                                              template, grid).items()}
     durations = [capture.time[b] - capture.time[a] for _, a, b in steps]
     # the step time from first to last onset (frame quantization averages out over many steps)
     step_time = (capture.time[steps[-1][2]] - capture.time[steps[0][1]]) / len(steps)
@@ -411,8 +426,8 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     def rms(err):
         return float(np.sqrt(np.mean(np.concatenate([e.ravel() for e in err.values()]) ** 2)))
 
-    def time_aligned(rec, w):  # mean time-aligned RMS of hips, knees, ankles [rad]
-        return float(np.mean(list(joint_tracking_rms(model, qpos_seg, capture.time, first, rec, w).values())))
+    def time_aligned(rec, w):  # mean time-aligned RMS of hips, knees, ankles against the reference [rad]
+        return float(np.mean(list(joint_tracking_rms(model, reference, capture.time, first, rec, w).values())))
 
     def selection(rec, w):
         """(score, time-aligned RMS [rad]): the calibration's rule — the time-aligned RMS + CLOCK_PENALTY × the
@@ -429,7 +444,7 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
                         "note": "fewer than two simulated steps; no tracking iterations"})
         iterations = 0
     else:
-        err = {ti: target[ti] - sim[ti] for ti in target}
+        err = {ti: learning_target[ti] - sim[ti] for ti in learning_target}
         score, ta = selection(rec, 0)
         history.append({"iteration": 0, "alpha": 0.0, "rms_angle_error_rad": rms(err),
                         "time_aligned_rms_rad": ta, "selection_score": score})
@@ -448,7 +463,7 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
             s = curves_of(rec, w)
             if s is None:
                 continue
-            e = {ti: target[ti] - s[ti] for ti in target}
+            e = {ti: learning_target[ti] - s[ti] for ti in learning_target}
             score, ta = selection(rec, w)
             if best is None or score < best[5]:
                 best = (alpha, new, e, ta, signal, score)
@@ -475,7 +490,6 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
                   "verified_s": verify, "verified": calibration.walks}}
     # the final walk's tracking against the best estimate of the captured joint angles there is (whole-skeleton IK
     # with the noise-adaptive filter, no fixed low-pass), and against the calibration's own reference
-    reference = capture_qpos(capture, model, cutoff=None, ik=True, denoise=True)
     (report["tracking_rms_rad"], report["tracking_rms_rad_segments_lowpass"], report["tracking_step_aligned"],
      report["tracking_rms_rad_by_angle"], report["tracking_bias_rad_by_angle"]) = _final_tracking(
         model, template, qpos, qvel, first_side, (reference, qpos_seg), capture.time, first, sim_seconds, options,
