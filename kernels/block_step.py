@@ -417,36 +417,41 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                     # this joint's trajectory (the last that drives it, as in the serial step), found first and
                     # evaluated after the loop: evaluated inside it, the lanes matching different trajectories would
                     # take turns (a warp runs one branch at a time), 15 evaluations one after another
+                    # (and the swing hip's and knee's, for the swing lift's lanes)
                     mine_t = int(-1)
+                    hip_t = int(-1)
+                    knee_t = int(-1)
+                    knee_heading = int(0)
+                    swing_knee = m.body_parent[swing_foot]
                     t_start = c.state_traj_start[state]
                     for t in range(t_start, t_start + c.state_traj_count[state]):
-                        if trajectory_body(c, t, stance) == i:
+                        driven = trajectory_body(c, t, stance)
+                        if driven == i:
                             mine_t = t
                             if c.traj_frame[t] == 1:
                                 heading_relative = True
+                        if driven == swing_hip:
+                            hip_t = t
+                        if driven == swing_knee:
+                            knee_t = t
+                            if c.traj_frame[t] == 1:
+                                knee_heading = int(1)
                     if mine_t >= 0:
                         target = trajectory_rotation(c, w, mine_t, stance, phi, d, vh)
                     # the swing leg's lift (kernels.simbicon.swing_leg_lift): the swing hip's and knee's lanes each
-                    # evaluate both joints' targets and keep their own
-                    swing_knee = m.body_parent[swing_foot]
+                    # need both joints' targets (their own is ``target``) and keep their own
                     if c.swing_lift[w][0] > ZERO and (i == swing_hip or i == swing_knee) and swing_knee > 0 \
                             and m.body_parent[swing_knee] == swing_hip:
-                        hip_t = int(-1)
-                        knee_t = int(-1)
-                        knee_heading = int(0)
-                        for t in range(t_start, t_start + c.state_traj_count[state]):
-                            driven = trajectory_body(c, t, stance)
-                            if driven == swing_hip:
-                                hip_t = t
-                            if driven == swing_knee:
-                                knee_t = t
-                                knee_heading = c.traj_frame[t]
-                        q_h = vec4(ONE, ZERO, ZERO, ZERO)
-                        q_k = vec4(ONE, ZERO, ZERO, ZERO)
-                        if hip_t >= 0:
+                        q_h = target
+                        q_k = target
+                        if i != swing_hip and hip_t >= 0:
                             q_h = trajectory_rotation(c, w, hip_t, stance, phi, d, vh)
-                        if knee_t >= 0:
+                        elif i != swing_hip:
+                            q_h = vec4(ONE, ZERO, ZERO, ZERO)
+                        if i != swing_knee and knee_t >= 0:
                             q_k = trajectory_rotation(c, w, knee_t, stance, phi, d, vh)
+                        elif i != swing_knee:
+                            q_k = vec4(ONE, ZERO, ZERO, ZERO)
                         if knee_heading != 1:
                             par_hip = m.body_parent[swing_hip]
                             lifted, q_h, q_k = swing_leg_lift(m, c, w, phi, swing_hip, swing_knee, swing_foot, Rh,

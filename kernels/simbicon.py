@@ -187,37 +187,35 @@ def add_leg_force(w: int, m: ModelArrays, scr: Scratch, cs: ControllerState, p: 
 
 
 @wp.func
+def lowest_contact_point(m: ModelArrays, foot: int, Rf: mat33, pf: vec3):
+    """(height [m], world position [m]) of ``foot``'s lowest contact point from its rotation and origin (height 1e9
+    when it has none)."""
+    y_low = real(1.0e9)
+    p = vec3()
+    for k in range(m.contact_body.shape[0]):
+        if m.contact_body[k] == foot:
+            pk = pf + Rf * m.contact_pos[k]
+            if pk[1] < y_low:
+                y_low = pk[1]
+                p = pk
+    return y_low, p
+
+
+@wp.func
 def clearance_force(m: ModelArrays, c: ControllerArrays, w: int, phase: real, swing_foot: int, Rf: mat33,
                     pf: vec3, vf: vec6, o: vec3):
     """The swing-foot clearance force: (1 when it acts, its point = the swing foot's lowest contact point [m],
     the upward force [N]) from the foot's rotation, origin and spatial velocity."""
     cl = c.clearance[w]
     win = c.clearance_phase[w]
-    p = vec3()
     if cl[3] <= ZERO or phase <= win[0] or phase >= win[1]:
-        return int(0), p, vec3()
-    y_low = real(1.0e9)
-    for k in range(m.contact_body.shape[0]):
-        if m.contact_body[k] == swing_foot:
-            pk = pf + Rf * m.contact_pos[k]
-            if pk[1] < y_low:
-                y_low = pk[1]
-                p = pk
+        return int(0), vec3(), vec3()
+    y_low, p = lowest_contact_point(m, swing_foot, Rf, pf)
     if y_low > real(1.0e8):
         return int(0), p, vec3()
     height = cl[0] * wp.sin(real(3.141592653589793) * (phase - win[0]) / (win[1] - win[0]))
     vy = (lin(vf) + wp.cross(ang(vf), p - o))[1]
     return int(1), p, vec3(ZERO, wp.clamp(cl[1] * (height - y_low) - cl[2] * vy, ZERO, cl[3]), ZERO)
-
-
-@wp.func
-def lowest_contact_y(m: ModelArrays, foot: int, Rf: mat33, pf: vec3) -> real:
-    """The height [m] of ``foot``'s lowest contact point from its rotation and origin (1e9 when it has none)."""
-    y_low = real(1.0e9)
-    for k in range(m.contact_body.shape[0]):
-        if m.contact_body[k] == foot:
-            y_low = wp.min(y_low, (pf + Rf * m.contact_pos[k])[1])
-    return y_low
 
 
 @wp.func
@@ -257,7 +255,7 @@ def swing_leg_lift(m: ModelArrays, c: ControllerArrays, w: int, phase: real, thi
     if weight <= ZERO or lift_w[1] <= ZERO or phase <= lift_w[2] or phase >= lift_w[3] \
             or m.joint_type[shank] != JOINT_HINGE:
         return int(0), q_hip, q_knee
-    y_low = lowest_contact_y(m, foot, R_foot, p_foot)
+    y_low, _p_low = lowest_contact_point(m, foot, R_foot, p_foot)
     if y_low > real(1.0e8):
         return int(0), q_hip, q_knee
     ankle_now = p_foot + R_foot * m.joint_pos_child[foot]

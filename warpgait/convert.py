@@ -252,8 +252,9 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
         raise CaptureError(f"{capture.source}: found {len(steps)} step(s); need at least {MIN_STEPS} to build a walk "
                            "(a step: a foot's contact to the other foot's next contact, ≥ 3 frames apart)")
     grid = np.linspace(0.0, 1.0, knots)
-    target = {ti: v[0] for ti, v in component_curves(segment_rotations(capture, model), model, steps, template,
-                                                     grid).items()}
+    # the segment-wise captured curves the calibration blends toward
+    calibration_target = {ti: v[0] for ti, v in component_curves(segment_rotations(capture, model), model, steps,
+                                                                 template, grid).items()}
     # the best estimate of the captured joint angles (TRACKING_REFERENCE): what the learning iterations aim at and
     # choose by, and what the report measures the walk against
     reference = capture_qpos(capture, model, cutoff=None, ik=True, denoise=True)
@@ -331,7 +332,7 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     results = []
     for w in tries if calibration_generations > 0 else []:
         k, margin = trials[w]
-        cal = calibrate_walk(model, template, grid, values, target, float(step_time * margin),
+        cal = calibrate_walk(model, template, grid, values, calibration_target, float(step_time * margin),
                              (*states[k], starts[k][1]), qpos_seg, capture.time, starts[k][0], options=options,
                              device=device, generations=calibration_generations, popsize=calibration_popsize,
                              sim_seconds=rescue_search_s if rescued else sim_seconds,
