@@ -129,11 +129,22 @@ def unit_name(u) -> str:
     return os.path.basename(u) if isinstance(u, str) else os.path.basename(os.path.dirname(u[0])) + " (fused)"
 
 
-def summarize(rows: list) -> dict:
-    """Per gait and kind (single file / fused): counts and the tracking RMS of hips, knees and ankles."""
+def gait_key(r: dict) -> str:
+    """A row's gait and kind: ``normal``, ``fused lurch``, …"""
+    return ("fused " if r["fused"] else "") + r["gait"]
+
+
+def group_key(r: dict) -> str:
+    """A row's group, as the README's table counts them: normal files, abnormal-gait files, fused walks."""
+    return "fused walks" if r["fused"] else "normal files" if r["gait"] == "normal" else "abnormal-gait files"
+
+
+def summarize(rows: list, key=gait_key) -> dict:
+    """Per ``key`` (default: gait and kind, single file / fused): counts and the tracking RMS of hips, knees and
+    ankles."""
     out = {}
     for r in rows:
-        g = out.setdefault(("fused " if r["fused"] else "") + r["gait"],
+        g = out.setdefault(key(r),
                            {"units": 0, "converted": 0, "walks": 0, "walks_capture_duration": 0, "rescued": 0,
                             "not_converted": {}, "_track": [], "_low": [], "_covered": [], "_aligned": [],
                             "_ratio": [], "_flexion": [], "_bias": []})
@@ -181,13 +192,23 @@ def summarize(rows: list) -> dict:
 
 
 def markdown(out: dict) -> str:
-    head = ("| gait | units | converted | walks capture + 10 s | walks the capture | rescued (template fell) | "
+    return ("# Kinect v2 pathological gaits through `warpgait capture` (bench/kinect_pathological.py)\n\n"
+            f"{out['what']}. Commit {out['commit']}; {out['wall_s']:.0f} s on {out['machine']}.\n\n"
+            + (f"{out['note']}\n\n" if out.get("note") else "")
+            + summary_table(out["summary"], "gait")
+            + ("\n\nBy group (the README's rows):\n\n" + summary_table(out["groups"], "group")
+               if out.get("groups") else "") + "\n")
+
+
+def summary_table(summary: dict, first: str) -> str:
+    """The Markdown table of a :func:`summarize` result, its first column named ``first``."""
+    head = (f"| {first} | units | converted | walks capture + 10 s | walks the capture | rescued (template fell) | "
             "tracking RMS hip / knee / ankle [rad] (median) | the same against the segment-wise 2 Hz angles | "
             "step by step (no phase drift) | flexion angles only (sagittal; median) | "
             "flexion offset, simulated − captured (median) | simulated / captured step time (median) | "
             "capture walked from the onset (median share) | not converted |\n" + "|---" * 14 + "|")
     lines = [head]
-    for gait, g in sorted(out["summary"].items(), key=lambda kv: (kv[0].startswith("fused"), kv[0])):
+    for gait, g in sorted(summary.items(), key=lambda kv: (kv[0].startswith("fused"), kv[0])):
         t, low = g["tracking_rms_median_rad"], g["tracking_rms_segments_lowpass_median_rad"]
         al = g.get("tracking_rms_step_aligned_median_rad")
         fx = g.get("tracking_rms_flexion_median_rad")
@@ -203,9 +224,7 @@ def markdown(out: dict) -> str:
                      + " | " + (f"{g['covered_fraction_median']:.2f}" if g.get("covered_fraction_median") is not None
                                 else "–")
                      + " | " + (", ".join(f"{k}: {v}" for k, v in g["not_converted"].items()) or "–") + " |")
-    return ("# Kinect v2 pathological gaits through `warpgait capture` (bench/kinect_pathological.py)\n\n"
-            f"{out['what']}. Commit {out['commit']}; {out['wall_s']:.0f} s on {out['machine']}.\n\n"
-            + "\n".join(lines) + "\n")
+    return "\n".join(lines)
 
 
 def main(argv=None) -> int:
@@ -222,9 +241,10 @@ def main(argv=None) -> int:
     if not todo:
         print(f"no *.csv files under {args.data}", file=sys.stderr)
         return 2
-    previous = {}
+    previous, note = {}, None
     if os.path.exists(args.out):
-        previous = {r["file"]: r for r in json.load(open(args.out)).get("files", [])}
+        before = json.load(open(args.out))
+        previous, note = {r["file"]: r for r in before.get("files", [])}, before.get("note")
     t0 = time.perf_counter()
     rows = [previous[unit_name(u)] for u in todo if unit_name(u) in previous]
     wall0 = sum(r["wall_s"] for r in rows)
@@ -233,16 +253,17 @@ def main(argv=None) -> int:
                             [u for u in todo if unit_name(u) not in previous]):
             rows.append(row)
             print(json.dumps(row), flush=True)
-            write(args.out, rows, args, wall0 + time.perf_counter() - t0)
-    out = write(args.out, rows, args, wall0 + time.perf_counter() - t0)
+            write(args.out, rows, args, wall0 + time.perf_counter() - t0, note)
+    out = write(args.out, rows, args, wall0 + time.perf_counter() - t0, note)
     with open(os.path.splitext(args.out)[0] + ".md", "w") as f:
         f.write(markdown(out))
     print(markdown(out))
     return 0
 
 
-def write(path: str, rows: list, args, wall: float) -> dict:
-    """The results file (atomically), summary included; returns its content."""
+def write(path: str, rows: list, args, wall: float, note: str | None = None) -> dict:
+    """The results file (atomically), summary included, and the resumed file's ``note`` (a free-text line, e.g.
+    which rows an earlier commit computed); returns its content."""
     from warpgait.runfolder import atomic_write_json
 
     def git(*a):
@@ -265,11 +286,12 @@ def write(path: str, rows: list, args, wall: float) -> dict:
         "modified_tracked_files": [line[3:] for line in git("status", "--porcelain", "--untracked-files=no").splitlines()
                                    if line],
         "python": platform.python_version(), "warp": warp.__version__, "machine": platform.machine(),
-        "cpu_count": os.cpu_count(), "wall_s": round(wall, 1),
+        "cpu_count": os.cpu_count(), "wall_s": round(wall, 1), **({"note": note} if note else {}),
         "totals": {"abnormal_files": len(abnormal), "abnormal_walks_capture_duration":
                    sum(r["walks_capture_duration"] for r in abnormal),
                    "abnormal_walks": sum(r["walks"] for r in abnormal)},
         "summary": summarize(rows),
+        "groups": summarize(rows, group_key),
         "files": rows,
     }
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
