@@ -6,6 +6,7 @@
 # .device/ref (`python bench/cuda_check.py --make-reference .device/ref/ref.npz`, made on the CPU machine), and run
 #   bash bench/gpu_peers.sh engine       # engine bench, world and block schedules, MJWarp at the same N
 #   bash bench/gpu_peers.sh engine32     # the same in float32 (WARPGAIT_PRECISION=float32; MJWarp is float32 too)
+#   bash bench/gpu_peers.sh engine32fast # float32 with fast math (WARPGAIT_FAST_MATH=1)
 #   bash bench/gpu_peers.sh agreement    # 2 s walk of 4 worlds on CUDA against the CPU reference (f64 and f32)
 #   bash bench/gpu_peers.sh generation   # one CMA generation, MJWarp's time for the same worlds and steps
 #   bash bench/gpu_peers.sh generation32 # the same in float32
@@ -58,10 +59,13 @@ for phase in "$@"; do
       timeout "${ENGINE_LIMIT:-420}" python -m warpgait.cli bench engine --device cuda:0 --no-peer --mjwarp \
         --schedule world,block --worlds "${ENGINE_WORLDS:-20,256,4096,16384}" \
         --json "$out/engine_mjwarp.json" 2>&1 | quiet | tee "$out/engine_mjwarp.txt" ;;
-    engine32)
-      WARPGAIT_PRECISION=float32 timeout "${ENGINE_LIMIT:-420}" python -m warpgait.cli bench engine --device cuda:0 \
-        --no-peer --mjwarp --schedule world,block --worlds "${ENGINE_WORLDS:-20,256,4096,16384}" \
-        --json "$out/engine_mjwarp_float32.json" 2>&1 | quiet | tee "$out/engine_mjwarp_float32.txt" ;;
+    engine32|engine32fast)
+      fast=$( [ "$phase" = engine32fast ] && echo 1 || echo 0 )
+      tag=$( [ "$fast" = 1 ] && echo _fast || true )
+      WARPGAIT_PRECISION=float32 WARPGAIT_FAST_MATH=$fast timeout "${ENGINE_LIMIT:-420}" python -m warpgait.cli \
+        bench engine --device cuda:0 --no-peer --mjwarp --schedule world,block \
+        --worlds "${ENGINE_WORLDS:-20,256,4096,16384}" \
+        --json "$out/engine_mjwarp_float32$tag.json" 2>&1 | quiet | tee "$out/engine_mjwarp_float32$tag.txt" ;;
     agreement)
       for run in "float64 world 0" "float64 block 0" "float32 world 0" "float32 block 0" "float32 block 1"; do
         set -- $run
