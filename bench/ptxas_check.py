@@ -80,6 +80,10 @@ def main(argv=None) -> int:
     ap.add_argument("--precision", choices=("float64", "float32"), default=None,
                     help="WARPGAIT_PRECISION for the kernel (default: the environment's, else float64)")
     ap.add_argument("--profile", action="store_true", help="the instrumented variant (per-phase clocks)")
+    ap.add_argument("--swing-lift", action="store_true",
+                    help="the block kernel with the controller's swing lift compiled in (an engine one of whose "
+                         "worlds lifts; without it, the kernel every other engine runs; trees before the option: "
+                         "always in)")
     ap.add_argument("--fast-math", action="store_true", help="compile with --use_fast_math (WARPGAIT_FAST_MATH=1)")
     ap.add_argument("--kernel", choices=("block", "world"), default="block",
                     help="the block kernel (one block per world) or the one-thread-per-world kernels' module "
@@ -121,7 +125,11 @@ def main(argv=None) -> int:
 
         kernel = step_kernels.step_kernel
     else:
-        kernel = block_step.make_block_step_kernel(nb, nc, args.profile)
+        import inspect
+
+        lift = {"swing_lift": args.swing_lift} if "swing_lift" in inspect.signature(
+            block_step.make_block_step_kernel).parameters else {}
+        kernel = block_step.make_block_step_kernel(nb, nc, args.profile, **lift)
     major, minor = ptxas_version()
     with tempfile.TemporaryDirectory() as tmp:
         wp.compile_aot_module(kernel.module, arch=args.arch, use_ptx=True, module_dir=tmp)
@@ -154,7 +162,7 @@ def main(argv=None) -> int:
               f"loads {r.get('spill_loads_B', '?')} B, stack {r.get('stack_B', '?')} B")
     report_json = {"arch": args.arch, "bodies": nb, "contacts": nc,
                    "precision": os.environ.get("WARPGAIT_PRECISION", "float64"), "fast_math": args.fast_math,
-                   "profile": args.profile,
+                   "profile": args.profile, "swing_lift": args.swing_lift,
                    "functions": rows}
     if args.where:
         print(f"step loop: {where['instructions']} instructions, {where['spills']} of them spill loads/stores "

@@ -197,7 +197,7 @@ def block_lanes(num_bodies: int, num_contacts: int) -> int:
 
 
 @functools.lru_cache(maxsize=None)
-def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = False):
+def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = False, swing_lift: bool = True):
     """The block-per-world kernel for ``num_bodies`` bodies and ``num_contacts`` contact points; launch with
     ``dim=(W, lanes)``, ``block_dim=lanes`` (:func:`block_lanes`). With ``frame`` < 0 it advances every running
     world by ``n_substeps`` Euler steps (:func:`.step.step_kernel`); with ``frame`` ≥ 0 it records that frame of
@@ -206,8 +206,13 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
     ``profile``: the instrumented variant, the same physics, which adds the root lane's multiprocessor cycles
     spent in each of :data:`PHASES` over the launch's steps to ``phase_cycles[w]`` ((W, len(PHASES)) int64; a
     phase's count includes the wait at its barriers, so it is the block's time in it) — zeros on the CPU. The
-    plain kernel ignores ``phase_cycles`` (any (0, k) array)."""
+    plain kernel ignores ``phase_cycles`` (any (0, k) array).
+
+    ``swing_lift``: with False the controller's swing lift (``Controller.swing_lift``) is compiled out — for
+    engines none of whose worlds lifts (weight 0: the default), which then run the kernel without its code (~3,400
+    of the float32 step loop's ~18,600 SASS instructions on sm_90); the same physics for them bit for bit."""
     NB = num_bodies
+    LIFT = bool(swing_lift)
     NC = max(num_contacts, 1)
     LANES = block_lanes(num_bodies, num_contacts)
     PROFILE = bool(profile)
@@ -438,32 +443,34 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                                 knee_heading = int(1)
                     if mine_t >= 0:
                         target = trajectory_rotation(c, w, mine_t, stance, phi, d, vh)
-                    # the swing leg's lift (kernels.simbicon.swing_leg_lift): the swing hip's and knee's lanes each
-                    # need both joints' targets (their own is ``target``) and keep their own
-                    if c.swing_lift[w][0] > ZERO and (i == swing_hip or i == swing_knee) and swing_knee > 0 \
-                            and m.body_parent[swing_knee] == swing_hip:
-                        q_h = target
-                        q_k = target
-                        if i != swing_hip and hip_t >= 0:
-                            q_h = trajectory_rotation(c, w, hip_t, stance, phi, d, vh)
-                        elif i != swing_hip:
-                            q_h = vec4(ONE, ZERO, ZERO, ZERO)
-                        if i != swing_knee and knee_t >= 0:
-                            q_k = trajectory_rotation(c, w, knee_t, stance, phi, d, vh)
-                        elif i != swing_knee:
-                            q_k = vec4(ONE, ZERO, ZERO, ZERO)
-                        if knee_heading != 1:
-                            par_hip = m.body_parent[swing_hip]
-                            lifted, q_h, q_k = swing_leg_lift(m, c, w, phi, swing_hip, swing_knee, swing_foot, Rh,
-                                                              wp.tile_extract(t_rot, par_hip),
-                                                              wp.tile_extract(t_pos, par_hip),
-                                                              wp.tile_extract(t_rot, swing_foot),
-                                                              wp.tile_extract(t_pos, swing_foot), q_h, q_k)
-                            if lifted != 0:
-                                if i == swing_hip:
-                                    target = q_h
-                                else:
-                                    target = q_k
+                    # the swing leg's lift (kernels.simbicon.swing_leg_lift; compiled in only where a world lifts): the
+                    # swing hip's and knee's lanes each need both joints' targets (their own is ``target``) and keep
+                    # their own
+                    if wp.static(LIFT):
+                        if c.swing_lift[w][0] > ZERO and (i == swing_hip or i == swing_knee) and swing_knee > 0 \
+                                and m.body_parent[swing_knee] == swing_hip:
+                            q_h = target
+                            q_k = target
+                            if i != swing_hip and hip_t >= 0:
+                                q_h = trajectory_rotation(c, w, hip_t, stance, phi, d, vh)
+                            elif i != swing_hip:
+                                q_h = vec4(ONE, ZERO, ZERO, ZERO)
+                            if i != swing_knee and knee_t >= 0:
+                                q_k = trajectory_rotation(c, w, knee_t, stance, phi, d, vh)
+                            elif i != swing_knee:
+                                q_k = vec4(ONE, ZERO, ZERO, ZERO)
+                            if knee_heading != 1:
+                                par_hip = m.body_parent[swing_hip]
+                                lifted, q_h, q_k = swing_leg_lift(m, c, w, phi, swing_hip, swing_knee, swing_foot, Rh,
+                                                                  wp.tile_extract(t_rot, par_hip),
+                                                                  wp.tile_extract(t_pos, par_hip),
+                                                                  wp.tile_extract(t_rot, swing_foot),
+                                                                  wp.tile_extract(t_pos, swing_foot), q_h, q_k)
+                                if lifted != 0:
+                                    if i == swing_hip:
+                                        target = q_h
+                                    else:
+                                        target = q_k
                 if wp.static(PROFILE):
                     wp.tile_scatter_masked(t_sync, 0, wp.int32(0), False)  # a barrier: the block's time, not lane 0's
                     counts, mark = lap(counts, wp.static(PHASE["controller_targets"]), mark)

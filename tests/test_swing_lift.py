@@ -130,6 +130,29 @@ def test_swing_lift_keeps_the_swing_foot_up_in_a_walk(walk):
     np.testing.assert_array_equal(recs[1].qpos, recs[0].qpos)
 
 
+def test_block_kernel_compiles_the_lift_in_only_where_a_world_lifts(walk):
+    """An engine none of whose worlds lifts runs the block kernel with the lift compiled out (the kernel every fit
+    runs); that kernel walks a non-lifting world bit for bit as the kernel with the lift compiled in does."""
+    model, _, q0, v0 = walk
+    lifted = canonical_walk()
+    lifted.swing_lift = SwingLift(weight=1.0, height=0.2, phase_start=0.05, phase_end=0.9)
+    zero_weight = canonical_walk()
+    zero_weight.swing_lift = SwingLift(weight=0.0, height=0.2)
+    plain = Engine([model, model], SimOptions(), device="cpu", controller=[canonical_walk(), zero_weight],
+                   schedule="block")
+    mixed = Engine([model, model], SimOptions(), device="cpu", controller=[canonical_walk(), lifted],
+                   schedule="block")
+    assert not plain.swing_lift and mixed.swing_lift
+    assert not Engine(model, SimOptions(), device="cpu").swing_lift  # no controller
+    recs = []
+    for eng in (plain, mixed):
+        eng.reset(np.repeat(q0[None], 2, 0), np.repeat(v0[None], 2, 0))
+        recs.append(eng.simulate(1.0, record_dt=1 / 60))
+    np.testing.assert_array_equal(recs[0].qpos[0], recs[1].qpos[0])
+    np.testing.assert_array_equal(recs[0].target[0], recs[1].target[0])
+    assert not np.array_equal(recs[1].qpos[1], recs[1].qpos[0])  # the lifting world did lift
+
+
 def test_file_round_trip_and_validation(tmp_path):
     c = canonical_walk()
     c.swing_lift = SwingLift(weight=0.7, height=0.06, phase_start=0.1, phase_end=0.85)

@@ -219,6 +219,8 @@ class Engine:
                 else list(controller)
             self.controller_arrays, self.controller_state, self._start_state, self._start_stance = \
                 simbicon.compile_controller(self.controllers, self.model, self.device, self.num_worlds)
+        #: whether any world's controller lifts its swing leg (the block kernel compiles the lift in only then)
+        self.swing_lift = self.controllers is not None and any(c.swing_lift.weight > 0 for c in self.controllers)
         #: the kernel schedule this engine runs ("world" or "block", :func:`resolve_schedule`)
         self.schedule = schedule = resolve_schedule(schedule, self.device, self.num_worlds, self.options.integrator)
         if schedule == "block":
@@ -516,7 +518,8 @@ class Engine:
         """The block schedule's kernel, recorded: ``n`` steps (``frame`` < 0), or record ``frame`` of ``rec``; with
         ``phase_cycles`` ((W, len(PHASES)) int64), its instrumented variant. On the CPU a block's lanes run as
         cooperative fibers (``warp.config.enable_cpu_blocks``, which the recorded launch keeps)."""
-        kernel = block_kernels.make_block_step_kernel(self.num_bodies, self.num_contacts, phase_cycles is not None)
+        kernel = block_kernels.make_block_step_kernel(self.num_bodies, self.num_contacts, phase_cycles is not None,
+                                                      self.swing_lift)
         if phase_cycles is None:
             phase_cycles = self._no_phase_cycles
         lanes = self.block_lanes
