@@ -84,6 +84,9 @@ def main(argv=None) -> int:
                     help="the block kernel with the controller's swing lift compiled in (an engine one of whose "
                          "worlds lifts; without it, the kernel every other engine runs; trees before the option: "
                          "always in)")
+    ap.add_argument("--assists", action="store_true",
+                    help="with the swing-foot clearance force and the stance leg's gravity compensation compiled in "
+                         "(an engine one of whose worlds uses them, e.g. a calibrated capture's controller)")
     ap.add_argument("--fast-math", action="store_true", help="compile with --use_fast_math (WARPGAIT_FAST_MATH=1)")
     ap.add_argument("--kernel", choices=("block", "world"), default="block",
                     help="the block kernel (one block per world) or the one-thread-per-world kernels' module "
@@ -127,9 +130,9 @@ def main(argv=None) -> int:
     else:
         import inspect
 
-        lift = {"swing_lift": args.swing_lift} if "swing_lift" in inspect.signature(
-            block_step.make_block_step_kernel).parameters else {}
-        kernel = block_step.make_block_step_kernel(nb, nc, args.profile, **lift)
+        known = inspect.signature(block_step.make_block_step_kernel).parameters
+        options = {k: v for k, v in (("swing_lift", args.swing_lift), ("assists", args.assists)) if k in known}
+        kernel = block_step.make_block_step_kernel(nb, nc, args.profile, **options)
     major, minor = ptxas_version()
     with tempfile.TemporaryDirectory() as tmp:
         wp.compile_aot_module(kernel.module, arch=args.arch, use_ptx=True, module_dir=tmp)
@@ -162,7 +165,7 @@ def main(argv=None) -> int:
               f"loads {r.get('spill_loads_B', '?')} B, stack {r.get('stack_B', '?')} B")
     report_json = {"arch": args.arch, "bodies": nb, "contacts": nc,
                    "precision": os.environ.get("WARPGAIT_PRECISION", "float64"), "fast_math": args.fast_math,
-                   "profile": args.profile, "swing_lift": args.swing_lift,
+                   "profile": args.profile, "swing_lift": args.swing_lift, "assists": args.assists,
                    "functions": rows}
     if args.where:
         print(f"step loop: {where['instructions']} instructions, {where['spills']} of them spill loads/stores "

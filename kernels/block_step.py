@@ -197,7 +197,8 @@ def block_lanes(num_bodies: int, num_contacts: int) -> int:
 
 
 @functools.lru_cache(maxsize=None)
-def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = False, swing_lift: bool = True):
+def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = False, swing_lift: bool = True,
+                           assists: bool = True):
     """The block-per-world kernel for ``num_bodies`` bodies and ``num_contacts`` contact points; launch with
     ``dim=(W, lanes)``, ``block_dim=lanes`` (:func:`block_lanes`). With ``frame`` < 0 it advances every running
     world by ``n_substeps`` Euler steps (:func:`.step.step_kernel`); with ``frame`` ≥ 0 it records that frame of
@@ -210,9 +211,12 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
 
     ``swing_lift``: with False the controller's swing lift (``Controller.swing_lift``) is compiled out — for
     engines none of whose worlds lifts (weight 0: the default), which then run the kernel without its code (~3,400
-    of the float32 step loop's ~18,600 SASS instructions on sm_90); the same physics for them bit for bit."""
+    of the float32 step loop's ~18,600 SASS instructions on sm_90); the same physics for them bit for bit.
+    ``assists``: the same for the swing-foot clearance force and the stance leg's gravity compensation
+    (``Controller.swing_clearance``, ``gravity_compensation``), off in every world of an engine that passes False."""
     NB = num_bodies
     LIFT = bool(swing_lift)
+    ASSISTS = bool(assists)
     NC = max(num_contacts, 1)
     LANES = block_lanes(num_bodies, num_contacts)
     PROFILE = bool(profile)
@@ -382,22 +386,27 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                     com = mc / total
                     vcom = mv / total
                     cs.com[w] = com
-                    acts, pc, fc = clearance_force(m, c, w, phase0, swing_foot, wp.tile_extract(t_rot, swing_foot),
-                                                   wp.tile_extract(t_pos, swing_foot),
-                                                   wp.tile_extract(t_v, swing_foot), o)
+                    acts = int(0)
+                    pc = vec3()
+                    fc = vec3()
                     ps = vec3()
                     fs = vec3()
                     supports = int(0)
-                    if c.support[w] > ZERO and share > ZERO:
-                        above = ZERO
-                        msum = vec3()
-                        for b in range(nb):
-                            if b != stance_foot:
-                                tb = wp.tile_extract(t_com, b)
-                                above += tb[0]
-                                msum += vec3_at(tb, 1)
-                        ps, fs = support_force(opt, c, w, share, above, msum)
-                        supports = int(1)
+                    if wp.static(ASSISTS):
+                        acts, pc, fc = clearance_force(m, c, w, phase0, swing_foot,
+                                                       wp.tile_extract(t_rot, swing_foot),
+                                                       wp.tile_extract(t_pos, swing_foot),
+                                                       wp.tile_extract(t_v, swing_foot), o)
+                        if c.support[w] > ZERO and share > ZERO:
+                            above = ZERO
+                            msum = vec3()
+                            for b in range(nb):
+                                if b != stance_foot:
+                                    tb = wp.tile_extract(t_com, b)
+                                    above += tb[0]
+                                    msum += vec3_at(tb, 1)
+                            ps, fs = support_force(opt, c, w, share, above, msum)
+                            supports = int(1)
                     for j in range(3):
                         info[j] = com[j]
                         info[3 + j] = vcom[j]
@@ -487,12 +496,13 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                                                         wp.tile_extract(t_rot, par), wp.tile_extract(t_v, i),
                                                         wp.tile_extract(t_v, par),
                                                         wp.tile_extract(t_S, i), target, heading_relative, Rh)
-                        if info[18] != ZERO and on_leg_chain(m, i, swing_foot, swing_hip):
-                            tau_w = tau_w + ONE * wp.cross(vec3_at(info, 6) - wp.tile_extract(t_pos, i),
-                                                           vec3_at(info, 9))
-                        if info[19] != ZERO and on_leg_chain(m, i, stance_foot, stance_hip):
-                            tau_w = tau_w + (-ONE) * wp.cross(vec3_at(info, 12) - wp.tile_extract(t_pos, i),
-                                                              vec3_at(info, 15))
+                        if wp.static(ASSISTS):
+                            if info[18] != ZERO and on_leg_chain(m, i, swing_foot, swing_hip):
+                                tau_w = tau_w + ONE * wp.cross(vec3_at(info, 6) - wp.tile_extract(t_pos, i),
+                                                               vec3_at(info, 9))
+                            if info[19] != ZERO and on_leg_chain(m, i, stance_foot, stance_hip):
+                                tau_w = tau_w + (-ONE) * wp.cross(vec3_at(info, 12) - wp.tile_extract(t_pos, i),
+                                                                  vec3_at(info, 15))
                 wp.tile_scatter_masked(t_tau, i, tau_w, is_body)
                 if wp.static(PROFILE):
                     counts, mark = lap(counts, wp.static(PHASE["controller_pd"]), mark)

@@ -124,6 +124,29 @@ def test_block_schedule_walks_the_serial_walk_with_assists_and_falls():
     assert min(sa["steps"][:3]) >= 2  # the others walked through foot-contact transitions
 
 
+def test_block_kernel_compiles_the_assists_in_only_where_a_world_uses_them():
+    """An engine none of whose worlds uses the swing-foot clearance force or the stance leg's gravity compensation
+    runs the block kernel with them compiled out (every twin fit's); a world without them walks bit for bit the
+    same in it as in the kernel with them compiled in (beside a world that uses them)."""
+    model = standard_human()
+    plain = canonical_walk()
+    q0, v0 = walk_initial_state(model, plain)
+    assisted = canonical_walk()
+    assisted.swing_clearance = SwingClearance(0.08, 3000.0, 60.0, 200.0, 0.05, 0.8)
+    supported = canonical_walk()
+    supported.gravity_compensation = 0.4
+    recs = []
+    for second in (plain, assisted, supported):
+        eng = Engine([model, model], SimOptions(), controller=[plain, second], schedule="block")
+        assert eng.assists == (second is not plain)
+        eng.reset(np.repeat(q0[None], 2, axis=0), np.repeat(v0[None], 2, axis=0))
+        recs.append(eng.simulate(1.0, record_dt=1 / 48))
+    for rec in recs[1:]:
+        np.testing.assert_array_equal(rec.qpos[0], recs[0].qpos[0])
+        np.testing.assert_array_equal(rec.tau[0], recs[0].tau[0])
+        assert not np.array_equal(rec.tau[1], rec.tau[0])  # the assisted world was assisted
+
+
 def test_instrumented_block_kernel_is_the_same_physics():
     """The phase-timing variant (Engine.block_phase_cycles) walks the plain block kernel's walk bit for bit, falls
     and frozen worlds included, and reports one count per phase (the CPU has no multiprocessor clock: zeros)."""

@@ -219,8 +219,11 @@ class Engine:
                 else list(controller)
             self.controller_arrays, self.controller_state, self._start_state, self._start_stance = \
                 simbicon.compile_controller(self.controllers, self.model, self.device, self.num_worlds)
-        #: whether any world's controller lifts its swing leg (the block kernel compiles the lift in only then)
+        #: whether any world's controller lifts its swing leg, and whether any uses the swing-foot clearance force or
+        #: the stance leg's gravity compensation (the block kernel compiles each in only then)
         self.swing_lift = self.controllers is not None and any(c.swing_lift.weight > 0 for c in self.controllers)
+        self.assists = self.controllers is not None and any(
+            c.swing_clearance.max_force > 0 or c.gravity_compensation > 0 for c in self.controllers)
         #: the kernel schedule this engine runs ("world" or "block", :func:`resolve_schedule`)
         self.schedule = schedule = resolve_schedule(schedule, self.device, self.num_worlds, self.options.integrator)
         if schedule == "block":
@@ -519,7 +522,7 @@ class Engine:
         ``phase_cycles`` ((W, len(PHASES)) int64), its instrumented variant. On the CPU a block's lanes run as
         cooperative fibers (``warp.config.enable_cpu_blocks``, which the recorded launch keeps)."""
         kernel = block_kernels.make_block_step_kernel(self.num_bodies, self.num_contacts, phase_cycles is not None,
-                                                      self.swing_lift)
+                                                      self.swing_lift, self.assists)
         if phase_cycles is None:
             phase_cycles = self._no_phase_cycles
         lanes = self.block_lanes
