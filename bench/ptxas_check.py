@@ -84,6 +84,8 @@ def main(argv=None) -> int:
                     help="the block kernel with the controller's swing lift compiled in (an engine one of whose "
                          "worlds lifts; without it, the kernel every other engine runs; trees before the option: "
                          "always in)")
+    ap.add_argument("--no-controller", action="store_true",
+                    help="the kernel of an engine without a controller (the engine bench's standing PD hold)")
     ap.add_argument("--assists", action="store_true",
                     help="with the swing-foot clearance force and the stance leg's gravity compensation compiled in "
                          "(an engine one of whose worlds uses them, e.g. a calibrated capture's controller)")
@@ -131,7 +133,8 @@ def main(argv=None) -> int:
         import inspect
 
         known = inspect.signature(block_step.make_block_step_kernel).parameters
-        options = {k: v for k, v in (("swing_lift", args.swing_lift), ("assists", args.assists)) if k in known}
+        options = {k: v for k, v in (("swing_lift", args.swing_lift), ("assists", args.assists),
+                                     ("controller", not args.no_controller)) if k in known}
         kernel = block_step.make_block_step_kernel(nb, nc, args.profile, **options)
     major, minor = ptxas_version()
     with tempfile.TemporaryDirectory() as tmp:
@@ -166,6 +169,7 @@ def main(argv=None) -> int:
     report_json = {"arch": args.arch, "bodies": nb, "contacts": nc,
                    "precision": os.environ.get("WARPGAIT_PRECISION", "float64"), "fast_math": args.fast_math,
                    "profile": args.profile, "swing_lift": args.swing_lift, "assists": args.assists,
+                   "controller": not args.no_controller,
                    "functions": rows}
     if args.where:
         print(f"step loop: {where['instructions']} instructions, {where['spills']} of them spill loads/stores "

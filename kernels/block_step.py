@@ -198,7 +198,7 @@ def block_lanes(num_bodies: int, num_contacts: int) -> int:
 
 @functools.lru_cache(maxsize=None)
 def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = False, swing_lift: bool = True,
-                           assists: bool = True):
+                           assists: bool = True, controller: bool = True):
     """The block-per-world kernel for ``num_bodies`` bodies and ``num_contacts`` contact points; launch with
     ``dim=(W, lanes)``, ``block_dim=lanes`` (:func:`block_lanes`). With ``frame`` < 0 it advances every running
     world by ``n_substeps`` Euler steps (:func:`.step.step_kernel`); with ``frame`` ≥ 0 it records that frame of
@@ -213,8 +213,11 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
     engines none of whose worlds lifts (weight 0: the default), which then run the kernel without its code (~3,400
     of the float32 step loop's ~18,600 SASS instructions on sm_90); the same physics for them bit for bit.
     ``assists``: the same for the swing-foot clearance force and the stance leg's gravity compensation
-    (``Controller.swing_clearance``, ``gravity_compensation``), off in every world of an engine that passes False."""
+    (``Controller.swing_clearance``, ``gravity_compensation``), off in every world of an engine that passes False.
+    ``controller``: False compiles the SIMBICON controller, the FSM and termination out (an engine without a
+    controller: ``ControllerArrays.enabled`` 0, the standing PD hold of the engine bench)."""
     NB = num_bodies
+    CONTROLLED = bool(controller)
     LIFT = bool(swing_lift)
     ASSISTS = bool(assists)
     NC = max(num_contacts, 1)
@@ -252,7 +255,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
         time = st.time[w]
         impulse_time = scr.impulse_time[w]
         com0_y = ZERO  # the initial COM height [m] (set at reset; the fall and flight checks' reference)
-        if c.enabled != 0:
+        if wp.static(CONTROLLED) and c.enabled != 0:
             com0_y = cs.com0_y[w]
         record = frame >= 0
         h = dt  # the implicit spring-damper step (a recording's evaluation is explicit)
@@ -260,7 +263,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
         if record:
             n_steps = 1
             h = ZERO
-        elif c.enabled != 0:
+        elif wp.static(CONTROLLED) and c.enabled != 0:
             if cs.terminated[w] != 0:
                 n_steps = 0  # a terminated world is frozen
 
@@ -355,7 +358,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
 
             if wp.static(PROFILE):
                 counts, mark = lap(counts, wp.static(PHASE["kinematics"]), mark)
-            if c.enabled != 0:
+            if wp.static(CONTROLLED) and c.enabled != 0:
                 # SIMBICON (kernels.simbicon.simbicon_torques, scheduled across the lanes)
                 stance = cs.stance[w]
                 state = cs.fsm_state[w]
@@ -601,7 +604,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                             rec.qpos[w, frame, qs + j] = qa[j]
                             rec.qvel[w, frame, vs + j] = qd[j]
                             rec.tau[w, frame, vs + j] = tau[j]
-                    if c.enabled != 0:
+                    if wp.static(CONTROLLED) and c.enabled != 0:
                         rec.target[w, frame, i] = cs.target[w, i]
                 if is_contact:
                     cb = m.contact_body[k]
@@ -622,7 +625,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                     rec.com_pos[w, frame] = com
                     rec.com_vel[w, frame] = vcom
                     scr.impulse_time[w] = ZERO
-                    if c.enabled != 0:
+                    if wp.static(CONTROLLED) and c.enabled != 0:
                         record_controller_state(rec, cs, w, frame)
                 break
             # each body's own inertia and bias force, which pass 2 replaces by its subtree's, and its joint's
@@ -721,7 +724,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
             if wp.static(PROFILE):
                 wp.tile_scatter_masked(t_sync, 0, wp.int32(0), False)  # a barrier: the block's time, not lane 0's
                 counts, mark = lap(counts, wp.static(PHASE["integrate"]), mark)
-            if c.enabled != 0:
+            if wp.static(CONTROLLED) and c.enabled != 0:
                 # the body probes below the ground, spread over the lanes (one probe a lane at a time)
                 below = int(0)
                 if c.body_contact != 0:

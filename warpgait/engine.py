@@ -522,7 +522,7 @@ class Engine:
         ``phase_cycles`` ((W, len(PHASES)) int64), its instrumented variant. On the CPU a block's lanes run as
         cooperative fibers (``warp.config.enable_cpu_blocks``, which the recorded launch keeps)."""
         kernel = block_kernels.make_block_step_kernel(self.num_bodies, self.num_contacts, phase_cycles is not None,
-                                                      self.swing_lift, self.assists)
+                                                      self.swing_lift, self.assists, self.controllers is not None)
         if phase_cycles is None:
             phase_cycles = self._no_phase_cycles
         lanes = self.block_lanes
