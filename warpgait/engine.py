@@ -223,7 +223,7 @@ class Engine:
         #: the stance leg's gravity compensation (the block kernel compiles each in only then)
         self.swing_lift = self.controllers is not None and any(c.swing_lift.weight > 0 for c in self.controllers)
         self.assists = self.controllers is not None and any(
-            c.swing_clearance.max_force > 0 or c.gravity_compensation > 0 for c in self.controllers)
+            c.swing_clearance.enabled or c.gravity_compensation > 0 for c in self.controllers)
         #: the kernel schedule this engine runs ("world" or "block", :func:`resolve_schedule`)
         self.schedule = schedule = resolve_schedule(schedule, self.device, self.num_worlds, self.options.integrator)
         if schedule == "block":
