@@ -21,6 +21,9 @@
 #                                        # IDENTIFY_TAG=_cold names its output apart, e.g. a first fit that compiles;
 #                                        # IDENTIFY_ARGS adds options, e.g. "--seed0 1")
 #   bash bench/gpu_peers.sh phases       # the block kernel's cycles per step in each phase (bench/block_phases.py)
+#   (carry .device/cache too, filled here by `WARPGAIT_PRECISION=float32 python bench/precompile_cuda.py --cache
+#   .device/cache` and the same with float64: the engine's kernels as sm_90 cubins, which the machine then loads
+#   instead of compiling; WARP_CACHE_PATH=/tmp/wcache and WARPGAIT_CUDA_OUTPUT=cubin below)
 #   bash bench/gpu_peers.sh compile      # compile (into Warp's kernel cache) the walking and standing block kernels
 #                                        # of every _base* tree and this one, timing each: a first call on a fresh
 #                                        # machine, so that the timing calls after it find them compiled (on
@@ -49,6 +52,13 @@ if [ ! -d /tmp/site/warp ]; then
   fi
 fi
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
+# kernels compiled on the development machine (carry .device/cache, filled by bench/precompile_cuda.py for each
+# precision): copied into the machine's own kernel cache, which keeps what this machine compiles between calls
+mkdir -p /tmp/wcache
+for cache in .device/cache*/; do
+  [ -d "$cache" ] && cp -rn "$cache." /tmp/wcache/
+done
+export WARP_CACHE_PATH=/tmp/wcache WARPGAIT_CUDA_OUTPUT=cubin
 out=${OUT:-/tmp/out}
 mkdir -p "$out"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$out/gpu.txt"

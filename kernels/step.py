@@ -141,17 +141,6 @@ def forward_kernel(m: ModelArrays, opt: Options, st: StateArrays, ctl: ControlAr
     evaluate(w, m, opt, st, ctl, scr, c, cs, 0, real(0.0))
 
 
-@wp.kernel(enable_backward=False)
-def controller_init_kernel(m: ModelArrays, st: StateArrays, scr: Scratch, cs: ControllerState):
-    """Initial COM height of each world (the fall criterion's reference)."""
-    w = wp.tid()
-    kinematics(w, m, st, scr)
-    c6 = com_state(w, m, st, scr, False)
-    cs.com0_y[w] = c6[1]
-    cs.airborne[w] = real(0.0)
-    cs.com[w] = vec3(c6[0], c6[1], c6[2])
-
-
 @wp.func
 def record_controller_state(rec: RecordArrays, cs: ControllerState, w: int, frame: int):
     """The controller's stance, FSM state, phase and termination into ``frame`` of the recording."""

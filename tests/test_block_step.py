@@ -147,6 +147,33 @@ def test_block_kernel_compiles_the_assists_in_only_where_a_world_uses_them():
         assert not np.array_equal(rec.tau[1], rec.tau[0])  # the assisted world was assisted
 
 
+def test_block_schedule_never_launches_a_kernel_of_the_serial_step_module(monkeypatch):
+    """A walking engine on the block schedule (reset, steps, a recorded walk) launches no kernel of
+    warpgait.kernels.step: Warp compiles a module whole on its first launch, and that module's one-thread-per-world
+    RK4 step with the controller inlined is minutes of NVRTC and ptxas for sm_90 (its controller set-up kernel, once
+    in it, made every fresh GPU machine compile it before a fit's first walk)."""
+    import warp as wp
+
+    launched = []
+    launch = wp.launch
+
+    def spy(kernel, *args, **kwargs):
+        launched.append(kernel.module.name)
+        return launch(kernel, *args, **kwargs)
+
+    model = standard_human()
+    controller = canonical_walk()
+    q0, v0 = walk_initial_state(model, controller)  # (settled on the CPU's own schedule, the serial one)
+    monkeypatch.setattr(wp, "launch", spy)
+    eng = Engine(model, SimOptions(), controller=controller, schedule="block")
+    eng.reset(q0, v0)
+    eng.step(3)
+    eng.simulate(0.05, record_dt=1 / 48)
+    assert "warpgait.kernels.reset" in launched
+    assert any("block_step" in name for name in launched)
+    assert "warpgait.kernels.step" not in launched, sorted(set(launched))
+
+
 def test_instrumented_block_kernel_is_the_same_physics():
     """The phase-timing variant (Engine.block_phase_cycles) walks the plain block kernel's walk bit for bit, falls
     and frozen worlds included, and reports one count per phase (the CPU has no multiprocessor clock: zeros)."""

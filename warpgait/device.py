@@ -1,5 +1,10 @@
 """Warp initialization for warpgait: quiet by default (set ``WARPGAIT_VERBOSE=1`` for Warp's banner).
 
+``WARPGAIT_CUDA_OUTPUT=cubin`` (or ``ptx``) sets the form Warp compiles CUDA kernels to and looks for in its kernel
+cache (``warp.config.cuda_output``; unset: Warp's own choice, which may be PTX that the driver JIT-compiles again
+at each load). A cache of cubins filled on another machine (``bench/precompile_cuda.py``, found through
+``WARP_CACHE_PATH``) is read only with ``cubin``.
+
 On machines without an NVIDIA driver (CI, laptops) Warp's native layer prints a CUDA-driver warning to
 stderr at init; that single expected line is dropped so command-line errors stay one line. Anything else
 Warp prints at init is passed through.
@@ -23,6 +28,11 @@ def init_warp():
     if _done:
         return wp
     verbose = bool(os.environ.get("WARPGAIT_VERBOSE"))
+    output = os.environ.get("WARPGAIT_CUDA_OUTPUT", "").strip().lower()
+    if output not in ("", "cubin", "ptx"):
+        raise ValueError(f"WARPGAIT_CUDA_OUTPUT (environment): expected cubin or ptx, got {output!r}")
+    if output:
+        wp.config.cuda_output = output
     if not verbose:
         wp.config.log_level = wp.LOG_WARNING
     if verbose:

@@ -24,6 +24,7 @@ from .device import init_warp
 from .arguments import record_substeps
 from .errors import OptionError
 from .kernels import block_step as block_kernels
+from .kernels import reset as reset_kernels
 from .kernels import step as step_kernels
 from .kernels import types as T
 from .model import JOINT_TYPES, Model, quat_to_matrix
@@ -397,7 +398,7 @@ class Engine:
             cs.terminated.zero_()
             cs.term_time.zero_()
             cs.foot_force.zero_()
-            wp.launch(step_kernels.controller_init_kernel, dim=self.num_worlds,
+            wp.launch(reset_kernels.controller_init_kernel, dim=self.num_worlds,
                       inputs=[self.model_arrays, self.state, self.scratch, cs], device=self.device)
 
     def set_controller_state(self, fsm_state=None, stance=None, phase=None) -> None:
