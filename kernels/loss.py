@@ -1,10 +1,12 @@
 """Loss kernels: the tracking loss of the founding report (§3.6–3.7), for every world of a batch at once.
 
 ``loss_integrand_kernel`` runs one thread per (world, frame): it measures the nine error norms ‖E_m(t)‖ of the
-simulated frame against the target frame, maps each through 1 − exp(−c_m‖E_m‖) and adds it, times the frame's
-trapezoid weight [s] and the world's frame weight (1 unless a bootstrap reweights frames), into
-``integral[w, m]`` (a tenth term, ``grf``, below). ``loss_finalize_kernel`` (one thread per world) applies the threshold and weight of each term,
-{x}_H = max(0, x − H), and the fall rule (a fallen world's loss is ``fall_loss`` and its terms are zero).
+simulated frame against the target frame, maps each through 1 − exp(−c_m‖E_m‖) and writes it, times the frame's
+trapezoid weight [s] and the world's frame weight (1 unless a bootstrap reweights frames), to
+``integrand[w, f, m]`` (a tenth term, ``grf``, below). ``loss_finalize_kernel`` (one thread per world) sums each
+term's integrand over the frames in order (the integral; the same order on every device, so a GPU scores a
+population the same from run to run), applies the threshold and weight, {x}_H = max(0, x − H), and the fall rule
+(a fallen world's loss is ``fall_loss`` and its terms are zero).
 
 Two forms of the nine error measures (``LossParams.form``):
 
@@ -41,7 +43,7 @@ from .types import JOINT_BALL, JOINT_HINGE, MODULE_OPTIONS, ModelArrays, real, v
 
 wp.set_module_options(MODULE_OPTIONS)  # fast math when WARPGAIT_FAST_MATH is set (kernels.types)
 
-# term order (index of ``integral``/``terms`` columns): pos, vel, head, local, angvel, end, effort, slide, skip
+# term order (index of ``integrand``/``terms`` columns): pos, vel, head, local, angvel, end, effort, slide, skip
 FORM_WARPGAIT = wp.constant(0)
 FORM_REPORT = wp.constant(1)
 
@@ -318,7 +320,11 @@ def report_errors(m: ModelArrays, rec: RecordArrays, tgt: TargetArrays, lp: Loss
 
 @wp.kernel
 def loss_integrand_kernel(m: ModelArrays, rec: RecordArrays, tgt: TargetArrays, lp: LossParams,
-                          integral: wp.array2d(dtype=real)):
+                          integrand: wp.array3d(dtype=real)):
+    """Each term's integrand at frame ``f`` of world ``w`` times its quadrature weight, into ``integrand[w, f]``
+    ((W, F, terms); frames past the world's target are not written). Summed over the frames in order by
+    :func:`loss_finalize_kernel`, not by atomics here: a GPU's atomics add in no fixed order, and in float32 the
+    rounding of a different order moved whole fits (the same seed recovered 2.227 and 2.137 kg on one H100)."""
     w, f = wp.tid()
     nf = tgt.frames[w]
     if f >= nf:
@@ -336,12 +342,14 @@ def loss_integrand_kernel(m: ModelArrays, rec: RecordArrays, tgt: TargetArrays, 
         e = warpgait_errors(m, rec, tgt, lp, w, f, f0, f1, dt)
     e[9] = grf_error(m, rec, tgt, lp, w, f)
     for t in range(NUM_TERMS):
-        wp.atomic_add(integral, w, t, h * (ONE - wp.exp(-lp.scale[t] * e[t])))
+        integrand[w, f, t] = h * (ONE - wp.exp(-lp.scale[t] * e[t]))
 
 
 @wp.kernel
-def loss_finalize_kernel(rec: RecordArrays, tgt: TargetArrays, lp: LossParams, integral: wp.array2d(dtype=real),
+def loss_finalize_kernel(rec: RecordArrays, tgt: TargetArrays, lp: LossParams, integrand: wp.array3d(dtype=real),
                          terms: wp.array2d(dtype=real), total: wp.array(dtype=real), fell: wp.array(dtype=wp.int32)):
+    """Each world's terms and total from its integrands, summed frame after frame (the same order on every
+    device); a fallen world's total is its fall loss."""
     w = wp.tid()
     nf = tgt.frames[w]
     down = 0
@@ -358,7 +366,10 @@ def loss_finalize_kernel(rec: RecordArrays, tgt: TargetArrays, lp: LossParams, i
     for t in range(NUM_TERMS):
         v = ZERO
         if down == 0:
-            v = lp.weight[t] * wp.max(integral[w, t] - lp.threshold[t], ZERO)
+            integral = ZERO
+            for f in range(nf):
+                integral += integrand[w, f, t]
+            v = lp.weight[t] * wp.max(integral - lp.threshold[t], ZERO)
         terms[w, t] = v
         s += v
     if down != 0:

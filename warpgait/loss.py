@@ -481,7 +481,8 @@ class DeviceLoss:
         lp.target_com = 1 if config.target_com == "candidate" else 0
         self.params = lp
         self.num_frames = F
-        self.integral = wp.zeros((W, len(TERMS)), dtype=real, device=dev)
+        # each frame's weighted integrand per term (W, F, terms), summed in frame order by the finalize kernel
+        self.integrand = wp.zeros((W, self.num_frames, len(TERMS)), dtype=real, device=dev)
         self.terms = wp.zeros((W, len(TERMS)), dtype=real, device=dev)
         self.total = wp.zeros(W, dtype=real, device=dev)
         self.fell = wp.zeros(W, dtype=wp.int32, device=dev)
@@ -496,12 +497,11 @@ class DeviceLoss:
         W = self.engine.num_worlds
         if rec.qpos.shape[1] < self.num_frames:
             raise OptionError(f"recording has {rec.qpos.shape[1]} frames, the targets need {self.num_frames}")
-        self.integral.zero_()
         wp.launch(K.loss_integrand_kernel, dim=(W, self.num_frames),
-                  inputs=[self.engine.model_arrays, rec, self.target_arrays, self.params, self.integral],
+                  inputs=[self.engine.model_arrays, rec, self.target_arrays, self.params, self.integrand],
                   device=self.engine.device)
         wp.launch(K.loss_finalize_kernel, dim=W,
-                  inputs=[rec, self.target_arrays, self.params, self.integral, self.terms, self.total, self.fell],
+                  inputs=[rec, self.target_arrays, self.params, self.integrand, self.terms, self.total, self.fell],
                   device=self.engine.device)
         return self.total.numpy().copy(), self.terms.numpy().copy(), self.fell.numpy().astype(bool)
 
