@@ -32,9 +32,12 @@ far goes next (the first, default run counts for neither) — a large-population
 
 from __future__ import annotations
 
+import atexit
 import hashlib
 import json
 import math
+import sys
+import threading
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -104,6 +107,29 @@ class _Randn:
 
     def __call__(self, *shape):
         return self.rng.standard_normal(shape)
+
+
+_preload: threading.Thread | None = None
+
+
+def _import_cma() -> None:
+    try:
+        import cma  # noqa: F401
+    except Exception:  # noqa: BLE001  (the fit's own import raises it, where it is reported)
+        pass
+
+
+def preload_cma() -> None:
+    """Start importing pycma in a background thread, once: its import takes 1–2 s (it imports scipy.stats and
+    matplotlib), which a command that will run CMA-ES then spends beside its set-up (the target's walk, building
+    models, loading kernels: a GPU's waits release the GIL) instead of at its first generation. The fit's own
+    ``import cma`` waits for it (Python's import lock); the process waits for it at exit."""
+    global _preload
+    if _preload is not None or "cma" in sys.modules:
+        return
+    _preload = threading.Thread(target=_import_cma, name="warpgait-import-cma", daemon=True)
+    _preload.start()
+    atexit.register(_preload.join)
 
 
 def cma_strategy(x0, sigma0: float, popsize: int, rng: np.random.Generator, cfg: CMAConfig):

@@ -32,6 +32,7 @@ import numpy as np
 from .errors import OptionError, WarpgaitError
 from .identify import (IdentifyConfig, calibrate_controller, capture_target, identify_pair, prepare_capture,
                        step_duration_of)
+from .optimize import preload_cma
 from .runfolder import atomic_write_json, atomic_write_text
 from .textfiles import read_structured
 
@@ -115,6 +116,7 @@ def run_optimize(healthy, pathological, height: float, mass: float, sex: str = "
     ``resume``: :func:`open_run` reads them back) → the controller calibration and
     :func:`~warpgait.identify.identify_pair` (checkpointed) → :func:`write_run_outputs`."""
     t_start = time.perf_counter()
+    preload_cma()  # beside the captures' preparation, not at the first generation
     if resume is not None:
         run, inputs, cfg = open_run(resume, log)
         prepared = prepare_run(run, inputs, cfg, log)

@@ -208,7 +208,9 @@ def run_twin(add_mass, noise_cm: float = 0.0, seeds: int = 1, cfg: IdentifyConfi
     if reference not in ("start", "healthy"):
         raise OptionError(f"--reference: expected 'start' or 'healthy', got {reference!r}")
     from .identify import identify_pair
+    from .optimize import preload_cma
 
+    preload_cma()  # beside the twin's walk and targets, not at the first generation
     cfg = cfg or IdentifyConfig()
     start, controller, q0, v0 = _twin_walk(cfg, height, mass)
     truth = truth_model(start, add_mass)
