@@ -15,8 +15,8 @@
 #                                        # builds against each other): the generation at λ 20 / 256, the fast
 #                                        # build's CPU-vs-CUDA agreement (.device/ref), its whole fit, then the
 #                                        # plain build's fit (its kernels compiled by then: both fits warm).
-#                                        # A fresh H200 compiled each build's block kernel for > 230 s (2026-12-24):
-#                                        # there, one build per call (FASTMATH_BUILDS="1", then "0")
+#                                        # (FASTMATH_BUILDS="1", then "0": one build per call; a fresh machine
+#                                        # without .device/cache* compiles each build's kernels there)
 #   bash bench/gpu_peers.sh identify     # a whole 60-parameter fit at λ 256, 60 generations (identify32: float32;
 #                                        # IDENTIFY_TAG=_cold names its output apart, e.g. a first fit that compiles;
 #                                        # IDENTIFY_ARGS adds options, e.g. "--seed0 1")
@@ -26,8 +26,9 @@
 #   instead of compiling; WARP_CACHE_PATH=/tmp/wcache and WARPGAIT_CUDA_OUTPUT=cubin below)
 #   bash bench/gpu_peers.sh compile      # compile (into Warp's kernel cache) the walking and standing block kernels
 #                                        # of every _base* tree and this one, timing each: a first call on a fresh
-#                                        # machine, so that the timing calls after it find them compiled (on
-#                                        # 2026-12-23 a fresh H100 spent > 170 s per tree before its first result)
+#                                        # machine, so that the timing calls after it find them compiled (before
+#                                        # 7b32f5e a fresh machine spent 144-255 s per tree: the serial step's
+#                                        # module, which the reset launched; with .device/cache* carried: < 1 s)
 #   bash bench/gpu_peers.sh graphs       # simulate_on_device from a CUDA graph against launch by launch: equal
 #                                        # recordings, time per 4 s walk (bench/cuda_graphs.py)
 #   bash bench/gpu_peers.sh base         # the block kernel of another commit against this one, same machine: the walk's
