@@ -174,6 +174,33 @@ def test_block_schedule_never_launches_a_kernel_of_the_serial_step_module(monkey
     assert "warpgait.kernels.step" not in launched, sorted(set(launched))
 
 
+def test_world_schedule_launches_the_serial_step_module_at_one_block_size(monkeypatch):
+    """On the world schedule the step, record and forward kernels (one Warp module) launch with the engine's one
+    block size (Engine.world_block_dim): Warp compiles a module once per block size, so a record kernel at Warp's
+    default 256 beside a step kernel at 32 (every GPU batch up to 4,224 worlds) compiled that module twice."""
+    import warp as wp
+
+    sizes = []
+    launch = wp.launch
+
+    def spy(kernel, *args, **kwargs):
+        if kernel.module.name == "warpgait.kernels.step":
+            sizes.append((kernel.key, kwargs.get("block_dim")))
+        return launch(kernel, *args, **kwargs)
+
+    model = standard_human()
+    controller = canonical_walk()
+    q0, v0 = walk_initial_state(model, controller)
+    eng = Engine(model, SimOptions(), controller=controller, schedule="world")
+    eng.block_dim = 64  # as a GPU's ⌈W / SMs⌉ would be; the CPU ignores it
+    monkeypatch.setattr(wp, "launch", spy)
+    eng.reset(q0, v0)
+    eng.simulate(0.05, record_dt=1 / 48)
+    eng.forward()
+    assert {key for key, _ in sizes} == {"step_kernel", "record_kernel", "forward_kernel"}
+    assert {size for _, size in sizes} == {64}, sizes
+
+
 def test_instrumented_block_kernel_is_the_same_physics():
     """The phase-timing variant (Engine.block_phase_cycles) walks the plain block kernel's walk bit for bit, falls
     and frozen worlds included, and reports one count per phase (the CPU has no multiprocessor clock: zeros)."""

@@ -481,14 +481,16 @@ class Engine:
     def forward(self) -> np.ndarray:
         """Generalized accelerations (W, nv) at the current state (MuJoCo's qacc layout); no stepping."""
         wp.launch(step_kernels.forward_kernel, dim=self.num_worlds, inputs=self._args() + self._ctrl_args(),
-                  device=self.device)
+                  device=self.device, block_dim=self.world_block_dim())
         return self.scratch.qacc.numpy().copy()
 
     def world_block_dim(self) -> int:
         """CUDA block size for one-thread-per-world kernels. A world's step is long, sequential float64 work on
         a few kB of per-thread state, so worlds run fastest spread thinly over every multiprocessor (a block of
         256 would put up to 256 worlds on one SM while the others idle): ⌈W / SMs⌉ rounded up to a warp, at most
-        256. ``block_dim`` overrides it."""
+        256. ``block_dim`` overrides it. Every kernel of :mod:`.kernels.step` launches with it (the step, the
+        record and the forward kernel): Warp compiles a module once per block size, and that module takes minutes
+        of NVRTC and ptxas for sm_90, so a second size would compile it all again."""
         if self.block_dim:
             return int(self.block_dim)
         if not self.device.is_cuda:
@@ -516,7 +518,7 @@ class Engine:
             return self._block_launch(0, rec, frame)
         return wp.launch(step_kernels.record_kernel, dim=self.num_worlds,
                          inputs=self._args() + self._ctrl_args() + [rec, int(frame)], device=self.device,
-                         record_cmd=True)
+                         block_dim=self.world_block_dim(), record_cmd=True)
 
     def _block_launch(self, n: int, rec, frame: int, phase_cycles=None):
         """The block schedule's kernel, recorded: ``n`` steps (``frame`` < 0), or record ``frame`` of ``rec``; with
