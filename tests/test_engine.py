@@ -298,9 +298,9 @@ def test_precision_setting_is_checked():
     p = subprocess.run([sys.executable, "-c", "import warpgait.kernels.types"], capture_output=True, text=True,
                        env=dict(os.environ, WARPGAIT_FAST_MATH="maybe"))
     assert p.returncode != 0 and "WARPGAIT_FAST_MATH" in p.stderr
-    # through the CLI: one line naming the variable, exit 2
-    for var, value in (("WARPGAIT_PRECISION", "float16"), ("WARPGAIT_FAST_MATH", "maybe")):
-        p = subprocess.run([sys.executable, "-m", "warpgait.cli", "simulate", "--seconds", "0.01"],
+    # through the CLI: one line naming the variable, exit 2 (WARPGAIT_CUDA_OUTPUT: read where Warp starts)
+    for var, value in (("WARPGAIT_PRECISION", "float16"), ("WARPGAIT_FAST_MATH", "maybe"), ("WARPGAIT_CUDA_OUTPUT", "elf")):
+        p = subprocess.run([sys.executable, "-m", "warpgait.cli", "simulate", "--seconds", "0.1"],
                            capture_output=True, text=True, env=dict(os.environ, **{var: value}))
         assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr[-1500:]
         assert len(p.stderr.strip().splitlines()) == 1 and var in p.stderr, p.stderr

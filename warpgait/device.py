@@ -30,7 +30,9 @@ def init_warp():
     verbose = bool(os.environ.get("WARPGAIT_VERBOSE"))
     output = os.environ.get("WARPGAIT_CUDA_OUTPUT", "").strip().lower()
     if output not in ("", "cubin", "ptx"):
-        raise ValueError(f"WARPGAIT_CUDA_OUTPUT (environment): expected cubin or ptx, got {output!r}")
+        from .errors import OptionError
+
+        raise OptionError(f"WARPGAIT_CUDA_OUTPUT (environment): expected cubin or ptx, got {output!r}")
     if output:
         wp.config.cuda_output = output
     if not verbose:
