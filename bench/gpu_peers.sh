@@ -21,9 +21,16 @@
 #                                        # IDENTIFY_TAG=_cold names its output apart, e.g. a first fit that compiles;
 #                                        # IDENTIFY_ARGS adds options, e.g. "--seed0 1")
 #   bash bench/gpu_peers.sh phases       # the block kernel's cycles per step in each phase (bench/block_phases.py)
-#   (carry .device/cache too, filled here by `WARPGAIT_PRECISION=float32 python bench/precompile_cuda.py --cache
-#   .device/cache` and the same with float64: the engine's kernels as sm_90 cubins, which the machine then loads
-#   instead of compiling; WARP_CACHE_PATH=/tmp/wcache and WARPGAIT_CUDA_OUTPUT=cubin below)
+#   Kernels compiled here instead of there: one fresh folder per build, e.g.
+#     WARPGAIT_PRECISION=float32 python bench/precompile_cuda.py --cache .device/cache32 --world-block-dims ""
+#     WARPGAIT_PRECISION=float64 python bench/precompile_cuda.py --cache .device/cache64 --world-block-dims ""
+#     WARPGAIT_PRECISION=float32 WARPGAIT_FAST_MATH=1 python bench/precompile_cuda.py --cache .device/cache32f ...
+#   (~2.5 min each on 2 cores, 2–3 MiB; the world schedule's step kernels, --world-block-dims 32,128, add ~8 min and
+#   4 MiB); carry the folders: every .device/cache*/ goes into the machine's cache (WARP_CACHE_PATH=/tmp/wcache,
+#   WARPGAIT_CUDA_OUTPUT=cubin below), and the first walk then loads in < 1 s. A call carries ≤ 64 MiB with the
+#   working tree (~11 MiB) and .device/b (38 MiB): put the MJWarp wheels (mujoco_core, mujoco_warp, etils, absl,
+#   fsspec, zipp, typing_extensions; 14 MiB) in a second folder (.whl2) and install them in a later call
+#   (pip install --no-index --no-deps --target /tmp/site .whl2/*.whl) when the caches fill the first.
 #   bash bench/gpu_peers.sh compile      # compile (into Warp's kernel cache) the walking and standing block kernels
 #                                        # of every _base* tree and this one, timing each: a first call on a fresh
 #                                        # machine, so that the timing calls after it find them compiled (before
