@@ -29,8 +29,8 @@
 #   4 MiB); carry the folders: every .device/cache*/ goes into the machine's cache (WARP_CACHE_PATH=/tmp/wcache,
 #   WARPGAIT_CUDA_OUTPUT=cubin below), and the first walk then loads in < 1 s. A call carries ≤ 64 MiB with the
 #   working tree (~11 MiB) and .device/b (38 MiB): put the MJWarp wheels (mujoco_core, mujoco_warp, etils, absl,
-#   fsspec, zipp, typing_extensions; 14 MiB) in a second folder (.whl2) and install them in a later call
-#   (pip install --no-index --no-deps --target /tmp/site .whl2/*.whl) when the caches fill the first.
+#   fsspec, zipp, typing_extensions; 14 MiB) in a second folder (.whl2), carried by a later call (installed
+#   then) when the caches fill the first.
 #   bash bench/gpu_peers.sh compile      # compile (into Warp's kernel cache) the walking and standing block kernels
 #                                        # of every _base* tree and this one, timing each: a first call on a fresh
 #                                        # machine, so that the timing calls after it find them compiled (before
@@ -58,6 +58,9 @@ if [ ! -d /tmp/site/warp ]; then
   if ls .whl/*.whl >/dev/null 2>&1; then
     pip install -q --no-index --no-deps --no-compile --target /tmp/site .whl/*.whl || exit 4
   fi
+fi
+if [ ! -d /tmp/site/mujoco_warp ] && ls .whl2/*.whl >/dev/null 2>&1; then  # the MJWarp wheels, carried later
+  pip install -q --no-index --no-deps --no-compile --target /tmp/site .whl2/*.whl || exit 4
 fi
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 # kernels compiled on the development machine (carry .device/cache, filled by bench/precompile_cuda.py for each
