@@ -63,7 +63,7 @@ if [ ! -d /tmp/site/mujoco_warp ] && ls .whl2/*.whl >/dev/null 2>&1; then  # the
   pip install -q --no-index --no-deps --no-compile --target /tmp/site .whl2/*.whl || exit 4
 fi
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
-# kernels compiled on the development machine (carry .device/cache, filled by bench/precompile_cuda.py for each
+# kernels compiled on the development machine (carry .device/cache*, filled by bench/precompile_cuda.py for each
 # precision): copied into the machine's own kernel cache, which keeps what this machine compiles between calls
 mkdir -p /tmp/wcache
 for cache in .device/cache*/; do

@@ -84,11 +84,11 @@ def main(argv=None) -> int:
     if args.profile:
         variants.append((True, False, False, True))
     factory = block_step.make_block_step_kernel
-    if len(inspect.signature(factory).parameters) == 3:  # a tree from before the compiled-out features (6baeb69)
+    old_tree = len(inspect.signature(factory).parameters) == 3  # a tree from before the compiled-out features (6baeb69)
+    if old_tree:
         variants = [(False, True, True, True)] + ([(True, True, True, True)] if args.profile else [])
     for profile, lift, assists, controller in variants:
-        kernel = factory(nb, nc, profile) if len(inspect.signature(factory).parameters) == 3 else \
-            factory(nb, nc, profile, lift, assists, controller)
+        kernel = factory(nb, nc, profile) if old_tree else factory(nb, nc, profile, lift, assists, controller)
         tag = f"block_step profile={int(profile)} lift={int(lift)} assists={int(assists)} controller={int(controller)}"
         jobs.append((tag, kernel.module, lanes))
     if not args.block_only:

@@ -147,56 +147,54 @@ def test_block_kernel_compiles_the_assists_in_only_where_a_world_uses_them():
         assert not np.array_equal(rec.tau[1], rec.tau[0])  # the assisted world was assisted
 
 
+def _record_launches(monkeypatch):
+    """Every wp.launch from here on, as (module name, kernel key, block_dim keyword or None), in order."""
+    import warp as wp
+
+    launches = []
+    launch = wp.launch
+
+    def spy(kernel, *args, **kwargs):
+        launches.append((kernel.module.name, kernel.key, kwargs.get("block_dim")))
+        return launch(kernel, *args, **kwargs)
+
+    monkeypatch.setattr(wp, "launch", spy)
+    return launches
+
+
 def test_block_schedule_never_launches_a_kernel_of_the_serial_step_module(monkeypatch):
     """A walking engine on the block schedule (reset, steps, a recorded walk) launches no kernel of
     warpgait.kernels.step: Warp compiles a module whole on its first launch, and that module's one-thread-per-world
     RK4 step with the controller inlined is minutes of NVRTC and ptxas for sm_90 (its controller set-up kernel, once
     in it, made every fresh GPU machine compile it before a fit's first walk)."""
-    import warp as wp
-
-    launched = []
-    launch = wp.launch
-
-    def spy(kernel, *args, **kwargs):
-        launched.append(kernel.module.name)
-        return launch(kernel, *args, **kwargs)
-
     model = standard_human()
     controller = canonical_walk()
     q0, v0 = walk_initial_state(model, controller)  # (settled on the CPU's own schedule, the serial one)
-    monkeypatch.setattr(wp, "launch", spy)
+    launches = _record_launches(monkeypatch)
     eng = Engine(model, SimOptions(), controller=controller, schedule="block")
     eng.reset(q0, v0)
     eng.step(3)
     eng.simulate(0.05, record_dt=1 / 48)
+    launched = {module for module, _, _ in launches}
     assert "warpgait.kernels.reset" in launched
     assert any("block_step" in name for name in launched)
-    assert "warpgait.kernels.step" not in launched, sorted(set(launched))
+    assert "warpgait.kernels.step" not in launched, sorted(launched)
 
 
 def test_world_schedule_launches_the_serial_step_module_at_one_block_size(monkeypatch):
     """On the world schedule the step, record and forward kernels (one Warp module) launch with the engine's one
     block size (Engine.world_block_dim): Warp compiles a module once per block size, so a record kernel at Warp's
     default 256 beside a step kernel at 32 (every GPU batch up to 4,224 worlds) compiled that module twice."""
-    import warp as wp
-
-    sizes = []
-    launch = wp.launch
-
-    def spy(kernel, *args, **kwargs):
-        if kernel.module.name == "warpgait.kernels.step":
-            sizes.append((kernel.key, kwargs.get("block_dim")))
-        return launch(kernel, *args, **kwargs)
-
     model = standard_human()
     controller = canonical_walk()
     q0, v0 = walk_initial_state(model, controller)
     eng = Engine(model, SimOptions(), controller=controller, schedule="world")
     eng.block_dim = 64  # as a GPU's ⌈W / SMs⌉ would be; the CPU ignores it
-    monkeypatch.setattr(wp, "launch", spy)
+    launches = _record_launches(monkeypatch)
     eng.reset(q0, v0)
     eng.simulate(0.05, record_dt=1 / 48)
     eng.forward()
+    sizes = [(key, block_dim) for module, key, block_dim in launches if module == "warpgait.kernels.step"]
     assert {key for key, _ in sizes} == {"step_kernel", "record_kernel", "forward_kernel"}
     assert {size for _, size in sizes} == {64}, sizes
 
