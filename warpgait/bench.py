@@ -451,12 +451,13 @@ def bench_generation(worlds=(20,), device="cpu", duration=4.0, dt=1.0 / 1200.0, 
     steps (λ worlds × duration/dt steps) of the engine bench's standing PD workload (it has no SIMBICON controller),
     from ``mjwarp_steps`` timed steps (default all of them), as ``mjwarp_s_per_generation``. ``schedules``: the
     engine's kernel schedules to time on the same candidates (the row's ``generation_s`` is the first one's; with
-    several, ``generation_s_<schedule>`` each and ``schedules_max_loss_diff``, how far their losses are apart)."""
-    import cma
-
+    several, ``generation_s_<schedule>`` each and ``schedules_max_loss_diff``, how far their losses are apart).
+    The CMA-ES is the fit's own (:func:`warpgait.optimize.cma_strategy`); ``ask_tell_s`` its share of the
+    generation."""
     from .device import init_warp
     from .engine import Engine, SimOptions, resolve_schedule
     from .loss import LossConfig, Target
+    from .optimize import CMAConfig, cma_strategy
     from .params import BodyParameters
     from .population import BodyEvaluator
     from .standard import standard_human
@@ -478,13 +479,12 @@ def bench_generation(worlds=(20,), device="cpu", duration=4.0, dt=1.0 / 1200.0, 
     for lam in worlds:
         evs = {s: BodyEvaluator(P, controller, target, opt, loss_cfg, device=device, schedule=s) for s in schedules}
         ev = evs[schedules[0]]
-        es = cma.CMAEvolutionStrategy(P.x0.tolist(), 0.03, {"popsize": lam, "bounds": [0, 1], "verbose": -9,
-                                                             "seed": 1})
-        X0 = np.array(es.ask())
+        es = cma_strategy(P.x0, 0.03, lam, np.random.default_rng(1), CMAConfig())
+        X0 = es.ask()
         for e in evs.values():
             e(X0)  # compile / warm up the engine of this size
         t = time.perf_counter()
-        X = np.array(es.ask())
+        X = es.ask()
         ask_s = time.perf_counter() - t
         evaluation_s, losses = {}, {}
         for s, e in evs.items():
@@ -492,7 +492,7 @@ def bench_generation(worlds=(20,), device="cpu", duration=4.0, dt=1.0 / 1200.0, 
             losses[s] = e(X).loss
             evaluation_s[s] = time.perf_counter() - t
         t = time.perf_counter()
-        es.tell(list(X), losses[schedules[0]].tolist())
+        es.tell(losses[schedules[0]])
         ask_s += time.perf_counter() - t
         gen = ask_s + evaluation_s[schedules[0]]
         per_schedule = {}
@@ -517,7 +517,8 @@ def bench_generation(worlds=(20,), device="cpu", duration=4.0, dt=1.0 / 1200.0, 
         for x in X[:k]:
             one(x[None])
         single = (time.perf_counter() - t) / k * lam
-        rows.append({"popsize": lam, "generation_s": gen, "simulated_s_per_generation": lam * duration,
+        rows.append({"popsize": lam, "generation_s": gen, "ask_tell_s": ask_s,
+                     "simulated_s_per_generation": lam * duration,
                      "one_at_a_time_s": single, "one_at_a_time_timed": k, "ratio": single / gen,
                      "parameters": P.dim, "dt": dt, "loss": loss_cfg.preset + ("-norms" if loss_cfg.sum_norms else ""),
                      "cpu_threads": len(ev._chunks(lam, False)) if eng.device.is_cpu else None, **block,

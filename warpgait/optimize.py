@@ -132,18 +132,92 @@ def preload_cma() -> None:
     atexit.register(_preload.join)
 
 
-def cma_strategy(x0, sigma0: float, popsize: int, rng: np.random.Generator, cfg: CMAConfig):
+def cma_strategy(x0, sigma0: float, popsize: int, rng: np.random.Generator, cfg: CMAConfig) -> "BoxedStrategy":
     """A pycma strategy over [0, 1]^n drawing its samples from ``rng`` (``cfg``: tolerances and ``generations``
-    as pycma's ``maxiter``), silent and writing no files."""
-    import cma
-
+    as pycma's ``maxiter``), silent and writing no files; the box as :class:`BoxedStrategy` handles it."""
     if np.size(x0) == 1 and sigma0 > 0.25:  # pycma cannot start a one-dimensional search with a larger step
         raise OptionError(f"sigma0: {sigma0:g} is too large for a one-parameter search (at most 0.25 of the "
                           "normalized range)")
-    opts = {"bounds": [0.0, 1.0], "popsize": int(popsize), "randn": _Randn(rng), "seed": np.nan, "verbose": -9,
-            "tolfun": cfg.tolfun, "tolx": cfg.tolx, "maxiter": cfg.generations, "verb_disp": 0, "verb_log": 0,
-            "verb_filenameprefix": "", "CMA_diagonal": False}
-    return cma.CMAEvolutionStrategy(np.asarray(x0, float).tolist(), sigma0, opts)
+    return BoxedStrategy(x0, sigma0, popsize, rng, cfg)
+
+
+class BoxedStrategy:
+    """pycma's CMA-ES over the box [0, 1]^n, the box handled here for the whole population at once.
+
+    pycma's ``bounds`` option maps each sampled point (genotype) into the box by its linear-quadratic transformation
+    (``cma.transformations.BoxConstraintsLinQuadTransformation``: the identity inside, quadratic near and mirrored
+    beyond each bound) one point at a time in Python, and keeps every point in an archive to map it back in ``tell``:
+    at λ 4,096 and n 60 that was 0.30 s of every generation on the development machine, longer than a GPU's whole
+    evaluation of a small population. Here pycma samples without bounds, :meth:`ask` applies the same transformation
+    with the same arithmetic to the whole (λ, n) array, and :meth:`tell` hands pycma the genotypes it drew, so the
+    search is the one pycma runs with ``bounds = [0, 1]`` bit for bit (candidates, mean, step size, stop conditions;
+    ``tests/test_optimize.py``), at 0.09 s a generation there. The start point enters as pycma's ``bounds`` would
+    take it (its inverse transformation), and the per-coordinate step size is capped at pycma's
+    ``maxstd_boundrange`` of the box's width, as pycma caps it for bounded searches."""
+
+    def __init__(self, x0, sigma0: float, popsize: int, rng: np.random.Generator, cfg: CMAConfig):
+        import cma
+        from cma.boundary_handler import BoundTransform
+        from cma.transformations import BoxConstraintsLinQuadTransformation
+
+        x0 = np.atleast_1d(np.asarray(x0, float))
+        n = x0.size
+        tf = BoxConstraintsLinQuadTransformation([[0.0, 1.0]])
+        tf.initialize(n)
+        self._lb, self._ub, self._al, self._au = (np.asarray(a, float) for a in (tf._lb, tf._ub, tf._al, tf._au))
+        boundrange = float(cma.CMAOptions().eval("maxstd_boundrange"))
+        opts = {"popsize": int(popsize), "randn": _Randn(rng), "seed": np.nan, "verbose": -9,
+                "tolfun": cfg.tolfun, "tolx": cfg.tolx, "maxiter": cfg.generations, "verb_disp": 0, "verb_log": 0,
+                "verb_filenameprefix": "", "CMA_diagonal": False, "maxstd": ((self._ub - self._lb) * boundrange).tolist()}
+        mean0 = np.asarray(BoundTransform([0.0, 1.0]).inverse(x0.copy()), float)
+        self.es = cma.CMAEvolutionStrategy(mean0.tolist(), sigma0, opts)
+        self._genotypes = None
+
+    def into_box(self, genotypes: np.ndarray) -> np.ndarray:
+        """pycma's linear-quadratic box transformation of (λ, n) genotypes, row by row as pycma computes it for one
+        point (the same operations in the same order, so the same bits) → (λ, n) points in [0, 1]^n."""
+        y = np.array(genotypes, dtype=float, copy=True)
+        shape = y.shape
+        lb, ub, al, au = (np.broadcast_to(a, shape) for a in (self._lb, self._ub, self._al, self._au))
+        far = (y < lb - 2 * al - (ub - lb) / 2.0) | (y > ub + 2 * au + (ub - lb) / 2.0)
+        if far.any():  # shift by whole periods into [lb - 2 al - w/2, ub + 2 au + w/2]
+            r = 2 * (ub[far] - lb[far] + al[far] + au[far])
+            start = lb[far] - 2 * al[far] - (ub[far] - lb[far]) / 2.0
+            y[far] -= r * ((y[far] - start) // r)
+        i = y > ub + au  # mirror at the outer edges
+        y[i] -= 2 * (y[i] - ub[i] - au[i])
+        i = y < lb - al
+        y[i] += 2 * (lb[i] - al[i] - y[i])
+        i = y < lb + al  # quadratic near the bounds
+        y[i] = lb[i] + (y[i] - (lb[i] - al[i])) ** 2 / 4 / al[i]
+        i = y > ub - au
+        y[i] = ub[i] - (y[i] - (ub[i] + au[i])) ** 2 / 4 / au[i]
+        return y
+
+    def ask(self) -> np.ndarray:
+        """This generation's candidates, (λ, n) in [0, 1]^n."""
+        self._genotypes = np.asarray(self.es.ask())
+        return self.into_box(self._genotypes)
+
+    def tell(self, f) -> None:
+        """The losses (λ,) of the candidates of the last :meth:`ask`, in their order."""
+        if self._genotypes is None or len(f) != len(self._genotypes):
+            raise ValueError(f"tell: {len(f)} losses for the {0 if self._genotypes is None else len(self._genotypes)} "
+                             "candidates of the last ask")
+        self.es.tell(list(self._genotypes), [float(v) for v in f])
+        self._genotypes = None
+
+    @property
+    def sigma(self) -> float:
+        return float(self.es.sigma)
+
+    @property
+    def covariance(self) -> np.ndarray | None:
+        """pycma's covariance matrix C (n, n) of the genotypes, in units of σ², or None when it keeps none."""
+        return getattr(self.es, "C", None)
+
+    def stop(self) -> dict:
+        return dict(self.es.stop())
 
 
 @dataclass
@@ -203,17 +277,18 @@ class _State:
         """This generation's candidates (λ, n), starting the next run first if the last one ended."""
         if self.es is None:
             self.new_run()
-        return np.asarray(self.es.ask())
+        return self.es.ask()
 
     def tell(self, X, f, dt: float, fall_loss: float | None):
         """Pass the losses ``f`` of the candidates ``X`` from :meth:`ask` to pycma and keep the books
         (``fall_loss`` None: no count of falls in the history)."""
         cfg = self.cfg
-        self.es.tell(list(X), f.tolist())
+        self.es.tell(f)
         k = int(np.argmin(f))
         if f[k] < self.f_best:
             self.f_best, self.x_best = float(f[k]), X[k].copy()
-            self.sd_best = self.es.sigma * np.sqrt(np.diag(self.es.C)) if hasattr(self.es, "C") else None
+            C = self.es.covariance
+            self.sd_best = None if C is None else self.es.sigma * np.sqrt(np.diag(C))
         self.evaluations += len(X)
         if self.regime == "large":
             self.evals_large += len(X)
@@ -223,11 +298,11 @@ class _State:
         self.wall_s += dt
         h = {"run": self.run, "generation": self.generation, "popsize": len(X), "evaluations": self.evaluations,
              "best": float(f[k]), "median": float(np.median(f)), "best_so_far": self.f_best,
-             "sigma": float(self.es.sigma), "wall_s": dt}
+             "sigma": self.es.sigma, "wall_s": dt}
         if fall_loss is not None:
             h["fell"] = int(np.sum(f >= fall_loss - 1e-9))
         self.history.append(h)
-        stop = dict(self.es.stop())
+        stop = self.es.stop()
         if stop or self.generation >= cfg.generations:
             self.stop[f"run {self.run}"] = {k2: str(v) for k2, v in stop.items()} or {"generations": cfg.generations}
             self.run += 1
