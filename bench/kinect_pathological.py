@@ -20,11 +20,15 @@ step_aligned_tracking`); ``covered_fraction``: the share of the capture from the
 knee's flexion, an ankle's flexion and inversion: :func:`warpgait.walk_calibration.joint_tracking_axis_rms`), whose
 flexion angles the table's sagittal column summarizes, and ``tracking_bias_rad_by_angle`` each angle's mean
 difference, simulated − captured (:func:`warpgait.walk_calibration.joint_tracking_axis_stats`; the table's offset
-column: a walk whose knees bend more throughout than the capture's reads positive there). Writes
+column: a walk whose knees bend more throughout than the capture's reads positive there);
+``tracking_rms_rad_still_pose`` the baseline, the same RMS for the best single pose held still
+(:func:`warpgait.capture.agreement.still_pose_rms`): a walk above it follows the capture's motion no better than
+standing still (``--add-still-pose`` adds it to rows computed before it existed). Writes
 bench/results/kinect_pathological.json (per unit, rewritten after each, so a rerun resumes) and
 kinect_pathological.md (the table the README cites).
 
     python bench/kinect_pathological.py [--data DIR] [--jobs N] [--out FILE] [--only normal,lurch] [--no-fused]
+                                        [--add-still-pose]
 """
 
 from __future__ import annotations
@@ -107,12 +111,30 @@ def run_file(path, calibration_generations: int = 20) -> dict:
                                           for j, a in conv["tracking_rms_rad_by_angle"].items()},
                tracking_bias_rad_by_angle={j: {k: round(v, 4) for k, v in a.items()}
                                            for j, a in conv["tracking_bias_rad_by_angle"].items()},
+               tracking_rms_rad_still_pose={k: round(v, 4) for k, v in conv["tracking_rms_rad_still_pose"].items()},
                aligned_steps=conv["tracking_step_aligned"]["steps"],
                step_time_ratio=conv["tracking_step_aligned"]["step_time_ratio"] and
                round(conv["tracking_step_aligned"]["step_time_ratio"], 3),
                calibration=conv["calibration"] and {k: round(v, 4) for k, v in conv["calibration"]["settings"].items()},
                wall_s=round(time.perf_counter() - t0, 1))
     return row
+
+
+def still_pose_baseline(unit, start_time_s: float) -> dict:
+    """A converted unit's still-pose baseline (:func:`warpgait.capture.agreement.still_pose_rms` of the
+    conversion's reference angles from its start frame), from the capture alone: what ``run_file`` records since it
+    was added, for the rows computed before (the capture pipeline unchanged since then)."""
+    from warpgait.capture.agreement import still_pose_rms
+    from warpgait.capture.motion import capture_qpos
+    from warpgait.prepare import prepare_capture
+
+    prepared = prepare_capture(unit, HEIGHT, MASS, "male", dt=RESAMPLE_DT, min_contacts=0)
+    cal, model = prepared.calibrated, prepared.model
+    reference = capture_qpos(cal, model, cutoff=None, ik=True, denoise=True)
+    first = int(np.argmin(np.abs(cal.time - start_time_s)))
+    if abs(cal.time[first] - start_time_s) > 1e-3:
+        raise ValueError(f"{unit_name(unit)}: no frame at its start time {start_time_s} s")
+    return {k: round(v, 4) for k, v in still_pose_rms(model, reference[first:]).items()}
 
 
 def units(data: str, only=None, fused: bool = True) -> list:
@@ -147,7 +169,7 @@ def summarize(rows: list, key=gait_key) -> dict:
         g = out.setdefault(key(r),
                            {"units": 0, "converted": 0, "walks": 0, "walks_capture_duration": 0, "rescued": 0,
                             "not_converted": {}, "_track": [], "_low": [], "_covered": [], "_aligned": [],
-                            "_ratio": [], "_flexion": [], "_bias": []})
+                            "_ratio": [], "_flexion": [], "_bias": [], "_still": [], "_beats": []})
         g["units"] += 1
         for k in ("converted", "walks", "walks_capture_duration", "rescued"):
             g[k] += bool(r.get(k))
@@ -168,6 +190,10 @@ def summarize(rows: list, key=gait_key) -> dict:
             g["_flexion"].append({j: a["flexion"] for j, a in by.items()} if by else None)
             bias = r.get("tracking_bias_rad_by_angle")  # rows since 2026-12-24 (third session)
             g["_bias"].append({j: a["flexion"] for j, a in bias.items()} if bias else None)
+            still = r.get("tracking_rms_rad_still_pose")  # rows since 2026-12-25
+            g["_still"].append(still)
+            g["_beats"].append(None if not (still and new) else
+                               bool(np.mean(list(r["tracking_rms_rad"].values())) < np.mean(list(still.values()))))
 
     def medians(tr):
         tr = [t for t in tr if t]
@@ -185,6 +211,9 @@ def summarize(rows: list, key=gait_key) -> dict:
         bias = g.pop("_bias")  # the flexion angles' mean offset, simulated − captured (signed; median)
         g["tracking_bias_flexion_median_rad"] = medians(bias) if bias and all(bias) else None
         g["step_time_ratio_median"] = (round(float(np.median(ratio)), 2) if ratio and None not in ratio else None)
+        still, beats = g.pop("_still"), g.pop("_beats")  # the baseline: the best single pose held still
+        g["still_pose_rms_median_rad"] = medians(still) if still and all(still) else None
+        g["walks_closer_than_still_pose"] = sum(beats) if beats and None not in beats else None
         covered = g.pop("_covered")  # the share of the capture the walk starts before the end of (rows since 2026-12-24)
         g["covered_fraction_median"] = (round(float(np.median(covered)), 2) if covered and None not in covered
                                         else None)
@@ -206,13 +235,15 @@ def summary_table(summary: dict, first: str) -> str:
             "tracking RMS hip / knee / ankle [rad] (median) | the same against the segment-wise 2 Hz angles | "
             "step by step (no phase drift) | flexion angles only (sagittal; median) | "
             "flexion offset, simulated − captured (median) | simulated / captured step time (median) | "
-            "capture walked from the onset (median share) | not converted |\n" + "|---" * 14 + "|")
+            "capture walked from the onset (median share) | a still pose (baseline; median) | "
+            "walks closer than their still pose (mean of the six) | not converted |\n" + "|---" * 16 + "|")
     lines = [head]
     for gait, g in sorted(summary.items(), key=lambda kv: (kv[0].startswith("fused"), kv[0])):
         t, low = g["tracking_rms_median_rad"], g["tracking_rms_segments_lowpass_median_rad"]
         al = g.get("tracking_rms_step_aligned_median_rad")
         fx = g.get("tracking_rms_flexion_median_rad")
         fb = g.get("tracking_bias_flexion_median_rad")
+        sp = g.get("still_pose_rms_median_rad")
         lines.append(f"| {gait} | {g['units']} | {g['converted']} | {g['walks']} | {g['walks_capture_duration']} | "
                      f"{g['rescued']} | " + (f"{t['hip']:.2f} / {t['knee']:.2f} / {t['ankle']:.2f}" if t else "–")
                      + " | " + (f"{low['hip']:.2f} / {low['knee']:.2f} / {low['ankle']:.2f}" if low else "–")
@@ -223,6 +254,9 @@ def summary_table(summary: dict, first: str) -> str:
                                 else "–")
                      + " | " + (f"{g['covered_fraction_median']:.2f}" if g.get("covered_fraction_median") is not None
                                 else "–")
+                     + " | " + (f"{sp['hip']:.2f} / {sp['knee']:.2f} / {sp['ankle']:.2f}" if sp else "–")
+                     + " | " + (f"{g['walks_closer_than_still_pose']} / {g['walks_capture_duration']}"
+                                if g.get("walks_closer_than_still_pose") is not None else "–")
                      + " | " + (", ".join(f"{k}: {v}" for k, v in g["not_converted"].items()) or "–") + " |")
     return "\n".join(lines)
 
@@ -236,6 +270,9 @@ def main(argv=None) -> int:
     ap.add_argument("--no-fused", action="store_true", help="single files only")
     ap.add_argument("--calibration-generations", type=int, default=20,
                     help="the walk calibration's generations (0: the conversion without it, for comparison)")
+    ap.add_argument("--add-still-pose", action="store_true",
+                    help="add the still-pose baseline to the results file's converted rows that lack it (from "
+                         "their captures and start frames; no conversion), then rewrite the table")
     args = ap.parse_args(argv)
     todo = units(args.data, args.only.split(",") if args.only else None, not args.no_fused)
     if not todo:
@@ -248,6 +285,22 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     rows = [previous[unit_name(u)] for u in todo if unit_name(u) in previous]
     wall0 = sum(r["wall_s"] for r in rows)
+    if args.add_still_pose:
+        missing = [(u, previous[unit_name(u)]) for u in todo if unit_name(u) in previous
+                   and previous[unit_name(u)].get("converted") and "tracking_rms_rad_still_pose" not in
+                   previous[unit_name(u)]]
+        with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+            for (u, row), base in zip(missing, pool.map(still_pose_baseline, [u for u, _ in missing],
+                                                        [r["start_time_s"] for _, r in missing])):
+                row["tracking_rms_rad_still_pose"] = base
+                print(unit_name(u), base, flush=True)
+        todo = [u for u in todo if unit_name(u) in previous]  # nothing is converted in this mode
+        if missing:
+            head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, capture_output=True,
+                                  text=True).stdout.strip()
+            note = ((note + " ") if note else "") + (
+                f"The still-pose baseline of {len(missing)} rows was added at {head} from their captures and start "
+                "frames, without converting them again (--add-still-pose).")
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         for row in pool.map(functools.partial(run_file, calibration_generations=args.calibration_generations),
                             [u for u in todo if unit_name(u) not in previous]):

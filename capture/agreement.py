@@ -46,6 +46,40 @@ def joint_rms(model, a: np.ndarray, b: np.ndarray, joints=TRACKED_JOINTS) -> dic
             for j, jt, sl in _joint_columns(model, joints)}
 
 
+def still_pose(model, qpos: np.ndarray, joints=TRACKED_JOINTS, iterations: int = 30) -> np.ndarray:
+    """(nq,) the single pose closest to a (F, nq) series of the model's coordinates by :func:`joint_rms`, joint by
+    joint: a ball joint's geodesic (Karcher) mean orientation, which minimizes the RMS of the geodesic angle (a few
+    Gauss–Newton steps from the chordal mean), a hinge's or universal joint's mean angles; the other coordinates
+    are the series' first frame. A walk's tracking RMS above :func:`still_pose_rms` is no closer to the capture
+    than standing still in this pose."""
+    from scipy.spatial.transform import Rotation
+
+    out = np.array(qpos[0], dtype=float, copy=True)
+    for _, jt, sl in _joint_columns(model, joints):
+        if jt.type == "ball":
+            q = qpos[:, sl]
+            rots = Rotation.from_quat(q[:, [1, 2, 3, 0]])  # (w, x, y, z) → scipy's (x, y, z, w)
+            mean = rots.mean()
+            for _ in range(iterations):
+                step = (mean.inv() * rots).as_rotvec().mean(axis=0)
+                mean = mean * Rotation.from_rotvec(step)
+                if np.linalg.norm(step) < 1e-12:
+                    break
+            x, y, z, w = mean.as_quat()
+            out[sl] = (w, x, y, z)
+        elif jt.type in ("hinge", "universal"):
+            out[sl] = qpos[:, sl].mean(axis=0)
+    return out
+
+
+def still_pose_rms(model, qpos: np.ndarray, joints=TRACKED_JOINTS) -> dict:
+    """{joint: RMS [rad]} of a (F, nq) series against its :func:`still_pose`: the tracking RMS a character would
+    score that did not move at all, in the best single pose — the baseline a walk's tracking must beat to follow
+    the capture's motion at all (it is also the RMS size of each joint's motion about its mean, noise included)."""
+    still = np.broadcast_to(still_pose(model, qpos, joints), qpos.shape)
+    return joint_rms(model, still, qpos, joints)
+
+
 #: a ball joint's anatomical angles: the Cardan sequence X (flexion/extension: the left–right axis), Z
 #: (ab/adduction: the forward axis), Y (axial rotation: the segment's long axis) of its rotation relative to the
 #: T-pose, R = Rx(flexion)·Rz(adduction)·Ry(rotation) — the hip's sequence of the ISB recommendation (Wu et al.

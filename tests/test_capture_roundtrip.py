@@ -158,6 +158,12 @@ def test_converted_controller_walks_the_round_trip_capture(tmp_path, simulated):
     bias = s["tracking_rms_rad"]["bias_by_angle"]  # each angle's offset: never more than its RMS
     assert {j: set(a) for j, a in bias.items()} == {j: set(a) for j, a in by_angle.items()}
     assert all(abs(bias[j][n]) <= by_angle[j][n] + 1e-12 for j in bias for n in bias[j]), (bias, by_angle)
+    # the still-pose baseline over the same frames; step by step, this walk (warpgait's own gait, converted)
+    # beats it
+    still = s["tracking_rms_rad"]["joints_still_pose"]
+    assert set(still) == set(s["tracking_rms_rad"]["joints"]) and all(0.0 < v < 1.0 for v in still.values())
+    aligned = s["tracking_rms_rad"]["joints_step_aligned"]
+    assert np.mean(list(aligned.values())) < np.mean(list(still.values())), (aligned, still)
     # synthetic Kinect puts the Foot landmark where the tables do: kept
     assert s["foot_landmark"]["used"] is False and s["foot_landmark"]["frames"] > 20
     assert s["conversion"]["calibration"]["verified"] and not s["conversion"]["rescued"]

@@ -4,7 +4,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from warpgait.capture.agreement import (BALL_AXES, ball_joint_angles, joint_axis_bias, joint_axis_rms,
-                                       joint_rms)
+                                       joint_rms, still_pose, still_pose_rms)
 from warpgait.standard import standard_human, standing_qpos
 
 
@@ -59,3 +59,30 @@ def test_joint_axis_rms_puts_each_error_on_its_angle():
     by, bias = joint_axis_rms(model, a, b), joint_axis_bias(model, a, b)
     d = a[:, knee] - b[:, knee]
     np.testing.assert_allclose(by["knee_r"]["flexion"] ** 2, bias["knee_r"]["flexion"] ** 2 + np.var(d), rtol=1e-12)
+
+
+def test_still_pose_is_the_closest_single_pose():
+    """The still-pose baseline: a hinge's mean angle (its RMS is the angle's standard deviation), a ball joint's
+    orientation that no nearby orientation beats (the geodesic mean), and 0 for a joint that does not move."""
+    model = standard_human(1.75, 70.0)
+    qs = model.q_starts()
+    rng = np.random.default_rng(7)
+    F = 400
+    q = np.repeat(standing_qpos(model)[None], F, axis=0)
+    t = np.linspace(0.0, 3.0, F)
+    hip = qs[model.joint_index("hip_l")]
+    knee = qs[model.joint_index("knee_r")]
+    angles = np.stack([0.2 + 0.6 * np.sin(2 * np.pi * t), 0.1 * np.cos(2 * np.pi * t), 0.3 * rng.standard_normal(F)], -1)
+    q[:, hip:hip + 4] = _wxyz(Rotation.from_euler("XZY", angles))
+    q[:, knee] = 0.4 + 0.5 * np.sin(2 * np.pi * t + 1.0) + 0.05 * rng.standard_normal(F)
+    base = still_pose_rms(model, q)
+    np.testing.assert_allclose(base["knee_r"], np.std(q[:, knee]), rtol=1e-12)
+    assert base["hip_r"] < 1e-7 and base["ankle_l"] < 1e-12
+    still = still_pose(model, q)
+    sl = slice(hip, hip + 4)
+    for _ in range(20):  # every small turn of the mean orientation scores worse
+        other = still.copy()
+        turn = Rotation.from_rotvec(rng.normal(0.0, 0.02, 3))
+        other[sl] = (Rotation.from_quat(still[sl][[1, 2, 3, 0]]) * turn).as_quat()[[3, 0, 1, 2]]
+        assert joint_rms(model, np.broadcast_to(other, q.shape), q)["hip_l"] > base["hip_l"]
+    assert 0.3 < base["hip_l"] < 0.8

@@ -401,7 +401,12 @@ def cmd_capture(args) -> int:
                              "bias_by_angle": conv["tracking_bias_rad_by_angle"],
                              "bias_what": "each angle's mean difference, simulated minus captured (a posture "
                                           "offset: RMS² = bias² + the rest; a positive knee bias is a walk with "
-                                          "its knee more flexed than the capture's)"},
+                                          "its knee more flexed than the capture's)",
+                             "joints_still_pose": conv["tracking_rms_rad_still_pose"],
+                             "still_pose_what": "the baseline: the same RMS for a character that stood still in "
+                                                "the best single pose (each joint at the capture's mean angle or "
+                                                "orientation); a walk above it follows the capture's motion no "
+                                                "better than not moving"},
         "outputs": {k: str(v) for k, v in files.items()}, "animation": animation,
         "wall_time_s": time.perf_counter() - t0,
     }

@@ -29,6 +29,7 @@ import copy
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from .capture.agreement import still_pose_rms
 from .capture.ik import fit_frames
 from .capture.motion import capture_qpos, segment_rotations
 from .capture.recording import Capture, CaptureError
@@ -239,7 +240,10 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     drift, and the ratio of the simulated to the captured step time; ``tracking_rms_rad_by_angle`` the
     time-aligned one angle by angle ({joint: {angle: RMS}}: a hip's flexion, adduction and axial rotation, a
     knee's flexion, an ankle's flexion and inversion), ``tracking_bias_rad_by_angle`` each angle's mean difference
-    (simulated − captured: the part of that RMS that is a posture offset).
+    (simulated − captured: the part of that RMS that is a posture offset); ``tracking_rms_rad_still_pose`` the
+    baseline, the RMS against the same captured angles of the best single pose held still
+    (:func:`warpgait.capture.agreement.still_pose_rms`, from the start frame to the capture's end): a walk's
+    ``tracking_rms_rad`` above it follows the capture's motion no better than not moving.
     """
     from .engine import Engine
     from .errors import WarpgaitError
@@ -496,6 +500,8 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
         model, template, qpos, qvel, first_side, (reference, qpos_seg), capture.time, first, sim_seconds, options,
         device, steps)
     report["tracking_reference"] = TRACKING_REFERENCE
+    # the baseline: what a character standing still in the best single pose would score over the same frames
+    report["tracking_rms_rad_still_pose"] = still_pose_rms(model, reference[first:])
     return template, qpos, qvel, report
 
 
