@@ -261,6 +261,13 @@ def summary_table(summary: dict, first: str) -> str:
     return "\n".join(lines)
 
 
+def _set_speed_control(speed) -> None:
+    """A worker's conversion setting (``--speed-control``)."""
+    import warpgait.convert
+
+    warpgait.convert.SPEED_CONTROL = speed
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", default=DEFAULT_DATA, help="the kinect2-pathological folder")
@@ -270,6 +277,9 @@ def main(argv=None) -> int:
     ap.add_argument("--no-fused", action="store_true", help="single files only")
     ap.add_argument("--calibration-generations", type=int, default=20,
                     help="the walk calibration's generations (0: the conversion without it, for comparison)")
+    ap.add_argument("--speed-control", metavar="GAIN,FORCE",
+                    help="convert with the speed control toward the capture's speed (warpgait.convert.SPEED_CONTROL: "
+                         "gain [1/s], force clamp [N]; an experiment, off by default)")
     ap.add_argument("--add-still-pose", action="store_true",
                     help="add the still-pose baseline to the results file's converted rows that lack it (from "
                          "their captures and start frames; no conversion), then rewrite the table")
@@ -301,7 +311,14 @@ def main(argv=None) -> int:
             note = ((note + " ") if note else "") + (
                 f"The still-pose baseline of {len(missing)} rows was added at {head} from their captures and start "
                 "frames, without converting them again (--add-still-pose).")
-    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+    speed = None
+    if args.speed_control:
+        try:
+            gain, force = (float(x) for x in args.speed_control.split(","))
+        except ValueError:
+            ap.error(f"--speed-control: expected GAIN,FORCE (two numbers), got {args.speed_control!r}")
+        speed = {"gain": gain, "max_force": force}
+    with ProcessPoolExecutor(max_workers=args.jobs, initializer=_set_speed_control, initargs=(speed,)) as pool:
         for row in pool.map(functools.partial(run_file, calibration_generations=args.calibration_generations),
                             [u for u in todo if unit_name(u) not in previous]):
             rows.append(row)
@@ -334,6 +351,7 @@ def write(path: str, rows: list, args, wall: float, note: str | None = None) -> 
                 "walks = converted and not terminated within the capture's duration + 10 s",
         "height_m": HEIGHT, "mass_kg": MASS, "extra_seconds": EXTRA_S, "iterations": ITERATIONS,
         "calibration_generations": args.calibration_generations,
+        **({"speed_control": args.speed_control} if getattr(args, "speed_control", None) else {}),
         "resample_dt": RESAMPLE_DT, "data": os.path.relpath(os.path.abspath(args.data), os.path.join(HERE, "..")),
         "commit": git("rev-parse", "HEAD").strip() or None,
         "modified_tracked_files": [line[3:] for line in git("status", "--porcelain", "--untracked-files=no").splitlines()

@@ -26,7 +26,7 @@ from .articulation import (aba_accelerate, aba_articulate_row, aba_articulate_u_
                            read_joint_coords, read_quat, root_acceleration, root_motion)
 from .simbicon import (advance_fsm_from, body_com_terms, clearance_force, control_fade, hip_with_makeup, joint_control,
                        joint_pd_torque, on_leg_chain, probe_below_ground, root_pd_torque, stance_bodies, stance_share,
-                       support_force, swing_leg_lift, termination_reason_heading, trajectory_body,
+                       stance_force_acts, support_force, swing_leg_lift, termination_reason_heading, trajectory_body,
                        trajectory_rotation)
 from .spatial import ONE, ZERO, force_at, heading_of, quat_integrate, rot_to_quat, rot_y
 from .step import RecordArrays, record_controller_state
@@ -400,7 +400,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                                                        wp.tile_extract(t_rot, swing_foot),
                                                        wp.tile_extract(t_pos, swing_foot),
                                                        wp.tile_extract(t_v, swing_foot), o)
-                        if c.support[w] > ZERO and share > ZERO:
+                        if stance_force_acts(c, w, share):
                             above = ZERO
                             msum = vec3()
                             for b in range(nb):
@@ -408,7 +408,7 @@ def make_block_step_kernel(num_bodies: int, num_contacts: int, profile: bool = F
                                     tb = wp.tile_extract(t_com, b)
                                     above += tb[0]
                                     msum += vec3_at(tb, 1)
-                            ps, fs = support_force(opt, c, w, share, above, msum)
+                            ps, fs = support_force(opt, c, w, share, above, msum, vcom, Rh)
                             supports = int(1)
                     for j in range(3):
                         info[j] = com[j]

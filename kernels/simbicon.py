@@ -307,21 +307,37 @@ def swing_clearance(w: int, m: ModelArrays, st: StateArrays, scr: Scratch, c: Co
 
 
 @wp.func
-def support_force(opt: Options, c: ControllerArrays, w: int, share: real, total: real, mc: vec3):
-    """The stance leg's gravity compensation: (its point [m], its force [N]) from ``share`` (the stance foot's
-    fraction of the vertical ground force) and the mass ``total`` [kg] above the stance foot and its moment
-    ``mc`` [kg·m]."""
-    return mc / total, -(c.support[w] * share * total) * opt.gravity
+def stance_force_acts(c: ControllerArrays, w: int, share: real):
+    """Whether the stance leg carries a virtual force this step: gravity compensation or speed control on, and the
+    stance foot loaded (``share`` > 0)."""
+    return (c.support[w] > ZERO or c.speed_control[w][1] > ZERO) and share > ZERO
+
+
+@wp.func
+def support_force(opt: Options, c: ControllerArrays, w: int, share: real, total: real, mc: vec3, vcom: vec3,
+                  Rh: mat33):
+    """The stance leg's virtual force: (its point [m], its force [N]) — the gravity compensation, −fraction ·
+    ``total`` · g, plus the speed control's forward force, gain · ``total`` · (speed − the COM velocity ``vcom``
+    [m/s] along the heading frame ``Rh``'s forward axis) clamped to ±max force [N], both times ``share`` (the stance
+    foot's fraction of the vertical ground force), at the centre ``mc`` / ``total`` of the mass ``total`` [kg]
+    above the stance foot (``mc``: its moment [kg·m])."""
+    force = -(c.support[w] * share * total) * opt.gravity
+    sp = c.speed_control[w]
+    if sp[1] > ZERO:
+        forward = Rh * vec3(ZERO, ZERO, ONE)
+        f = wp.clamp(sp[1] * total * (sp[0] - wp.dot(vcom, forward)), -sp[2], sp[2])
+        force = force + (share * f) * forward
+    return mc / total, force
 
 
 @wp.func
 def stance_support(w: int, m: ModelArrays, opt: Options, scr: Scratch, c: ControllerArrays, cs: ControllerState,
-                   share: real, stance_foot: int, stance_hip: int):
-    """Gravity compensation (Coros et al. 2010) through the stance leg: the joints from the stance foot up to the
-    stance hip carry ``share`` (the stance foot's fraction of the sensed vertical ground force) of the virtual
-    force −fraction · g · (mass above the stance foot) at that mass's centre (the foot is the base)."""
-    frac = c.support[w]
-    if frac <= ZERO or share <= ZERO:
+                   share: real, stance_foot: int, stance_hip: int, vcom: vec3, Rh: mat33):
+    """Gravity compensation and speed control (Coros et al. 2010) through the stance leg: the joints from the stance
+    foot up to the stance hip carry ``share`` (the stance foot's fraction of the sensed vertical ground force) of the
+    virtual force of :func:`support_force` at the centre of the mass above the stance foot (the foot is the base);
+    ``vcom``: the COM velocity [m/s], ``Rh``: the heading frame."""
+    if not stance_force_acts(c, w, share):
         return
     total = ZERO
     mc = vec3()
@@ -330,7 +346,7 @@ def stance_support(w: int, m: ModelArrays, opt: Options, scr: Scratch, c: Contro
             mass = m.body_mass[w, i]
             total += mass
             mc += mass * (scr.pos[w, i] + scr.rot[w, i] * m.body_com[w, i])
-    point, force = support_force(opt, c, w, share, total, mc)
+    point, force = support_force(opt, c, w, share, total, mc, vcom, Rh)
     add_leg_force(w, m, scr, cs, point, force, stance_foot, stance_hip, -ONE)
 
 
@@ -474,7 +490,7 @@ def simbicon_torques(w: int, m: ModelArrays, opt: Options, st: StateArrays, scr:
 
     loaded, r = stance_share(cs.foot_force[w], stance)  # sensed after the previous step
     swing_clearance(w, m, st, scr, c, cs, swing_foot, swing_hip)
-    stance_support(w, m, opt, scr, c, cs, r, stance_foot, stance_hip)
+    stance_support(w, m, opt, scr, c, cs, r, stance_foot, stance_hip, vcom, Rh)
 
     # pelvis in the world frame, realized through the hips (SIMBICON's stance-hip rule, Cartwheel's split)
     tau_root, Rd0 = root_pd_torque(c, w, root_target, R0, scr.v[w, 0])

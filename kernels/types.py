@@ -237,6 +237,8 @@ class ControllerArrays:
     swing_lift: wp.array(dtype=vec4)  # (W,) the swing leg's targets lifted by IK: weight 0…1, peak height [m], phase
     # window (start, end) of its height curve
     support: wp.array(dtype=real)  # (W,) gravity compensation through the stance leg: fraction of the weight
+    speed_control: wp.array(dtype=vec3)  # (W,) the stance leg's forward virtual force: speed [m/s], gain [1/s],
+    # max force [N] (gain 0: off)
 
 
 @wp.struct

@@ -1,4 +1,4 @@
-"""The controller's virtual-force assists: swing-foot clearance and stance-leg gravity compensation.
+"""The controller's virtual-force assists: swing-foot clearance, stance-leg gravity compensation and speed control.
 
 Each is checked against the Jacobian-transpose mapping it claims (virtual power, or the torque formula per joint
 axis), for being exactly off by default, for its file round trip and validation, and for what it is for."""
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from warpgait import Engine, SimOptions
-from warpgait.controller import Controller, ControllerError, SwingClearance
+from warpgait.controller import Controller, ControllerError, SpeedControl, SwingClearance
 from warpgait.convert import _template_values
 from warpgait.model import quat_to_matrix
 from warpgait.walk_calibration import ASSIST_AT_FULL_BLEND, apply_settings, settings_from_unit, unit_from_settings
@@ -108,6 +108,59 @@ def test_gravity_compensation_torques_on_the_stance_knee_and_ankle(walk):
     assert np.abs(d_tau[swing[3:]]).max() < 1e-9  # the swing knee and ankle carry nothing
 
 
+def test_speed_control_torques_on_the_stance_knee_and_ankle(walk):
+    """Single support, the body at rest: each stance knee/ankle axis gets −a·((p − o) × F) with F the clamped forward
+    force along the pelvis's heading at the centre of every body but the stance foot; in double support its share of
+    it; nothing on the swing leg; the gravity compensation's force adds to it."""
+    model, ctrl, q0, _ = walk
+    vs = model.v_starts()
+    for share, gravity in ((1.0, 0.0), (0.25, 0.0), (1.0, 0.3)):
+        assisted = canonical_walk()
+        assisted.speed_control = SpeedControl(speed=1.5, gain=10.0, max_force=45.0)  # 10 · M · 1.5 ≫ 45: clamped
+        assisted.gravity_compensation = gravity
+        eng, tau = _pair(model, canonical_walk(), assisted, q0, np.zeros(model.nv), stance=0, phase=0.3,
+                         foot_force=[700.0 * share, 700.0 * (1 - share)])
+        d_tau = tau[1] - tau[0]
+        pos, rot = eng.scratch.pos.numpy()[0], eng.scratch.rot.numpy()[0]
+        foot = model.joint_index("ankle_l")
+        masses = np.array([b.mass for b in model.bodies])
+        coms = np.array([pos[i] + rot[i] @ np.asarray(b.com) for i, b in enumerate(model.bodies)])
+        keep = np.arange(len(masses)) != foot
+        p = (masses[keep, None] * coms[keep]).sum(0) / masses[keep].sum()
+        heading = np.arctan2(rot[0][0, 2], rot[0][2, 2])
+        forward = np.array([np.sin(heading), 0.0, np.cos(heading)])
+        F = share * (45.0 * forward + np.array([0.0, gravity * 9.81 * masses[keep].sum(), 0.0]))
+        S = eng.scratch.S.numpy()[0]
+        for joint in ("knee_l", "ankle_l"):
+            i = model.joint_index(joint)
+            expected = -np.cross(p - pos[i], F)
+            for k in range(model.bodies[i].joint.nv):
+                assert d_tau[vs[i] + k] == pytest.approx(S[i][:3, k] @ expected, rel=1e-9, abs=1e-9), (joint, share)
+        assert abs(d_tau[vs[model.joint_index("ankle_l")]]) > 5.0 * share
+        assert np.abs(d_tau[_leg_dofs(model, "r")[3:]]).max() < 1e-9  # the swing knee and ankle carry nothing
+
+
+def test_speed_control_moves_the_walk_toward_its_speed(walk):
+    """The canonical walk (1.20 m/s) asked for 0.9 and 1.4 m/s with a 30 N force: it walks slower and faster,
+    keeps walking, and the block schedule walks it bit for bit as the serial step (measured over the last 5 of
+    10 s: 1.02 and 1.32 m/s)."""
+    model, _, q0, v0 = walk
+    cs = [canonical_walk() for _ in range(3)]
+    cs[1].speed_control = SpeedControl(speed=0.9, gain=10.0, max_force=30.0)
+    cs[2].speed_control = SpeedControl(speed=1.4, gain=10.0, max_force=30.0)
+    recs = []
+    for schedule in ("world", "block"):
+        eng = Engine([model] * 3, SimOptions(), device="cpu", controller=cs, schedule=schedule)
+        eng.reset(np.repeat(q0[None], 3, 0), np.repeat(v0[None], 3, 0))
+        recs.append(eng.simulate(10.0, record_dt=1 / 24))
+    rec = recs[0]
+    assert not rec.terminated.any()
+    n = rec.com_pos.shape[1]
+    speed = (rec.com_pos[:, -1, 2] - rec.com_pos[:, n // 2, 2]) / ((n - 1 - n // 2) / 24)
+    assert speed[1] < speed[0] - 0.1 and speed[2] > speed[0] + 0.05, speed
+    np.testing.assert_array_equal(recs[1].qpos, rec.qpos)
+
+
 def test_swing_clearance_lifts_the_swing_foot(walk):
     """Asked for more clearance than the canonical walk's own (its toe clears ~11 cm in mid-swing), the swing
     foot's lowest point rises (measured: +1.6 cm with a 0.25 m peak, 2000 N/m, 400 N) and the walk goes on."""
@@ -136,12 +189,18 @@ def test_file_round_trip_and_validation(tmp_path):
     c.swing_clearance = SwingClearance(height=0.08, kp=2000.0, kd=100.0, max_force=400.0, phase_start=0.1,
                                        phase_end=0.7)
     c.gravity_compensation = 0.4
+    c.speed_control = SpeedControl(speed=0.9, gain=10.0, max_force=30.0)
     back = Controller.load(c.save(tmp_path / "c.json"))
     assert back.swing_clearance == c.swing_clearance and back.gravity_compensation == 0.4
+    assert back.speed_control == c.speed_control
+    assert "speed_control" not in canonical_walk().to_dict()  # off: files without it stay as they were
     for mutate, needle in ((lambda d: d["swing_clearance"].__setitem__("kp", -1), "swing_clearance.kp"),
                            (lambda d: d["swing_clearance"].__setitem__("phase_end", 0.05), "phase_start/phase_end"),
                            (lambda d: d["swing_clearance"].__setitem__("lift", 1), "unknown field(s): lift"),
-                           (lambda d: d.__setitem__("gravity_compensation", 3.0), "gravity_compensation")):
+                           (lambda d: d.__setitem__("gravity_compensation", 3.0), "gravity_compensation"),
+                           (lambda d: d["speed_control"].__setitem__("gain", -1.0), "speed_control.gain"),
+                           (lambda d: d["speed_control"].__setitem__("speed", float("nan")), "speed_control.speed"),
+                           (lambda d: d["speed_control"].__setitem__("lean", 1), "unknown field(s): lean")):
         d = json.loads(json.dumps(c.to_dict()))
         mutate(d)
         with pytest.raises(ControllerError, match=needle.replace("(", r"\(").replace(")", r"\)")):

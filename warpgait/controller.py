@@ -46,6 +46,12 @@ Semantics follow Cartwheel-3d's SimBiController (``shared/research/simbicon-cart
   fraction of the weight of every body but the stance foot, at their centre of mass, times the stance foot's
   share of the sensed vertical ground force, so that knee and ankle PD gains of a captured walk need not carry the
   body (the stance hip's own share is then replaced by the pelvis makeup, as for any hip torque).
+* **Speed control** (``speed_control`` {``speed`` [m/s], ``gain`` [1/s], ``max_force`` [N]}, warpgait's addition,
+  off by default; the velocity tuning of Coros et al. 2010's virtual COM force): the stance leg's joints add the
+  Jacobian-transpose torques of a horizontal virtual force along the heading, ``gain`` × (``speed`` − the COM's
+  forward velocity) × the mass above the stance foot, clamped to ±``max_force``, at that mass's centre, times the
+  stance foot's share of the sensed vertical ground force (the gravity compensation's point and share), so that a
+  walk keeps a given speed instead of the one its trajectories and feedback settle at.
 * **Fade-out**: all torques scale linearly from 1 at pelvis height ``fade_start`` to 0 at ``fade_end`` [m].
 """
 
@@ -190,6 +196,20 @@ class SwingLift:
 
 
 @dataclass
+class SpeedControl:
+    """The stance leg's horizontal virtual force toward a forward speed (see the module docstring); ``gain`` or
+    ``max_force`` 0 turns it off."""
+
+    speed: float = 0.0  #: [m/s] desired forward speed of the COM along the heading
+    gain: float = 0.0  #: [1/s] force per kg of the mass above the stance foot per m/s of speed error
+    max_force: float = 0.0  #: [N] clamp of the force's magnitude; 0: off
+
+    @property
+    def enabled(self) -> bool:
+        return self.gain > 0 and self.max_force > 0
+
+
+@dataclass
 class Controller:
     """A SIMBICON controller (see the module docstring for semantics)."""
 
@@ -205,6 +225,7 @@ class Controller:
     swing_clearance: SwingClearance = field(default_factory=SwingClearance)
     swing_lift: SwingLift = field(default_factory=SwingLift)
     gravity_compensation: float = 0.0  # fraction of the weight carried by the stance leg's virtual force (0: off)
+    speed_control: SpeedControl = field(default_factory=SpeedControl)
 
     # ---- validation -----------------------------------------------------------------------------
     def validate(self, joint_names=None, source: str = "controller") -> "Controller":
@@ -305,6 +326,13 @@ class Controller:
         if not (_finite(sc.phase_start) and _finite(sc.phase_end) and 0 <= sc.phase_start < sc.phase_end <= 1):
             err("swing_clearance.phase_start/phase_end", "need 0 <= phase_start < phase_end <= 1, got "
                 f"{sc.phase_start!r}, {sc.phase_end!r}")
+        sp = self.speed_control
+        if not (_finite(sp.speed) and abs(sp.speed) <= 10):
+            err("speed_control.speed", f"must be a speed in [-10, 10] m/s, got {sp.speed!r}")
+        for key in ("gain", "max_force"):
+            v = getattr(sp, key)
+            if not (_finite(v) and v >= 0):
+                err(f"speed_control.{key}", f"must be a number >= 0, got {v!r}")
         sl = self.swing_lift
         if not (_finite(sl.weight) and 0 <= sl.weight <= 1):
             err("swing_lift.weight", f"must be a fraction in [0, 1], got {sl.weight!r}")
@@ -357,6 +385,8 @@ class Controller:
             out["swing_lift"] = dict(vars(self.swing_lift))
         if self.gravity_compensation:
             out["gravity_compensation"] = self.gravity_compensation
+        if self.speed_control.enabled:
+            out["speed_control"] = dict(vars(self.speed_control))
         return out
 
     @staticmethod
@@ -384,8 +414,8 @@ class Controller:
 
         obj(d, "top level")
         known(d, {"format", "version", "name", "start_state", "start_stance", "desired_heading", "fade_start",
-                  "fade_end", "termination", "swing_clearance", "swing_lift", "gravity_compensation", "gains",
-                  "states"}, "top level")
+                  "fade_end", "termination", "swing_clearance", "swing_lift", "gravity_compensation",
+                  "speed_control", "gains", "states"}, "top level")
         gains = {}
         for k, g in obj(d.get("gains", {}), "gains").items():
             w = f"gains.{k}"
@@ -452,12 +482,14 @@ class Controller:
 
         clearance = numeric_section("swing_clearance", SwingClearance())
         lift = numeric_section("swing_lift", SwingLift())
+        speed = numeric_section("speed_control", SpeedControl())
         c = Controller(name=str(d.get("name", "controller")), states=states, gains=gains,
                        start_state=d.get("start_state"), start_stance=d.get("start_stance", "left"),
                        desired_heading=num(d, "desired_heading", "top level", 0.0),
                        fade_start=num(d, "fade_start", "top level", 0.4), fade_end=num(d, "fade_end", "top level", 0.2),
                        termination=term, swing_clearance=clearance, swing_lift=lift,
-                       gravity_compensation=num(d, "gravity_compensation", "top level", 0.0))
+                       gravity_compensation=num(d, "gravity_compensation", "top level", 0.0),
+                       speed_control=speed)
         return c.validate(source=source)
 
     def save(self, path) -> Path:

@@ -33,7 +33,7 @@ from .capture.agreement import still_pose_rms
 from .capture.ik import fit_frames
 from .capture.motion import capture_qpos, segment_rotations
 from .capture.recording import Capture, CaptureError
-from .controller import Controller, resolve_joint
+from .controller import Controller, SpeedControl, resolve_joint
 from .kinematics import forward_kinematics, forward_kinematics_batch
 from .model import Model, quat_to_matrix
 from .walk_calibration import (calibrate_walk, clock_penalized, joint_tracking_axis_stats, joint_tracking_rms,
@@ -80,6 +80,10 @@ TRACKING_REFERENCE = "capture joint angles by IK and the noise-adaptive filter, 
 #: farther) ended every step of the synthetic capture of tests/test_conversion_checks.py by the clock (docs/capture.md)
 LEARNING_STEPS = (0.05, 0.1, 0.25, 0.5, 1.0)
 LEARNING_OFFSET_STEPS = (0.25, 0.5, 1.0)
+#: the converted controller's speed control (``Controller.speed_control``: the stance leg's forward virtual force
+#: toward the capture's own walking speed, :func:`capture_speed`) — gain [1/s] and force clamp [N]; None: off (the
+#: template's own, if any, is kept either way)
+SPEED_CONTROL: dict | None = None
 #: how much less often than from the kept step onset the kept walk's steps may end by the swing foot's contact
 #: from an earlier onset it is moved to (a fraction of the steps)
 RELOCATION_CONTACT_SLACK = 0.05
@@ -114,6 +118,13 @@ def decompose(R: np.ndarray, axes) -> np.ndarray:
         raise CaptureError(f"component axes {seq} repeat an axis; cannot decompose")
     ang = Rotation.from_matrix(R).as_euler(seq)  # lower case: extrinsic, first letter applied first
     return ang[:, :len(letters)] * np.array([s for _, s in letters])
+
+
+def capture_speed(time: np.ndarray, qpos: np.ndarray) -> float:
+    """The capture's mean walking speed [m/s]: the pelvis's horizontal displacement from the first to the last frame
+    of ``qpos`` (F, nq) over the time between them (``time`` (F,) [s])."""
+    span = float(time[-1] - time[0])
+    return float(np.hypot(qpos[-1, 0] - qpos[0, 0], qpos[-1, 2] - qpos[0, 2]) / span) if span > 0 else 0.0
 
 
 def steps_from_stance(time: np.ndarray, stance: dict) -> list:
@@ -262,6 +273,8 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     # the best estimate of the captured joint angles (TRACKING_REFERENCE): what the learning iterations aim at and
     # choose by, and what the report measures the walk against
     reference = capture_qpos(capture, model, cutoff=None, ik=True, denoise=True)
+    if SPEED_CONTROL is not None and not template.speed_control.enabled:
+        template.speed_control = SpeedControl(speed=capture_speed(capture.time, reference), **SPEED_CONTROL)
     learning_target = {ti: v[0] for ti, v in component_curves(qpos_rotations(model, reference), model, steps,
                                                               template, grid).items()}
     durations = [capture.time[b] - capture.time[a] for _, a, b in steps]

@@ -220,11 +220,12 @@ class Engine:
                 else list(controller)
             self.controller_arrays, self.controller_state, self._start_state, self._start_stance = \
                 simbicon.compile_controller(self.controllers, self.model, self.device, self.num_worlds)
-        #: whether any world's controller lifts its swing leg, and whether any uses the swing-foot clearance force or
-        #: the stance leg's gravity compensation (the block kernel compiles each in only then)
+        #: whether any world's controller lifts its swing leg, and whether any uses the swing-foot clearance force,
+        #: the stance leg's gravity compensation or its speed control (the block kernel compiles each in only then)
         self.swing_lift = self.controllers is not None and any(c.swing_lift.weight > 0 for c in self.controllers)
         self.assists = self.controllers is not None and any(
-            c.swing_clearance.enabled or c.gravity_compensation > 0 for c in self.controllers)
+            c.swing_clearance.enabled or c.gravity_compensation > 0 or c.speed_control.enabled
+            for c in self.controllers)
         #: the kernel schedule this engine runs ("world" or "block", :func:`resolve_schedule`)
         self.schedule = schedule = resolve_schedule(schedule, self.device, self.num_worlds, self.options.integrator)
         if schedule == "block":

@@ -191,6 +191,9 @@ def compile_controller(controllers, model: Model, device, num_worlds: int):
     ca.swing_lift = arr(per_world(lambda c: [c.swing_lift.weight, c.swing_lift.height, c.swing_lift.phase_start,
                                              c.swing_lift.phase_end]).reshape(W, 4), T.vec4)
     ca.support = arr(per_world(lambda c: c.gravity_compensation).reshape(W), T.real)
+    ca.speed_control = arr(per_world(lambda c: [c.speed_control.speed, c.speed_control.gain,
+                                                c.speed_control.max_force] if c.speed_control.enabled
+                                     else [0.0, 0.0, 0.0]).reshape(W, 3), T.vec3)
 
     cs = T.ControllerState()
     cs.fsm_state = wp.zeros(W, dtype=wp.int32, device=device)
@@ -223,7 +226,8 @@ def disabled_controller(device, num_worlds: int, num_bodies: int):
                         ("comp_fb_limits", T.vec4), ("knot_phase", T.real), ("joint_max_torque", T.real),
                         ("joint_torque_scale", T.vec3), ("probe_body", wp.int32), ("probe_pos", T.vec3),
                         ("probe_radius", T.real), ("desired_heading", T.real), ("clearance", T.vec4),
-                        ("clearance_phase", T.vec2), ("swing_lift", T.vec4), ("support", T.real)):
+                        ("clearance_phase", T.vec2), ("swing_lift", T.vec4), ("support", T.real),
+                        ("speed_control", T.vec3)):
         setattr(ca, name, wp.zeros(1, dtype=dtype, device=device))
     for name in ("state_duration", "knot_value", "comp_offset", "comp_scale", "comp_cd", "comp_cv", "kp", "kd"):
         setattr(ca, name, wp.zeros((1, 1), dtype=T.real, device=device))
