@@ -79,6 +79,27 @@ def test_swing_clearance_is_the_jacobian_transpose_of_its_force(walk):
     assert np.abs(d_tau[swing]).max() > 1.0
 
 
+def _above_stance_foot(model, eng, foot_joint="ankle_l"):
+    """(centre [m], mass [kg]) of every body but the stance foot, world 0 of ``eng``'s last forward pass."""
+    pos, rot = eng.scratch.pos.numpy()[0], eng.scratch.rot.numpy()[0]
+    masses = np.array([b.mass for b in model.bodies])
+    coms = np.array([pos[i] + rot[i] @ np.asarray(b.com) for i, b in enumerate(model.bodies)])
+    keep = np.arange(len(masses)) != model.joint_index(foot_joint)
+    return (masses[keep, None] * coms[keep]).sum(0) / masses[keep].sum(), masses[keep].sum()
+
+
+def _assert_stance_leg_torques(model, eng, d_tau, p, F, what=""):
+    """Each stance (left) knee/ankle axis carries −((p − o) × F) · axis, and the swing knee and ankle nothing."""
+    pos, S = eng.scratch.pos.numpy()[0], eng.scratch.S.numpy()[0]
+    vs = model.v_starts()
+    for joint in ("knee_l", "ankle_l"):
+        i = model.joint_index(joint)
+        expected = -np.cross(p - pos[i], F)
+        for k in range(model.bodies[i].joint.nv):
+            assert d_tau[vs[i] + k] == pytest.approx(S[i][:3, k] @ expected, rel=1e-9, abs=1e-9), (joint, what)
+    assert np.abs(d_tau[_leg_dofs(model, "r")[3:]]).max() < 1e-9, what  # the swing knee and ankle carry nothing
+
+
 def test_gravity_compensation_torques_on_the_stance_knee_and_ankle(walk):
     """Single support (the sensed force all on the stance foot): each stance knee/ankle axis gets −a·((p − o) × F)
     with F = fraction · g · (mass of every body but the stance foot), upward at that mass's centre."""
@@ -88,24 +109,9 @@ def test_gravity_compensation_torques_on_the_stance_knee_and_ankle(walk):
     eng, tau = _pair(model, canonical_walk(), assisted, q0, np.zeros(model.nv), stance=0, phase=0.3,
                      foot_force=[700.0, 0.0])
     d_tau = tau[1] - tau[0]
-    pos, rot = eng.scratch.pos.numpy()[0], eng.scratch.rot.numpy()[0]
-    foot = model.joint_index("ankle_l")
-    masses = np.array([b.mass for b in model.bodies])
-    coms = np.array([pos[i] + rot[i] @ np.asarray(b.com) for i, b in enumerate(model.bodies)])
-    keep = np.arange(len(masses)) != foot
-    p = (masses[keep, None] * coms[keep]).sum(0) / masses[keep].sum()
-    F = np.array([0.0, 0.5 * 9.81 * masses[keep].sum(), 0.0])
-    S = eng.scratch.S.numpy()[0]
-    vs = model.v_starts()
-    for joint in ("knee_l", "ankle_l"):
-        i = model.joint_index(joint)
-        expected = -np.cross(p - pos[i], F)
-        for k in range(model.bodies[i].joint.nv):
-            axis = S[i][:3, k]
-            assert d_tau[vs[i] + k] == pytest.approx(axis @ expected, rel=1e-9, abs=1e-9), joint
-    assert abs(d_tau[vs[model.joint_index("knee_l")]]) > 1.0
-    swing = _leg_dofs(model, "r")
-    assert np.abs(d_tau[swing[3:]]).max() < 1e-9  # the swing knee and ankle carry nothing
+    p, mass = _above_stance_foot(model, eng)
+    _assert_stance_leg_torques(model, eng, d_tau, p, np.array([0.0, 0.5 * 9.81 * mass, 0.0]))
+    assert abs(d_tau[model.v_starts()[model.joint_index("knee_l")]]) > 1.0
 
 
 def test_speed_control_torques_on_the_stance_knee_and_ankle(walk):
@@ -113,7 +119,6 @@ def test_speed_control_torques_on_the_stance_knee_and_ankle(walk):
     force along the pelvis's heading at the centre of every body but the stance foot; in double support its share of
     it; nothing on the swing leg; the gravity compensation's force adds to it."""
     model, ctrl, q0, _ = walk
-    vs = model.v_starts()
     for share, gravity in ((1.0, 0.0), (0.25, 0.0), (1.0, 0.3)):
         assisted = canonical_walk()
         assisted.speed_control = SpeedControl(speed=1.5, gain=10.0, max_force=45.0)  # 10 · M · 1.5 ≫ 45: clamped
@@ -121,23 +126,13 @@ def test_speed_control_torques_on_the_stance_knee_and_ankle(walk):
         eng, tau = _pair(model, canonical_walk(), assisted, q0, np.zeros(model.nv), stance=0, phase=0.3,
                          foot_force=[700.0 * share, 700.0 * (1 - share)])
         d_tau = tau[1] - tau[0]
-        pos, rot = eng.scratch.pos.numpy()[0], eng.scratch.rot.numpy()[0]
-        foot = model.joint_index("ankle_l")
-        masses = np.array([b.mass for b in model.bodies])
-        coms = np.array([pos[i] + rot[i] @ np.asarray(b.com) for i, b in enumerate(model.bodies)])
-        keep = np.arange(len(masses)) != foot
-        p = (masses[keep, None] * coms[keep]).sum(0) / masses[keep].sum()
-        heading = np.arctan2(rot[0][0, 2], rot[0][2, 2])
+        p, mass = _above_stance_foot(model, eng)
+        R0 = eng.scratch.rot.numpy()[0][0]
+        heading = np.arctan2(R0[0, 2], R0[2, 2])
         forward = np.array([np.sin(heading), 0.0, np.cos(heading)])
-        F = share * (45.0 * forward + np.array([0.0, gravity * 9.81 * masses[keep].sum(), 0.0]))
-        S = eng.scratch.S.numpy()[0]
-        for joint in ("knee_l", "ankle_l"):
-            i = model.joint_index(joint)
-            expected = -np.cross(p - pos[i], F)
-            for k in range(model.bodies[i].joint.nv):
-                assert d_tau[vs[i] + k] == pytest.approx(S[i][:3, k] @ expected, rel=1e-9, abs=1e-9), (joint, share)
-        assert abs(d_tau[vs[model.joint_index("ankle_l")]]) > 5.0 * share
-        assert np.abs(d_tau[_leg_dofs(model, "r")[3:]]).max() < 1e-9  # the swing knee and ankle carry nothing
+        F = share * (45.0 * forward + np.array([0.0, gravity * 9.81 * mass, 0.0]))
+        _assert_stance_leg_torques(model, eng, d_tau, p, F, (share, gravity))
+        assert abs(d_tau[model.v_starts()[model.joint_index("ankle_l")]]) > 5.0 * share
 
 
 def test_speed_control_moves_the_walk_toward_its_speed(walk):
