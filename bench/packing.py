@@ -84,7 +84,8 @@ def timed(packing: str, K: int, duration: float, device: str) -> dict:
     fits, stats = [], {}
     for p, (so, se) in zip(procs, outs):
         if p.returncode != 0:
-            raise SystemExit(f"bench/packing.py: the {packing} run failed:\n{se[-2000:]}")
+            raise SystemExit(f"bench/packing.py: the {packing} run failed (exit status {p.returncode}):\n"
+                             f"{(se or so)[-2000:]}")
         d = json.loads(so.strip().splitlines()[-1])
         fits += d["fits"]
         stats = d["lockstep"] or stats

@@ -335,3 +335,31 @@ def test_fast_math_setting_reaches_every_engine_kernel():
         qpos[flag] = np.load(path)
         os.remove(path)
     assert np.array_equal(qpos["0"], qpos["1"])
+
+
+def test_two_threads_first_walks_in_a_fresh_process():
+    """Two threads of a fresh process each settle a walk (their engines' first launches overlap): Warp loads a
+    module at its first launch, and two threads loading one module at once crashed Warp's CPU loader (SIGSEGV in 4
+    runs of 4 before warpgait.device.launch held first launches under a lock). Both threads' states equal a serial
+    run's."""
+    import subprocess
+    import sys
+    import textwrap
+
+    script = textwrap.dedent("""
+        import threading, numpy as np
+        from warpgait.standard import standard_human
+        from warpgait.walks import canonical_walk, walk_initial_state
+        model, c = standard_human(), canonical_walk()
+        out = [None, None]
+        def work(k):
+            out[k] = walk_initial_state(model, c, settle=1.0)
+        threads = [threading.Thread(target=work, args=(k,)) for k in range(2)]
+        [t.start() for t in threads]
+        [t.join() for t in threads]
+        serial = walk_initial_state(model, c, settle=1.0)
+        assert all(np.array_equal(o[0], serial[0]) and np.array_equal(o[1], serial[1]) for o in out), out
+        print("same")
+    """)
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0 and r.stdout.strip().endswith("same"), (r.returncode, r.stderr[-2000:])

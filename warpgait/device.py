@@ -8,6 +8,11 @@ at each load). A cache of cubins filled on another machine (``bench/precompile_c
 On machines without an NVIDIA driver (CI, laptops) Warp's native layer prints a CUDA-driver warning to
 stderr at init; that single expected line is dropped so command-line errors stay one line. Anything else
 Warp prints at init is passed through.
+
+:func:`launch` is ``wp.launch`` with each kernel's first launch on a device held under one process-wide lock:
+Warp loads a kernel's module at its first launch, and two threads whose first launches of one module overlap crash
+Warp 1.20's CPU loader (SIGSEGV: two threads each settling a walk with ``walk_initial_state``, 4 runs of 4; the
+fits of a :class:`~warpgait.lockstep.Lockstep` do that). Later launches take no lock.
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ from __future__ import annotations
 import os
 import sys
 import tempfile
+import threading
 
 _EXPECTED = "Could not find or load the NVIDIA CUDA driver"
 _done = False
@@ -95,3 +101,22 @@ def kernel_build() -> dict:
     from .kernels.types import FAST_MATH, PRECISION
 
     return {"precision": PRECISION, "fast_math": FAST_MATH}
+
+
+_first_launch_lock = threading.Lock()
+_launched: set = set()
+
+
+def launch(kernel, *args, device=None, **kwargs):
+    """``wp.launch(kernel, *args, device=device, **kwargs)``; the first launch of ``kernel`` on ``device`` in this
+    process runs under a process-wide lock (see the module docstring), so that no two threads load one module at
+    once."""
+    import warp as wp
+
+    key = (id(kernel), str(device))
+    if key in _launched:
+        return wp.launch(kernel, *args, device=device, **kwargs)
+    with _first_launch_lock:
+        out = wp.launch(kernel, *args, device=device, **kwargs)
+        _launched.add(key)
+    return out

@@ -20,7 +20,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import warp as wp
 
-from .device import init_warp
+from .device import init_warp, launch
 from .arguments import record_substeps
 from .errors import OptionError
 from .kernels import block_step as block_kernels
@@ -399,7 +399,7 @@ class Engine:
             cs.terminated.zero_()
             cs.term_time.zero_()
             cs.foot_force.zero_()
-            wp.launch(reset_kernels.controller_init_kernel, dim=self.num_worlds,
+            launch(reset_kernels.controller_init_kernel, dim=self.num_worlds,
                       inputs=[self.model_arrays, self.state, self.scratch, cs], device=self.device)
 
     def set_controller_state(self, fsm_state=None, stance=None, phase=None) -> None:
@@ -481,7 +481,7 @@ class Engine:
 
     def forward(self) -> np.ndarray:
         """Generalized accelerations (W, nv) at the current state (MuJoCo's qacc layout); no stepping."""
-        wp.launch(step_kernels.forward_kernel, dim=self.num_worlds, inputs=self._args() + self._ctrl_args(),
+        launch(step_kernels.forward_kernel, dim=self.num_worlds, inputs=self._args() + self._ctrl_args(),
                   device=self.device, block_dim=self.world_block_dim())
         return self.scratch.qacc.numpy().copy()
 
@@ -509,7 +509,7 @@ class Engine:
         ``n_substeps`` parameter."""
         if self.schedule == "block":
             return self._block_launch(n, self._no_record, -1)
-        return wp.launch(step_kernels.step_kernel, dim=self.num_worlds,
+        return launch(step_kernels.step_kernel, dim=self.num_worlds,
                          inputs=self._args() + [self.rk4] + self._ctrl_args() + [int(n)], device=self.device,
                          block_dim=self.world_block_dim(), record_cmd=True)
 
@@ -517,7 +517,7 @@ class Engine:
         """The recorded launch that writes frame ``frame`` (its ``frame`` parameter) of ``rec``."""
         if self.schedule == "block":
             return self._block_launch(0, rec, frame)
-        return wp.launch(step_kernels.record_kernel, dim=self.num_worlds,
+        return launch(step_kernels.record_kernel, dim=self.num_worlds,
                          inputs=self._args() + self._ctrl_args() + [rec, int(frame)], device=self.device,
                          block_dim=self.world_block_dim(), record_cmd=True)
 
@@ -533,7 +533,7 @@ class Engine:
         cpu_blocks = wp.config.enable_cpu_blocks
         wp.config.enable_cpu_blocks = True
         try:
-            return wp.launch(kernel, dim=(self.num_worlds, lanes), block_dim=lanes,
+            return launch(kernel, dim=(self.num_worlds, lanes), block_dim=lanes,
                              inputs=self._args() + self._ctrl_args() + [self.tree_levels, int(n), rec, int(frame),
                                                                         phase_cycles],
                              device=self.device, record_cmd=True)

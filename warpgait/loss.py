@@ -493,16 +493,18 @@ class DeviceLoss:
         return (self.num_frames - 1) * float(self.params.record_dt)
 
     def __call__(self, rec) -> tuple:
-        wp, K = self.wp, self.K
+        from .device import launch
+
+        K = self.K
         W = self.engine.num_worlds
         if rec.qpos.shape[1] < self.num_frames:
             raise OptionError(f"recording has {rec.qpos.shape[1]} frames, the targets need {self.num_frames}")
-        wp.launch(K.loss_integrand_kernel, dim=(W, self.num_frames),
-                  inputs=[self.engine.model_arrays, rec, self.target_arrays, self.params, self.integrand],
-                  device=self.engine.device)
-        wp.launch(K.loss_finalize_kernel, dim=W,
-                  inputs=[rec, self.target_arrays, self.params, self.integrand, self.terms, self.total, self.fell],
-                  device=self.engine.device)
+        launch(K.loss_integrand_kernel, dim=(W, self.num_frames),
+               inputs=[self.engine.model_arrays, rec, self.target_arrays, self.params, self.integrand],
+               device=self.engine.device)
+        launch(K.loss_finalize_kernel, dim=W,
+               inputs=[rec, self.target_arrays, self.params, self.integrand, self.terms, self.total, self.fell],
+               device=self.engine.device)
         return self.total.numpy().copy(), self.terms.numpy().copy(), self.fell.numpy().astype(bool)
 
 
