@@ -112,6 +112,8 @@ def run_file(path, calibration_generations: int = 20) -> dict:
                tracking_bias_rad_by_angle={j: {k: round(v, 4) for k, v in a.items()}
                                            for j, a in conv["tracking_bias_rad_by_angle"].items()},
                tracking_rms_rad_still_pose={k: round(v, 4) for k, v in conv["tracking_rms_rad_still_pose"].items()},
+               tracking_rms_rad_still_pose_by_angle={j: {k: round(v, 4) for k, v in a.items()} for j, a in
+                                                     conv["tracking_rms_rad_still_pose_by_angle"].items()},
                aligned_steps=conv["tracking_step_aligned"]["steps"],
                step_time_ratio=conv["tracking_step_aligned"]["step_time_ratio"] and
                round(conv["tracking_step_aligned"]["step_time_ratio"], 3),
@@ -120,11 +122,12 @@ def run_file(path, calibration_generations: int = 20) -> dict:
     return row
 
 
-def still_pose_baseline(unit, start_time_s: float) -> dict:
-    """A converted unit's still-pose baseline (:func:`warpgait.capture.agreement.still_pose_rms` of the
-    conversion's reference angles from its start frame), from the capture alone: what ``run_file`` records since it
-    was added, for the rows computed before (the capture pipeline unchanged since then)."""
-    from warpgait.capture.agreement import still_pose_rms
+def still_pose_baseline(unit, start_time_s: float) -> tuple:
+    """A converted unit's still-pose baselines, per joint and angle by angle
+    (:func:`warpgait.capture.agreement.still_pose_rms`, :func:`~warpgait.capture.agreement.still_pose_axis_rms` of
+    the conversion's reference angles from its start frame), from the capture alone: what ``run_file`` records since
+    they were added, for the rows computed before (the capture pipeline unchanged since then)."""
+    from warpgait.capture.agreement import still_pose_axis_rms, still_pose_rms
     from warpgait.capture.motion import capture_qpos
     from warpgait.prepare import prepare_capture
 
@@ -134,7 +137,8 @@ def still_pose_baseline(unit, start_time_s: float) -> dict:
     first = int(np.argmin(np.abs(cal.time - start_time_s)))
     if abs(cal.time[first] - start_time_s) > 1e-3:
         raise ValueError(f"{unit_name(unit)}: no frame at its start time {start_time_s} s")
-    return {k: round(v, 4) for k, v in still_pose_rms(model, reference[first:]).items()}
+    return ({k: round(v, 4) for k, v in still_pose_rms(model, reference[first:]).items()},
+            {j: {k: round(v, 4) for k, v in a.items()} for j, a in still_pose_axis_rms(model, reference[first:]).items()})
 
 
 def units(data: str, only=None, fused: bool = True) -> list:
@@ -169,7 +173,8 @@ def summarize(rows: list, key=gait_key) -> dict:
         g = out.setdefault(key(r),
                            {"units": 0, "converted": 0, "walks": 0, "walks_capture_duration": 0, "rescued": 0,
                             "not_converted": {}, "_track": [], "_low": [], "_covered": [], "_aligned": [],
-                            "_ratio": [], "_flexion": [], "_bias": [], "_still": [], "_beats": []})
+                            "_ratio": [], "_flexion": [], "_bias": [], "_still": [], "_still_flexion": [],
+                            "_beats": []})
         g["units"] += 1
         for k in ("converted", "walks", "walks_capture_duration", "rescued"):
             g[k] += bool(r.get(k))
@@ -192,6 +197,8 @@ def summarize(rows: list, key=gait_key) -> dict:
             g["_bias"].append({j: a["flexion"] for j, a in bias.items()} if bias else None)
             still = r.get("tracking_rms_rad_still_pose")  # rows since 2026-12-25
             g["_still"].append(still)
+            still_by = r.get("tracking_rms_rad_still_pose_by_angle")
+            g["_still_flexion"].append({j: a["flexion"] for j, a in still_by.items()} if still_by else None)
             g["_beats"].append(None if not (still and new) else
                                bool(np.mean(list(r["tracking_rms_rad"].values())) < np.mean(list(still.values()))))
 
@@ -213,6 +220,9 @@ def summarize(rows: list, key=gait_key) -> dict:
         g["step_time_ratio_median"] = (round(float(np.median(ratio)), 2) if ratio and None not in ratio else None)
         still, beats = g.pop("_still"), g.pop("_beats")  # the baseline: the best single pose held still
         g["still_pose_rms_median_rad"] = medians(still) if still and all(still) else None
+        still_flexion = g.pop("_still_flexion")
+        g["still_pose_rms_flexion_median_rad"] = (medians(still_flexion) if still_flexion and all(still_flexion)
+                                                  else None)
         g["walks_closer_than_still_pose"] = sum(beats) if beats and None not in beats else None
         covered = g.pop("_covered")  # the share of the capture the walk starts before the end of (rows since 2026-12-24)
         g["covered_fraction_median"] = (round(float(np.median(covered)), 2) if covered and None not in covered
@@ -244,6 +254,7 @@ def summary_table(summary: dict, first: str) -> str:
         fx = g.get("tracking_rms_flexion_median_rad")
         fb = g.get("tracking_bias_flexion_median_rad")
         sp = g.get("still_pose_rms_median_rad")
+        sf = g.get("still_pose_rms_flexion_median_rad")
         lines.append(f"| {gait} | {g['units']} | {g['converted']} | {g['walks']} | {g['walks_capture_duration']} | "
                      f"{g['rescued']} | " + (f"{t['hip']:.2f} / {t['knee']:.2f} / {t['ankle']:.2f}" if t else "–")
                      + " | " + (f"{low['hip']:.2f} / {low['knee']:.2f} / {low['ankle']:.2f}" if low else "–")
@@ -255,6 +266,7 @@ def summary_table(summary: dict, first: str) -> str:
                      + " | " + (f"{g['covered_fraction_median']:.2f}" if g.get("covered_fraction_median") is not None
                                 else "–")
                      + " | " + (f"{sp['hip']:.2f} / {sp['knee']:.2f} / {sp['ankle']:.2f}" if sp else "–")
+                     + (f" (flexion {sf['hip']:.2f} / {sf['knee']:.2f} / {sf['ankle']:.2f})" if sf else "")
                      + " | " + (f"{g['walks_closer_than_still_pose']} / {g['walks_capture_duration']}"
                                 if g.get("walks_closer_than_still_pose") is not None else "–")
                      + " | " + (", ".join(f"{k}: {v}" for k, v in g["not_converted"].items()) or "–") + " |")
@@ -297,13 +309,13 @@ def main(argv=None) -> int:
     wall0 = sum(r["wall_s"] for r in rows)
     if args.add_still_pose:
         missing = [(u, previous[unit_name(u)]) for u in todo if unit_name(u) in previous
-                   and previous[unit_name(u)].get("converted") and "tracking_rms_rad_still_pose" not in
+                   and previous[unit_name(u)].get("converted") and "tracking_rms_rad_still_pose_by_angle" not in
                    previous[unit_name(u)]]
         with ProcessPoolExecutor(max_workers=args.jobs) as pool:
             for (u, row), base in zip(missing, pool.map(still_pose_baseline, [u for u, _ in missing],
                                                         [r["start_time_s"] for _, r in missing])):
-                row["tracking_rms_rad_still_pose"] = base
-                print(unit_name(u), base, flush=True)
+                row["tracking_rms_rad_still_pose"], row["tracking_rms_rad_still_pose_by_angle"] = base
+                print(unit_name(u), base[0], flush=True)
         todo = [u for u in todo if unit_name(u) in previous]  # nothing is converted in this mode
         if missing:
             head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, capture_output=True,

@@ -80,6 +80,13 @@ def still_pose_rms(model, qpos: np.ndarray, joints=TRACKED_JOINTS) -> dict:
     return joint_rms(model, still, qpos, joints)
 
 
+def still_pose_axis_rms(model, qpos: np.ndarray, joints=TRACKED_JOINTS) -> dict:
+    """:func:`still_pose_rms` angle by angle ({joint: {angle: RMS [rad]}}, :func:`joint_axis_rms`'s angles): the
+    baseline of a walk's ``tracking_rms_rad_by_angle``."""
+    still = np.broadcast_to(still_pose(model, qpos, joints), qpos.shape)
+    return joint_axis_rms(model, still, qpos, joints)
+
+
 #: a ball joint's anatomical angles: the Cardan sequence X (flexion/extension: the left–right axis), Z
 #: (ab/adduction: the forward axis), Y (axial rotation: the segment's long axis) of its rotation relative to the
 #: T-pose, R = Rx(flexion)·Rz(adduction)·Ry(rotation) — the hip's sequence of the ISB recommendation (Wu et al.

@@ -4,7 +4,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from warpgait.capture.agreement import (BALL_AXES, ball_joint_angles, joint_axis_bias, joint_axis_rms,
-                                       joint_rms, still_pose, still_pose_rms)
+                                       joint_rms, still_pose, still_pose_axis_rms, still_pose_rms)
 from warpgait.standard import standard_human, standing_qpos
 
 
@@ -86,3 +86,7 @@ def test_still_pose_is_the_closest_single_pose():
         other[sl] = (Rotation.from_quat(still[sl][[1, 2, 3, 0]]) * turn).as_quat()[[3, 0, 1, 2]]
         assert joint_rms(model, np.broadcast_to(other, q.shape), q)["hip_l"] > base["hip_l"]
     assert 0.3 < base["hip_l"] < 0.8
+    by = still_pose_axis_rms(model, q)  # angle by angle: the hinge's one angle is the joint; the hip's flexion its own
+    assert by["knee_r"]["flexion"] == base["knee_r"]
+    assert abs(by["hip_l"]["flexion"] - np.std(angles[:, 0])) < 0.1 * np.std(angles[:, 0])
+    assert set(by["hip_l"]) == set(BALL_AXES) and by["hip_r"]["rotation"] < 1e-7

@@ -403,6 +403,7 @@ def cmd_capture(args) -> int:
                                           "offset: RMS² = bias² + the rest; a positive knee bias is a walk with "
                                           "its knee more flexed than the capture's)",
                              "joints_still_pose": conv["tracking_rms_rad_still_pose"],
+                             "by_angle_still_pose": conv["tracking_rms_rad_still_pose_by_angle"],
                              "still_pose_what": "the baseline: the same RMS for a character that stood still in "
                                                 "the best single pose (each joint at the capture's mean angle or "
                                                 "orientation); a walk above it follows the capture's motion no "

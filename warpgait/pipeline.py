@@ -97,7 +97,8 @@ def _controller_source(spec: str | None, healthy_cap):
                                                             "tracking_rms_rad_segments_lowpass",
                                                             "tracking_step_aligned", "tracking_rms_rad_by_angle",
                                                             "tracking_bias_rad_by_angle",
-                                                            "tracking_rms_rad_still_pose", "tracking_reference",
+                                                            "tracking_rms_rad_still_pose", "tracking_rms_rad_still_pose_by_angle",
+                                                            "tracking_reference",
                                                             "rescued", "walks_capture_only", "calibration")}}
 
 
