@@ -147,11 +147,12 @@ class BoxedStrategy:
     pycma's ``bounds`` option maps each sampled point (genotype) into the box by its linear-quadratic transformation
     (``cma.transformations.BoxConstraintsLinQuadTransformation``: the identity inside, quadratic near and mirrored
     beyond each bound) one point at a time in Python, and keeps every point in an archive to map it back in ``tell``:
-    at λ 4,096 and n 60 that was 0.30 s of every generation on the development machine, longer than a GPU's whole
-    evaluation of a small population. Here pycma samples without bounds, :meth:`ask` applies the same transformation
-    with the same arithmetic to the whole (λ, n) array, and :meth:`tell` hands pycma the genotypes it drew, so the
-    search is the one pycma runs with ``bounds = [0, 1]`` bit for bit (candidates, mean, step size, stop conditions;
-    ``tests/test_optimize.py``), at 0.09 s a generation there. The start point enters as pycma's ``bounds`` would
+    at λ 4,096 and n 60, ask and tell took 0.18 s a generation on the 2-core development machine from the box's centre
+    (``bench/results/cma_overhead.json``; 0.30 s from a start on the bounds), about a GPU's whole evaluation of a
+    small population. Here pycma samples without bounds, :meth:`ask` applies the same transformation with the same
+    arithmetic to the whole (λ, n) array, and :meth:`tell` hands pycma the genotypes it drew, so the search is the
+    one pycma runs with ``bounds = [0, 1]`` bit for bit (candidates, mean, step size, stop conditions;
+    ``tests/test_cma_box.py``), at 0.094 s a generation there. The start point enters as pycma's ``bounds`` would
     take it (its inverse transformation), and the per-coordinate step size is capped at pycma's
     ``maxstd_boundrange`` of the box's width, as pycma caps it for bounded searches."""
 
