@@ -138,6 +138,7 @@ def test_converted_controller_walks_the_round_trip_capture(tmp_path, simulated):
     r = subprocess.run([sys.executable, "-m", "warpgait.cli", "capture", str(path), "--height", "1.75", "--mass", "70",
                         "--out", str(out)], capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr
+    assert "rad (standing still in the best single pose: " in r.stdout, r.stdout
     s = json.loads((out / "summary.json").read_text())
     assert s["frame_detected"]["up_axis"] == "+y" and s["steps_found"] >= 10
     assert not s["simulation"]["terminated"]

@@ -420,9 +420,9 @@ def cmd_capture(args) -> int:
           f"{cal.forward_axis}, {conv['steps']} steps; converted walk "
           + (f"terminated ({walk['termination_reason']}) at {walk['termination_time_s']:.2f} s"
              if walk["terminated"] else f"walked {walk['duration_s']:.1f} s")
-          + "; tracking RMS hip/knee/ankle " + "/".join(f"{(tracking[j + '_l'] + tracking[j + '_r']) / 2:.2f}"
-                                                      for j in ("hip", "knee", "ankle"))
-          + f" rad; wrote {run}/")
+          + "; tracking RMS hip/knee/ankle " + _pairs(conv["tracking_rms_rad"])
+          + " rad (standing still in the best single pose: " + _pairs(conv["tracking_rms_rad_still_pose"])
+          + f"); wrote {run}/")
     if agreement.get("median_rms_difference_rad"):
         d, f = agreement["median_rms_difference_rad"], agreement["single_view_error_rad"]
         print(f"{prepared.path}: where two sensors saw the same moments their joint angles differ by hip/knee/ankle "
@@ -435,6 +435,11 @@ def cmd_capture(args) -> int:
               f"at least {conv['must_walk_s']:.2f} s from its start frame, through the capture's end, and may fall "
               f"after it (conversion.walks_capture_only in summary.json)", file=sys.stderr)
     return 0
+
+
+def _pairs(rms: dict) -> str:
+    """hip/knee/ankle of a {joint: RMS} dict, each the mean of its left and right joint, as "0.12/0.34/0.56"."""
+    return "/".join(f"{(rms[j + '_l'] + rms[j + '_r']) / 2:.2f}" for j in ("hip", "knee", "ankle"))
 
 
 # ---- devices -----------------------------------------------------------------------------------------
