@@ -21,6 +21,7 @@
 #                                        # IDENTIFY_TAG=_cold names its output apart, e.g. a first fit that compiles;
 #                                        # IDENTIFY_ARGS adds options, e.g. "--seed0 1")
 #   bash bench/gpu_peers.sh phases       # the block kernel's cycles per step in each phase (bench/block_phases.py)
+#   bash bench/gpu_peers.sh cma          # CMA-ES's own ask + tell on this host (bench/cma_overhead.py; no GPU)
 #   Kernels compiled here instead of there: one fresh folder per build, e.g.
 #     WARPGAIT_PRECISION=float32 python bench/precompile_cuda.py --cache .device/cache32 --world-block-dims ""
 #     WARPGAIT_PRECISION=float64 python bench/precompile_cuda.py --cache .device/cache64 --world-block-dims ""
@@ -236,7 +237,9 @@ PY
       cache=$(python -c "import warp as wp; wp.config.quiet = True; wp.init(); print(wp.config.kernel_cache_dir)" | tail -1)
       find "$cache" -name "*.cu" -mmin -15 2>/dev/null \
         | xargs -r grep -l "block_step" | head -2 | xargs -r -I{} cp {} "$out/" ;;
+    cma)
+      timeout 120 python bench/cma_overhead.py --out "$out/cma_overhead_gpu_host.json" 2>&1 | tee "$out/cma_overhead.txt" ;;
     *) echo "unknown phase $phase (engine, engine32, agreement, generation, generation32[fast], identify[32[fast]]," \
-         "phases, compile, graphs, base, raysweep, ncu, ncusource)"; exit 2 ;;
+         "phases, cma, compile, graphs, base, raysweep, ncu, ncusource)"; exit 2 ;;
   esac
 done
