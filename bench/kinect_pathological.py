@@ -124,10 +124,10 @@ def run_file(path, calibration_generations: int = 20) -> dict:
 
 def still_pose_baseline(unit, start_time_s: float) -> tuple:
     """A converted unit's still-pose baselines, per joint and angle by angle
-    (:func:`warpgait.capture.agreement.still_pose_rms`, :func:`~warpgait.capture.agreement.still_pose_axis_rms` of
-    the conversion's reference angles from its start frame), from the capture alone: what ``run_file`` records since
+    (:func:`warpgait.capture.agreement.still_pose_baseline` of the conversion's reference angles from its start
+    frame), from the capture alone: what ``run_file`` records since
     they were added, for the rows computed before (the capture pipeline unchanged since then)."""
-    from warpgait.capture.agreement import still_pose_axis_rms, still_pose_rms
+    from warpgait.capture.agreement import still_pose_baseline
     from warpgait.capture.motion import capture_qpos
     from warpgait.prepare import prepare_capture
 
@@ -137,8 +137,9 @@ def still_pose_baseline(unit, start_time_s: float) -> tuple:
     first = int(np.argmin(np.abs(cal.time - start_time_s)))
     if abs(cal.time[first] - start_time_s) > 1e-3:
         raise ValueError(f"{unit_name(unit)}: no frame at its start time {start_time_s} s")
-    return ({k: round(v, 4) for k, v in still_pose_rms(model, reference[first:]).items()},
-            {j: {k: round(v, 4) for k, v in a.items()} for j, a in still_pose_axis_rms(model, reference[first:]).items()})
+    per_joint, by_angle = still_pose_baseline(model, reference[first:])
+    return ({k: round(v, 4) for k, v in per_joint.items()},
+            {j: {k: round(v, 4) for k, v in a.items()} for j, a in by_angle.items()})
 
 
 def units(data: str, only=None, fused: bool = True) -> list:

@@ -72,19 +72,24 @@ def still_pose(model, qpos: np.ndarray, joints=TRACKED_JOINTS, iterations: int =
     return out
 
 
-def still_pose_rms(model, qpos: np.ndarray, joints=TRACKED_JOINTS) -> dict:
-    """{joint: RMS [rad]} of a (F, nq) series against its :func:`still_pose`: the tracking RMS a character would
-    score that did not move at all, in the best single pose — the baseline a walk's tracking must beat to follow
-    the capture's motion at all (it is also the RMS size of each joint's motion about its mean, noise included)."""
+def still_pose_baseline(model, qpos: np.ndarray, joints=TRACKED_JOINTS) -> tuple:
+    """({joint: RMS [rad]}, {joint: {angle: RMS [rad]}}) of a (F, nq) series against its :func:`still_pose`, per
+    joint (:func:`joint_rms`) and angle by angle (:func:`joint_axis_rms`): the tracking RMS a character would score
+    that did not move at all, in the best single pose — the baseline a walk's tracking must beat to follow the
+    capture's motion at all (it is also the RMS size of each joint's motion about its mean, noise included)."""
     still = np.broadcast_to(still_pose(model, qpos, joints), qpos.shape)
-    return joint_rms(model, still, qpos, joints)
+    return joint_rms(model, still, qpos, joints), joint_axis_rms(model, still, qpos, joints)
+
+
+def still_pose_rms(model, qpos: np.ndarray, joints=TRACKED_JOINTS) -> dict:
+    """:func:`still_pose_baseline` per joint: {joint: RMS [rad]}."""
+    return still_pose_baseline(model, qpos, joints)[0]
 
 
 def still_pose_axis_rms(model, qpos: np.ndarray, joints=TRACKED_JOINTS) -> dict:
-    """:func:`still_pose_rms` angle by angle ({joint: {angle: RMS [rad]}}, :func:`joint_axis_rms`'s angles): the
-    baseline of a walk's ``tracking_rms_rad_by_angle``."""
-    still = np.broadcast_to(still_pose(model, qpos, joints), qpos.shape)
-    return joint_axis_rms(model, still, qpos, joints)
+    """:func:`still_pose_baseline` angle by angle ({joint: {angle: RMS [rad]}}): the baseline of a walk's
+    ``tracking_rms_rad_by_angle``."""
+    return still_pose_baseline(model, qpos, joints)[1]
 
 
 #: a ball joint's anatomical angles: the Cardan sequence X (flexion/extension: the left–right axis), Z

@@ -29,7 +29,7 @@ import copy
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .capture.agreement import still_pose_axis_rms, still_pose_rms
+from .capture.agreement import still_pose_baseline
 from .capture.ik import fit_frames
 from .capture.motion import capture_qpos, segment_rotations
 from .capture.recording import Capture, CaptureError
@@ -253,7 +253,7 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
     knee's flexion, an ankle's flexion and inversion), ``tracking_bias_rad_by_angle`` each angle's mean difference
     (simulated − captured: the part of that RMS that is a posture offset); ``tracking_rms_rad_still_pose`` the
     baseline, the RMS against the same captured angles of the best single pose held still
-    (:func:`warpgait.capture.agreement.still_pose_rms`, from the start frame to the capture's end): a walk's
+    (:func:`warpgait.capture.agreement.still_pose_baseline`, from the start frame to the capture's end): a walk's
     ``tracking_rms_rad`` above it follows the capture's motion no better than not moving;
     ``tracking_rms_rad_still_pose_by_angle`` the same angle by angle.
     """
@@ -515,8 +515,8 @@ def convert(capture: Capture, model: Model, stance: dict, template: Controller |
         device, steps)
     report["tracking_reference"] = TRACKING_REFERENCE
     # the baseline: what a character standing still in the best single pose would score over the same frames
-    report["tracking_rms_rad_still_pose"] = still_pose_rms(model, reference[first:])
-    report["tracking_rms_rad_still_pose_by_angle"] = still_pose_axis_rms(model, reference[first:])
+    report["tracking_rms_rad_still_pose"], report["tracking_rms_rad_still_pose_by_angle"] = still_pose_baseline(
+        model, reference[first:])
     return template, qpos, qvel, report
 
 

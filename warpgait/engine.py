@@ -400,7 +400,7 @@ class Engine:
             cs.term_time.zero_()
             cs.foot_force.zero_()
             launch(reset_kernels.controller_init_kernel, dim=self.num_worlds,
-                      inputs=[self.model_arrays, self.state, self.scratch, cs], device=self.device)
+                   inputs=[self.model_arrays, self.state, self.scratch, cs], device=self.device)
 
     def set_controller_state(self, fsm_state=None, stance=None, phase=None) -> None:
         """Override the controller's FSM state index, stance ('left'/'right' or 0/1) and phase per world."""
@@ -482,7 +482,7 @@ class Engine:
     def forward(self) -> np.ndarray:
         """Generalized accelerations (W, nv) at the current state (MuJoCo's qacc layout); no stepping."""
         launch(step_kernels.forward_kernel, dim=self.num_worlds, inputs=self._args() + self._ctrl_args(),
-                  device=self.device, block_dim=self.world_block_dim())
+               device=self.device, block_dim=self.world_block_dim())
         return self.scratch.qacc.numpy().copy()
 
     def world_block_dim(self) -> int:
@@ -510,16 +510,16 @@ class Engine:
         if self.schedule == "block":
             return self._block_launch(n, self._no_record, -1)
         return launch(step_kernels.step_kernel, dim=self.num_worlds,
-                         inputs=self._args() + [self.rk4] + self._ctrl_args() + [int(n)], device=self.device,
-                         block_dim=self.world_block_dim(), record_cmd=True)
+                      inputs=self._args() + [self.rk4] + self._ctrl_args() + [int(n)], device=self.device,
+                      block_dim=self.world_block_dim(), record_cmd=True)
 
     def _record_launch(self, rec, frame: int):
         """The recorded launch that writes frame ``frame`` (its ``frame`` parameter) of ``rec``."""
         if self.schedule == "block":
             return self._block_launch(0, rec, frame)
         return launch(step_kernels.record_kernel, dim=self.num_worlds,
-                         inputs=self._args() + self._ctrl_args() + [rec, int(frame)], device=self.device,
-                         block_dim=self.world_block_dim(), record_cmd=True)
+                      inputs=self._args() + self._ctrl_args() + [rec, int(frame)], device=self.device,
+                      block_dim=self.world_block_dim(), record_cmd=True)
 
     def _block_launch(self, n: int, rec, frame: int, phase_cycles=None):
         """The block schedule's kernel, recorded: ``n`` steps (``frame`` < 0), or record ``frame`` of ``rec``; with
@@ -534,9 +534,9 @@ class Engine:
         wp.config.enable_cpu_blocks = True
         try:
             return launch(kernel, dim=(self.num_worlds, lanes), block_dim=lanes,
-                             inputs=self._args() + self._ctrl_args() + [self.tree_levels, int(n), rec, int(frame),
-                                                                        phase_cycles],
-                             device=self.device, record_cmd=True)
+                          inputs=self._args() + self._ctrl_args() + [self.tree_levels, int(n), rec, int(frame),
+                                                                     phase_cycles],
+                          device=self.device, record_cmd=True)
         finally:
             wp.config.enable_cpu_blocks = cpu_blocks
 

@@ -44,6 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .device import launch
 from .errors import OptionError, WarpgaitError
 from .kinematics import forward_kinematics
 from .model import Model, matrix_to_quat
@@ -404,7 +405,7 @@ class DeviceLoss:
         from .kernels import loss as K
         from .kernels.types import real, vec3, vec4
 
-        self.wp, self.K, self.engine, self.config = wp, K, engine, config
+        self.K, self.engine, self.config = K, engine, config
         W = engine.num_worlds
         if len(targets) != W:
             raise OptionError(f"{len(targets)} targets for {W} worlds")
@@ -493,8 +494,6 @@ class DeviceLoss:
         return (self.num_frames - 1) * float(self.params.record_dt)
 
     def __call__(self, rec) -> tuple:
-        from .device import launch
-
         K = self.K
         W = self.engine.num_worlds
         if rec.qpos.shape[1] < self.num_frames:

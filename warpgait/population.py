@@ -141,7 +141,6 @@ class BodyEvaluator:
         self.schedule = schedule
         self.threads = threads
         self._is_cpu = None
-        self._warm = set()  # batch sizes whose first chunk ran alone (Warp loads its modules on a first launch)
         self.loss_config = loss or LossConfig()
         self.record_dt, self.device = record_dt, device
         self.target = target.resampled(record_dt, duration)
@@ -218,10 +217,8 @@ class BodyEvaluator:
         if len(chunks) == 1:
             parts = [run(0)]
         else:
-            first = [] if n in self._warm else [run(0)]
-            self._warm.add(n)
-            with ThreadPoolExecutor(len(chunks)) as pool:
-                parts = first + list(pool.map(run, range(len(first), len(chunks))))
+            with ThreadPoolExecutor(len(chunks)) as pool:  # (first launches are serialized: device.launch)
+                parts = list(pool.map(run, range(len(chunks))))
         self.evaluations += n
         self.simulated_seconds += n * engines[0][1].seconds
         out = Evaluation(*(np.concatenate([p[i] for p in parts]) for i in range(3)))
